@@ -1,0 +1,1 @@
+"""Implementations of the CLI's subcommands (thin: build from config, call the library, write)."""

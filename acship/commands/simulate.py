@@ -1,0 +1,39 @@
+"""``acship simulate CONFIG --out DIR``."""
+
+from __future__ import annotations
+
+import sys
+
+from ..config import load_config
+from ..outputs import prepare_out, write_run
+from ..runner import simulate
+
+
+def config_from_args(args):
+    return load_config(args.config, args.set, batch=args.batch, seed=args.seed, device=args.device)
+
+
+def cmd_simulate(args) -> int:
+    cfg = config_from_args(args)
+    out = prepare_out(args.out, args.force)
+    log = None
+    if cfg.log.tensorboard:
+        from ..tblog import RunLogger
+
+        log = RunLogger(out / "tensorboard", cfg)
+    try:
+        result = simulate(cfg, progress=not args.no_progress, log=log)
+    finally:
+        if log is not None:
+            log.close()
+    if log is not None:
+        log.final(result)
+    write_run(out, result)
+    agg = result.aggregate
+    print(f"acship simulate: {cfg.batch} ship(s), {cfg.steps} steps in {result.wall_time:.2f} s -> {out}")
+    for ax in ("x", "y", "psi"):
+        m = agg[f"rmse_{ax}_all"]
+        print(f"  RMSE {ax}: {m['mean']:.4g} (95% CI {m['ci_low']:.4g} .. {m['ci_high']:.4g})")
+    if result.diverged:
+        print(f"  {len(result.diverged)} ship(s) diverged (see metrics.json)", file=sys.stderr)
+    return 0

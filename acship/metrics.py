@@ -1,0 +1,137 @@
+"""Run metrics (D31) and their aggregation over ships.
+
+Per ship and axis, over the samples t_0..t_T and over those with
+t_k >= t_after: RMSE, max |e|, IAE (trapezoidal rule); control effort
+h sum_k ||U_k||^2 and total variation sum_k ||U_k - U_(k-1)||_2.  Across
+ships: mean, standard deviation and a 95% Student-t interval.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+AXES = ("x", "y", "psi")
+
+
+def t_quantile(p: float, dof: int) -> float:
+    """Student-t quantile (scipy when present, else a Cornish-Fisher expansion)."""
+    try:
+        from scipy.stats import t as student_t
+
+        return float(student_t.ppf(p, dof))
+    except ImportError:  # pragma: no cover - scipy is a test dependency only
+        z = _norm_ppf(p)
+        g1 = (z ** 3 + z) / 4
+        g2 = (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96
+        g3 = (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384
+        g4 = (79 * z ** 9 + 776 * z ** 7 + 1482 * z ** 5 - 1920 * z ** 3 - 945 * z) / 92160
+        n = dof
+        return z + g1 / n + g2 / n ** 2 + g3 / n ** 3 + g4 / n ** 4
+
+
+def _norm_ppf(p: float) -> float:  # pragma: no cover - fallback only
+    from statistics import NormalDist
+
+    return NormalDist().inv_cdf(p)
+
+
+def summarize(values, level: float = 0.95) -> dict:
+    """mean, std (ddof 1), 95% t interval, n of the finite values."""
+    x = np.asarray(values, dtype=np.float64).ravel()
+    x = x[np.isfinite(x)]
+    n = int(x.size)
+    if n == 0:
+        return {"mean": float("nan"), "std": float("nan"), "ci_low": float("nan"),
+                "ci_high": float("nan"), "n": 0}
+    mean = float(x.mean())
+    if n == 1:
+        return {"mean": mean, "std": float("nan"), "ci_low": float("nan"), "ci_high": float("nan"), "n": 1}
+    std = float(x.std(ddof=1))
+    half = t_quantile(0.5 + level / 2, n - 1) * std / math.sqrt(n)
+    return {"mean": mean, "std": std, "ci_low": mean - half, "ci_high": mean + half, "n": n}
+
+
+class MetricsAccumulator:
+    """Streams D31 over a run on the run's device (no per-step host sync).
+
+    ``add_state(k, e)`` for k = 0..T with e: (B, 3) (yaw wrapped);
+    ``add_input(k, U)`` for k = 0..T-1.
+    """
+
+    def __init__(self, steps: int, h: float, t_after: float, batch: int, dtype, device):
+        self.T, self.h = steps, h
+        self.k_after = int(math.ceil(t_after / h - 1e-9))
+        z = lambda *s: torch.zeros(*s, dtype=dtype, device=device)  # noqa: E731
+        self.sq, self.iae, self.mx = z(2, batch, 3), z(2, batch, 3), z(2, batch, 3)
+        self.n = [0, 0]
+        self.effort, self.tv = z(2, batch), z(2, batch)
+        self.u_prev = None
+
+    def _windows(self, k):
+        return (0, 1) if k >= self.k_after else (0,)
+
+    def add_state(self, k: int, e: torch.Tensor) -> None:
+        a = e.abs()
+        for w in self._windows(k):
+            self.sq[w] += e * e
+            end = k == self.T or (k == (0 if w == 0 else self.k_after))
+            self.iae[w] += a * (0.5 * self.h if end else self.h)
+            torch.maximum(self.mx[w], a, out=self.mx[w])
+            self.n[w] += 1
+
+    def add_input(self, k: int, U: torch.Tensor) -> None:
+        nrm2 = (U * U).sum(-1)
+        for w in self._windows(k):
+            self.effort[w] += self.h * nrm2
+            if self.u_prev is not None and (w == 0 or k > self.k_after):
+                self.tv[w] += (U - self.u_prev).norm(dim=-1)
+        self.u_prev = U
+
+    def result(self, diverged: np.ndarray) -> dict:
+        """Per-ship metrics as numpy arrays; diverged ships get NaN."""
+        out = {}
+        for w, tag in ((0, "all"), (1, "after")):
+            n = max(self.n[w], 1)
+            vals = {
+                "rmse": (self.sq[w] / n).sqrt(), "iae": self.iae[w], "max_abs": self.mx[w],
+            }
+            for name, v in vals.items():
+                v = v.detach().cpu().double().numpy()
+                if self.n[w] == 0:
+                    v = np.full_like(v, np.nan)
+                for i, ax in enumerate(AXES):
+                    col = v[:, i].copy()
+                    col[diverged] = np.nan
+                    out[f"{name}_{ax}_{tag}"] = col
+            for name, v in (("effort", self.effort[w]), ("tv", self.tv[w])):
+                col = v.detach().cpu().double().numpy().copy()
+                col[diverged] = np.nan
+                out[f"{name}_{tag}"] = col
+        return out
+
+
+def metrics_from_arrays(t, e, U, h: float, t_after: float) -> dict:
+    """Independent numpy recomputation of D31 from recorded arrays.
+
+    t: (T+1,), e: (T+1, B, 3) yaw-wrapped errors, U: (T, B, 3).  Used by
+    reports and tests to check the streamed values.
+    """
+    out = {}
+    mask_after = t >= t_after - 1e-9 * h
+    for tag, m in (("all", np.ones_like(t, dtype=bool)), ("after", mask_after)):
+        em = e[m]
+        out.update({f"rmse_{ax}_{tag}": np.sqrt(np.mean(em[..., i] ** 2, 0)) for i, ax in enumerate(AXES)})
+        out.update({f"max_abs_{ax}_{tag}": np.max(np.abs(em[..., i]), 0) for i, ax in enumerate(AXES)})
+        out.update({f"iae_{ax}_{tag}": np.trapezoid(np.abs(em[..., i]), dx=h, axis=0)
+                    for i, ax in enumerate(AXES)})
+        um = U[m[:-1]]
+        out[f"effort_{tag}"] = h * np.sum(um ** 2, axis=(0, 2))
+        out[f"tv_{tag}"] = np.sum(np.linalg.norm(np.diff(um, axis=0), axis=-1), axis=0)
+    return out
+
+
+def aggregate(per_ship: dict) -> dict:
+    return {k: summarize(v) for k, v in per_ship.items()}
