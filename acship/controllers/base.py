@@ -22,11 +22,14 @@ class Observation:
     """What the controller sees at t_k.
 
     eta: (B, 3) measured or estimated position (D13); nu: (B, 3) or None,
-    the estimated or true body velocity, used only with velocity = 'measured'.
+    the true or estimated body velocity, used with velocity = 'measured'.
+    ``velocity_estimated``: nu is an estimator's nu_hat, which the controller
+    then uses in place of the backward difference (D30: eta_dot = R(psi_hat) nu_hat).
     """
 
     eta: torch.Tensor
     nu: torch.Tensor | None = None
+    velocity_estimated: bool = False
 
 
 @dataclass

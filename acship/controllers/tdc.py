@@ -72,7 +72,7 @@ class TDCController(Controller):
         eta = obs.eta
         if self.eta_1 is None:  # D14: missing past samples equal eta(0)
             self.eta_1 = self.eta_2 = eta
-        if self.velocity == "measured":
+        if self.velocity == "measured" or obs.velocity_estimated:
             if obs.nu is None:
                 raise ValueError("controller.velocity = 'measured' needs a velocity measurement or estimate")
             eta_dot = body_to_inertial(eta[..., 2], obs.nu)
