@@ -229,6 +229,7 @@ class Simulation:
         per_ship.update(self.controller.metrics_extra())
         wall = time.perf_counter() - t0
         extra = self.controller.extras() if hasattr(self.controller, "extras") else {}
+        arrays.update(extra.get("arrays", {}))
         return RunResult(cfg, arrays, per_ship, aggregate(per_ship), diverged, wall, extra)
 
 

@@ -5,6 +5,7 @@ it may see of the ship) and a :class:`Reference` (the path at t_k), and returns
 the inertial-frame input U_k (D4) plus a dict of per-ship tensors to record.
 """
 
+from . import actdc as _actdc  # noqa: F401  (registers "actdc")
 from . import tdc as _tdc  # noqa: F401  (registers "tdc")
 from .base import CONTROLLERS, Controller, Observation, Reference, build_controller, register_controller
 

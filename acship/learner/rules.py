@@ -1,0 +1,165 @@
+"""The pluggable parts of the HDP learner (D23, D25, D28, D29).
+
+Each part is one small class registered by name; a new variant is a new class.
+
+- Layer rules (which parameters learn): ``paper`` (only the output layers,
+  D21), ``backprop`` (every layer).  Freezing is applied to the modules
+  (``requires_grad_(False)``), so autograd never computes those gradients.
+- Critic targets (D23): ``hdp`` and ``direct-hdp``: each returns the scalar
+  error e_c per ship as a differentiable function of the critic's weights.
+- Step rules (D25): ``nlms`` and ``plain``: theta <- theta - rho e grad(e) [/(eps + ||grad||^2)],
+  with the norm per ship over every trainable matrix of the network.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .networks import BatchedMLP
+
+# ---------------------------------------------------------------- layer rules
+
+LAYER_RULES: dict[str, type] = {}
+
+
+def register(table: dict, name: str):
+    def deco(cls):
+        table[name] = cls
+        cls.name = name
+        return cls
+    return deco
+
+
+class LayerRule:
+    def trainable(self, net: BatchedMLP, layer: int) -> bool:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def apply(self, net: BatchedMLP) -> list[torch.nn.Parameter]:
+        """Freeze what does not learn; return the trainable parameters in order."""
+        out = []
+        for i in range(1, net.n_layers + 1):
+            on = self.trainable(net, i)
+            for p in net.layer_params(i):
+                p.requires_grad_(on)
+                if on:
+                    out.append(p)
+        return out
+
+
+@register(LAYER_RULES, "paper")
+class PaperRule(LayerRule):
+    """Input-to-hidden weights frozen at their random values (Sect. 2.4, D21)."""
+
+    def trainable(self, net, layer):
+        return layer == net.n_layers
+
+
+@register(LAYER_RULES, "backprop")
+class BackpropRule(LayerRule):
+    """Every layer learns from the same errors (D29)."""
+
+    def trainable(self, net, layer):
+        return True
+
+
+# ---------------------------------------------------------------- step rules
+
+STEP_RULES: dict[str, type] = {}
+
+
+class StepRule:
+    def __init__(self, eps: float = 1e-8):
+        self.eps = eps
+
+    def scale(self, e: torch.Tensor, grads: list[torch.Tensor]) -> torch.Tensor:  # pragma: no cover
+        raise NotImplementedError
+
+    def deltas(self, e, grads, rho, active):
+        """delta_theta per parameter; e, rho: (B,), active: (B,) bool."""
+        s = torch.where(active, -rho * e * self.scale(e, grads), torch.zeros_like(e))
+        return [g * s.view((-1,) + (1,) * (g.dim() - 1)) for g in grads]
+
+
+def grad_sq_norm(grads: list[torch.Tensor]) -> torch.Tensor:
+    """||grad||^2 per ship over all of a network's trainable matrices: (B,)."""
+    return sum(g.reshape(g.shape[0], -1).pow(2).sum(-1) for g in grads)
+
+
+@register(STEP_RULES, "nlms")
+class NLMSStep(StepRule):
+    """delta = -rho e grad(e) / (eps + ||grad(e)||^2) (D25)."""
+
+    def scale(self, e, grads):
+        return 1.0 / (self.eps + grad_sq_norm(grads))
+
+
+@register(STEP_RULES, "plain")
+class PlainStep(StepRule):
+    """delta = -rho e grad(e) (eq. 35-38, D25)."""
+
+    def scale(self, e, grads):
+        return torch.ones_like(e)
+
+
+def renormalize_(params: list[torch.Tensor], threshold: float, active: torch.Tensor) -> None:
+    """D25 weight_renorm: a stepped matrix whose max |w| exceeds the threshold is
+    divided by that max |w| (per ship, as in Si and Wang 2001)."""
+    with torch.no_grad():
+        for p in params:
+            m = p.detach().reshape(p.shape[0], -1).abs().amax(-1)
+            div = torch.where(active & (m > threshold), m, torch.ones_like(m))
+            p.div_(div.view((-1,) + (1,) * (p.dim() - 1)))
+
+
+# ---------------------------------------------------------------- critic targets
+
+CRITIC_TARGETS: dict[str, type] = {}
+
+
+class CriticTarget:
+    """Builds e_c(t) = zeta J(t) + r(t) - J(t-h) (eq. 29) with one term learning."""
+
+    def __init__(self, zeta: float):
+        self.zeta = zeta
+
+    def prepare(self, critic, c_now, c_prev, r, J_prev_stored):
+        """Once per control step, with the weights at the start of the critic loop."""
+
+    def error(self, critic) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+@register(CRITIC_TARGETS, "hdp")
+class HDPTarget(CriticTarget):
+    """D23 default: the target zeta J(c(t)) + r(t) is held; J(c(t-h)) learns."""
+
+    def prepare(self, critic, c_now, c_prev, r, J_prev_stored):
+        with torch.no_grad():
+            self.target = self.zeta * critic(c_now)[:, 0] + r
+        self.c_prev = c_prev
+
+    def error(self, critic):
+        return self.target - critic(self.c_prev)[:, 0]
+
+
+@register(CRITIC_TARGETS, "direct-hdp")
+class DirectHDPTarget(CriticTarget):
+    """D23 as printed (eq. 29-39): J(t-h) is the stored value, held; J(c(t)) learns.
+
+    Driving e_c to zero sets J(t) = (J(t-h) - r(t)) / zeta, which grows without
+    bound when r > 0: kept to study the printed algorithm, not as a default.
+    """
+
+    def prepare(self, critic, c_now, c_prev, r, J_prev_stored):
+        self.c_now, self.held = c_now, r - J_prev_stored
+
+    def error(self, critic):
+        return self.zeta * critic(self.c_now)[:, 0] + self.held
+
+
+# ---------------------------------------------------------------- learning rate
+
+def learning_rate(k: int, start: float = 0.2, decrement: float = 0.01, every: int = 5,
+                  floor: float = 0.005) -> float:
+    """D28: rho_k = max(floor, start - decrement * floor(k / every))."""
+    return max(floor, start - decrement * (k // every))
