@@ -40,7 +40,7 @@ class ACTDCController(Controller):
         self.tdc.reset(batch, dtype, device, episode)
         if self.learner is None or self.learner.B != batch:
             self.learner = build_learner(self.lc, batch, self.seed, dtype, device)
-            self.weights_init = self.learner.export()
+        self.weights_init = self.learner.export()  # the weights this episode starts from
         self.learner.reset_episode()
         self.learner.learning = not self.frozen
         self.omega_prev = None
