@@ -104,45 +104,52 @@ class FastHDPLearner(HDPLearner):
                    "rho_c": rho_t, "rho_a": rho_t, "r": r}
 
     def _actor_loop(self, h_a, zq, Wcu, w, Wa2, rho):
-        """The D26 actor loop on gamma = W_a2^T h_a (eq. 43).
+        """The D26 actor loop on gamma = W_a2^T h_a (eq. 43), in few tensor ops per step.
 
-        A step dW = h_a d^T moves gamma by ||h_a||^2 d, so the loop carries
-        gamma (B, 3) and applies the summed d to W_a2 once at the end.
+        A step dW_a2 = h_a d^T moves gamma by ||h_a||^2 d, so the loop carries
+        g2 = gamma / 2 (B, 1, 3) and the sum of the d, and applies that sum to
+        W_a2 once at the end.  The halves of sigma(z) = tanh(z / 2) (D19) and the constant
+        factors of the gradient are folded into the loop's constants.
         """
         lc = self.lc
         B = h_a.shape[0]
         scale, exact = lc.action_scale, lc.actor_gradient == "exact"
-        WcuT = Wcu.transpose(1, 2) * scale               # (B, Nc, 3): d z / d a, transposed
-        Wcu_s = Wcu * scale                              # (B, 3, Nc)
-        h_sq = (h_a * h_a).sum(-1, keepdim=True)         # (B, 1)
-        gamma = torch.bmm(h_a.unsqueeze(1), Wa2)         # (B, 1, 3)
-        wh = 0.5 * w.unsqueeze(1)                        # (B, 1, Nc)
-        w3 = w.unsqueeze(2)                              # (B, Nc, 1)
-        zq3 = zq.unsqueeze(1)                            # (B, 1, Nc)
+        nlms, tol2, eps = lc.actor_step == "nlms", 2.0 * lc.tol_a, lc.nlms_eps
+        zq_half = (0.5 * zq).unsqueeze(1)                            # (B, 1, Nc)
+        Wcu_half = (0.5 * scale) * Wcu                               # (B, 3, Nc): z/2 = zq/2 + a Wcu_half
+        # dJ/da = sum_j w_j (1 - th_j^2) / 2 * scale * Wcu[k, j]  (W_c2^T alpha, eq. 48), times sigma'(gamma)
+        # = (1 - a^2) / 2 under `exact` (D24).  With the plain step d = -rho J dJ/dgamma.
+        c = 0.5 * scale * (0.5 if exact else 1.0) * (1.0 if nlms else -rho)
+        wh = (c * w).unsqueeze(1)                                    # (B, 1, Nc)
+        WcuT = Wcu.transpose(1, 2)                                   # (B, Nc, 3)
+        w3 = w.unsqueeze(2)                                          # (B, Nc, 1)
+        h_sq = (h_a * h_a).sum(-1).view(B, 1, 1)
+        hs = 0.5 * h_sq                                              # g2 moves by ||h||^2 d / 2
+        g2 = 0.5 * torch.bmm(h_a.unsqueeze(1), Wa2)                  # gamma / 2
+        total = torch.zeros_like(g2)                                 # sum of the masked d: dW_a2 = h_a total^T
         active = torch.ones(B, 1, 1, dtype=torch.bool, device=h_a.device)
         n = torch.zeros(B, 1, 1, dtype=torch.long, device=h_a.device)
-        total = torch.zeros_like(gamma)
         e0 = None
-        nlms, tol, eps = lc.actor_step == "nlms", lc.tol_a, lc.nlms_eps
-        for _ in range(lc.n_a):
-            a = sigma(gamma)                                        # eq. 44
-            th = sigma(torch.baddbmm(zq3, a, Wcu_s))                # critic hidden, eq. 32-33
-            J = torch.bmm(th, w3)                                   # (B, 1, 1), eq. 34; e_a = J (eq. 45)
+        for it in range(lc.n_a):
+            a = torch.tanh(g2)                                       # eq. 44
+            th = torch.tanh(torch.baddbmm(zq_half, a, Wcu_half))     # eq. 32-33
+            J = torch.bmm(th, w3)                                    # eq. 34; e_a = J - O_d (eq. 45)
             if e0 is None:
                 e0 = J
-            active = active & (0.5 * J * J > tol)
-            if self.early_exit and not bool(active.any()):
+            active = active & (J * J > tol2)                         # E_a = J^2 / 2 > T_a (D26)
+            if self.early_exit and it % 5 == 0 and not bool(active.any()):
                 break
-            g = torch.bmm((1.0 - th * th) * wh, WcuT)               # dJ/da = W_c2^T alpha * scale (eq. 48)
+            g = torch.bmm(torch.addcmul(wh, th * th, wh, value=-1.0), WcuT)
             if exact:
-                g = g * (0.5 * (1.0 - a * a))                       # the sigma' eq. 47 drops (D24)
-            coef = (-rho) * J
-            if nlms:
-                coef = coef / (eps + h_sq.unsqueeze(-1) * (g * g).sum(-1, keepdim=True))
-            d = torch.where(active, coef * g, 0.0)                  # dW_a2 = h_a d^T
+                g = g * (1.0 - a * a)
+            if nlms:  # d = -rho J g / (eps + ||h g^T||^2), ||h g^T||^2 = ||h||^2 ||g||^2
+                d = (-rho) * J * g / (eps + h_sq * (g * g).sum(-1, keepdim=True))
+            else:
+                d = J * g
+            d = torch.where(active, d, 0.0)
+            g2 = torch.addcmul(g2, hs, d)
             total = total + d
-            gamma = gamma + h_sq.unsqueeze(-1) * d
-            n = n + active
+            n.add_(active)
         Wa2.add_(h_a.unsqueeze(2) * total)
         if e0 is None:
             e0 = torch.zeros(B, 1, 1, dtype=h_a.dtype, device=h_a.device)
