@@ -13,12 +13,11 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, get_origin
-
-import tomllib
 
 
 class ConfigError(ValueError):
@@ -82,8 +81,10 @@ class DisturbanceConfig:
 
 @dataclass
 class PathConfig:
-    kind: str = opt("circle", "Reference path (registered name).", "D10",
-                    choices=("circle", "sine", "line", "figure8"))
+    # no static choices: a user-registered path (acship.paths.register_path) is allowed too;
+    # _cross_check validates the name against the registry.
+    kind: str = opt("circle", "Reference path, a registered name; built in: `circle` (case 1), "
+                    "`sine` (case 2), `line`, `figure8`.", "D10")
     params: dict = opt({}, "Path parameters; see the path's class for the keys "
                        "(circle: radius, omega, psi0, psi_rate, x0, y0).", "D10")
 
@@ -137,7 +138,7 @@ class LearnerConfig:
 
 @dataclass
 class ControllerConfig:
-    kind: str = opt("tdc", "Controller (registered name).", "D12, eq. 23", choices=("tdc", "actdc"))
+    kind: str = opt("tdc", "Controller (registered name: 'tdc', 'actdc', or one a user registers).", "D12, eq. 23")
     mbar: list = opt([1.0, 1.0, 1.0], "Diagonal of Mbar.", "D12", length=3, lo=0.0, lo_open=True)
     kp: list = opt([2.0, 2.0, 2.0], "Diagonal of Kp.", "D12", length=3, lo=0.0)
     kd: list = opt([2.0, 2.0, 2.0], "Diagonal of Kd.", "D12", length=3, lo=0.0)
@@ -151,12 +152,15 @@ class ControllerConfig:
 @dataclass
 class SensorConfig:
     enabled: bool = opt(False, "Measure eta with noise (else the controller sees the truth).", "D30")
-    sigma_p: float = opt(0.05, "Position noise std (m).", "D30", lo=0.0)
+    sigma_p: float = opt(0.05, "Position noise std on x and y (m).", "D30", lo=0.0)
     sigma_psi_deg: float = opt(1.0, "Heading noise std (deg).", "D30", lo=0.0)
     rate_divisor: int = opt(1, "A new measurement every rate_divisor control steps (held between).",
                             "issue 5", lo=1)
-    dropout: float = opt(0.0, "Probability that a measurement is lost (the last one is held).",
-                         "issue 5", lo=0.0, hi=1.0)
+    dropout: float = opt(0.0, "Probability that a measurement is lost (the last one is held; the EKF "
+                         "skips its update). The sample at t = 0 is never lost.", "issue 5", lo=0.0, hi=1.0)
+    heading_wrap: bool = opt(True, "The compass reports psi wrapped to [-pi, pi) (recorded so in z); "
+                             "without an estimator the controller sees it unwrapped again (D15).",
+                             "D15, issue 5")
 
 
 @dataclass
@@ -164,14 +168,29 @@ class EstimatorConfig:
     kind: str = opt("none", "State estimator fed to the controller.", "D30", choices=("none", "ekf"))
     backend: str = opt("torch", "EKF implementation: batched torch, or filterpy (reference, loops "
                        "over ships).", "issue 5", choices=("torch", "filterpy"))
-    process_noise: list = opt([0.3, 0.3, 0.3], "Std of the body acceleration noise driving nu "
-                              "(as Delta of D8).", "issue 5", length=3, lo=0.0)
-    position_process_noise: float = opt(1e-6, "Small std on eta's process noise (keeps P regular).",
-                                        "issue 5", lo=0.0)
-    bias: bool = opt(False, "Augment the state with a random-walk disturbance bias.", "issue 5")
+    process_noise: list = opt([0.3, 0.3, 0.3], "Std of the white acceleration noise driving nu, "
+                              "entering like Gamma_tilde (Delta of D8, in the disturbance.frame of D5).",
+                              "D5, D8, issue 5", length=3, lo=0.0)
+    position_process_noise: float = opt(1e-6, "Small extra white-noise std (per sqrt s) on x, y, psi "
+                                        "(keeps P regular).", "issue 5", lo=0.0)
+    bias: bool = opt(False, "Augment the state with a random-walk disturbance bias b (Gamma's units and "
+                     "frame, D5); the model is then driven by Gamma = b.", "issue 5")
     bias_noise: float = opt(0.05, "Std of the bias random walk (per sqrt s).", "issue 5", lo=0.0)
-    p0_position: float = opt(0.01, "Initial std of eta.", "issue 5", lo=0.0, lo_open=True)
-    p0_velocity: float = opt(0.01, "Initial std of nu.", "issue 5", lo=0.0, lo_open=True)
+    bias_p0: float = opt(0.1, "Initial std of the bias.", "issue 5", lo=0.0, lo_open=True)
+    init: str = opt("measurement", "Initial estimate: 'measurement' eta_hat(0) = z(0) with P_eta(0) = R, "
+                    "'truth' eta_hat(0) = eta(0) with P_eta(0) from p0_position, p0_heading_deg; "
+                    "nu_hat(0) = initial.nu0 in both.", "D11, issue 5", choices=("measurement", "truth"))
+    p0_position: float = opt(0.01, "Initial std of x, y (m) with init = 'truth'.", "issue 5",
+                             lo=0.0, lo_open=True)
+    p0_heading_deg: float = opt(0.5, "Initial std of psi (deg) with init = 'truth'.", "issue 5",
+                                lo=0.0, lo_open=True)
+    p0_velocity: float = opt(0.01, "Initial std of u, v (m/s) and r (rad/s).", "issue 5", lo=0.0, lo_open=True)
+    measurement_noise: list = opt([], "Filter's measurement stds [sigma_x (m), sigma_y (m), sigma_psi (deg)]; "
+                                  "empty = the sensors' (sensors.sigma_p, sensors.sigma_psi_deg).", "D30",
+                                  lo=0.0)
+    measurement_floor: float = opt(1e-4, "Lower bound on each filter measurement std (m for x, y; rad for "
+                                   "psi), so that a noise-free sensor still gives an invertible S.",
+                                   "issue 5", lo=0.0, lo_open=True)
 
 
 @dataclass
@@ -275,10 +294,14 @@ def _coerce(path: str, value, tp, meta) -> Any:
             raise ConfigError(f"{path}: expected a list, got {value!r}")
         if length is not None and len(value) != length:
             raise ConfigError(f"{path}: expected {length} values, got {len(value)}")
+        # a list with a fixed length or a range is a list of numbers
+        numeric = length is not None or meta.get("lo") is not None or meta.get("hi") is not None
         out = []
         for i, v in enumerate(value):
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 out.append(_check_number(f"{path}[{i}]", v, meta))
+            elif numeric:
+                raise ConfigError(f"{path}[{i}]: expected a number, got {v!r}")
             else:
                 out.append(v)
         return out
@@ -311,6 +334,10 @@ def _build(cls, data: dict, prefix: str = ""):
     return obj
 
 
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
 def _cross_check(cfg: RunConfig) -> None:
     """Checks that span fields."""
     from .paths import PATHS
@@ -332,19 +359,32 @@ def _cross_check(cfg: RunConfig) -> None:
             raise ConfigError(f"disturbance.stochastic_delta[{i}]: expected three numbers >= 0, got {dl!r}")
     m = cfg.plant.inertia_matrix
     if m:
-        if len(m) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in m):
-            raise ConfigError("plant.inertia_matrix: expected a 3x3 list of lists")
+        if (len(m) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in m)
+                or not all(_is_number(x) for r in m for x in r)):
+            raise ConfigError(f"plant.inertia_matrix: expected a 3x3 list of lists of numbers, got {m!r}")
     allowed_d = {"d11", "d22", "d23", "d32", "d33"}
     for k, v in cfg.plant.damping_coefficients.items():
         if k not in allowed_d:
             raise ConfigError(f"unknown key 'plant.damping_coefficients.{k}'; allowed keys: "
                               + ", ".join(sorted(allowed_d)))
-        if not isinstance(v, list) or len(v) != 3:
-            raise ConfigError(f"plant.damping_coefficients.{k}: expected three numbers")
+        if not isinstance(v, list) or len(v) != 3 or not all(_is_number(x) for x in v):
+            raise ConfigError(f"plant.damping_coefficients.{k}: expected three numbers, got {v!r}")
+    from .plant import ShipParams
+
+    try:  # symmetric, m12 = m13 = 0, positive definite (D1, D2): checked at load, not at run time
+        ShipParams.build(cfg.plant.inertia, cfg.plant.damping, m or None, cfg.plant.inertia_scale,
+                         cfg.plant.damping_coefficients)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     if cfg.path.kind not in PATHS:
         raise ConfigError(f"path.kind: {cfg.path.kind!r} is not allowed; allowed values: "
                           + ", ".join(repr(k) for k in PATHS))
     PATHS[cfg.path.kind].from_params(cfg.path.params)  # raises ConfigError on a bad key
+    from .controllers import CONTROLLERS
+
+    if cfg.controller.kind not in CONTROLLERS:
+        raise ConfigError(f"controller.kind: {cfg.controller.kind!r} is not allowed; allowed values: "
+                          + ", ".join(repr(k) for k in CONTROLLERS))
     ln = cfg.controller.learner
     for key in ("actor_hidden", "critic_hidden"):
         sizes = getattr(ln, key)
@@ -402,6 +442,9 @@ def load_raw(path: str | Path) -> dict:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    # the [meta] table that config_to_toml writes (seed, versions) is information, not config:
+    # a run's config.toml loads back as the config that produced it.
+    data.pop("meta", None)
     base = data.pop("base", None)
     if base is not None:  # a config may extend another (path relative to itself)
         parent = load_raw(path.parent / base)
@@ -459,6 +502,12 @@ def describe_schema(cls=RunConfig, prefix: str = "") -> list[tuple[str, str, str
         ch = f.metadata.get("choices")
         if ch:
             doc += " One of: " + ", ".join(f"`{c}`" for c in ch) + "."
+        lo, hi, length = f.metadata.get("lo"), f.metadata.get("hi"), f.metadata.get("length")
+        if lo is not None or hi is not None:  # the notation of the range errors (_check_number)
+            lb = "(" if f.metadata.get("lo_open") or lo is None else "["
+            doc += f" Range {lb}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]."
+        if length:
+            doc += f" {length} values (a single number is used for all)."
         rows.append((key, repr(default), f.metadata.get("decision", ""), doc))
     return rows
 
@@ -467,3 +516,17 @@ def preset_names() -> list[str]:
     root = Path(__file__).resolve().parent.parent / "research" / "configs"
     return sorted(p.stem for p in root.glob("*.toml")) if root.is_dir() else []
 
+
+
+def schema_markdown() -> str:
+    """The README's schema table (key, default, decision, meaning), from :func:`describe_schema`.
+
+    docs/CONFIG.md holds its output; tests/test_config.py checks that every row is there.
+    """
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    lines = ["| key | default | decision | meaning |", "|---|---|---|---|"]
+    for key, default, decision, doc in describe_schema():
+        lines.append(f"| `{key}` | `{cell(default)}` | {cell(decision)} | {cell(doc)} |")
+    return "\n".join(lines) + "\n"

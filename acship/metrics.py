@@ -17,22 +17,69 @@ AXES = ("x", "y", "psi")
 
 
 def t_quantile(p: float, dof: int) -> float:
-    """Student-t quantile (scipy when present, else a Cornish-Fisher expansion)."""
+    """Student-t quantile: scipy when present, else :func:`_t_quantile_no_scipy` (scipy is a test
+    dependency only, so an installed acship must not need it)."""
     try:
         from scipy.stats import t as student_t
-
-        return float(student_t.ppf(p, dof))
-    except ImportError:  # pragma: no cover - scipy is a test dependency only
-        z = _norm_ppf(p)
-        g1 = (z ** 3 + z) / 4
-        g2 = (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96
-        g3 = (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384
-        g4 = (79 * z ** 9 + 776 * z ** 7 + 1482 * z ** 5 - 1920 * z ** 3 - 945 * z) / 92160
-        n = dof
-        return z + g1 / n + g2 / n ** 2 + g3 / n ** 3 + g4 / n ** 4
+    except ImportError:
+        return _t_quantile_no_scipy(p, dof)
+    return float(student_t.ppf(p, dof))
 
 
-def _norm_ppf(p: float) -> float:  # pragma: no cover - fallback only
+def _t_cdf_central(x: float, dof: int) -> float:
+    """P(|T| < x) for integer dof, the closed form of Abramowitz and Stegun 26.7.3 / 26.7.4:
+    with theta = atan(x / sqrt(dof)), odd dof: (2 / pi) (theta + sin(theta) sum of the odd-ratio
+    terms of cos(theta)); even dof: sin(theta) sum of the even-ratio terms."""
+    th = math.atan(x / math.sqrt(dof))
+    c2 = math.cos(th) ** 2
+    if dof % 2 == 1:
+        if dof == 1:
+            return 2.0 * th / math.pi
+        term = total = math.cos(th)
+        for j in range(3, dof - 1, 2):          # 1 + 2/3 c^2 + (2 4)/(3 5) c^4 + ...
+            term *= c2 * (j - 1) / j
+            total += term
+        return 2.0 / math.pi * (th + math.sin(th) * total)
+    term = total = 1.0
+    for j in range(2, dof - 1, 2):              # 1 + 1/2 c^2 + (1 3)/(2 4) c^4 + ...
+        term *= c2 * (j - 1) / j
+        total += term
+    return math.sin(th) * total
+
+
+def _t_quantile_no_scipy(p: float, dof: int) -> float:
+    """Exact for dof <= 200 (bisection on the closed-form CDF); beyond, the Cornish-Fisher
+    expansion in 1/dof, whose error there is below 1e-9."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"t_quantile: p must be in (0, 1), got {p}")
+    if p < 0.5:
+        return -_t_quantile_no_scipy(1.0 - p, dof)
+    if p == 0.5:
+        return 0.0
+    if dof <= 200:
+        target = 2.0 * p - 1.0                  # P(|T| < x) = 2 p - 1
+        lo, hi = 0.0, 1.0
+        while _t_cdf_central(hi, dof) < target:
+            hi *= 2.0
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if _t_cdf_central(mid, dof) < target:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo <= 1e-15 * hi:
+                break
+        return 0.5 * (lo + hi)
+    z = _norm_ppf(p)
+    g1 = (z ** 3 + z) / 4
+    g2 = (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96
+    g3 = (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384
+    g4 = (79 * z ** 9 + 776 * z ** 7 + 1482 * z ** 5 - 1920 * z ** 3 - 945 * z) / 92160
+    n = dof
+    return z + g1 / n + g2 / n ** 2 + g3 / n ** 3 + g4 / n ** 4
+
+
+def _norm_ppf(p: float) -> float:
     from statistics import NormalDist
 
     return NormalDist().inv_cdf(p)
@@ -77,8 +124,10 @@ class MetricsAccumulator:
         a = e.abs()
         for w in self._windows(k):
             self.sq[w] += e * e
-            end = k == self.T or (k == (0 if w == 0 else self.k_after))
-            self.iae[w] += a * (0.5 * self.h if end else self.h)
+            first = k == (0 if w == 0 else self.k_after)
+            # trapezoid weights: h/2 at each end of the window, h inside, 0 for a one-sample window
+            weight = (0.0 if first else 0.5 * self.h) if k == self.T else (0.5 * self.h if first else self.h)
+            self.iae[w] += a * weight
             torch.maximum(self.mx[w], a, out=self.mx[w])
             self.n[w] += 1
 
@@ -113,6 +162,9 @@ class MetricsAccumulator:
         return out
 
 
+_trapezoid = getattr(np, "trapezoid", None) or np.trapz  # numpy < 2 has only trapz
+
+
 def metrics_from_arrays(t, e, U, h: float, t_after: float) -> dict:
     """Independent numpy recomputation of D31 from recorded arrays.
 
@@ -123,9 +175,14 @@ def metrics_from_arrays(t, e, U, h: float, t_after: float) -> dict:
     mask_after = t >= t_after - 1e-9 * h
     for tag, m in (("all", np.ones_like(t, dtype=bool)), ("after", mask_after)):
         em = e[m]
+        if em.shape[0] == 0:  # t_after beyond the run: no samples (as MetricsAccumulator: NaN)
+            nan = np.full(e.shape[1], np.nan)
+            out.update({f"{n}_{ax}_{tag}": nan.copy() for n in ("rmse", "max_abs", "iae") for ax in AXES})
+            out[f"effort_{tag}"], out[f"tv_{tag}"] = np.zeros(e.shape[1]), np.zeros(e.shape[1])
+            continue
         out.update({f"rmse_{ax}_{tag}": np.sqrt(np.mean(em[..., i] ** 2, 0)) for i, ax in enumerate(AXES)})
         out.update({f"max_abs_{ax}_{tag}": np.max(np.abs(em[..., i]), 0) for i, ax in enumerate(AXES)})
-        out.update({f"iae_{ax}_{tag}": np.trapezoid(np.abs(em[..., i]), dx=h, axis=0)
+        out.update({f"iae_{ax}_{tag}": _trapezoid(np.abs(em[..., i]), dx=h, axis=0)
                     for i, ax in enumerate(AXES)})
         um = U[m[:-1]]
         out[f"effort_{tag}"] = h * np.sum(um ** 2, axis=(0, 2))

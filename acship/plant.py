@@ -184,7 +184,7 @@ def _derivative_fast(f: _Fast, eta, nu, U, gamma):
     x0, x1 = X[..., 0:1], X[..., 1:2]
     rot = torch.cat((c * x0 + s * x1, c * x1 - s * x0, X[..., 2:3]), -1)
     if f.frame == "paper-eq1":
-        tau = torch.addmm(rot[0], rot[1], f.M_T)
+        tau = rot[0] + rot[1] @ f.M_T
     elif extra is not None:
         tau = rot + extra
     else:
@@ -194,7 +194,9 @@ def _derivative_fast(f: _Fast, eta, nu, U, gamma):
     b = f.m11 * u
     au = u.abs()
     d11u = (f.d11[0] + f.d11[1] * au + f.d11[2] * u * u) * u
-    dv = torch.addmm(f.c0, nu[:, 1:].abs(), f.C)               # (B, 4): d22, d23, d32, d33
+    # (B, 4): d22, d23, d32, d33.  Not addmm: on CPU its kernel for B <= 2 rounds differently
+    # from B >= 3, which would break 'ship i of a batch of B equals ship i of B + 1' (issue 2).
+    dv = f.c0 + nu[:, 1:].abs() @ f.C
     vr = nu[:, 1:]
     lat = torch.cat(((dv[:, 0:2] * vr).sum(-1, keepdim=True), (dv[:, 2:4] * vr).sum(-1, keepdim=True)), -1)
     cd = torch.cat((d11u - a * r, b * r + lat[:, 0:1], a * u - b * v + lat[:, 1:2]), -1)

@@ -6,7 +6,7 @@ import sys
 
 from ..config import load_config
 from ..outputs import prepare_out, write_run
-from ..runner import simulate
+from ..runner import resolve_device, simulate
 
 
 def config_from_args(args):
@@ -15,6 +15,7 @@ def config_from_args(args):
 
 def cmd_simulate(args) -> int:
     cfg = config_from_args(args)
+    resolve_device(cfg.device)  # a bad --device fails before the output folder is made
     out = prepare_out(args.out, args.force)
     log = None
     if cfg.log.tensorboard:
