@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true")
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--force", action="store_true")
+    p.add_argument("--ships", type=int, default=None, help="override the sweep file's ships per cell")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field in every cell, after the cell's own overrides")
 
     p = sp.add_parser("bench", help="speed benchmark (ship-steps per second)")
     p.add_argument("--out", default="bench.jsonl", help="JSON-lines output file")
