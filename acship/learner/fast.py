@@ -49,11 +49,7 @@ class FastHDPLearner(HDPLearner):
         ok, why = fast_path_supported(self.lc)
         if not ok:
             raise ValueError(f"controller.learner.implementation = 'fast': {why}")
-        self._phi_prev = None
 
-    def reset_episode(self):
-        super().reset_episode()
-        self._phi_prev = None
 
     @torch.no_grad()
     def step(self, q):
@@ -74,8 +70,8 @@ class FastHDPLearner(HDPLearner):
         w = Wc2[:, :, 0]                                                 # (B, Nc), a view
         zero_i = torch.zeros(B, dtype=torch.long, device=q.device)
         n_c, e_c = zero_i, torch.zeros_like(r)
-        if self.learning and self._phi_prev is not None and lc.n_c > 0:
-            phi = self._phi_prev
+        if self.learning and self.c_prev is not None and lc.n_c > 0:
+            phi = sigma(torch.bmm(self.c_prev.unsqueeze(1), Wc1).squeeze(1))  # frozen W_c1: fixed in the loop
             e0 = lc.zeta * (th_now * w).sum(-1) + r - (phi * w).sum(-1)   # eq. 29, hdp target held
             s = (phi * phi).sum(-1)
             if lc.critic_step == "nlms":
@@ -95,7 +91,6 @@ class FastHDPLearner(HDPLearner):
         J = (th * w).sum(-1)
         if e_a is None:
             e_a = J
-        self._phi_prev = th
         self.c_prev, self.J_prev = torch.cat([q, u], -1), J
         if self.learning:
             self.k_global += 1

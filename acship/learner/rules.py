@@ -76,8 +76,13 @@ class StepRule:
 
     def deltas(self, e, grads, rho, active):
         """delta_theta per parameter; e, rho: (B,), active: (B,) bool."""
-        s = torch.where(active, -rho * e * self.scale(e, grads), torch.zeros_like(e))
-        return [g * s.view((-1,) + (1,) * (g.dim() - 1)) for g in grads]
+        s = -rho * e * self.scale(e, grads)
+        out = []
+        for g in grads:
+            shape = (-1,) + (1,) * (g.dim() - 1)
+            # where, not a product: a stopped ship's non-finite gradient must not reach its weights
+            out.append(torch.where(active.view(shape), g * s.view(shape), torch.zeros((), dtype=g.dtype)))
+        return out
 
 
 def grad_sq_norm(grads: list[torch.Tensor]) -> torch.Tensor:
@@ -106,6 +111,8 @@ def renormalize_(params: list[torch.Tensor], threshold: float, active: torch.Ten
     divided by that max |w| (per ship, as in Si and Wang 2001)."""
     with torch.no_grad():
         for p in params:
+            if p.dim() < 3:  # biases (B, out) are not weight matrices
+                continue
             m = p.detach().reshape(p.shape[0], -1).abs().amax(-1)
             div = torch.where(active & (m > threshold), m, torch.ones_like(m))
             p.div_(div.view((-1,) + (1,) * (p.dim() - 1)))
