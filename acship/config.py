@@ -381,6 +381,9 @@ def _cross_check(cfg: RunConfig) -> None:
                           + ", ".join(repr(k) for k in PATHS))
     PATHS[cfg.path.kind].from_params(cfg.path.params)  # raises ConfigError on a bad key
     from .controllers import CONTROLLERS
+    from .estimation.validate import check_estimation_config
+
+    check_estimation_config(cfg)
 
     if cfg.controller.kind not in CONTROLLERS:
         raise ConfigError(f"controller.kind: {cfg.controller.kind!r} is not allowed; allowed values: "

@@ -125,8 +125,12 @@ class Recorder:
 class Simulation:
     """One episode of B ships under one controller, built from a config."""
 
-    def __init__(self, cfg: RunConfig, controller=None, observer=None, episode: int = 0):
+    def __init__(self, cfg: RunConfig, controller=None, observer=None, episode: int = 0,
+                 disturbance=None):
+        """``disturbance``: a callable with :class:`Disturbance`'s signature (the class itself by
+        default), called once per run, so a study can share or reshape the noise across ships."""
         self.cfg = cfg
+        self.disturbance_factory = disturbance or Disturbance
         self.dtype = DTYPES[cfg.dtype]
         self.device = resolve_device(cfg.device)
         self.h = cfg.sim.dt
@@ -150,7 +154,7 @@ class Simulation:
     def run(self, progress: bool = False, log=None) -> RunResult:
         cfg, B, T, h, dt, dev = self.cfg, self.B, self.T, self.h, self.dtype, self.device
         t0 = time.perf_counter()
-        dist = Disturbance(cfg.disturbance, T, h, B, cfg.seed, dt, dev, self.episode)
+        dist = self.disturbance_factory(cfg.disturbance, T, h, B, cfg.seed, dt, dev, self.episode)
         eta_d, eta_d_dot, eta_d_ddot = self.reference()
         eta = eta_d[0].expand(B, 3) + torch.tensor(cfg.initial.offset, dtype=dt, device=dev)
         nu = torch.tensor(cfg.initial.nu0, dtype=dt, device=dev).expand(B, 3).clone()
@@ -234,6 +238,6 @@ class Simulation:
 
 
 def simulate(cfg: RunConfig, progress: bool = False, controller=None, observer=None,
-             episode: int = 0, log=None) -> RunResult:
-    return Simulation(cfg, controller, observer, episode).run(progress=progress, log=log)
+             episode: int = 0, log=None, disturbance=None) -> RunResult:
+    return Simulation(cfg, controller, observer, episode, disturbance).run(progress=progress, log=log)
 
