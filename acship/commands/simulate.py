@@ -13,23 +13,30 @@ def config_from_args(args):
     return load_config(args.config, args.set, batch=args.batch, seed=args.seed, device=args.device)
 
 
-def cmd_simulate(args) -> int:
-    cfg = config_from_args(args)
+def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
+    """Run a config and write its folder (trajectory, metrics, config, weights, TensorBoard)."""
     resolve_device(cfg.device)  # a bad --device fails before the output folder is made
-    out = prepare_out(args.out, args.force)
+    out = prepare_out(out, force)
     log = None
     if cfg.log.tensorboard:
         from ..tblog import RunLogger
 
         log = RunLogger(out / "tensorboard", cfg)
     try:
-        result = simulate(cfg, progress=not args.no_progress, log=log)
+        result = simulate(cfg, progress=progress, log=log)
     finally:
         if log is not None:
             log.close()
     if log is not None:
         log.final(result)
     write_run(out, result)
+    return result
+
+
+def cmd_simulate(args) -> int:
+    cfg = config_from_args(args)
+    result = run_to_folder(cfg, args.out, args.force, progress=not args.no_progress)
+    out = args.out
     agg = result.aggregate
     print(f"acship simulate: {cfg.batch} ship(s), {cfg.steps} steps in {result.wall_time:.2f} s -> {out}")
     for ax in ("x", "y", "psi"):
