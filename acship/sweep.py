@@ -743,14 +743,22 @@ class SweepWriter:
     def write_tables(self) -> list[dict]:
         sw = self.sweep
         rows, errors = [], []
+        n_delta = n_ok = 0
         for c in sw.cells:
             rec = self.records.get(c.cell_id)
             if rec is None:
                 continue
             rows.extend(cell_rows(c, rec, sw.columns))
-            rows.extend(self.delta_rows(c, rec))
+            d = self.delta_rows(c, rec)
+            rows.extend(d)
+            n_delta += bool(d)
+            n_ok += rec["status"] == "ok"
             if rec["status"] != "ok":
                 errors.append({k: rec[k] for k in ("cell_id", "label", "overrides", "error", "traceback")})
+        if sw.baseline and n_ok > 1 and n_delta == 0:
+            print(f"acship sweep: warning: [baseline] match = {sw.baseline['match']} with by = "
+                  f"{sw.baseline['by']} paired no cell with exactly one baseline cell; no delta_* rows "
+                  "were written (set 'by' to the columns a cell and its baseline share)", file=sys.stderr)
         header = ["cell"] + sw.columns + ["metric"] + list(RESULT_STATS) + (["baseline"] if sw.baseline else [])
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=header, lineterminator="\n", restval="")
