@@ -13,12 +13,13 @@ What is timed (case 1, Table 2 budgets, the default `paper` rule):
 Every configuration runs in a fresh Python process, so that its peak memory
 is its own: the peak resident set (``VmHWM`` of ``/proc/self/status``; the
 process's ``ru_maxrss`` where there is no ``/proc``) and, on CUDA,
-``torch.cuda.max_memory_allocated``.  A configuration that would run past
-the time budget (``--budget``, default :data:`BUDGET_S` s) is stopped there
-and its episode time extrapolated from the control steps it took (the
-table marks it ``~``): on this 2-core CPU a full default set would
+``torch.cuda.max_memory_allocated``; on :data:`THREADS` torch thread(s).  A
+configuration that would run past the time budget (:data:`BUDGET_S` s) is
+stopped there and its episode time extrapolated from the control steps it
+took (the table marks it ``~``): on this 2-core CPU a full default set would
 otherwise take hours.  The mean inner steps (D26) are those of the control
-steps actually run.
+steps actually run.  ``args.budget`` (0: no limit) and ``args.threads``
+(0: torch's default) override the two where the CLI supplies them.
 
 The NumPy port is also a check: :func:`numpy_port_episode` gives the same
 trajectory as acship for one ship (tests/test_fast.py), so the speed-up is
@@ -114,7 +115,7 @@ def memory_estimate(cfg) -> dict:
     return {"batch": B, "steps": T, "record_every": every, "dtype": cfg.dtype,
             "recorder_state_bytes": rec_state, "recorder_step_bytes": rec_step,
             "per_step_values": per_step, "noise_bytes": noise, "eta_d_bytes": eta_d,
-            "held_bytes": held, "peak_bytes": held + max(0, noise_setup - rec_state - rec_step - eta_d)}
+            "held_bytes": held, "peak_bytes": max(held, noise + noise_setup)}
 
 
 # ============================================================================

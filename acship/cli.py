@@ -75,6 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=30.0)
     p.add_argument("--quick", action="store_true", help="tiny sizes, for a smoke test")
     p.add_argument("--numpy-ships", type=int, default=2)
+    p.add_argument("--budget", type=float, default=None,
+                   help="seconds per configuration before it is stopped and its episode time extrapolated "
+                        "(default 30; 0 = no limit)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch threads per configuration (default 1; 0 = torch's default)")
     return ap
 
 

@@ -220,6 +220,9 @@ class RunConfig:
     batch: int = opt(1, "Ships simulated at once (B).", "issue 2", lo=1)
     device: str = opt("cpu", "Torch device.", "issue 2", choices=("cpu", "cuda"))
     dtype: str = opt("float64", "Torch dtype.", "D6", choices=("float64", "float32"))
+    threads: int = opt(1, "torch intra-op threads for a CPU run (0 = torch's default). One is fastest for "
+                       "these small per-step tensors on a small machine; batch over ships instead.", "issue 7",
+                       lo=0)
     sim: SimConfig = sub(SimConfig, "Time grid and divergence bounds.")
     plant: PlantConfig = sub(PlantConfig, "CyberShip II parameters.")
     disturbance: DisturbanceConfig = sub(DisturbanceConfig, "Gamma of eq. 3, 4, 53.")

@@ -133,6 +133,8 @@ class Simulation:
         self.disturbance_factory = disturbance or Disturbance
         self.dtype = DTYPES[cfg.dtype]
         self.device = resolve_device(cfg.device)
+        if self.device.type == "cpu" and cfg.threads > 0:
+            torch.set_num_threads(cfg.threads)
         self.h = cfg.sim.dt
         self.T = cfg.steps
         self.B = cfg.batch
