@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from acship.config import DisturbanceConfig, load_config
-from acship.disturbance import Disturbance, delta_schedule, deterministic_gamma, window_mask
+from acship.plant.disturbance import Disturbance, delta_schedule, deterministic_gamma, window_mask
 from acship.seeding import per_ship_normal, ship_seed
 
 F64 = torch.float64

@@ -26,19 +26,19 @@ import numpy as np
 import pytest
 import torch
 
-from acship.bench import (
+from acship.bench.harness import (
     _run_subprocess,
-    _specs,
     bench_config,
     memory_estimate,
     numpy_port_episode,
     numpy_port_inputs,
     run_one,
-    targets_report,
 )
+from acship.bench.report import targets_report
+from acship.bench.specs import _specs
 from acship.config import load_config
-from acship.learner.fast import closed_form_steps
-from acship.runner import simulate
+from acship.learning.fast import closed_form_steps
+from acship.runs.runner import simulate
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
 F64 = torch.float64

@@ -21,9 +21,9 @@ import pytest
 import torch
 
 from acship.config import LearnerConfig, load_config
-from acship.learner import HDPLearner, build_learner
-from acship.learner.rules import learning_rate
-from acship.runner import simulate
+from acship.learning import HDPLearner, build_learner
+from acship.learning.rules import learning_rate
+from acship.runs.runner import simulate
 
 F64 = torch.float64
 ROOT = Path(__file__).resolve().parent.parent
@@ -638,7 +638,7 @@ def test_every_option_runs(field, value):
         assert (a["n_actor_steps"] == 0).all()
     else:
         assert np.abs(a["u_ac"]).max() <= lc.action_scale      # D17: u_AC in scale * [-1, 1] (sigma saturates)
-    from acship.learner.fast import fast_path_supported
+    from acship.learning.fast import fast_path_supported
     expect = "fast" if lc.implementation == "fast" or (lc.implementation == "auto" and fast_path_supported(lc)[0]) \
         else "generic"
     assert res.extra["learner_implementation"] == expect

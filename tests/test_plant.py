@@ -8,20 +8,18 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from acship.plant import (
+from acship.plant.cybership2 import (
     CyberShip2,
     ShipParams,
-    body_to_inertial,
     coriolis,
     coriolis_times,
     damping_matrix,
     damping_times,
     derivative,
     derivative_reference,
-    inertial_to_body,
     rk4_step,
-    rotation,
 )
+from acship.plant.gnc import body_to_inertial, inertial_to_body, rotation
 
 F64 = torch.float64
 FRAMES = ("paper-eq1", "inertial-force", "body-force")

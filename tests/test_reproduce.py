@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from acship import plots, report, reproduce
 from acship.cli import main
-from acship.metrics import metrics_from_arrays, summarize
+from acship.runs.metrics import metrics_from_arrays, summarize
+from acship.studies import plots, report, reproduce
 
 CASES = ("case1", "case2")
 CTRLS = ("tdc", "actdc")

@@ -10,13 +10,13 @@ import pytest
 import torch
 
 from acship.config import load_config
-from acship.controllers import Controller
-from acship.controllers.tdc import TDCController
-from acship.disturbance import Disturbance
-from acship.metrics import metrics_from_arrays
-from acship.outputs import write_run
-from acship.plant import ShipParams, rk4_step
-from acship.runner import Simulation, simulate
+from acship.control import Controller
+from acship.control.tdc import TDCController
+from acship.plant.cybership2 import ShipParams, rk4_step
+from acship.plant.disturbance import Disturbance
+from acship.runs.folders import write_run
+from acship.runs.metrics import metrics_from_arrays
+from acship.runs.runner import Simulation, simulate
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
 F64 = torch.float64

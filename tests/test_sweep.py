@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from acship import sweep as sw
 from acship.config import ConfigError, config_from_dict
-from acship.metrics import metrics_from_arrays
-from acship.sweep_plots import Table, auto_kinds
+from acship.runs.metrics import metrics_from_arrays
+from acship.studies import sweep as sw
+from acship.studies.sweep_plots import Table, auto_kinds
 
 ROOT = Path(__file__).resolve().parent.parent
 CASE1 = ROOT / "research" / "configs" / "case1_tdc.toml"
@@ -211,14 +211,18 @@ def test_learner_metrics_from_arrays():
               "n_actor_steps": np.array([[70.0, 2.0], [10.0, np.nan]]),
               "u_ac": np.array([[[2.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [[0.0, 0.0, -1.95], [np.nan] * 3]]),
               "diverged_step": np.array([-1, 1])}
+    from acship.control.actdc import ACTDCController
+
+    def saturation(learner):  # the controller's own derived metric (Controller.derived_metrics)
+        return ACTDCController.derived_metrics(SimpleNamespace(controller=SimpleNamespace(learner=learner)), arrays)
+
     learner = SimpleNamespace(actor="network", action_scale=2.0)  # saturated: |u_AC| > 0.95 * 2 = 1.9
-    out = sw.derived_metrics({}, arrays, learner)
+    out = {**sw.derived_metrics({}, arrays), **saturation(learner)}
     assert out["critic_steps_mean"][0] == pytest.approx(2.0) and np.isnan(out["critic_steps_mean"][1])
     assert out["actor_steps_mean"][0] == pytest.approx(40.0)
     assert out["actor_saturation"][0] == pytest.approx(2 / 6) and np.isnan(out["actor_saturation"][1])
     assert list(out["diverged_frac"]) == [0.0, 1.0]
-    assert "actor_saturation" not in sw.derived_metrics({}, arrays, SimpleNamespace(actor="fixed-pd",
-                                                                                    action_scale=2.0))
+    assert "actor_saturation" not in saturation(SimpleNamespace(actor="fixed-pd", action_scale=2.0))
 
 
 def test_paired_delta_rows_against_the_baseline_cell(tmp_path):
@@ -431,17 +435,17 @@ def test_interrupt_leaves_no_half_written_file(tiny, tmp_path, monkeypatch):
 def test_a_failing_cell_is_reported_and_the_others_complete(tmp_path, monkeypatch):
     """Two invalid overrides (caught at load, never dispatched) and one cell whose run raises
     (caught in the worker); the two good cells complete."""
-    import acship.runner
+    import acship.runs.runner
     from acship.cli import main
 
-    real = acship.runner.simulate
+    real = acship.runs.runner.simulate
 
     def simulate(cfg, *a, **k):
         if cfg.controller.kp[0] == 5.0:
             raise FloatingPointError("overflow in the plant")
         return real(cfg, *a, **k)
 
-    monkeypatch.setattr(acship.runner, "simulate", simulate)
+    monkeypatch.setattr(acship.runs.runner, "simulate", simulate)
     text = TINY.split("[grid]")[0] + """
 [[cells]]
 label = "ok-low"

@@ -11,7 +11,7 @@ from tensorboard.backend.event_processing import event_accumulator as ea
 from tensorboard.plugins.hparams import plugin_data_pb2
 
 from acship.config import ConfigError, load_config
-from acship.tblog import EpisodeLogger, RunLogger
+from acship.runs.tblog import EpisodeLogger, RunLogger
 
 B, STEPS, SHIP = 3, 20, 1  # sim.duration = 0.4 s at dt = 0.02 s (D6) -> T = 20
 
@@ -162,7 +162,7 @@ def test_run_logger_tdc_only_and_every(tmp_path, configs_dir):
 def test_run_logger_in_a_real_actdc_run(tmp_path, configs_dir):
     """Through the runner and the AC-TDC controller: the logged values equal the run's
     own recorded arrays (trajectory, J, the output weights over time)."""
-    from acship.runner import simulate
+    from acship.runs.runner import simulate
 
     sets = ["sim.duration=0.4", f"log.ship={SHIP}", "controller.learner.n_c=5", "controller.learner.n_a=5"]
     cfg = load_config(configs_dir / "case1_actdc.toml", sets, batch=B)

@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from acship.cli import main
-from acship.commands.train import controller_from_checkpoint, load_checkpoint
+from acship.cli.train import controller_from_checkpoint, load_checkpoint
 from acship.config import load_config
 
 CFG = "research/configs/case1_actdc.toml"

@@ -29,7 +29,7 @@ import math
 import numpy as np
 import torch
 
-from ..controllers.tdc import wrap_angle
+from ..plant.gnc import wrap_angle
 from .model import DiscreteShipModel, process_noise
 
 

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import torch
 
-from ..plant import CyberShip2, ShipParams
+from ..plant.cybership2 import CyberShip2, ShipParams
 
 
 class DiscreteShipModel:

@@ -22,15 +22,16 @@ import math
 
 import torch
 
-from ..controllers.base import Observation
-from ..controllers.tdc import wrap_angle
+from ..control.base import Observation
+from ..plant.gnc import wrap_angle
+from .base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel
 from .ekf import BACKENDS
 from .model import DiscreteShipModel
 from .sensors import Sensors, sensor_sigma
 from .validate import check_estimation_config
 
 
-class SensorObserver:
+class SensorObserver(Observer):
     """Raw sensors: Observation(eta = z_k with psi unwrapped, nu = None)."""
 
     record_fields = {"z": (3,), "z_fresh": ()}
@@ -130,15 +131,40 @@ def build_sensor_observer(cfg, params, noise_scale=None, noise_streams=None):
     check_estimation_config(cfg)
     dev = params.M.device
     sigma = sensor_sigma(cfg.sensors, noise_scale, cfg.batch, dev)
-    s = cfg.sensors
-    sensors = Sensors(sigma, cfg.steps, s.rate_divisor, s.dropout, s.heading_wrap, cfg.seed, dev, noise_streams)
-    ec = cfg.estimator
-    if ec.kind == "none":
+    sensors = SENSORS.get(cfg.sensors.kind).build(cfg, sigma, dev, noise_streams)
+    return ESTIMATORS.get(cfg.estimator.kind).build(cfg, params, sensors, sigma)
+
+
+@SENSORS.register("gaussian")
+class GaussianSensors(SensorModel):
+    """D30: x, y with N(0, sigma_p^2), psi with N(0, sigma_psi^2), at the sensors' rate, with dropouts."""
+
+    @classmethod
+    def build(cls, cfg, sigma, device, streams=None):
+        s = cfg.sensors
+        return Sensors(sigma, cfg.steps, s.rate_divisor, s.dropout, s.heading_wrap, cfg.seed, device, streams)
+
+
+@ESTIMATORS.register("none")
+class NoEstimator(Estimator):
+    """The controller sees the sensors' output directly (D30, "without the estimator")."""
+
+    @classmethod
+    def build(cls, cfg, params, sensors, sigma):
         return SensorObserver(sensors)
-    if ec.measurement_noise:
-        mx, my, mpsi = ec.measurement_noise
-        meas = torch.tensor([mx, my, math.radians(mpsi)], dtype=torch.float64, device=dev)
-    else:
-        meas = sigma
-    model = DiscreteShipModel(params, cfg.disturbance.frame, cfg.sim.dt, cfg.sim.substeps, ec.bias)
-    return EKFObserver(sensors, model, ec.backend, meas, ec)
+
+
+@ESTIMATORS.register("ekf")
+class EKFEstimator(Estimator):
+    """The EKF of D30 over [eta, nu] (optionally with a disturbance bias) on the nominal model."""
+
+    @classmethod
+    def build(cls, cfg, params, sensors, sigma):
+        ec = cfg.estimator
+        if ec.measurement_noise:
+            mx, my, mpsi = ec.measurement_noise
+            meas = torch.tensor([mx, my, math.radians(mpsi)], dtype=torch.float64, device=params.M.device)
+        else:
+            meas = sigma
+        model = DiscreteShipModel(params, cfg.disturbance.frame, cfg.sim.dt, cfg.sim.substeps, ec.bias)
+        return EKFObserver(sensors, model, ec.backend, meas, ec)

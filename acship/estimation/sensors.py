@@ -17,7 +17,7 @@ import math
 
 import torch
 
-from ..controllers.tdc import wrap_angle
+from ..plant.gnc import wrap_angle
 from ..seeding import per_ship_normal, per_ship_uniform
 
 

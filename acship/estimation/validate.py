@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import math
 
-from ..config import ConfigError
+from ..config.checks import register_check
+from ..errors import ConfigError
+from .base import ESTIMATORS, SENSORS
 
 
 def _numbers(path: str, values, length: int | None, allow_empty: bool = False) -> None:
@@ -36,11 +38,12 @@ def _scalar(path: str, v, positive: bool = False) -> None:
         raise ConfigError(f"{path}: a standard deviation must be >= 0, got {v!r}")
 
 
+@register_check("estimation")
 def check_estimation_config(cfg) -> None:
     """Raise ConfigError naming the field when [sensors] / [estimator] do not fit together."""
     s, e, c = cfg.sensors, cfg.estimator, cfg.controller
-    if e.kind not in ("none", "ekf"):
-        raise ConfigError(f"estimator.kind: {e.kind!r} is not allowed; allowed values: 'none', 'ekf'")
+    ESTIMATORS.get(e.kind)  # a ConfigError naming estimator.kind and the registered estimators
+    SENSORS.get(s.kind)
     if e.backend not in ("torch", "filterpy"):
         raise ConfigError(f"estimator.backend: {e.backend!r} is not allowed; allowed values: 'torch', 'filterpy'")
     if e.init not in ("measurement", "truth"):

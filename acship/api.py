@@ -1,0 +1,90 @@
+"""The public Python API (``import acship``): load, simulate, extend, read back.
+
+    import acship
+
+    cfg = acship.load_config("research/configs/case1_tdc.toml", overrides=["batch=8"])
+    result = acship.simulate(cfg)                 # arrays, per-ship and aggregate metrics
+    result.aggregate["rmse_x_all"]["mean"]
+
+    @acship.register_controller("my_pid")
+    class MyPID(acship.Controller): ...
+
+    run = acship.load_run("runs/case1")           # a saved run folder
+
+Everything a researcher extends is a registry next to its base class (see
+:mod:`acship.registry`); ``docs/api.md`` lists them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .config import RunConfig, preset_path, validate_config
+from .config import load_config as _load_config
+from .control.base import CONTROLLERS, Controller, Observation, Reference, register_controller
+from .estimation.base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel
+from .learning.implementations import LEARNERS, register_learner
+from .learning.rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES, CriticTarget, LayerRule, StepRule
+from .plant.frames import FRAMES, DisturbanceFrame
+from .plant.paths import PATHS, register_path
+from .plant.paths import Path as ReferencePath
+from .registry import REGISTRIES, Registry
+from .runs.runner import RunResult
+from .runs.runner import simulate as _simulate
+from .runs.saved import RunData, load_run
+
+
+def load_config(path_or_dict: str | Path | dict | None = None, overrides: list[str] | None = None,
+                plugins: list[str] | None = None, **top) -> RunConfig:
+    """A checked config from a TOML file, a raw dict (what a file holds), a preset name
+    (``"case1_tdc"``) or None (the defaults); ``overrides`` are ``KEY=VALUE`` strings as for
+    ``--set``; ``plugins`` files or modules imported first; ``top`` sets batch, seed, device."""
+    if isinstance(path_or_dict, str) and not path_or_dict.endswith(".toml") and "/" not in path_or_dict:
+        path_or_dict = preset_path(path_or_dict)
+    return _load_config(path_or_dict, overrides, plugins=plugins, **top)
+
+
+def simulate(cfg: RunConfig, progress: bool = False, **parts) -> RunResult:
+    """One episode of ``cfg.batch`` ships.  The config is checked first (the CLI's messages);
+    ``parts`` may hand in a ``controller``, ``observer`` or ``disturbance`` to use as they are."""
+    return _simulate(cfg, progress=progress, **parts)
+
+
+def register_step_rule(name: str, *, replace: bool = False):
+    """Class decorator: a D25-style step rule (subclass :class:`StepRule`)."""
+    return STEP_RULES.register(name, replace=replace)
+
+
+def register_layer_rule(name: str, *, replace: bool = False):
+    """Class decorator: which layers learn (subclass :class:`LayerRule`)."""
+    return LAYER_RULES.register(name, replace=replace)
+
+
+def register_critic_target(name: str, *, replace: bool = False):
+    """Class decorator: a critic target (subclass :class:`CriticTarget`)."""
+    return CRITIC_TARGETS.register(name, replace=replace)
+
+
+def register_estimator(name: str, *, replace: bool = False):
+    """Class decorator: an estimator (subclass :class:`Estimator`)."""
+    return ESTIMATORS.register(name, replace=replace)
+
+
+def register_sensor(name: str, *, replace: bool = False):
+    """Class decorator: a sensor model (subclass :class:`SensorModel`)."""
+    return SENSORS.register(name, replace=replace)
+
+
+def register_frame(name: str, *, replace: bool = False):
+    """Class decorator: a disturbance frame of D5 (subclass :class:`DisturbanceFrame`)."""
+    return FRAMES.register(name, replace=replace)
+
+
+__all__ = [
+    "CONTROLLERS", "CRITIC_TARGETS", "Controller", "CriticTarget", "DisturbanceFrame", "ESTIMATORS", "Estimator",
+    "FRAMES", "LAYER_RULES", "LEARNERS", "LayerRule", "Observation", "Observer", "PATHS", "REGISTRIES", "Reference",
+    "ReferencePath", "Registry", "RunConfig", "RunData", "RunResult", "SENSORS", "STEP_RULES", "SensorModel",
+    "StepRule", "load_config", "load_run", "preset_path", "register_controller", "register_critic_target",
+    "register_estimator", "register_frame", "register_layer_rule", "register_learner", "register_path",
+    "register_sensor", "register_step_rule", "simulate", "validate_config",
+]

@@ -1,0 +1,82 @@
+"""``acship bench``: every configuration in its own process, printed beside the NumPy port."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..bench.harness import _run_subprocess, bench_config, memory_estimate
+from ..bench.report import HEADER, _fmt, targets_report
+from ..bench.specs import _specs, machine_info
+
+
+def cmd_bench(args) -> int:
+    specs = _specs(args)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meta = machine_info()
+    meta["args"] = {k: getattr(args, k, None) for k in ("batches", "dtypes", "devices", "duration", "quick",
+                                                        "numpy_ships", "budget", "threads")}
+    budget = specs[0].get("budget") if specs else None
+    meta["budget_s"] = budget
+    threads = specs[0]["threads"] if specs else 0
+    print(f"acship bench: {meta['cpu']}, {meta['cpus']} CPUs, torch {meta['torch']}, "
+          f"{threads or meta['torch_threads']} torch thread(s) per run"
+          + (f", CUDA {meta['cuda']}" if meta["cuda"] else ""))
+    if meta["load_avg"] is not None:
+        la = meta["load_avg"]
+        print(f"  load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}"
+              + ("  (the machine is busy: timings are noisy)" if la[0] > 0.5 * (meta["cpus"] or 1) else ""))
+    print(f"  {len(specs)} configurations, case 1, {specs[0]['duration'] if specs else 0:g} s episodes; each in its "
+          f"own process" + (f"; stopped after {budget:g} s and extrapolated (~)" if budget else ""))
+    rows = []
+    with open(out, "w") as f:
+        f.write(json.dumps(meta) + "\n")
+        est = memory_estimate(bench_config("actdc", 8192, "float64", "cpu", 30.0))
+        est["kind"] = "memory_estimate"
+        f.write(json.dumps(est) + "\n")
+        f.flush()
+        # the NumPy port first, so every later row can show its ratio
+        order = [s for s in specs if s["controller"] == "numpy"] + [s for s in specs if s["controller"] != "numpy"]
+        np_rate = None
+        print(HEADER)
+        shares = []
+        for spec in order:
+            row = _run_subprocess(spec)
+            if row.get("kind") == "recording_share":
+                shares.append(row)
+                f.write(json.dumps(row) + "\n")
+                continue
+            rows.append(row)
+            if row.get("controller") == "numpy" and "error" not in row:
+                np_rate = row["ship_steps_per_s"]
+            if np_rate and row.get("controller") == "actdc" and "error" not in row:
+                row["speedup_vs_numpy"] = row["ship_steps_per_s"] / np_rate
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            print(_fmt(row, np_rate), flush=True)
+        tg = targets_report(rows)
+        for t in tg:
+            f.write(json.dumps({"kind": "target", **t}) + "\n")
+    print("  episode s: wall time of one episode of B ships (~: extrapolated from the steps run in the budget); "
+          "critic/actor: mean inner steps per control step (D26); x NumPy: ship-steps/s over the per-ship "
+          "NumPy port's")
+    print(f"  recording at B = 8192, float64, record.every = 1: about {est['held_bytes'] / 2 ** 30:.2f} GiB "
+          "of arrays (estimate from their sizes)")
+    for sh in shares:
+        if "error" in sh:
+            print(f"  recording share, {sh.get('controller')}: error: {sh['error']}")
+            continue
+        print(f"  recording share, {sh['controller']}, B = {sh['batch']}, {sh['device']}: "
+              f"{100 * sh['share']:.1f}% of the episode ({sh['with_s']:.2f} s with record.every = 1, "
+              f"{sh['without_s']:.2f} s keeping only the first and last samples"
+              + ("" if sh["complete"] else "; extrapolated") + ")")
+    for t in tg:
+        if t["status"] == "not measured":
+            print(f"  target {t['target']}: not measured")
+        else:
+            val = f"{t['measured_s']:.2f} s" if "measured_s" in t else f"{t['measured_ratio']:.0f}x"
+            how = "met" if t["status"] == "met" else f"missed by {t['factor']:.1f}x"
+            print(f"  target {t['target']}: {val}{' (extrapolated)' if t['extrapolated'] else ''}: {how}")
+    print(f"acship bench: {len(rows)} rows -> {out}")
+    return 1 if any("error" in r for r in rows) else 0

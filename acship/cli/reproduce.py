@@ -1,0 +1,33 @@
+"""``acship reproduce``: the paper's two case studies, TDC against AC-TDC (thin: the work is in
+:mod:`acship.studies.reproduce`)."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+from ..studies.reproduce import reproduce
+
+
+def command_line(args) -> str:
+    """The command as a user would retype it (for the report)."""
+    parts = ["acship", "reproduce", "--out", shlex.quote(str(args.out))]
+    if args.ships is not None:
+        parts += ["--ships", str(args.ships)]
+    if args.seed != 0:
+        parts += ["--seed", str(args.seed)]
+    if args.device != "cpu":
+        parts += ["--device", args.device]
+    parts += ["--quick"] if args.quick else []
+    return " ".join(parts)
+
+
+def cmd_reproduce(args) -> int:
+    facts = reproduce(args.out, ships=args.ships, seed=args.seed, device=args.device, quick=args.quick,
+                      force=args.force, progress=not args.no_progress, command=command_line(args))
+    plan = facts["plan"]
+    print(f"acship reproduce: {plan['ships']} ships x 2 cases x 2 controllers in {plan['wall_total_s']:.1f} s "
+          f"-> {Path(args.out) / 'report.md'}")
+    for c in facts["claims"]:
+        print(f"  {c['case']} ({c['where']}): {c['verdict']}")
+    return 0

@@ -1,0 +1,26 @@
+"""``acship sweep``: an ablation grid of batched runs (thin: the work is in :mod:`acship.studies.sweep`)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from ..studies.sweep import load_sweep, run_sweep
+
+
+def cmd_sweep(args) -> int:
+    # --set / --ships are read when the CLI defines them (quick or resized runs of a study)
+    sweep = load_sweep(args.sweep, getattr(args, "set", None), getattr(args, "ships", None))
+    t0 = time.perf_counter()
+    res = run_sweep(sweep, args.out, backend=args.backend, jobs=args.jobs, address=args.address,
+                    resume=args.resume, force=args.force)
+    n = len(sweep.cells)
+    print(f"acship sweep: {sweep.name}: {n} cell(s) x {sweep.ships} ship(s); ran {res['ran']}, "
+          f"kept {res['skipped']}, failed {res['failed']} in {time.perf_counter() - t0:.1f} s "
+          f"-> {Path(args.out) / 'results.csv'}")
+    if res["failed"]:
+        print(f"acship sweep: {res['failed']} cell(s) failed; see {Path(args.out) / 'errors.json'}",
+              file=sys.stderr)
+        return 1
+    return 0

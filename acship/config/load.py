@@ -1,0 +1,151 @@
+"""Loading configs: TOML files with ``base =`` inheritance, ``--set`` overrides, presets.
+
+:func:`load_config` rejects unknown keys (naming the key and the keys allowed
+there), wrong types and out-of-range values (naming the field and the allowed
+values); ``--set a.b=VALUE`` overrides get the same validation.
+:func:`config_to_toml` writes the resolved config back; a run's config.toml
+loads again as the config that produced it.  The presets (the paper's two case
+studies, TDC and AC-TDC) are package data, found with :mod:`importlib.resources`.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError
+from .checks import check_config
+from .fields import build_section
+from .plugins import load_plugins, resolve_plugin
+from .schema import RunConfig
+
+PRESETS = ("case1_tdc", "case1_actdc", "case2_tdc", "case2_actdc")
+
+
+def preset_path(name: str) -> Path:
+    """The packaged preset ``name`` (e.g. ``case1_tdc``), usable as a config path from anywhere."""
+    stem = name[:-5] if name.endswith(".toml") else name
+    p = resources.files("acship.config") / "presets" / f"{stem}.toml"
+    path = Path(str(p))
+    if not path.is_file():
+        raise ConfigError(f"preset {name!r} does not exist; allowed: {', '.join(PRESETS)}")
+    return path
+
+
+def preset_names() -> list[str]:
+    root = Path(str(resources.files("acship.config") / "presets"))
+    return sorted(p.stem for p in root.glob("*.toml"))
+
+
+def config_from_dict(data: dict) -> RunConfig:
+    """Build and check a config from a raw dict (what a TOML file holds)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"a config must be a table (dict), got {type(data).__name__}")
+    load_plugins(data.get("plugins", []))  # their registrations first: they add allowed names
+    cfg = build_section(RunConfig, data)
+    check_config(cfg)
+    return cfg
+
+
+def validate_config(cfg: RunConfig) -> RunConfig:
+    """The loader's checks on a config built or changed in Python (issue 11): the dataclass is
+    turned back into its dict and loaded again, so the messages are the CLI's."""
+    if not isinstance(cfg, RunConfig):
+        raise ConfigError(f"expected an acship RunConfig, got {type(cfg).__name__}")
+    return config_from_dict(config_to_dict(cfg))
+
+
+def parse_value(text: str) -> Any:
+    """A --set value: TOML syntax (3, 2.5, true, [1, 2], "s"), else a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """Apply ``KEY=VALUE`` overrides (dotted keys) to a raw config dict."""
+    data = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. controller.kp=3")
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        node = data
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {key}: {p!r} is not a table")
+        node[parts[-1]] = parse_value(text.strip())
+    return data
+
+
+def load_raw(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    # the [meta] table that config_to_toml writes (seed, versions) is information, not config:
+    # a run's config.toml loads back as the config that produced it.
+    data.pop("meta", None)
+    if isinstance(data.get("plugins"), list):  # files relative to the config that names them
+        data["plugins"] = [resolve_plugin(p, path.parent) for p in data["plugins"]]
+    base = data.pop("base", None)
+    if base is not None:  # a config may extend another (path relative to itself)
+        parent = load_raw(path.parent / base)
+        data = merge(parent, data)
+    return data
+
+
+def merge(a: dict, b: dict) -> dict:
+    out = copy.deepcopy(a)
+    for k, v in b.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict) and k not in ("params", "damping_coefficients"):
+            out[k] = merge(out[k], v)
+        elif k == "plugins" and isinstance(v, list) and isinstance(out.get(k), list):  # a base's plugins stay
+            out[k] = out[k] + [p for p in v if p not in out[k]]
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def load_config(path: str | Path | dict | None = None, overrides: list[str] | None = None,
+                plugins: list[str] | None = None, **top: Any) -> RunConfig:
+    """Load and validate a config: a TOML file, a raw dict (what a file holds) or None (the
+    defaults).  ``overrides`` are ``KEY=VALUE`` strings; ``plugins`` are files (relative to the
+    working directory) or module names added to the config's ``plugins``; ``top`` sets top-level
+    keys (batch, seed, device) when not None."""
+    if isinstance(path, dict):
+        data = copy.deepcopy(path)
+        data.pop("meta", None)
+    else:
+        data = load_raw(path) if path is not None else {}
+    if plugins:
+        extra = [resolve_plugin(p) for p in plugins]
+        have = data.get("plugins", []) if isinstance(data.get("plugins"), list) else []
+        data["plugins"] = have + [p for p in extra if p not in have]
+    data = apply_overrides(data, overrides or [])
+    for k, v in top.items():
+        if v is not None:
+            data[k] = v
+    return config_from_dict(data)
+
+
+def config_to_dict(cfg) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def config_to_toml(cfg: RunConfig, extra: dict | None = None) -> str:
+    import tomli_w
+
+    data = config_to_dict(cfg)
+    if extra:
+        data = {"meta": extra, **data}
+    return tomli_w.dumps(data)

@@ -1,0 +1,217 @@
+"""The typed run configuration: one dataclass per TOML section, every field documented.
+
+Each field carries its doc, the decision it implements (D1-D31 of
+``docs/decisions.md``) and its allowed values (:func:`acship.config.fields.opt`);
+fields whose values are registered names (controllers, paths, rules, ...)
+take their allowed values from the registry.  Loading, overrides and
+cross-field checks are in :mod:`acship.config.load` and :mod:`acship.config.checks`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .fields import opt, sub
+
+
+@dataclass
+class SimConfig:
+    dt: float = opt(0.02, "Control sample time h in s.", "D6", lo=0.0, lo_open=True)
+    duration: float = opt(30.0, "Episode length in s (T = round(duration / dt) steps).", "D10",
+                          lo=0.0, lo_open=True)
+    substeps: int = opt(1, "RK4 steps per control step (zero-order hold over the step).", "D6", lo=1)
+    position_bound: float = opt(1.0e3, "A ship whose |x|, |y| or |psi| exceeds this is marked diverged.",
+                                "issue 2", lo=0.0, lo_open=True)
+    velocity_bound: float = opt(1.0e3, "A ship whose |u|, |v| or |r| exceeds this is marked diverged.",
+                                "issue 2", lo=0.0, lo_open=True)
+
+
+@dataclass
+class PlantConfig:
+    inertia: str = opt("paper", "Inertia preset M.", "D1", choices=("paper", "skjetne2004"))
+    damping: str = opt("paper", "Damping preset D(nu).", "D3", choices=("paper", "skjetne2004"))
+    inertia_matrix: list = opt([], "User-given 3x3 inertia M (symmetric, m12 = m13 = 0); "
+                               "empty = the preset.", "D1")
+    inertia_scale: float = opt(1.0, "Multiplies M (a loaded ship is heavier).", "D1", lo=0.0, lo_open=True)
+    damping_coefficients: dict = opt({}, "Per-entry damping overrides, e.g. {d11 = [c0, c_abs_u, c_u2]}, "
+                                     "{d22 = [c0, c_abs_v, c_abs_r]} (same for d23, d32, d33).", "D3")
+
+
+@dataclass
+class DisturbanceConfig:
+    frame: str = opt("paper-eq1", "How Gamma enters the plant (a registered disturbance frame).", "D5",
+                     registry="disturbance_frame")
+    deterministic_windows: list = opt([], "[[t0, t1], ...] windows (s) where eq. 53 is on.", "D7, D8")
+    stochastic_windows: list = opt([], "[[t0, t1], ...] windows (s) of the Wiener part.", "D8")
+    stochastic_delta: list = opt([], "[[Du, Dv, Dr], ...]: Delta in each stochastic window.", "D8, D9")
+    delta_scale: float = opt(1.0, "Multiplies every Delta (amplitude studies).", "D8", lo=0.0)
+    deterministic_scale: float = opt(1.0, "Multiplies the eq. 53 part.", "D7", lo=0.0)
+
+
+@dataclass
+class PathConfig:
+    kind: str = opt("circle", "Reference path, a registered name; built in: `circle` (case 1), "
+                    "`sine` (case 2), `line`, `figure8`.", "D10", registry="path")
+    params: dict = opt({}, "Path parameters; see the path's class for the keys "
+                       "(circle: radius, omega, psi0, psi_rate, x0, y0).", "D10")
+
+
+@dataclass
+class InitialConfig:
+    offset: list = opt([0.0, 0.0, 0.0], "eta(0) = eta_d(0) + offset (m, m, rad).", "D11", length=3)
+    nu0: list = opt([0.0, 0.0, 0.0], "nu(0) (m/s, m/s, rad/s).", "D11", length=3)
+
+
+@dataclass
+class LearnerConfig:
+    actor: str = opt("network", "The AC channel: the HDP actor network, or a fixed non-learning "
+                     "law u_AC = K (e + e_dot) per axis (ablation i).", "D20, issue 6",
+                     choices=("network", "fixed-pd"))
+    fixed_gain: list = opt([1.0, 1.0, 1.0], "K of the fixed-pd actor.", "issue 6", length=3)
+    action_scale: float = opt(1.0, "u_AC = action_scale * a, a in (-1, 1)^3.", "D17", lo=0.0)
+    gain: str = opt("inverse", "Gain on u_AC in eq. 23.", "D17", choices=("inverse", "mbar"))
+    actor_hidden: list = opt([10], "Actor hidden layer sizes.", "D20")
+    critic_hidden: list = opt([12], "Critic hidden layer sizes.", "D20")
+    bias: bool = opt(False, "Biases in every layer.", "D19, D29")
+    init_range: float = opt(0.2, "Initial weights uniform on [-init_range, init_range].", "D21", lo=0.0)
+    rule: str = opt("paper", "Which layers learn (a registered layer rule): 'paper' only the output "
+                    "layers, 'backprop' all.", "D21, D29", registry="layer_rule")
+    critic_target: str = opt("hdp", "Which term of e_c learns (a registered critic target).", "D23",
+                             registry="critic_target")
+    critic_step: str = opt("nlms", "Critic step rule (a registered step rule).", "D25", registry="step_rule")
+    actor_step: str = opt("plain", "Actor step rule (a registered step rule).", "D25", registry="step_rule")
+    actor_gradient: str = opt("exact", "Actor output sigma' kept, or dropped as eq. 47 prints.", "D24",
+                              choices=("exact", "eq47-literal"))
+    weight_renorm: bool = opt(False, "Divide a stepped matrix by its max |w| when that exceeds "
+                              "renorm_threshold.", "D25")
+    renorm_threshold: float = opt(1.5, "Threshold of weight_renorm.", "D25", lo=0.0, lo_open=True)
+    nlms_eps: float = opt(1e-8, "eps of the nlms step.", "D25", lo=0.0, lo_open=True)
+    n_c: int = opt(100, "Critic inner-step cap.", "D26", lo=0)
+    tol_c: float = opt(1e-6, "Critic tolerance T_c on E_c = e_c^2 / 2.", "D26", lo=0.0)
+    n_a: int = opt(70, "Actor inner-step cap.", "D26", lo=0)
+    tol_a: float = opt(1e-6, "Actor tolerance T_a on E_a = e_a^2 / 2.", "D26", lo=0.0)
+    zeta: float = opt(0.92, "Discount factor.", "D23", lo=0.0, hi=1.0, lo_open=True)
+    reward_weight: float = opt(0.1, "P = reward_weight * I.", "D22", lo=0.0)
+    lr_start: float = opt(0.2, "rho(0) for actor and critic.", "D28", lo=0.0)
+    lr_decrement: float = opt(0.01, "rho drops by this every lr_every steps.", "D28", lo=0.0)
+    lr_every: int = opt(5, "Control steps between learning-rate drops.", "D28", lo=1)
+    lr_floor: float = opt(0.005, "Lowest learning rate.", "D28", lo=0.0)
+    implementation: str = opt("auto", "'auto' takes the fastest registered learner implementation that "
+                              "supports the rule (the closed-form 'fast' path where it applies), 'generic' "
+                              "forces the torch.optim + autograd path.", "issue 7",
+                              registry="learner_implementation", also=("auto",))
+    early_exit: str = opt("auto", "End an inner loop once every ship has stopped: 'auto' on CPU only "
+                          "(a free check there; on CUDA it would sync), 'never' runs the full budget.",
+                          "issue 7", choices=("auto", "always", "never"))
+
+
+@dataclass
+class ControllerConfig:
+    kind: str = opt("tdc", "Controller (registered name: 'tdc', 'actdc', or one a user registers).", "D12, eq. 23",
+                    registry="controller")
+    mbar: list = opt([1.0, 1.0, 1.0], "Diagonal of Mbar.", "D12", length=3, lo=0.0, lo_open=True)
+    kp: list = opt([2.0, 2.0, 2.0], "Diagonal of Kp.", "D12", length=3, lo=0.0)
+    kd: list = opt([2.0, 2.0, 2.0], "Diagonal of Kd.", "D12", length=3, lo=0.0)
+    velocity: str = opt("difference", "eta_dot from the backward difference of eta, or R(psi) nu.",
+                        "D13", choices=("difference", "measured"))
+    tde_recursion: str = opt("own", "Previous input in eq. 17: the controller's own u_TDC or the "
+                             "applied U.", "D16", choices=("own", "applied"))
+    learner: LearnerConfig = sub(LearnerConfig, "Actor-critic settings (kind = 'actdc').")
+    params: dict = opt({}, "The controller's own typed parameters (a registered controller declares them; "
+                       "the built-ins take theirs from the keys of this section).", "issue 10")
+
+
+@dataclass
+class SensorConfig:
+    enabled: bool = opt(False, "Measure eta with noise (else the controller sees the truth).", "D30")
+    sigma_p: float = opt(0.05, "Position noise std on x and y (m).", "D30", lo=0.0)
+    sigma_psi_deg: float = opt(1.0, "Heading noise std (deg).", "D30", lo=0.0)
+    rate_divisor: int = opt(1, "A new measurement every rate_divisor control steps (held between).",
+                            "issue 5", lo=1)
+    dropout: float = opt(0.0, "Probability that a measurement is lost (the last one is held; the EKF "
+                         "skips its update). The sample at t = 0 is never lost.", "issue 5", lo=0.0, hi=1.0)
+    heading_wrap: bool = opt(True, "The compass reports psi wrapped to [-pi, pi) (recorded so in z); "
+                             "without an estimator the controller sees it unwrapped again (D15).",
+                             "D15, issue 5")
+    kind: str = opt("gaussian", "Sensor model (a registered sensor).", "D30", registry="sensor")
+
+
+@dataclass
+class EstimatorConfig:
+    kind: str = opt("none", "State estimator fed to the controller (a registered estimator).", "D30",
+                    registry="estimator")
+    backend: str = opt("torch", "EKF implementation: batched torch, or filterpy (reference, loops "
+                       "over ships).", "issue 5", choices=("torch", "filterpy"))
+    process_noise: list = opt([0.3, 0.3, 0.3], "Std of the white acceleration noise driving nu, "
+                              "entering like Gamma_tilde (Delta of D8, in the disturbance.frame of D5).",
+                              "D5, D8, issue 5", length=3, lo=0.0)
+    position_process_noise: float = opt(1e-6, "Small extra white-noise std (per sqrt s) on x, y, psi "
+                                        "(keeps P regular).", "issue 5", lo=0.0)
+    bias: bool = opt(False, "Augment the state with a random-walk disturbance bias b (Gamma's units and "
+                     "frame, D5); the model is then driven by Gamma = b.", "issue 5")
+    bias_noise: float = opt(0.05, "Std of the bias random walk (per sqrt s).", "issue 5", lo=0.0)
+    bias_p0: float = opt(0.1, "Initial std of the bias.", "issue 5", lo=0.0, lo_open=True)
+    init: str = opt("measurement", "Initial estimate: 'measurement' eta_hat(0) = z(0) with P_eta(0) = R, "
+                    "'truth' eta_hat(0) = eta(0) with P_eta(0) from p0_position, p0_heading_deg; "
+                    "nu_hat(0) = initial.nu0 in both.", "D11, issue 5", choices=("measurement", "truth"))
+    p0_position: float = opt(0.01, "Initial std of x, y (m) with init = 'truth'.", "issue 5",
+                             lo=0.0, lo_open=True)
+    p0_heading_deg: float = opt(0.5, "Initial std of psi (deg) with init = 'truth'.", "issue 5",
+                                lo=0.0, lo_open=True)
+    p0_velocity: float = opt(0.01, "Initial std of u, v (m/s) and r (rad/s).", "issue 5", lo=0.0, lo_open=True)
+    measurement_noise: list = opt([], "Filter's measurement stds [sigma_x (m), sigma_y (m), sigma_psi (deg)]; "
+                                  "empty = the sensors' (sensors.sigma_p, sensors.sigma_psi_deg).", "D30",
+                                  lo=0.0)
+    measurement_floor: float = opt(1e-4, "Lower bound on each filter measurement std (m for x, y; rad for "
+                                   "psi), so that a noise-free sensor still gives an invertible S.",
+                                   "issue 5", lo=0.0, lo_open=True)
+
+
+@dataclass
+class RecordConfig:
+    every: int = opt(1, "Keep every n-th time sample of the per-step arrays (metrics always use "
+                     "every step).", "issue 7", lo=1)
+    ships: list = opt([0, 1, 2, 3], "Ships whose output weights are recorded over time.", "issue 3")
+    trajectories: bool = opt(True, "Write trajectory.npz.", "issue 2")
+
+
+@dataclass
+class LogConfig:
+    tensorboard: bool = opt(False, "Write TensorBoard events under the run folder.", "issue 3")
+    ship: int = opt(0, "Ship whose per-step scalars and weights are logged.", "issue 3", lo=0)
+    every: int = opt(1, "Log scalars every n control steps.", "issue 3", lo=1)
+
+
+@dataclass
+class MetricsConfig:
+    t_after: float = opt(5.0, "Second metric window: samples with t_k >= t_after.", "D31", lo=0.0)
+
+
+@dataclass
+class RunConfig:
+    name: str = opt("run", "A label for the run.")
+    seed: int = opt(0, "Seed of every random stream (noise, weights).", "issue 2", lo=0)
+    batch: int = opt(1, "Ships simulated at once (B).", "issue 2", lo=1)
+    device: str = opt("cpu", "Torch device.", "issue 2", choices=("cpu", "cuda"))
+    dtype: str = opt("float64", "Torch dtype.", "D6", choices=("float64", "float32"))
+    threads: int = opt(1, "torch intra-op threads for a CPU run (0 = torch's default). One is fastest for "
+                       "these small per-step tensors on a small machine; batch over ships instead.", "issue 7",
+                       lo=0)
+    sim: SimConfig = sub(SimConfig, "Time grid and divergence bounds.")
+    plant: PlantConfig = sub(PlantConfig, "CyberShip II parameters.")
+    disturbance: DisturbanceConfig = sub(DisturbanceConfig, "Gamma of eq. 3, 4, 53.")
+    path: PathConfig = sub(PathConfig, "Reference path.")
+    initial: InitialConfig = sub(InitialConfig, "Initial state.")
+    controller: ControllerConfig = sub(ControllerConfig, "Controller.")
+    sensors: SensorConfig = sub(SensorConfig, "Measurement noise.")
+    estimator: EstimatorConfig = sub(EstimatorConfig, "State estimator.")
+    record: RecordConfig = sub(RecordConfig, "What is recorded.")
+    log: LogConfig = sub(LogConfig, "TensorBoard logging.")
+    metrics: MetricsConfig = sub(MetricsConfig, "Metric windows.")
+    plugins: list = opt([], "Python files (relative to the config file) or module names imported before the "
+                        "config is checked, so that their registered controllers, paths, rules ... are allowed "
+                        "(also --plugin on the command line).", "issue 10")
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.sim.duration / self.sim.dt))

@@ -1,0 +1,140 @@
+"""Actor-critic time-delay control (paper eq. 23; D17, D18, D27).
+
+    U = u_TDC + G u_AC,   G = Mbar^-1 (D17 `inverse`, eq. 23) or Mbar (D17 `mbar`)
+
+The TDC part is :class:`TDCController` unchanged, so every TDC option (D13,
+D16 in particular) is available; D16 `applied` feeds the applied U back into
+the TDE recursion.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError
+from ..learning import build_learner
+from .base import Controller, per_ship_nanmean, register_controller
+from .tdc import TDCController
+
+SATURATION = 0.95  # |a| above this counts as a saturated actor output (D17: a in (-1, 1))
+
+
+@register_controller("actdc")
+class ACTDCController(Controller):
+    record_fields = {"u_tdc": (3,), "u_ac": (3,), "J": (), "e_c": (), "e_a": (), "n_critic_steps": (),
+                     "n_actor_steps": (), "rho_c": (), "rho_a": ()}
+    tensorboard_scalars = {"u_tdc": "control", "u_ac": "control", "J": "learner", "e_c": "learner",
+                           "e_a": "learner", "n_critic_steps": "learner", "n_actor_steps": "learner",
+                           "rho_c": "learner", "rho_a": "learner"}
+    learns = True
+
+    def __init__(self, cfg, seed: int = 0):
+        self.cfg = cfg
+        c = cfg.controller
+        self.tdc = TDCController(cfg.sim.dt, c.mbar, c.kp, c.kd, c.velocity, c.tde_recursion)
+        self.lc = c.learner
+        self.learner = None
+        self.seed = seed
+        self.frozen = False
+
+    @classmethod
+    def from_config(cls, cfg, plant_params=None, seed=0):
+        return cls(cfg, seed)
+
+    # ------------------------------------------------------------ episode
+    def reset(self, batch, dtype, device, episode=0):
+        self.tdc.reset(batch, dtype, device, episode)
+        if self.learner is None or self.learner.B != batch:
+            self.learner = build_learner(self.lc, batch, self.seed, dtype, device)
+        self.weights_init = self.learner.export()  # the weights this episode starts from
+        self.learner.reset_episode()
+        self.learner.learning = not self.frozen
+        self.omega_prev = None
+        mbar = self.tdc.mbar
+        self.gain = 1.0 / mbar if self.lc.gain == "inverse" else mbar
+        # output weights over time for the recorded ships (issue 3), decimated like the runner
+        rec = self.cfg.record
+        T = self.cfg.steps
+        self._rec_ships = [s for s in rec.ships if s < batch]
+        self._rec_idx = {k: i for i, k in enumerate(range(0, T, rec.every))}
+        wa, wc = self.learner.output_weights()
+        S = len(self._rec_ships)
+        self._ships_t = torch.tensor(self._rec_ships, dtype=torch.long, device=device)
+        self.Wa_t = torch.full((len(self._rec_idx), S) + tuple(wa.shape[1:]), float("nan"), dtype=dtype, device=device)
+        self.Wc_t = torch.full((len(self._rec_idx), S) + tuple(wc.shape[1:]), float("nan"), dtype=dtype, device=device)
+
+    # ------------------------------------------------------------ step
+    def act(self, k, obs, ref):
+        u_tdc, e, e_dot = self.tdc.tdc(obs, ref)
+        # D18: omega = [e_x, e_x_dot, e_y, e_y_dot, e_psi, e_psi_dot]; q = [omega(t-h), omega(t)]
+        omega = torch.stack([e, e_dot], -1).reshape(e.shape[0], 6)
+        if self.omega_prev is None:
+            self.omega_prev = omega  # omega(-h) = omega(0)
+        q = torch.cat([self.omega_prev, omega], -1)
+        u_ac, stats = self.learner.step(q)
+        U = u_tdc + self.gain * u_ac                      # eq. 23, D17
+        self.tdc.commit(u_tdc, U)
+        self.omega_prev = omega
+        i = self._rec_idx.get(k)
+        if i is not None and self._rec_ships:
+            wa, wc = self.learner.output_weights()
+            self.Wa_t[i] = wa.detach()[self._ships_t]
+            self.Wc_t[i] = wc.detach()[self._ships_t]
+        info = {"u_tdc": u_tdc, "u_ac": u_ac, **stats}
+        wa, wc = self.learner.output_weights()
+        info["weights"] = {self._out_name("a"): wa.detach(), self._out_name("c"): wc.detach()}
+        return U, info
+
+    def _out_name(self, net: str) -> str:
+        n = (self.learner.actor if net == "a" else self.learner.critic).n_layers
+        return f"W_{net}{n}"
+
+    # ------------------------------------------------------------ outputs
+    def extras(self) -> dict:
+        final = self.learner.export()
+        return {
+            "weights_files": {"weights_init.npz": self.weights_init, "weights_final.npz": final},
+            "arrays": {f"{self._out_name('a')}_t": self.Wa_t.cpu().numpy(),
+                       f"{self._out_name('c')}_t": self.Wc_t.cpu().numpy(),
+                       "weights_ships": np.asarray(self._rec_ships, dtype=np.int64)},
+            "learner_implementation": self.learner.implementation,
+        }
+
+    def metrics_extra(self) -> dict:
+        return {}
+
+    @classmethod
+    def derived_metrics(cls, cfg, arrays: dict) -> dict:
+        """``actor_saturation``: the fraction of samples and axes with |u_AC| > 0.95 action_scale
+        (network actor, D17: a in (-1, 1)); a diverged ship gets NaN, as D31's metrics do."""
+        ln = cfg.controller.learner
+        if "u_ac" not in arrays or ln.actor != "network" or ln.action_scale <= 0:
+            return {}
+        u = np.asarray(arrays["u_ac"], dtype=np.float64)
+        sat = np.where(np.isfinite(u), (np.abs(u) > SATURATION * ln.action_scale).astype(float), np.nan)
+        return {"actor_saturation": per_ship_nanmean(sat, arrays.get("diverged_step"))}
+
+    # ------------------------------------------------------------ learning state
+    def set_learning(self, on: bool) -> None:
+        self.frozen = not on
+        if self.learner is not None:
+            self.learner.learning = on
+
+    def state_dict(self) -> dict:
+        """Every ship's weights (W_a1 ..., as (B, in, out) tensors) and the D28 counter."""
+        ln = self.learner
+        return {"weights": {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in ln.export().items()},
+                "k_global": int(ln.k_global)}
+
+    def load_state_dict(self, state: dict) -> None:
+        """A checkpoint of this batch, or of one ship (broadcast to every ship of the batch)."""
+        weights = {k: np.asarray(v) for k, v in state["weights"].items()}
+        B_ck = next(iter(weights.values())).shape[0]
+        if B_ck != self.learner.B:
+            if B_ck != 1:
+                raise ConfigError(f"batch: the checkpoint holds {B_ck} ships; evaluate with --batch {B_ck} "
+                                  "(or train one ship to broadcast it)")
+            weights = {k: np.repeat(v, self.learner.B, axis=0) for k, v in weights.items()}
+        self.learner.load(weights)
+        self.learner.k_global = int(state.get("k_global", 0))

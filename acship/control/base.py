@@ -1,0 +1,217 @@
+"""The controller interface (an ``abc.ABC``) and its registry.
+
+A controller is handed, at each control step k, an :class:`Observation` (what
+it may see of the ship) and a :class:`Reference` (the path at t_k), and returns
+the inertial-frame input U_k (D4) plus a dict of per-ship tensors to record.
+Everything callers use is declared here, so the runner, ``train``, sweeps and
+TensorBoard never ask which controller they hold:
+
+- ``record_fields``: the extra (T, B, ...) arrays it records;
+- ``tensorboard_scalars``: which of its per-step outputs TensorBoard logs, under which namespace;
+- ``Params``: an optional dataclass of its own typed parameters, read from the
+  ``[controller.params]`` table and validated like ``path.params``;
+- ``learns``: whether it carries trainable state across episodes (``train`` needs it),
+  with ``state_dict`` / ``load_state_dict`` / ``set_learning`` for checkpoints.
+
+A new controller is one file::
+
+    @register_controller("pid")
+    class PID(Controller):
+        @dataclass
+        class Params:
+            kp: float = 1.0
+        def reset(self, batch, dtype, device, episode=0): ...
+        def act(self, k, obs, ref): ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..config.checks import register_check
+from ..errors import ConfigError
+from ..registry import Registry
+
+
+@dataclass
+class Observation:
+    """What the controller sees at t_k.
+
+    eta: (B, 3) measured or estimated position (D13); nu: (B, 3) or None,
+    the true or estimated body velocity, used with velocity = 'measured'.
+    ``velocity_estimated``: nu is an estimator's nu_hat, which the controller
+    then uses in place of the backward difference (D30: eta_dot = R(psi_hat) nu_hat).
+    """
+
+    eta: torch.Tensor
+    nu: torch.Tensor | None = None
+    velocity_estimated: bool = False
+
+
+@dataclass
+class Reference:
+    """The path at t_k: each (1, 3) or (B, 3)."""
+
+    eta_d: torch.Tensor
+    eta_d_dot: torch.Tensor
+    eta_d_ddot: torch.Tensor
+
+
+class Controller(ABC):
+    """Base class: ``reset`` once per episode, then ``act`` once per control step."""
+
+    kind = "base"
+
+    #: name -> per-ship trailing shape of each recorded (T, B, *shape) array.
+    record_fields: dict[str, tuple] = {}
+
+    #: info key -> TensorBoard namespace ("control", "learner"): the per-step outputs logged for
+    #: the selected ship (a (B, 3) output gets _x, _y, _psi tags).  ``info["weights"]``, a dict of
+    #: (B, n_in, n_out) tensors, is logged under ``weights/`` when present.
+    tensorboard_scalars: dict[str, str] = {}
+
+    #: True for a controller with trainable state that ``acship train`` carries across episodes.
+    learns: bool = False
+
+    #: optional dataclass of the controller's own parameters (``[controller.params]``)
+    Params: type | None = None
+
+    # ------------------------------------------------------------ construction
+    @classmethod
+    def from_config(cls, cfg, plant_params=None, seed: int = 0) -> "Controller":
+        """Build from a run config.  The default passes the parsed ``Params`` (or nothing)."""
+        if cls.Params is None:
+            return cls()
+        return cls(cls.parse_params(cfg.controller.params))
+
+    @classmethod
+    def parse_params(cls, params: dict):
+        """``[controller.params]`` as ``cls.Params``, each key and value checked, one-line errors."""
+        if cls.Params is None:
+            if params:
+                raise ConfigError(f"unknown key 'controller.params.{next(iter(params))}' for controller "
+                                  f"{cls.kind!r}, which takes no [controller.params]")
+            return None
+        return parse_dataclass(cls.Params, params, "controller.params", f"controller {cls.kind!r}")
+
+    @classmethod
+    def check_config(cls, cfg) -> None:
+        """Cross-field checks of this controller (called at config load); the default parses Params."""
+        cls.parse_params(cfg.controller.params)
+
+    # ------------------------------------------------------------ episode
+    @abstractmethod
+    def reset(self, batch: int, dtype: torch.dtype, device, episode: int = 0) -> None:
+        """Start an episode of ``batch`` ships on ``device`` in ``dtype``."""
+
+    @abstractmethod
+    def act(self, k: int, obs: Observation, ref: Reference) -> tuple[torch.Tensor, dict]:
+        """Return (U_k: (B, 3), {field: (B, *shape)})."""
+
+    # ------------------------------------------------------------ outputs
+    def metrics_extra(self) -> dict:
+        """Extra per-ship scalars for metrics.json (e.g. learner statistics)."""
+        return {}
+
+    def extras(self) -> dict:
+        """End-of-run outputs: ``arrays`` (added to trajectory.npz), ``weights_files`` (name -> arrays)."""
+        return {}
+
+    @classmethod
+    def derived_metrics(cls, cfg, arrays: dict) -> dict:
+        """Per-ship (B,) metrics a sweep adds from this controller's recorded arrays (default none)."""
+        return {}
+
+    # ------------------------------------------------------------ learning state
+    def set_learning(self, on: bool) -> None:
+        """Learning on or off (``evaluate --frozen``); a controller that does not learn ignores it."""
+
+    def state_dict(self) -> dict:
+        """The trainable state a checkpoint carries (weights, optimizer state)."""
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`'s output (after :meth:`reset` for the batch)."""
+        if state:
+            raise ConfigError(f"controller {self.kind!r} has no trainable state to load")
+
+
+CONTROLLERS = Registry("controller", "controller.kind", Controller)
+
+
+def register_controller(name: str, *, replace: bool = False):
+    """Class decorator: a controller available as ``controller.kind = name``."""
+    return CONTROLLERS.register(name, replace=replace)
+
+
+def build_controller(cfg, plant_params=None, seed: int = 0) -> Controller:
+    return CONTROLLERS.get(cfg.controller.kind).from_config(cfg, plant_params=plant_params, seed=seed)
+
+
+def parse_dataclass(cls, params: dict, key: str, owner: str):
+    """A dataclass from a raw table, each key known and each value of the field's type (numbers
+    finite), so that a plugin's parameters get the config loader's kind of one-line error."""
+    if not isinstance(params, dict):
+        raise ConfigError(f"{key}: expected a table, got {params!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    out = {}
+    for k, v in params.items():
+        if k not in fields:
+            raise ConfigError(f"unknown key '{key}.{k}' for {owner}; allowed keys: {', '.join(fields) or 'none'}")
+        default = fields[k].default
+        if default is dataclasses.MISSING and fields[k].default_factory is not dataclasses.MISSING:
+            default = fields[k].default_factory()
+        out[k] = _typed(f"{key}.{k}", v, default)
+    try:
+        return cls(**out)
+    except TypeError as exc:  # a field without a default left out
+        raise ConfigError(f"{key}: {exc}") from None
+
+
+def _typed(path: str, v, default):
+    if isinstance(default, bool):
+        if not isinstance(v, bool):
+            raise ConfigError(f"{path}: expected true or false, got {v!r}")
+        return v
+    if isinstance(default, (int, float)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{path}: expected a finite number, got {v!r}")
+        return type(default)(v) if isinstance(default, float) or float(v).is_integer() else v
+    if isinstance(default, str):
+        if not isinstance(v, str):
+            raise ConfigError(f"{path}: expected a string, got {v!r}")
+        return v
+    if isinstance(default, (list, tuple)):
+        if not isinstance(v, list):
+            raise ConfigError(f"{path}: expected a list, got {v!r}")
+        for i, x in enumerate(v):
+            if isinstance(x, float) and not math.isfinite(x):
+                raise ConfigError(f"{path}[{i}]: expected a finite number, got {x!r}")
+        if default and len(v) != len(default):
+            raise ConfigError(f"{path}: expected {len(default)} values, got {len(v)}")
+        return list(v)
+    return v
+
+
+def per_ship_nanmean(a: np.ndarray, diverged_step=None) -> np.ndarray:
+    """(T, B, ...) -> (B,): the mean of each ship's finite samples, NaN for a diverged ship."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a ship with no finite sample: NaN
+        m = np.nanmean(a.reshape(a.shape[0], a.shape[1], -1), axis=(0, 2)) if a.size else np.array([])
+    if diverged_step is not None:
+        bad = np.asarray(diverged_step) >= 0
+        if m.shape == bad.shape:
+            m = np.where(bad, np.nan, m)
+    return m
+
+
+@register_check("controller")
+def _check_controller(cfg) -> None:
+    CONTROLLERS.get(cfg.controller.kind).check_config(cfg)

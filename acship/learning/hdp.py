@@ -1,0 +1,153 @@
+"""The generic HDP learner: one control step of D27, gradients from autograd.
+
+Per control step (D27): q(t) -> u_AC = actor(q) -> r(t) (D22) -> critic loop
+(D23, D25, D26) -> actor loop (D24, D25, D26) -> final u_AC with the updated
+actor -> store c(t) = [q(t); u_AC(t)] (and J(c(t)) for direct-hdp).
+
+Every ship has its own weights; a loss summed over ships has, for each
+ship's weights, exactly that ship's gradient, so one autograd call gives all
+B per-ship gradients.  Each ship stops its inner loop on its own tolerance
+(a mask, never a Python branch per ship).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .implementations import register_learner
+from .networks import BatchedMLP
+from .rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES, learning_rate, renormalize_
+
+Q_DIM, U_DIM = 12, 3
+
+
+@register_learner("generic")
+class HDPLearner:
+    """B ships' actors and critics, and the state the HDP recursion carries."""
+
+    implementation = "generic"
+    speed_rank = 0
+
+    @classmethod
+    def supports(cls, lc, device="cpu") -> tuple[bool, str]:
+        return True, ""  # every registered rule, target and step: autograd needs no closed form
+
+    def __init__(self, lc, batch: int, seed: int, dtype: torch.dtype, device, early_exit: bool | None = None):
+        self.lc, self.B, self.seed = lc, batch, seed
+        self.dtype, self.device = dtype, torch.device(device)
+        out = "sigma-st" if lc.actor_gradient == "eq47-literal" else "sigma"
+        self.actor = BatchedMLP([Q_DIM, *lc.actor_hidden, U_DIM], batch, out, lc.bias)
+        self.critic = BatchedMLP([Q_DIM + U_DIM, *lc.critic_hidden, 1], batch, "linear", lc.bias)
+        self.actor.init_uniform(seed, "actor", lc.init_range)
+        self.critic.init_uniform(seed, "critic", lc.init_range)
+        self.actor.to(self.device, dtype)
+        self.critic.to(self.device, dtype)
+        rule = LAYER_RULES.get(lc.rule)()
+        self.actor_params = rule.apply(self.actor)
+        self.critic_params = rule.apply(self.critic)
+        self.critic_step = STEP_RULES.get(lc.critic_step)(lc.nlms_eps)
+        self.actor_step = STEP_RULES.get(lc.actor_step)(lc.nlms_eps)
+        self.target = CRITIC_TARGETS.get(lc.critic_target)(lc.zeta)
+        if early_exit is None:
+            early_exit = {"auto": self.device.type == "cpu", "always": True, "never": False}[lc.early_exit]
+        self.early_exit = early_exit
+        self.fixed_gain = torch.tensor(lc.fixed_gain, dtype=dtype, device=self.device)
+        self.learning = True
+        self.k_global = 0  # learning-rate counter (D28), carried across episodes by `train`
+        self.reset_episode()
+
+    # ------------------------------------------------------------ state
+    def reset_episode(self) -> None:
+        """A new episode: no stored c(t - h), J(-h) = 0 (D23)."""
+        self.c_prev = None
+        self.J_prev = torch.zeros(self.B, dtype=self.dtype, device=self.device)
+
+    def export(self) -> dict:
+        return {**self.actor.export("a"), **self.critic.export("c")}
+
+    def load(self, arrays: dict) -> None:
+        self.actor.load_export("a", arrays)
+        self.critic.load_export("c", arrays)
+
+    def output_weights(self):
+        """(actor output matrix, critic output matrix), each (B, in, out)."""
+        return self.actor.weight(self.actor.n_layers), self.critic.weight(self.critic.n_layers)
+
+    def rates(self) -> float:
+        lc = self.lc
+        return learning_rate(self.k_global, lc.lr_start, lc.lr_decrement, lc.lr_every, lc.lr_floor)
+
+    # ------------------------------------------------------------ one control step
+    def policy(self, q: torch.Tensor) -> torch.Tensor:
+        """u_AC = action_scale * a (D17), or the fixed-pd law (issue 6 i)."""
+        if self.lc.actor == "fixed-pd":
+            om = q[:, 6:]
+            return self.fixed_gain * (om[:, 0::2] + om[:, 1::2])
+        return self.lc.action_scale * self.actor(q)
+
+    def reward(self, q, u):
+        """D22: r = g^T P g, g = [q; u_AC], P = reward_weight * I."""
+        return self.lc.reward_weight * ((q * q).sum(-1) + (u * u).sum(-1))
+
+    def step(self, q: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """q: (B, 12) -> (u_AC: (B, 3), per-ship stats)."""
+        lc, B = self.lc, self.B
+        rho = self.rates()
+        rho_t = torch.full((B,), rho, dtype=self.dtype, device=self.device)
+        zeros_i = torch.zeros(B, dtype=torch.long, device=self.device)
+        with torch.no_grad():
+            u = self.policy(q)
+            r = self.reward(q, u)
+            c_now = torch.cat([q, u], -1)
+        n_c, e_c = zeros_i, torch.zeros_like(r)
+        learn = self.learning
+        if learn and self.c_prev is not None and lc.n_c > 0 and self.critic_params:
+            self.target.prepare(self.critic, c_now, self.c_prev, r, self.J_prev)
+            n_c, e_c = self._loop(lambda: self.target.error(self.critic), self.critic_params,
+                                  self.critic_step, lc.n_c, lc.tol_c, rho_t)
+        n_a, e_a = zeros_i, None
+        if learn and lc.actor == "network" and lc.n_a > 0 and self.actor_params:
+            def actor_error():
+                uu = lc.action_scale * self.actor(q)
+                return self.critic(torch.cat([q, uu], -1))[:, 0]  # e_a = J - O_d, O_d = 0 (eq. 45)
+            n_a, e_a = self._loop(actor_error, self.actor_params, self.actor_step, lc.n_a, lc.tol_a, rho_t)
+        with torch.no_grad():
+            u = self.policy(q)
+            c = torch.cat([q, u], -1)
+            J = self.critic(c)[:, 0]
+        if e_a is None:
+            e_a = J
+        self.c_prev, self.J_prev = c, J
+        if learn:
+            self.k_global += 1
+        return u, {"J": J, "e_c": e_c, "e_a": e_a, "n_critic_steps": n_c, "n_actor_steps": n_a,
+                   "rho_c": rho_t, "rho_a": rho_t, "r": r}
+
+    def _loop(self, error_fn, params, rule, cap: int, tol: float, rho):
+        """Step while E = e^2 / 2 > tol and fewer than cap steps (D26), per ship.
+
+        Returns (steps taken: (B,), e before the first step: (B,)).
+        """
+        active = torch.ones(self.B, dtype=torch.bool, device=self.device)
+        n = torch.zeros(self.B, dtype=torch.long, device=self.device)
+        e0 = None
+        for _ in range(cap):
+            with torch.enable_grad():
+                e = error_fn()
+            ed = e.detach()
+            if e0 is None:
+                e0 = ed
+            active = active & (0.5 * ed * ed > tol)
+            if self.early_exit and not bool(active.any()):
+                break
+            grads = torch.autograd.grad(e.sum(), params)
+            with torch.no_grad():
+                for p, d in zip(params, rule.deltas(ed, grads, rho, active)):
+                    p.add_(d)
+                if self.lc.weight_renorm:
+                    renormalize_(params, self.lc.renorm_threshold, active)
+            n = n + active.long()
+        if e0 is None:
+            with torch.no_grad():
+                e0 = error_fn()
+        return n, e0

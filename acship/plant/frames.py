@@ -1,0 +1,72 @@
+"""How the disturbance Gamma enters the plant (D5): one registered class per reading.
+
+Each frame gives the body-frame generalised force tau = R(psi)^T U + tau_env
+for the inertial-frame input U (D4) and the held Gamma, in two forms: the
+hot path's (``tau``, with cos/sin of psi already computed, few tensor ops)
+and the reference form written as the decision reads (``env_force``, for tests).
+A new reading is one class registered in :data:`FRAMES`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import torch
+
+from ..registry import Registry
+from .gnc import inertial_to_body
+
+
+def rotate_to_body(c: torch.Tensor, s: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
+    """R(psi)^T X for X: (..., B, 3), with c = cos psi, s = sin psi: (B, 1)."""
+    x0, x1 = X[..., 0:1], X[..., 1:2]
+    return torch.cat((c * x0 + s * x1, c * x1 - s * x0, X[..., 2:3]), -1)
+
+
+class DisturbanceFrame(ABC):
+    """Base class of the D5 readings."""
+
+    @abstractmethod
+    def tau(self, c, s, U, gamma, M_T) -> torch.Tensor:
+        """tau: (B, 3) = R^T U + tau_env (hot path)."""
+
+    @abstractmethod
+    def env_force(self, M, psi, gamma) -> torch.Tensor:
+        """tau_env: (B, 3), as D5 writes it."""
+
+
+FRAMES = Registry("disturbance_frame", "disturbance.frame", DisturbanceFrame)
+
+
+@FRAMES.register("paper-eq1")
+class PaperEq1(DisturbanceFrame):
+    """tau_env = M R(psi)^T Gamma: eq. 1 read literally, Gamma an inertial acceleration."""
+
+    def tau(self, c, s, U, gamma, M_T):
+        rot = rotate_to_body(c, s, torch.stack((U, gamma)))  # both rotated in one op
+        return rot[0] + rot[1] @ M_T
+
+    def env_force(self, M, psi, gamma):
+        return inertial_to_body(psi, gamma) @ M.T
+
+
+@FRAMES.register("inertial-force")
+class InertialForce(DisturbanceFrame):
+    """tau_env = R(psi)^T Gamma, so that eq. 2 holds as printed."""
+
+    def tau(self, c, s, U, gamma, M_T):
+        return rotate_to_body(c, s, U + gamma)
+
+    def env_force(self, M, psi, gamma):
+        return inertial_to_body(psi, gamma)
+
+
+@FRAMES.register("body-force")
+class BodyForce(DisturbanceFrame):
+    """tau_env = Gamma, a body-frame force."""
+
+    def tau(self, c, s, U, gamma, M_T):
+        return rotate_to_body(c, s, U) + gamma
+
+    def env_force(self, M, psi, gamma):
+        return gamma

@@ -1,0 +1,181 @@
+"""The closed-loop runner: B ships, T control steps (issue 2).
+
+The runner is handed a plant, a disturbance, a reference, a controller and an
+observer (truth, sensors, or an estimator) and knows none of their insides.
+Per control step k (D6, D27):
+
+    obs_k  = observer.observe(k, eta_k, nu_k)
+    U_k    = controller.act(k, obs_k, ref_k)
+    Gamma_k = disturbance(k, nu_k)                 (held over the step)
+    eta_{k+1}, nu_{k+1} = RK4(eta_k, nu_k, U_k, Gamma_k)
+    observer.after_control(k, U_k)
+
+Divergence (NaN, inf, or a state beyond the configured bounds) is detected
+on the device without a host sync; a diverged ship is frozen at its last
+finite state, its later samples are NaN in the outputs, and the other ships
+run on.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..config.load import validate_config
+from ..config.schema import RunConfig
+from ..control.base import Reference
+from ..logs import get_logger
+from ..plant.gnc import wrap_angle
+from .build import DTYPES, Parts, build_parts, resolve_device, torch_threads
+from .metrics import MetricsAccumulator, aggregate
+from .recorder import Recorder
+
+LOG = get_logger("acship.runs")
+
+__all__ = ["DTYPES", "RunResult", "Runner", "Simulation", "divergence_lines", "resolve_device", "simulate"]
+
+
+@dataclass
+class RunResult:
+    config: RunConfig
+    arrays: dict                        # name -> numpy array (T+1 or T, B, ...)
+    per_ship: dict                      # metric name -> (B,)
+    aggregate: dict                     # metric name -> summary
+    diverged: list = field(default_factory=list)  # [{"ship", "step", "t", "reason"}]
+    wall_time: float = 0.0
+    extra: dict = field(default_factory=dict)      # controller extras (weights, ...)
+
+    def metrics_json(self) -> dict:
+        return {"per_ship": self.per_ship, "aggregate": self.aggregate,
+                "diverged": self.diverged, "n_ships": self.config.batch,
+                "n_diverged": len(self.diverged), "wall_time_s": self.wall_time}
+
+
+class Runner:
+    """One episode of B ships: the loop of D6/D27 over the parts it is handed."""
+
+    def __init__(self, cfg: RunConfig, parts: Parts, episode: int = 0):
+        self.cfg, self.parts, self.episode = cfg, parts, episode
+        self.h, self.T, self.B = cfg.sim.dt, cfg.steps, cfg.batch
+        self.dtype, self.device = parts.dtype, parts.device
+        self.plant, self.path = parts.plant, parts.path
+        self.controller, self.observer = parts.controller, parts.observer
+        self.disturbance_factory = parts.disturbance
+
+    def reference(self):
+        t = torch.arange(self.T + 1, dtype=torch.float64) * self.h
+        return tuple(x.to(self.device, self.dtype) for x in self.path.evaluate(t))
+
+    def run(self, progress: bool = False, log=None) -> RunResult:
+        cfg, B, T, h, dt, dev = self.cfg, self.B, self.T, self.h, self.dtype, self.device
+        t0 = time.perf_counter()
+        dist = self.disturbance_factory(cfg.disturbance, T, h, B, cfg.seed, dt, dev, self.episode)
+        eta_d, eta_d_dot, eta_d_ddot = self.reference()
+        eta = eta_d[0].expand(B, 3) + torch.tensor(cfg.initial.offset, dtype=dt, device=dev)
+        nu = torch.tensor(cfg.initial.nu0, dtype=dt, device=dev).expand(B, 3).clone()
+        eta = eta.clone()
+        self.controller.reset(B, dt, dev, self.episode)
+        self.observer.reset(eta, nu, self.episode)
+
+        step_fields = {"U": (3,), "gamma": (3,), "gamma_tilde": (3,), **self.controller.record_fields}
+        state_fields = {"eta": (3,), "nu": (3,), **self.observer.record_fields}
+        rec = Recorder(T, B, cfg.record.every, dt, dev, step_fields, state_fields)
+        acc = MetricsAccumulator(T, h, cfg.metrics.t_after, B, dt, dev)
+
+        alive = torch.ones(B, dtype=torch.bool, device=dev)
+        div_step = torch.full((B,), T + 1, dtype=torch.long, device=dev)
+        reason = torch.zeros(B, dtype=torch.long, device=dev)
+        pos_b, vel_b = cfg.sim.position_bound, cfg.sim.velocity_bound
+        on_cpu = dev.type == "cpu"
+
+        bar = None
+        if progress:
+            import sys
+
+            from tqdm import tqdm
+
+            bar = tqdm(total=T, desc=cfg.name, unit="step", delay=2.0, leave=False, file=sys.stderr,
+                       disable=None)  # disable=None: quiet when stderr is not a terminal
+
+        obs_fields = {}
+        for k in range(T + 1):
+            ref = Reference(eta_d[k:k + 1], eta_d_dot[k:k + 1], eta_d_ddot[k:k + 1])
+            e = eta_d[k] - eta
+            e = torch.cat([e[:, :2], wrap_angle(e[:, 2:3])], -1)
+            acc.add_state(k, e)
+            obs, obs_fields = self.observer.observe(k, eta, nu)
+            rec.state(k, eta=eta, nu=nu, **obs_fields)
+            if k == T:
+                break
+            U, info = self.controller.act(k, obs, ref)
+            gamma, gamma_tilde = dist(k, nu)
+            acc.add_input(k, U)
+            rec.step(k, {"U": U, "gamma": gamma, "gamma_tilde": gamma_tilde, **info})
+            if log is not None:
+                log.step(k, e, U, info)
+            eta_n, nu_n = self.plant.step(eta, nu, U, gamma, h)
+            self.observer.after_control(k, U)
+            # divergence (issue 2), on the device
+            finite = torch.isfinite(eta_n).all(-1) & torch.isfinite(nu_n).all(-1)
+            big = (eta_n.abs() > pos_b).any(-1) | (nu_n.abs() > vel_b).any(-1)
+            bad = alive & (~finite | big)
+            div_step = torch.where(bad, torch.full_like(div_step, k + 1), div_step)
+            reason = torch.where(bad, torch.where(finite, 2, 1), reason)
+            alive = alive & ~bad
+            a = alive[:, None]
+            eta = torch.where(a, eta_n, eta)
+            nu = torch.where(a, nu_n, nu)
+            if bar is not None:
+                bar.update(1)
+            if on_cpu and k % 100 == 99 and not bool(alive.any()):
+                break  # every ship has diverged; nothing left to simulate
+        if bar is not None:
+            bar.close()
+
+        div_np = div_step.cpu().numpy()
+        reasons = reason.cpu().numpy()
+        diverged_mask = div_np <= T
+        diverged = []
+        for b in np.nonzero(diverged_mask)[0]:
+            s = int(div_np[b])
+            why = "state not finite" if reasons[b] == 1 else "state beyond sim.position_bound/velocity_bound"
+            diverged.append({"ship": int(b), "step": s, "t": s * h, "reason": why})
+        for line in divergence_lines(diverged):
+            LOG.warning(line)
+
+        arrays = rec.numpy(div_np)
+        arrays["t"] = arrays["step_index"] * h
+        arrays["eta_d"] = eta_d[arrays["step_index"]].cpu().numpy()[:, None, :].repeat(B, 1)
+        arrays["diverged_step"] = np.where(diverged_mask, div_np, -1)
+        per_ship = acc.result(diverged_mask)
+        per_ship.update(self.controller.metrics_extra())
+        wall = time.perf_counter() - t0
+        extra = self.controller.extras()
+        arrays.update(extra.get("arrays", {}))
+        return RunResult(cfg, arrays, per_ship, aggregate(per_ship), diverged, wall, extra)
+
+
+class Simulation(Runner):
+    """A :class:`Runner` built from a config (parts given are used as they are)."""
+
+    def __init__(self, cfg: RunConfig, controller=None, observer=None, episode: int = 0,
+                 disturbance=None):
+        super().__init__(cfg, build_parts(cfg, controller, observer, disturbance), episode)
+
+
+def simulate(cfg: RunConfig, progress: bool = False, controller=None, observer=None,
+             episode: int = 0, log=None, disturbance=None) -> RunResult:
+    """Validate ``cfg`` (the loader's checks and messages), build its parts and run one episode
+    on ``cfg.threads`` torch threads (restored after)."""
+    cfg = validate_config(cfg)
+    with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
+        return Simulation(cfg, controller, observer, episode, disturbance).run(progress=progress, log=log)
+
+
+def divergence_lines(diverged: list[dict]) -> list[str]:
+    """One line per diverged ship (the runner logs them to the ``acship`` logger; it prints nothing)."""
+    return [f"acship: ship {d['ship']} diverged at step {d['step']} (t = {d['t']:.2f} s): {d['reason']}; "
+            "its later samples are NaN" for d in diverged]

@@ -1,0 +1,312 @@
+"""The measurement-robustness study (issue 5, item 5; D30, D31).
+
+For each preset (TDC and AC-TDC on both cases) and each observer (raw noisy
+sensors, or sensors plus the EKF), one batched run holds every noise level:
+ships [j N, (j + 1) N) measure with sigma_p = levels[j] and
+sigma_psi = levels[j] / 0.05 * 1 deg (D30's pair scaled alike), through the
+observer's per-ship ``noise_scale``.
+
+Common random numbers: ship j N + i of every level draws the disturbance
+(D8) and the standardised sensor noise of ship i, so the levels differ only
+in the noise scale, and every comparison (between levels, observers and
+controllers) is paired ship by ship.  The AC-TDC's initial weights (D21) are
+the one stream not shared across levels: they follow the ship index.  The
+disturbance is shared by handing the runner a disturbance factory that
+draws N ships and repeats them (:func:`repeated_disturbance`).
+
+Per ship (D31, all samples t_0..t_T unless noted): position RMSE
+sqrt(RMSE_x^2 + RMSE_y^2), the same over t >= t_after, heading RMSE, control
+effort, total variation of U, and the RMSE of the position the controller
+was given (z or eta_hat) against the truth.  Across the N ships of a level:
+mean and 95% Student-t interval (acship.metrics.summarize) of the ships that
+did not diverge, and the count of those that did.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..config import ConfigError, load_config
+from ..config import preset_path as packaged_preset
+from ..estimation.observers import build_sensor_observer
+from ..plant.cybership2 import ShipParams
+from ..plant.disturbance import Disturbance
+from ..runs.metrics import summarize
+from ..runs.runner import simulate
+
+OBSERVERS = {
+    "raw": ["sensors.enabled=true"],
+    "ekf": ["sensors.enabled=true", 'estimator.kind="ekf"'],
+}
+REFERENCE_SIGMA_P = 0.05      # D30: sigma_p = 0.05 m goes with sigma_psi = 1 deg
+REFERENCE_SIGMA_PSI_DEG = 1.0
+
+
+@dataclass
+class StudySpec:
+    """research/robustness/study.toml."""
+
+    presets: list = field(default_factory=lambda: ["case1_tdc", "case1_actdc", "case2_tdc", "case2_actdc"])
+    observers: list = field(default_factory=lambda: ["raw", "ekf"])
+    sigma_p: list = field(default_factory=lambda: [0.0, 0.01, 0.02, 0.05, 0.1])
+    ships: int = 10
+    seed: int = 0
+    set: list = field(default_factory=list)     # extra KEY=VALUE overrides for every run
+
+    @classmethod
+    def load(cls, path) -> "StudySpec":
+        data = tomllib.loads(Path(path).read_text())
+        allowed = set(cls.__dataclass_fields__)
+        for k in data:
+            if k not in allowed:
+                raise ConfigError(f"unknown key {k!r} in {path}; allowed keys: {', '.join(sorted(allowed))}")
+        spec = cls(**data)
+        for o in spec.observers:
+            if o not in OBSERVERS:
+                raise ConfigError(f"observers: {o!r} is not allowed; allowed values: "
+                                  + ", ".join(repr(k) for k in OBSERVERS))
+        if not spec.sigma_p or any((not isinstance(s, (int, float))) or s < 0 for s in spec.sigma_p):
+            raise ConfigError(f"sigma_p: expected a non-empty list of numbers >= 0, got {spec.sigma_p!r}")
+        if not isinstance(spec.ships, int) or spec.ships < 2:
+            raise ConfigError(f"ships: expected an integer >= 2 (a 95% interval needs two), got {spec.ships!r}")
+        return spec
+
+
+def preset_path(name: str) -> Path:
+    """A packaged preset by name (``case1_tdc``), or a TOML file by path."""
+    p = Path(name)
+    return p if p.suffix == ".toml" else packaged_preset(name)
+
+
+def _seen_position_error(arrays: dict, observer: str) -> np.ndarray:
+    """(B,) RMSE over time of the position the controller was given (z or eta_hat) against eta."""
+    seen = arrays["eta_hat"] if observer == "ekf" else arrays["z"]
+    d = seen[..., 0:2] - arrays["eta"][..., 0:2]
+    return np.sqrt(np.mean(np.sum(d * d, -1), 0))
+
+
+def repeated_disturbance(repeats: int):
+    """A disturbance factory for :class:`acship.runner.Simulation`: draws B / repeats ships and
+    repeats them ``repeats`` times along the batch (ship j N + i gets ship i's D8 stream)."""
+
+    class Repeated(Disturbance):
+        def __init__(self, cfg, steps, h, batch, seed, dtype, device, episode=0):
+            if batch % repeats:
+                raise ValueError(f"batch {batch} is not a multiple of {repeats}")
+            super().__init__(cfg, steps, h, batch // repeats, seed, dtype, device, episode)
+            self.stochastic = self.stochastic.repeat(1, repeats, 1)
+
+    return Repeated
+
+
+def run_cell(preset: str, observer: str, levels, ships: int, seed: int = 0, extra=(), device=None,
+             progress: bool = False):
+    """One batched run of a preset and an observer over every level; returns (rows, wall_s)."""
+    L = len(levels)
+    ov = OBSERVERS[observer] + [f"sensors.sigma_p={REFERENCE_SIGMA_P}",
+                                f"sensors.sigma_psi_deg={REFERENCE_SIGMA_PSI_DEG}", *extra]
+    cfg = load_config(preset_path(preset), ov, batch=L * ships, seed=seed, device=device)
+    cfg.name = f"{Path(preset).stem}-{observer}"
+    scale = torch.tensor(levels, dtype=torch.float64).repeat_interleave(ships) / REFERENCE_SIGMA_P
+    params = ShipParams.from_config(cfg.plant, torch.float64, cfg.device)
+    streams = torch.arange(L * ships) % ships
+    obs = build_sensor_observer(cfg, params, noise_scale=scale, noise_streams=streams)
+    t0 = time.perf_counter()
+    r = simulate(cfg, observer=obs, progress=progress, disturbance=repeated_disturbance(L))
+    wall = time.perf_counter() - t0
+    g = r.arrays["gamma_tilde"]
+    if L > 1 and not r.diverged and not np.array_equal(g[:, :ships], g[:, ships:2 * ships]):
+        raise RuntimeError("robustness: the noise levels do not share the disturbance (runner changed?)")
+    ps = r.per_ship
+    per = {
+        "pos_rmse_m": np.hypot(ps["rmse_x_all"], ps["rmse_y_all"]),
+        "pos_rmse_after_m": np.hypot(ps["rmse_x_after"], ps["rmse_y_after"]),
+        "psi_rmse_deg": np.degrees(ps["rmse_psi_all"]),
+        "psi_rmse_after_deg": np.degrees(ps["rmse_psi_after"]),
+        "effort": ps["effort_all"],
+        "tv": ps["tv_all"],
+        "seen_pos_err_m": _seen_position_error(r.arrays, observer),
+    }
+    diverged = np.zeros(L * ships, dtype=bool)
+    for d in r.diverged:
+        diverged[d["ship"]] = True
+    case, controller = _labels(cfg, preset)
+    rows = []
+    for j, lev in enumerate(levels):
+        sl = slice(j * ships, (j + 1) * ships)
+        row = {"case": case, "controller": controller, "observer": observer, "sigma_p_m": float(lev),
+               "sigma_psi_deg": float(lev) / REFERENCE_SIGMA_P * REFERENCE_SIGMA_PSI_DEG,
+               "ships": ships, "diverged": int(diverged[sl].sum()), "t_after_s": cfg.metrics.t_after}
+        for name, v in per.items():
+            vals = np.where(diverged[sl], np.nan, v[sl])
+            s = summarize(vals)
+            row[name] = s["mean"]
+            if name in ("pos_rmse_m", "psi_rmse_deg", "pos_rmse_after_m", "psi_rmse_after_deg"):
+                row[f"{name}_lo"], row[f"{name}_hi"] = s["ci_low"], s["ci_high"]
+            if name == "tv":
+                row["tv_lo"], row["tv_hi"] = s["ci_low"], s["ci_high"]
+        # paired change of the t >= t_after position RMSE against the first level (same ships, same noise draws)
+        ref = slice(0, ships)
+        d = per["pos_rmse_after_m"][sl] - per["pos_rmse_after_m"][ref]
+        d = np.where(diverged[sl] | diverged[ref], np.nan, d)
+        s = summarize(d)
+        row["d_pos_rmse_after_m"], row["d_pos_rmse_after_m_lo"], row["d_pos_rmse_after_m_hi"] = \
+            s["mean"], s["ci_low"], s["ci_high"]
+        d = per["psi_rmse_after_deg"][sl] - per["psi_rmse_after_deg"][ref]
+        d = np.where(diverged[sl] | diverged[ref], np.nan, d)
+        s = summarize(d)
+        row["d_psi_rmse_after_deg"], row["d_psi_rmse_after_deg_lo"], row["d_psi_rmse_after_deg_hi"] = \
+            s["mean"], s["ci_low"], s["ci_high"]
+        row["run_wall_s"] = wall
+        rows.append(row)
+    return rows, wall
+
+
+def _labels(cfg, preset: str) -> tuple[str, str]:
+    stem = Path(preset).stem
+    case = stem.split("_")[0] if stem.startswith("case") else stem
+    return case, cfg.controller.kind
+
+
+def run_study(spec: StudySpec, device=None, progress: bool = False, log=sys.stderr):
+    rows, timings = [], []
+    t0 = time.perf_counter()
+    for preset in spec.presets:
+        if not preset_path(preset).is_file():
+            raise ConfigError(f"presets: {preset!r} not found at {preset_path(preset)}")
+        for observer in spec.observers:
+            cell, wall = run_cell(preset, observer, spec.sigma_p, spec.ships, spec.seed, spec.set, device,
+                                  progress)
+            rows.extend(cell)
+            timings.append({"preset": preset, "observer": observer, "ships": spec.ships * len(spec.sigma_p),
+                            "wall_s": wall})
+            print(f"robustness: {preset} {observer}: {spec.ships * len(spec.sigma_p)} ships in {wall:.1f} s",
+                  file=log)
+    return rows, timings, time.perf_counter() - t0
+
+
+CSV_COLUMNS = ["case", "controller", "observer", "sigma_p_m", "sigma_psi_deg", "ships", "diverged", "t_after_s",
+               "pos_rmse_m", "pos_rmse_m_lo", "pos_rmse_m_hi", "pos_rmse_after_m", "pos_rmse_after_m_lo",
+               "pos_rmse_after_m_hi", "psi_rmse_deg", "psi_rmse_deg_lo", "psi_rmse_deg_hi",
+               "psi_rmse_after_deg", "psi_rmse_after_deg_lo", "psi_rmse_after_deg_hi",
+               "d_pos_rmse_after_m", "d_pos_rmse_after_m_lo", "d_pos_rmse_after_m_hi",
+               "d_psi_rmse_after_deg", "d_psi_rmse_after_deg_lo", "d_psi_rmse_after_deg_hi",
+               "seen_pos_err_m", "effort", "tv", "tv_lo", "tv_hi", "run_wall_s"]
+
+
+def write_csv(rows, path) -> Path:
+    path = Path(path)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k]) for k in CSV_COLUMNS})
+    return path
+
+
+def plot_paired(rows, path) -> Path:
+    ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
+    metrics = [("d_pos_rmse_after_m", f"change of position RMSE, t >= {ta} s (m)"),
+               ("d_psi_rmse_after_deg", f"change of heading RMSE, t >= {ta} s (deg)"),
+               ("tv", "total variation of U (N)")]
+    return plot(rows, path, metrics, "Paired change against the noise-free level (same ships and draws), "
+                "and input variation; 95% t bands")
+
+
+def read_csv(path) -> list[dict]:
+    """Rows back from :func:`write_csv` (numbers as numbers)."""
+    rows = []
+    with Path(path).open(newline="") as f:
+        for r in csv.DictReader(f):
+            row = {}
+            for k, v in r.items():
+                if k in ("case", "controller", "observer"):
+                    row[k] = v
+                elif k in ("ships", "diverged"):
+                    row[k] = int(v)
+                else:
+                    row[k] = float(v)
+            rows.append(row)
+    return rows
+
+
+def _ci(r, name, fmt):
+    m, lo, hi = r[name], r[f"{name}_lo"], r[f"{name}_hi"]
+    if not math.isfinite(m):
+        return "n/a"
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return fmt.format(m)
+    return f"{fmt.format(m)} [{fmt.format(lo)}, {fmt.format(hi)}]"
+
+
+def markdown_table(rows) -> str:
+    ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
+    cols = ["case", "controller", "observer", "sigma_p (m)", "sigma_psi (deg)", "diverged",
+            f"position RMSE, t >= {ta} s (m) [95% CI]", "paired change vs first level (m) [95% CI]",
+            f"heading RMSE, t >= {ta} s (deg) [95% CI]", "paired change (deg) [95% CI]",
+            "position error seen (m)", "TV of U (N)"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(["---"] * len(cols)) + "|"]
+    for r in rows:
+        cells = [r["case"], r["controller"], r["observer"], f"{r['sigma_p_m']:g}", f"{r['sigma_psi_deg']:g}",
+                 f"{r['diverged']}/{r['ships']}", _ci(r, "pos_rmse_after_m", "{:.4f}"),
+                 _ci(r, "d_pos_rmse_after_m", "{:+.4f}"), _ci(r, "psi_rmse_after_deg", "{:.3f}"),
+                 _ci(r, "d_psi_rmse_after_deg", "{:+.3f}"), f"{r['seen_pos_err_m']:.4f}", f"{r['tv']:.3g}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows, path, metrics=None, title=None) -> Path:
+    """Metric against sigma_p, one row per case, one column per (key, label) in ``metrics``; 95% t bands."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = sorted({r["case"] for r in rows})
+    ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
+    log_scale = metrics is None
+    metrics = metrics or [("pos_rmse_after_m", f"position RMSE, t >= {ta} s (m)"),
+                          ("psi_rmse_after_deg", f"heading RMSE, t >= {ta} s (deg)")]
+    fig, axes = plt.subplots(len(cases), len(metrics), figsize=(4.8 * len(metrics), 3.6 * len(cases)),
+                             squeeze=False)
+    styles = {("tdc", "raw"): ("C0", "--", "o", 2.6), ("tdc", "ekf"): ("C0", "-", "o", 2.6),
+              ("actdc", "raw"): ("C3", "--", "s", 1.2), ("actdc", "ekf"): ("C3", "-", "s", 1.2)}
+    for i, case in enumerate(cases):
+        for j, (m, label) in enumerate(metrics):
+            ax = axes[i, j]
+            for (ctrl, obs), (col, ls, mk, lw) in styles.items():
+                sel = [r for r in rows if r["case"] == case and r["controller"] == ctrl and r["observer"] == obs]
+                if not sel:
+                    continue
+                x = np.array([r["sigma_p_m"] for r in sel])
+                y = np.array([r[m] for r in sel])
+                lo = np.array([r.get(f"{m}_lo", np.nan) for r in sel])
+                hi = np.array([r.get(f"{m}_hi", np.nan) for r in sel])
+                name = {"tdc": "TDC", "actdc": "AC-TDC"}.get(ctrl, ctrl) + (" + EKF" if obs == "ekf" else ", raw")
+                ax.plot(x, y, color=col, ls=ls, marker=mk, ms=4, lw=lw, label=name)
+                ax.fill_between(x, lo, hi, color=col, alpha=0.15, lw=0)
+            vals = np.array([r[m] for r in rows if r["case"] == case], dtype=float)
+            if (log_scale or m == "tv") and np.any(np.isfinite(vals) & (vals > 0)):
+                ax.set_yscale("log")
+            if m.startswith("d_"):
+                ax.axhline(0.0, color="k", lw=0.8)
+            ax.set_xlabel("sigma_p (m)   [sigma_psi = sigma_p / 0.05 x 1 deg]")
+            ax.set_ylabel(label)
+            ax.set_title(f"{case}: {label}")
+            ax.grid(True, which="both", alpha=0.3)
+            if i == 0 and j == 0:
+                ax.legend(fontsize=8)
+    fig.suptitle(title or "Tracking RMSE against measurement noise (mean over ships, 95% t band)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

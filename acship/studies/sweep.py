@@ -1,0 +1,220 @@
+"""``acship sweep SWEEP.toml --out DIR``: an ablation grid of batched runs (issue 6).
+
+A sweep file names a base config, a grid (cartesian product) and/or a list of
+cells of config overrides, and the ships per cell.  A cell is ONE batched run
+(``batch = ships``, :func:`acship.runner.simulate`); ship b of every cell draws
+the same random streams (same seed, per-ship streams of acship.seeding), so
+cells are compared on common random numbers.  The format is documented in
+``docs/SWEEP.md``.
+
+Layout of ``--out``::
+
+    sweep.toml          copy of the sweep file
+    plan.json           the expanded cells (id, label, columns, overrides)
+    results.csv         tidy: one row per cell and metric
+    errors.json         failed cells with their error and traceback
+    plots/*.png         chosen by the grid's shape (acship.sweep_plots)
+    tensorboard/<cell>/ hparams view: each cell's columns and final metrics
+    cells/<cell>/       write_run's files, then done.json (written last)
+
+Crash safety: every file goes through acship.io (temporary name, then
+rename); a cell's ``done.json`` is written after all its other files, so a
+cell folder without it is half-written and ``--resume`` reruns it.  Only the
+driver process writes; workers (processes or Ray tasks) return results.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import sys
+import traceback
+from pathlib import Path
+
+from ..config import ConfigError, config_from_dict
+from ..runs.atomic import atomic_write_json, atomic_write_text
+from .sweep_results import (  # noqa: F401  (the API tests and scripts use as acship.studies.sweep.*)
+    SweepWriter,
+    _columns_of,
+    _payload,
+    _ship_values,
+    cell_rows,
+    cell_summary,
+    derived_metrics,
+    prepare_sweep_out,
+)
+from .sweep_spec import Cell, Sweep, load_sweep  # noqa: F401
+
+
+def run_cell(payload: dict) -> dict:
+    """Validate and simulate one cell; never raises for a bad cell (the error is returned).
+
+    payload: {"cell_id", "raw" (merged raw config), "threads"}.  Returns
+    {"cell_id", "status": "ok" | "failed", "result" (RunResult) | "error", "traceback"}.
+    """
+    from ..control.base import CONTROLLERS
+    from ..runs import runner
+    from ..runs.build import torch_threads
+
+    try:
+        with torch_threads(int(payload.get("threads", 1))):
+            cfg = config_from_dict(copy.deepcopy(payload["raw"]))
+            result = runner.simulate(cfg)
+        result.per_ship.update(derived_metrics(result.per_ship, result.arrays))
+        result.per_ship.update(CONTROLLERS.get(cfg.controller.kind).derived_metrics(cfg, result.arrays))
+        return {"cell_id": payload["cell_id"], "status": "ok", "result": result}
+    except Exception as exc:  # a failing cell is recorded and the sweep goes on (issue 6)
+        msg = str(exc).splitlines()[0] if str(exc) else ""
+        return {"cell_id": payload["cell_id"], "status": "failed",
+                "error": f"{type(exc).__name__}: {msg}", "traceback": traceback.format_exc()}
+
+
+def _plan_json(sweep: Sweep) -> dict:
+    return {"name": sweep.name, "description": sweep.description, "ships": sweep.ships, "seed": sweep.seed,
+            "metrics": sweep.metrics, "columns": sweep.columns,
+            "cells": [{"cell_id": c.cell_id, "index": c.index, "label": c.label, "base": str(c.base),
+                       "axes": c.axes, "overrides": c.overrides, "spec_hash": c.spec_hash}
+                      for c in sweep.cells]}
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _pre_validate(c: Cell) -> str | None:
+    try:
+        config_from_dict(copy.deepcopy(c.raw))
+    except ConfigError as exc:
+        return f"ConfigError: {str(exc).splitlines()[0]}"
+    return None
+
+
+def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int = 1, address: str | None = None,
+              resume: bool = False, force: bool = False, plots: bool = True) -> dict:
+    """Run (or finish) a sweep into ``out``; returns {"ran", "skipped", "failed", "rows"}."""
+    out = Path(out)
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"--backend: {backend!r} is not allowed; allowed values: 'local', 'ray'")
+    if jobs < 1:
+        raise ConfigError(f"--jobs: expected an integer >= 1, got {jobs}")
+    prepare_sweep_out(out, resume, force)
+    atomic_write_text(out / "sweep.toml", sweep.raw_text)
+    atomic_write_json(out / "plan.json", _plan_json(sweep))
+    wr = SweepWriter(out, sweep)
+
+    todo: list[Cell] = []
+    skipped = 0
+    for c in sweep.cells:
+        rec = wr.finished(c) if resume else None
+        if rec is not None:
+            wr.records[c.cell_id] = rec
+            skipped += 1
+            continue
+        err = _pre_validate(c)
+        if err is not None:  # an invalid override: recorded, never dispatched
+            wr.record_failed(c, err)
+            _log(f"acship sweep: cell {c.cell_id} failed: {err}")
+            continue
+        todo.append(c)
+    if skipped:
+        _log(f"acship sweep: {skipped} finished cell(s) kept (--resume)")
+    by_id = {c.cell_id: c for c in todo}
+    n_total, n_done = len(todo), 0
+
+    def on_result(res: dict) -> None:
+        nonlocal n_done
+        c = by_id[res["cell_id"]]
+        n_done += 1
+        if res["status"] == "ok":
+            rec = wr.record_ok(c, res["result"])
+            _log(f"acship sweep: [{n_done}/{n_total}] {c.cell_id} ok ({rec['wall_time']:.2f} s, "
+                 f"{rec['diverged']} diverged)")
+        else:
+            wr.record_failed(c, res["error"], res.get("traceback", ""))
+            _log(f"acship sweep: [{n_done}/{n_total}] {c.cell_id} failed: {res['error']}")
+        wr.write_tables()  # a live table after every cell
+
+    payloads = [_payload(c, sweep) for c in todo]
+    if backend == "ray":
+        _run_ray(payloads, on_result, jobs, address)
+    elif jobs > 1 and len(payloads) > 1:
+        _run_pool(payloads, on_result, jobs)
+    else:
+        for p in payloads:
+            on_result(run_cell(p))
+
+    rows = wr.write_tables()
+    if plots:
+        from .sweep_plots import plot_sweep
+
+        try:
+            plot_sweep(sweep, rows, out / "plots")
+        except Exception as exc:  # a plot must not lose a finished sweep's table
+            _log(f"acship sweep: plots skipped ({type(exc).__name__}: {exc})")
+    failed = sum(1 for r in wr.records.values() if r["status"] != "ok")
+    return {"ran": n_total, "skipped": skipped, "failed": failed, "rows": rows}
+
+
+def _run_pool(payloads: list[dict], on_result, jobs: int) -> None:
+    """N spawned processes (spawn: no fork of a process that holds torch threads)."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    ex = ProcessPoolExecutor(max_workers=min(jobs, len(payloads)), mp_context=mp.get_context("spawn"))
+    try:
+        pending = {ex.submit(run_cell, p): p for p in payloads}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                p = pending.pop(f)
+                try:
+                    res = f.result()
+                except Exception as exc:  # the worker itself died (e.g. out of memory)
+                    res = {"cell_id": p["cell_id"], "status": "failed",
+                           "error": f"{type(exc).__name__}: worker died ({exc})"}
+                on_result(res)
+    except BaseException:
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
+
+
+def _run_ray(payloads: list[dict], on_result, jobs: int, address: str | None) -> None:
+    """Cells as Ray tasks: a local Ray instance by default, an existing cluster with ``address``."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--backend ray needs the ray extra: pip install 'acship[ray]' "
+                           "(or pip install 'ray[default]>=2.9')") from None
+    started = False
+    if not ray.is_initialized():
+        if address:
+            pkg = str(Path(__file__).resolve().parent)
+            ray.init(address=address, runtime_env={"py_modules": [pkg]}, log_to_driver=True)
+        else:
+            ray.init(num_cpus=jobs if jobs > 1 else (os.cpu_count() or 1), include_dashboard=False,
+                     log_to_driver=True)
+        started = True
+    task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
+    refs = {}
+    try:
+        for p in payloads:
+            gpu = 1 if p["raw"].get("device") == "cuda" else 0
+            refs[task.options(num_gpus=gpu).remote(p)] = p
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=1)
+            for r in done:
+                p = refs.pop(r)
+                try:
+                    res = ray.get(r)
+                except Exception as exc:  # the task's worker died
+                    res = {"cell_id": p["cell_id"], "status": "failed",
+                           "error": f"{type(exc).__name__}: Ray task failed ({str(exc).splitlines()[0]})"}
+                on_result(res)
+    except BaseException:
+        for r in refs:
+            ray.cancel(r, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,394 @@
+"""The sweep file: parsing, the grid and cells, validation (docs/SWEEP.md; issue 6)."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import itertools
+import json
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..config import ConfigError, RunConfig, load_raw
+
+SWEEP_KEYS = ("name", "description", "base", "ships", "seed", "threads", "metrics", "set", "grid",
+              "cells", "baseline", "plots")
+BASELINE_KEYS = ("match", "by")
+WALL_TIME = "wall_time_s"   # a pseudo-metric: the cell's wall time (one value, no interval)
+CELL_KEYS = ("label", "set", "grid")
+AXIS_KEYS = ("values", "key", "times", "set")
+
+DEFAULT_METRICS = ("rmse_x_all", "rmse_y_all", "rmse_psi_all", "rmse_pos_all",
+                   "rmse_x_after", "rmse_y_after", "rmse_psi_after", "rmse_pos_after",
+                   "effort_all", "tv_all")
+
+RESULT_STATS = ("mean", "std", "ci_low", "ci_high", "n", "ships", "diverged", "status", "error", "wall_time")
+DONE = "done.json"
+ERROR = "error.json"
+
+
+PLOT_KINDS = ("auto", "bars", "lines", "heatmap", "scatter")
+PLOT_KEYS = ("kind", "x", "y", "color", "metrics", "label", "log_x", "title", "name", "where")
+
+
+def check_plot_spec(p: dict, where: str) -> None:
+    unknown = [k for k in p if k not in PLOT_KEYS]
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(PLOT_KEYS))
+    kind = p.get("kind", "auto")
+    if kind not in PLOT_KINDS:
+        raise ConfigError(f"{where}.kind: {kind!r} is not allowed; allowed values: "
+                          + ", ".join(repr(k) for k in PLOT_KINDS))
+    need = {"scatter": ("x", "y"), "bars": ("x",), "lines": ("x",), "heatmap": ("x", "y")}.get(kind, ())
+    for k in need:
+        if not isinstance(p.get(k), str):
+            raise ConfigError(f"{where}.{k}: required for kind {kind!r} (a "
+                              + ("metric name" if kind == "scatter" else "result column") + ")")
+    if "metrics" in p and (not isinstance(p["metrics"], list) or not all(isinstance(m, str) for m in p["metrics"])):
+        raise ConfigError(f"{where}.metrics: expected a list of metric names")
+    if "where" in p and not isinstance(p["where"], dict):
+        raise ConfigError(f"{where}.where: expected a table {{column = value}} selecting the cells plotted")
+
+
+
+# --------------------------------------------------------------------------
+# The sweep file
+# --------------------------------------------------------------------------
+
+@dataclass
+class Cell:
+    """One batched run of the sweep."""
+
+    index: int
+    label: str                      # "" for a pure grid cell
+    base: Path                      # base config file
+    overrides: dict                 # dotted config key -> value, in order (fixed first)
+    axes: dict                      # column -> value as given (grid value, axis value, base stem)
+    raw: dict = field(default_factory=dict)   # merged raw config (base + overrides + batch + seed)
+    cell_id: str = ""
+    spec_hash: str = ""
+
+
+@dataclass
+class Sweep:
+    path: Path
+    name: str
+    description: str
+    ships: int
+    seed: int
+    threads: int
+    metrics: list
+    cells: list
+    columns: list                   # result columns: the axes that vary, in order
+    plots: list
+    raw_text: str = ""
+    baseline: dict | None = None    # {"match": {column: value}, "by": [column, ...]}
+
+
+def _flatten(d: dict, prefix: str = "", stop=lambda v: False) -> dict:
+    """Nested tables -> dotted keys (``{a = {b = 1}}`` and ``"a.b" = 1`` both give ``a.b``)."""
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict) and not stop(v):
+            out.update(_flatten(v, key, stop))
+        else:
+            out[key] = v
+    return out
+
+
+def _is_axis_table(v) -> bool:
+    return isinstance(v, dict) and "values" in v
+
+
+def _axes_from_grid(grid: dict, where: str) -> list[tuple[str, list[dict], list]]:
+    """A grid table -> [(column, [overrides per value], [value per value])]."""
+    if not isinstance(grid, dict):
+        raise ConfigError(f"{where}: expected a table of config keys and lists of values")
+    axes = []
+    for col, spec in _flatten(grid, stop=_is_axis_table).items():
+        if _is_axis_table(spec):
+            unknown = [k for k in spec if k not in AXIS_KEYS]
+            if unknown:
+                raise ConfigError(f"{where}.{col}: unknown key {unknown[0]!r}; allowed keys: "
+                                  + ", ".join(AXIS_KEYS))
+            values = spec["values"]
+            if not isinstance(values, list) or not values:
+                raise ConfigError(f"{where}.{col}.values: expected a non-empty list")
+            if "set" in spec:
+                sets = spec["set"]
+                if not isinstance(sets, list) or len(sets) != len(values) or not all(
+                        isinstance(s, dict) for s in sets):
+                    raise ConfigError(f"{where}.{col}.set: expected one table of overrides per value "
+                                      f"({len(values)})")
+                if "times" in spec or "key" in spec:
+                    raise ConfigError(f"{where}.{col}: 'set' cannot be combined with 'key' or 'times'")
+                ovs = [_flatten(s) for s in sets]
+            else:
+                key = spec.get("key", col)
+                if not isinstance(key, str):
+                    raise ConfigError(f"{where}.{col}.key: expected a dotted config key")
+                times = spec.get("times")
+                if times is not None:
+                    if not isinstance(times, list) or not all(_is_number(t) for t in times):
+                        raise ConfigError(f"{where}.{col}.times: expected a list of numbers")
+                    if not all(_is_number(v) for v in values):
+                        raise ConfigError(f"{where}.{col}.values: 'times' needs numbers")
+                    ovs = [{key: [float(v) * float(t) for t in times]} for v in values]
+                else:
+                    ovs = [{key: v} for v in values]
+            axes.append((col, ovs, list(values)))
+        else:
+            if not isinstance(spec, list) or not spec:
+                raise ConfigError(f"{where}.{col}: expected a non-empty list of values, got {spec!r}")
+            axes.append((col, [{col: v} for v in spec], list(spec)))
+    return axes
+
+
+def _product(axes) -> list[tuple[dict, dict]]:
+    """Cartesian product of axes (first axis slowest) -> [(overrides, axis values)]."""
+    if not axes:
+        return [({}, {})]
+    out = []
+    for combo in itertools.product(*[range(len(a[1])) for a in axes]):
+        ov, vals = {}, {}
+        for (col, ovs, values), i in zip(axes, combo):
+            ov.update(ovs[i])
+            vals[col] = values[i]
+        out.append((ov, vals))
+    return out
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def set_dotted(data: dict, key: str, value) -> None:
+    """``data[a][b][c] = value`` for ``key = "a.b.c"`` (the --set rule of acship.config)."""
+    parts = key.split(".")
+    node = data
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"override {key}: {p!r} is not a table")
+    node[parts[-1]] = copy.deepcopy(value)
+
+
+def get_dotted(data: dict, key: str, default=None):
+    node = data
+    for p in key.split("."):
+        if not isinstance(node, dict) or p not in node:
+            return default
+        node = node[p]
+    return node
+
+
+def _field_meta(key: str) -> dict:
+    """The config field's metadata (for ``length``), {} if not a config field."""
+    cls = RunConfig
+    meta: dict = {}
+    for p in key.split("."):
+        fields = {f.name: f for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else {}
+        if p not in fields:
+            return {}
+        f = fields[p]
+        meta = dict(f.metadata)
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        cls = type(default)
+    return meta
+
+
+def column_value(key: str, value):
+    """The value as a results column: a broadcastable list whose entries are all
+    equal (``controller.kp = [2, 2, 2]``) is written as the scalar it broadcasts
+    from (acship.config broadcasts a scalar to such a list)."""
+    if (isinstance(value, list) and value and all(_is_number(v) for v in value)
+            and _field_meta(key).get("length") and all(v == value[0] for v in value)):
+        return value[0]
+    return value
+
+
+def _slug(text: str, limit: int = 48) -> str:
+    s = re.sub(r"[^A-Za-z0-9._=+-]+", "-", text).strip("-")
+    return s[:limit].rstrip("-") or "cell"
+
+
+def _fmt_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, dict)):
+        return json.dumps(v, separators=(", ", ": "))
+    return str(v)
+
+
+def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int | None = None) -> Sweep:
+    """Read and expand a sweep file; a bad file raises ConfigError naming the sweep field.
+
+    ``overrides`` (``KEY=VALUE`` strings, as ``--set``) apply to every cell after its own
+    overrides, and ``ships`` replaces the file's: both for quick or resized runs of a study."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"sweep file {str(path)!r} does not exist")
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    unknown = [k for k in data if k not in SWEEP_KEYS]
+    if unknown:
+        raise ConfigError(f"sweep file: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(SWEEP_KEYS))
+    if "base" not in data:
+        raise ConfigError("sweep file: 'base' (the base config, relative to the sweep file) is required")
+    ships = data.get("ships", 8) if ships is None else ships
+    if isinstance(ships, bool) or not isinstance(ships, int) or ships < 1:
+        raise ConfigError(f"ships: expected an integer >= 1 (Monte Carlo ships per cell), got {ships!r}")
+    seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed: expected an integer >= 0, got {seed!r}")
+    threads = data.get("threads", 1)
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ConfigError(f"threads: expected an integer >= 1 (torch threads per cell), got {threads!r}")
+    metrics = data.get("metrics", list(DEFAULT_METRICS))
+    if metrics == "*":
+        metrics = ["*"]
+    if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
+        raise ConfigError("metrics: expected a non-empty list of metric names (e.g. 'rmse_x_all'), or '*'")
+    fixed = data.get("set", {})
+    if not isinstance(fixed, dict):
+        raise ConfigError("set: expected a table of config overrides applied to every cell")
+    fixed = _flatten(fixed)
+    plots = data.get("plots", [])
+    if not isinstance(plots, list) or not all(isinstance(p, dict) for p in plots):
+        raise ConfigError("plots: expected an array of tables ([[plots]])")
+
+    for i, p in enumerate(plots):
+        check_plot_spec(p, f"plots[{i}]")
+
+    grid_axes = _axes_from_grid(data.get("grid", {}), "grid")
+    cells_spec = data.get("cells")
+    combos: list[tuple[str, dict, dict]] = []   # (label, overrides, axis values)
+    if cells_spec is None:
+        combos = [("", ov, vals) for ov, vals in _product(grid_axes)]
+    else:
+        if not isinstance(cells_spec, list) or not cells_spec or not all(isinstance(c, dict) for c in cells_spec):
+            raise ConfigError("cells: expected a non-empty array of tables ([[cells]])")
+        for i, c in enumerate(cells_spec):
+            unknown = [k for k in c if k not in CELL_KEYS]
+            if unknown:
+                raise ConfigError(f"cells[{i}]: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(CELL_KEYS)
+                                  + " (put config overrides under 'set')")
+            label = c.get("label", f"cell{i}")
+            if not isinstance(label, str) or not label:
+                raise ConfigError(f"cells[{i}].label: expected a non-empty string")
+            own = c.get("set", {})
+            if not isinstance(own, dict):
+                raise ConfigError(f"cells[{i}].set: expected a table of config overrides")
+            own = _flatten(own)
+            own_axes = _axes_from_grid(c.get("grid", {}), f"cells[{i}].grid")
+            for ov, vals in _product(own_axes + grid_axes):
+                combos.append((label, {**own, **ov}, {**{k: v for k, v in own.items()}, **vals}))
+    labels = [lb for lb, _, _ in combos if lb]
+    if cells_spec is not None and len(set(c.get("label", f"cell{i}") for i, c in enumerate(cells_spec))) \
+            != len(cells_spec):
+        raise ConfigError("cells: every cell needs its own label")
+
+    base_default = data["base"]
+    if not isinstance(base_default, str):
+        raise ConfigError("base: expected a path (string) to a config file, relative to the sweep file")
+    cells = []
+    for i, (label, ov, vals) in enumerate(combos):
+        ov = {**fixed, **ov, **_parse_sets(overrides or [])}
+        base = ov.pop("base", base_default)
+        if not isinstance(base, str):
+            raise ConfigError(f"base: expected a path (string), got {base!r}")
+        if "batch" in ov:
+            raise ConfigError("batch: not an override in a sweep; 'ships' sets the batch of every cell")
+        base_path = (path.parent / base).resolve()
+        if "base" in vals:
+            vals["base"] = Path(base).stem
+        cells.append(Cell(i, label, base_path, ov, vals))
+
+    raws: dict[Path, dict] = {}
+    for c in cells:
+        if c.base not in raws:
+            raws[c.base] = load_raw(c.base)   # ConfigError if missing: the whole sweep is wrong
+        raw = copy.deepcopy(raws[c.base])
+        for k, v in c.overrides.items():
+            set_dotted(raw, k, v)
+        raw["batch"] = ships
+        if "seed" not in c.overrides:  # the same seed in every cell: common random numbers
+            raw["seed"] = seed
+        raw["name"] = c.label or "sweep-cell"
+        c.raw = raw
+        blob = json.dumps(raw, sort_keys=True, default=str).encode()
+        c.spec_hash = hashlib.sha1(blob).hexdigest()
+    columns = _varying_columns(cells, bool(labels))
+    for c in cells:
+        parts = [c.label] if c.label else []
+        parts += [f"{k.split('.')[-1]}={_fmt_value(column_value(k, c.axes[k]))}"
+                  for k in columns if k != "label" and k in c.axes]
+        c.cell_id = f"{_slug('_'.join(parts))}-{c.spec_hash[:8]}"
+    seen: dict[str, str] = {}
+    for c in cells:
+        if c.spec_hash in seen:
+            raise ConfigError(f"sweep file: cells {seen[c.spec_hash]} and {c.cell_id} have the same config "
+                              "(a duplicate value, or an override of a grid key); remove the duplicate")
+        seen[c.spec_hash] = c.cell_id
+    baseline = _check_baseline(data.get("baseline"), columns)
+    return Sweep(path, str(data.get("name", path.stem)), str(data.get("description", "")), ships, seed,
+                 threads, list(metrics), cells, columns, plots, text, baseline)
+
+
+def _check_baseline(spec, columns: list[str]) -> dict | None:
+    if spec is None:
+        return None
+    if not isinstance(spec, dict) or not isinstance(spec.get("match"), dict) or not spec["match"]:
+        raise ConfigError("baseline: expected a table with 'match' = {column = value, ...} naming the "
+                          "baseline cell(s), and optionally 'by' = [columns that must agree]")
+    unknown = [k for k in spec if k not in BASELINE_KEYS]
+    if unknown:
+        raise ConfigError(f"baseline: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(BASELINE_KEYS))
+    match = _flatten(spec["match"])
+    by = spec.get("by", [k for k in columns if k not in match])
+    if not isinstance(by, list) or not all(isinstance(k, str) for k in by):
+        raise ConfigError("baseline.by: expected a list of result columns")
+    for k in list(match) + by:
+        if k not in columns:
+            raise ConfigError(f"baseline: {k!r} is not a result column of this sweep; columns: "
+                              + ", ".join(columns))
+    return {"match": match, "by": by}
+
+
+def _parse_sets(items: list[str]) -> dict:
+    from ..config import parse_value
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. sim.duration=5")
+        k, v = item.split("=", 1)
+        out[k.strip()] = parse_value(v.strip())
+    return out
+
+
+def _varying_columns(cells: list[Cell], with_label: bool) -> list[str]:
+    cols = ["label"] if with_label else []
+    seen: list[str] = []
+    for c in cells:
+        for k in c.axes:
+            if k not in seen:
+                seen.append(k)
+    for k in seen:
+        vals = {_fmt_value(column_value(k, c.axes.get(k, get_dotted(c.raw, k, None)))) for c in cells}
+        if len(vals) > 1 or len(cells) == 1:
+            cols.append(k)
+    return cols
+
+
+# --------------------------------------------------------------------------
+# Running one cell (worker side: a process, a Ray task, or the driver itself)
