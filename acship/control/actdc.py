@@ -122,10 +122,11 @@ class ACTDCController(Controller):
             self.learner.learning = on
 
     def state_dict(self) -> dict:
-        """Every ship's weights (W_a1 ..., as (B, in, out) tensors) and the D28 counter."""
+        """Every ship's weights (W_a1 ..., as (B, in, out) tensors), each optimizer's ``state_dict()``
+        (its param groups hold the D28 rate and counter) and the counter itself (for the .npz twin)."""
         ln = self.learner
         return {"weights": {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in ln.export().items()},
-                "k_global": int(ln.k_global)}
+                "optimizer": ln.optimizer_state(), "k_global": int(ln.k_global)}
 
     def load_state_dict(self, state: dict) -> None:
         """A checkpoint of this batch, or of one ship (broadcast to every ship of the batch)."""
@@ -137,4 +138,7 @@ class ACTDCController(Controller):
                                   "(or train one ship to broadcast it)")
             weights = {k: np.repeat(v, self.learner.B, axis=0) for k, v in weights.items()}
         self.learner.load(weights)
-        self.learner.k_global = int(state.get("k_global", 0))
+        if state.get("optimizer"):  # the D28 schedule comes back from the optimizers' param groups
+            self.learner.load_optimizer_state(state["optimizer"])
+        else:  # an .npz twin or an older checkpoint: the counter alone
+            self.learner.k_global = int(state.get("k_global", 0))

@@ -16,7 +16,8 @@ import torch
 
 from .implementations import register_learner
 from .networks import BatchedMLP
-from .rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES, learning_rate, renormalize_
+from .optim import D28Schedule, PerShipOptimizer, ShipMask, add_renorm_hook
+from .rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES
 
 Q_DIM, U_DIM = 12, 3
 
@@ -48,13 +49,50 @@ class HDPLearner:
         self.critic_step = STEP_RULES.get(lc.critic_step)(lc.nlms_eps)
         self.actor_step = STEP_RULES.get(lc.actor_step)(lc.nlms_eps)
         self.target = CRITIC_TARGETS.get(lc.critic_target)(lc.zeta)
+        # the D25 steps as torch.optim optimizers, stopped ships masked by gradient hooks, D25
+        # weight_renorm as a step post-hook and the D28 rate in the param groups (acship.learning.optim)
+        self.optimizers = {}
+        self.masks = {}
+        for net, params, rule in (("critic", self.critic_params, self.critic_step),
+                                  ("actor", self.actor_params, self.actor_step)):
+            if not params:
+                continue
+            opt = PerShipOptimizer(params, rule, lr=lc.lr_start)
+            if lc.weight_renorm:
+                add_renorm_hook(opt, lc.renorm_threshold)
+            self.optimizers[net] = opt
+            self.masks[net] = ShipMask(params)
+        self.schedule = D28Schedule(list(self.optimizers.values()), lc.lr_start, lc.lr_decrement, lc.lr_every,
+                                    lc.lr_floor)
+        self.schedule.set(0)
+        #: (B,) bool of ships still running (the runner's divergence mask, via the controller); None: all
+        self.alive = None
         if early_exit is None:
             early_exit = {"auto": self.device.type == "cpu", "always": True, "never": False}[lc.early_exit]
         self.early_exit = early_exit
         self.fixed_gain = torch.tensor(lc.fixed_gain, dtype=dtype, device=self.device)
         self.learning = True
-        self.k_global = 0  # learning-rate counter (D28), carried across episodes by `train`
         self.reset_episode()
+
+    @property
+    def k_global(self) -> int:
+        """The D28 learning-rate counter (control steps learned so far), kept in the param groups."""
+        return self.schedule.k
+
+    @k_global.setter
+    def k_global(self, k: int) -> None:
+        self.schedule.set(k)
+
+    def optimizer_state(self) -> dict:
+        """Each optimizer's ``state_dict()`` (its param groups hold the D28 rate and counter)."""
+        return {net: opt.state_dict() for net, opt in self.optimizers.items()}
+
+    def load_optimizer_state(self, state: dict) -> None:
+        for net, opt in self.optimizers.items():
+            if net in state:
+                opt.load_state_dict(state[net])
+        if self.optimizers:
+            self.schedule.set(next(iter(self.optimizers.values())).param_groups[0]["k"])
 
     # ------------------------------------------------------------ state
     def reset_episode(self) -> None:
@@ -74,8 +112,8 @@ class HDPLearner:
         return self.actor.weight(self.actor.n_layers), self.critic.weight(self.critic.n_layers)
 
     def rates(self) -> float:
-        lc = self.lc
-        return learning_rate(self.k_global, lc.lr_start, lc.lr_decrement, lc.lr_every, lc.lr_floor)
+        """rho of this control step (D28)."""
+        return self.schedule.rate(self.k_global)
 
     # ------------------------------------------------------------ one control step
     def policy(self, q: torch.Tensor) -> torch.Tensor:
@@ -103,14 +141,13 @@ class HDPLearner:
         learn = self.learning
         if learn and self.c_prev is not None and lc.n_c > 0 and self.critic_params:
             self.target.prepare(self.critic, c_now, self.c_prev, r, self.J_prev)
-            n_c, e_c = self._loop(lambda: self.target.error(self.critic), self.critic_params,
-                                  self.critic_step, lc.n_c, lc.tol_c, rho_t)
+            n_c, e_c = self._loop(lambda: self.target.error(self.critic), "critic", lc.n_c, lc.tol_c)
         n_a, e_a = zeros_i, None
         if learn and lc.actor == "network" and lc.n_a > 0 and self.actor_params:
             def actor_error():
                 uu = lc.action_scale * self.actor(q)
                 return self.critic(torch.cat([q, uu], -1))[:, 0]  # e_a = J - O_d, O_d = 0 (eq. 45)
-            n_a, e_a = self._loop(actor_error, self.actor_params, self.actor_step, lc.n_a, lc.tol_a, rho_t)
+            n_a, e_a = self._loop(actor_error, "actor", lc.n_a, lc.tol_a)
         with torch.no_grad():
             u = self.policy(q)
             c = torch.cat([q, u], -1)
@@ -119,16 +156,23 @@ class HDPLearner:
             e_a = J
         self.c_prev, self.J_prev = c, J
         if learn:
-            self.k_global += 1
+            self.schedule.advance()
         return u, {"J": J, "e_c": e_c, "e_a": e_a, "n_critic_steps": n_c, "n_actor_steps": n_a,
                    "rho_c": rho_t, "rho_a": rho_t, "r": r}
 
-    def _loop(self, error_fn, params, rule, cap: int, tol: float, rho):
+    def _loop(self, error_fn, net: str, cap: int, tol: float):
         """Step while E = e^2 / 2 > tol and fewer than cap steps (D26), per ship.
 
-        Returns (steps taken: (B,), e before the first step: (B,)).
+        Each step: e (B,) from the current weights; ships at tolerance (or dead) stop for good;
+        ``e.sum().backward()`` gives every ship its own grad(e) (the hooks zero the stopped
+        ships' rows); the optimizer takes the D25 step.  Returns (steps taken: (B,), e before
+        the first step: (B,)).
         """
+        opt, mask = self.optimizers[net], self.masks[net]
+        params = [p for g in opt.param_groups for p in g["params"]]
         active = torch.ones(self.B, dtype=torch.bool, device=self.device)
+        if self.alive is not None:
+            active = active & self.alive
         n = torch.zeros(self.B, dtype=torch.long, device=self.device)
         e0 = None
         for _ in range(cap):
@@ -140,13 +184,14 @@ class HDPLearner:
             active = active & (0.5 * ed * ed > tol)
             if self.early_exit and not bool(active.any()):
                 break
-            grads = torch.autograd.grad(e.sum(), params)
-            with torch.no_grad():
-                for p, d in zip(params, rule.deltas(ed, grads, rho, active)):
-                    p.add_(d)
-                if self.lc.weight_renorm:
-                    renormalize_(params, self.lc.renorm_threshold, active)
+            opt.zero_grad(set_to_none=True)
+            mask.active = active
+            with torch.enable_grad():
+                e.sum().backward(inputs=params)
+            opt.step(error=ed, active=active)
             n = n + active.long()
+        opt.zero_grad(set_to_none=True)
+        mask.active = None
         if e0 is None:
             with torch.no_grad():
                 e0 = error_fn()
