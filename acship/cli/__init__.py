@@ -21,8 +21,15 @@ def _common(p: argparse.ArgumentParser, config: bool = True, out_required: bool 
     p.add_argument("--device", choices=("cpu", "cuda"), default=None)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. --set controller.kp=3 (repeatable)")
+    _plugin(p)
     p.add_argument("--force", action="store_true", help="overwrite an output folder that holds a run")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _plugin(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--plugin", action="append", default=[], metavar="FILE_OR_MODULE",
+                   help="import a .py file or module before the config is checked, so that the controllers, "
+                        "paths, rules ... it registers can be named (repeatable; default: none)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ships", type=int, default=None, help="override the sweep file's ships per cell")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field in every cell, after the cell's own overrides")
+    _plugin(p)
 
     p = sp.add_parser("bench", help="speed benchmark (ship-steps per second)")
     p.add_argument("--out", default="bench.jsonl", help="JSON-lines output file")

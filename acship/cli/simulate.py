@@ -9,7 +9,8 @@ from ..runs.folders import run_to_folder
 
 
 def config_from_args(args):
-    return load_config(args.config, args.set, batch=args.batch, seed=args.seed, device=args.device)
+    return load_config(args.config, args.set, plugins=args.plugin, batch=args.batch, seed=args.seed,
+                       device=args.device)
 
 
 def cmd_simulate(args) -> int:

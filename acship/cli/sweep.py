@@ -11,7 +11,8 @@ from ..studies.sweep import load_sweep, run_sweep
 
 def cmd_sweep(args) -> int:
     # --set / --ships are read when the CLI defines them (quick or resized runs of a study)
-    sweep = load_sweep(args.sweep, getattr(args, "set", None), getattr(args, "ships", None))
+    sweep = load_sweep(args.sweep, getattr(args, "set", None), getattr(args, "ships", None),
+                       getattr(args, "plugin", None))
     t0 = time.perf_counter()
     res = run_sweep(sweep, args.out, backend=args.backend, jobs=args.jobs, address=args.address,
                     resume=args.resume, force=args.force)

@@ -24,7 +24,8 @@ __all__ = ["EVAL_EPISODE_OFFSET", "cmd_evaluate", "cmd_train", "controller_from_
 
 
 def _cfg(args):
-    cfg = load_config(args.config, args.set, batch=args.batch, seed=args.seed, device=args.device)
+    cfg = load_config(args.config, args.set, plugins=args.plugin, batch=args.batch, seed=args.seed,
+                      device=args.device)
     require_learning_controller(cfg, args.command)
     return cfg
 

@@ -33,6 +33,9 @@ def fast_path_supported(lc) -> tuple[bool, str]:
         return False, "controller.learner.rule must be 'paper'"
     if lc.critic_target != "hdp":
         return False, "controller.learner.critic_target must be 'hdp'"
+    for key in ("critic_step", "actor_step"):  # the closed forms are of these two D25 rules only
+        if getattr(lc, key) not in ("nlms", "plain"):
+            return False, f"controller.learner.{key} must be 'nlms' or 'plain' (the closed form's rules)"
     if lc.weight_renorm:
         return False, "controller.learner.weight_renorm must be false"
     if lc.bias:

@@ -13,9 +13,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..config import ConfigError, RunConfig, load_raw
+from ..config.plugins import load_plugins, resolve_plugin
+from .sweep_plotspec import PLOT_KEYS, PLOT_KINDS, check_plot_spec  # noqa: F401
 
 SWEEP_KEYS = ("name", "description", "base", "ships", "seed", "threads", "metrics", "set", "grid",
-              "cells", "baseline", "plots")
+              "cells", "baseline", "plots", "plugins")
 BASELINE_KEYS = ("match", "by")
 WALL_TIME = "wall_time_s"   # a pseudo-metric: the cell's wall time (one value, no interval)
 CELL_KEYS = ("label", "set", "grid")
@@ -28,29 +30,6 @@ DEFAULT_METRICS = ("rmse_x_all", "rmse_y_all", "rmse_psi_all", "rmse_pos_all",
 RESULT_STATS = ("mean", "std", "ci_low", "ci_high", "n", "ships", "diverged", "status", "error", "wall_time")
 DONE = "done.json"
 ERROR = "error.json"
-
-
-PLOT_KINDS = ("auto", "bars", "lines", "heatmap", "scatter")
-PLOT_KEYS = ("kind", "x", "y", "color", "metrics", "label", "log_x", "title", "name", "where")
-
-
-def check_plot_spec(p: dict, where: str) -> None:
-    unknown = [k for k in p if k not in PLOT_KEYS]
-    if unknown:
-        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(PLOT_KEYS))
-    kind = p.get("kind", "auto")
-    if kind not in PLOT_KINDS:
-        raise ConfigError(f"{where}.kind: {kind!r} is not allowed; allowed values: "
-                          + ", ".join(repr(k) for k in PLOT_KINDS))
-    need = {"scatter": ("x", "y"), "bars": ("x",), "lines": ("x",), "heatmap": ("x", "y")}.get(kind, ())
-    for k in need:
-        if not isinstance(p.get(k), str):
-            raise ConfigError(f"{where}.{k}: required for kind {kind!r} (a "
-                              + ("metric name" if kind == "scatter" else "result column") + ")")
-    if "metrics" in p and (not isinstance(p["metrics"], list) or not all(isinstance(m, str) for m in p["metrics"])):
-        raise ConfigError(f"{where}.metrics: expected a list of metric names")
-    if "where" in p and not isinstance(p["where"], dict):
-        raise ConfigError(f"{where}.where: expected a table {{column = value}} selecting the cells plotted")
 
 
 
@@ -226,7 +205,8 @@ def _fmt_value(v) -> str:
     return str(v)
 
 
-def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int | None = None) -> Sweep:
+def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int | None = None,
+               plugins: list[str] | None = None) -> Sweep:
     """Read and expand a sweep file; a bad file raises ConfigError naming the sweep field.
 
     ``overrides`` (``KEY=VALUE`` strings, as ``--set``) apply to every cell after its own
@@ -313,6 +293,13 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
             vals["base"] = Path(base).stem
         cells.append(Cell(i, label, base_path, ov, vals))
 
+    # plugins (the sweep file's, relative to it, and --plugin's) go into every cell's config, as
+    # absolute paths, so that every worker (process or Ray task) imports them before validating
+    extra_plugins = data.get("plugins", [])
+    if not isinstance(extra_plugins, list):
+        raise ConfigError(f"plugins: expected a list of .py files or module names, got {extra_plugins!r}")
+    extra_plugins = [resolve_plugin(p, path.parent) for p in extra_plugins] + [resolve_plugin(p) for p in plugins or []]
+    load_plugins(extra_plugins)  # registered names are known when the cells are pre-validated
     raws: dict[Path, dict] = {}
     for c in cells:
         if c.base not in raws:
@@ -321,6 +308,9 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
         for k, v in c.overrides.items():
             set_dotted(raw, k, v)
         raw["batch"] = ships
+        if extra_plugins:
+            have = raw.get("plugins", []) if isinstance(raw.get("plugins"), list) else []
+            raw["plugins"] = have + [p for p in extra_plugins if p not in have]
         if "seed" not in c.overrides:  # the same seed in every cell: common random numbers
             raw["seed"] = seed
         raw["name"] = c.label or "sweep-cell"

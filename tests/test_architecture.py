@@ -1,0 +1,134 @@
+"""The package's shape (issue 10): no import cycle, imports one way through the layers, small modules.
+
+The graph is computed from the modules' own import statements with ``ast`` (imports inside
+functions count too: a cycle is a cycle), not from what happens to be imported at run time.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PKG = Path(__file__).resolve().parents[1] / "acship"
+
+#: layer of each top-level part; an import may only point to the same layer or a lower one
+LAYERS = {
+    "_version": 0, "errors": 0, "registry": 0, "seeding": 0, "logs": 0,
+    "config": 1,
+    "plant": 2,
+    "control": 3, "learning": 3, "estimation": 3,
+    "runs": 4, "fused": 4,
+    "studies": 5, "bench": 5, "rl": 5,
+    "cli": 6,
+    "api": 7, "__init__": 7, "__main__": 7,
+}
+
+
+def modules() -> dict[str, Path]:
+    out = {}
+    for p in PKG.rglob("*.py"):
+        rel = p.relative_to(PKG.parent).with_suffix("")
+        name = ".".join(rel.parts)
+        out[name[: -len(".__init__")] if name.endswith(".__init__") else name] = p
+    return out
+
+
+def imports_of(name: str, path: Path, known: set[str]) -> set[str]:
+    is_pkg = path.name == "__init__.py"
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    out = set()
+    for node in ast.walk(tree):
+        targets = []
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = name if is_pkg else name.rsplit(".", 1)[0]
+            if node.level:
+                parts = base.split(".")
+                base = ".".join(parts[: len(parts) - (node.level - 1)])
+                mod = base + ("." + node.module if node.module else "")
+            else:
+                mod = node.module or ""
+            targets = [mod] + [f"{mod}.{a.name}" for a in node.names]
+        for t in targets:
+            if t in known and t != name and not name.startswith(t + "."):  # a package's own parent is no edge
+                out.add(t)
+    return out
+
+
+def graph() -> dict[str, set[str]]:
+    mods = modules()
+    return {m: imports_of(m, p, set(mods)) for m, p in mods.items()}
+
+
+def layer(module: str) -> int:
+    parts = module.split(".")
+    top = parts[1] if len(parts) > 1 else "__init__"
+    assert top in LAYERS, f"{module}: place the new part {top!r} in a layer (tests/test_architecture.py)"
+    return LAYERS[top]
+
+
+def test_no_import_cycle():
+    g = graph()
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for t in sorted(g[m]):
+            if state.get(t) == 1:
+                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(t):] + [t]))
+            if t not in state:
+                visit(t)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(g):
+        if m not in state:
+            visit(m)
+
+
+def test_imports_point_down_the_layers():
+    bad = [f"{m} -> {t}" for m, ts in graph().items() for t in ts if layer(t) > layer(m)]
+    assert not bad, "imports against the layer order leaf -> config -> plant -> control/learning/estimation " \
+                    "-> runs -> studies/bench -> cli:\n" + "\n".join(sorted(bad))
+
+
+def test_the_graph_is_read_from_the_source():
+    # a check that cannot fail is a defect: the known edges are there
+    g = graph()
+    assert "acship.learning.hdp" in g["acship.learning.fast"]
+    assert "acship.config.checks" in g["acship.plant.cybership2"]
+    assert layer("acship.cli.simulate") > layer("acship.runs.runner") > layer("acship.control.tdc")
+
+
+def test_no_module_over_400_lines():
+    big = {m: n for m, p in modules().items() if (n := len(p.read_text(encoding="utf-8").splitlines())) > 400}
+    assert not big, f"modules over 400 lines (split them by job): {big}"
+
+
+def test_library_modules_do_not_print():
+    """Commands print; the library logs (acship.logs) or returns.  cli/ and the benchmark's
+    worker protocol are the only places with print()."""
+    allowed = ("acship.cli", "acship.bench", "acship.__main__", "acship.studies", "acship.rl.cli")
+    offenders = []
+    for m, p in modules().items():
+        if m.startswith(allowed):
+            continue
+        for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "print":
+                offenders.append(f"{m}:{node.lineno}")
+    assert not offenders, offenders
+
+
+def test_nothing_points_outside_the_repository():
+    root = PKG.parent
+    hits = []
+    for p in [*root.glob("*.md"), *(root / "docs").rglob("*.md"), *PKG.rglob("*.py"), *(root / "research").rglob("*"),
+              *(root / "examples").rglob("*"), *(root / "tests").rglob("*.py"), *(root / "scripts").rglob("*")]:
+        if p.is_file() and p.suffix in (".md", ".py", ".toml", ".sh", ".txt") and p.name != "test_architecture.py":
+            text = p.read_text(encoding="utf-8", errors="replace")
+            if "shared/spec" in text or "../shared" in text or "ACTDC.md" in text:
+                hits.append(str(p.relative_to(root)))
+    assert not hits, hits
