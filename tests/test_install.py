@@ -43,4 +43,5 @@ def test_non_editable_install_reproduces_from_another_directory(tmp_path):
     p = subprocess.run([str(py), "-m", "acship", "reproduce", "--quick", "--out", "rep", "--no-progress"],
                        capture_output=True, text=True, cwd=elsewhere, env=env, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
-    assert (elsewhere / "rep" / "report.md").is_file() and (elsewhere / "rep" / "case1" / "tdc" / "config.toml").is_file()
+    rep = elsewhere / "rep"
+    assert (rep / "report.md").is_file() and (rep / "case1" / "tdc" / "config.toml").is_file()
