@@ -11,5 +11,5 @@ if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
 .venv/bin/python -m pip install -q --disable-pip-version-check "$TORCH_SPEC" 2>&1 | grep -v "^WARNING: Location" || true
-.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,ray]" 2>&1 | grep -v "^WARNING: Location" || true
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,ray,rl]" 2>&1 | grep -v "^WARNING: Location" || true
 .venv/bin/python -c "import acship, torch; print('acship', acship.__version__, 'torch', torch.__version__)"

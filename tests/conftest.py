@@ -17,3 +17,38 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 @pytest.fixture
 def configs_dir():
     return CONFIGS
+
+
+_FULL_EPISODES: dict = {}
+
+
+def full_episode(case: int, impl: str, ships: int = 3, seed: int = 11):
+    """A 30 s AC-TDC episode of ``case`` on one learner implementation, computed once per session:
+    the generic torch.optim path costs about a minute of CPU an episode, and several test modules
+    (the closed-form solver, the fused kernel) compare against the same run."""
+    key = (case, impl, ships, seed)
+    if key not in _FULL_EPISODES:
+        from acship.config import load_config
+        from acship.runs.runner import Simulation
+
+        cfg = load_config(CONFIGS / f"case{case}_actdc.toml", [f'controller.learner.implementation="{impl}"'],
+                          batch=ships, seed=seed)
+        _FULL_EPISODES[key] = Simulation(cfg).run()
+    return _FULL_EPISODES[key]
+
+
+@pytest.fixture
+def registries_restored():
+    """Registrations a test's plugins make are taken back after it (the registries are global)."""
+    from acship.config import checks, plugins
+    from acship.registry import REGISTRIES
+
+    saved = {name: dict(reg._items) for name, reg in REGISTRIES.items()}
+    saved_checks, saved_loaded = list(checks.CHECKS), dict(plugins._LOADED)
+    yield
+    for name, reg in REGISTRIES.items():
+        reg._items.clear()
+        reg._items.update(saved.get(name, {}))
+    checks.CHECKS[:] = saved_checks
+    plugins._LOADED.clear()
+    plugins._LOADED.update(saved_loaded)

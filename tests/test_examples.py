@@ -22,6 +22,8 @@ EX = ROOT / "examples"
 TDC = str(ROOT / "research/configs/case1_tdc.toml")
 ACTDC = str(ROOT / "research/configs/case1_actdc.toml")
 
+pytestmark = pytest.mark.usefixtures("registries_restored")  # plugins register globally: undone after each
+
 
 def test_pid_plugin_from_the_cli_matches_its_equation(tmp_path):
     out = tmp_path / "pid"

@@ -130,12 +130,9 @@ def test_checkpoint_round_trip_continues_bit_identically(tmp_path, impl):
 @pytest.mark.parametrize("case", [1, 2])
 def test_closed_form_solver_equals_the_optimizer_path_over_a_full_episode(case):
     """The registered fast solver against the torch.optim path: 30 s, 3 ships, 1e-10 (float64)."""
-    runs = {}
-    for impl in ("fast", "generic"):
-        cfg = load_config(f"research/configs/case{case}_actdc.toml",
-                          [f'controller.learner.implementation="{impl}"'], batch=3, seed=11)
-        runs[impl] = Simulation(cfg).run()
-    f, g = runs["fast"], runs["generic"]
+    from conftest import full_episode
+
+    f, g = full_episode(case, "fast"), full_episode(case, "generic")
     assert f.extra["learner_implementation"] == "fast" and g.extra["learner_implementation"] == "generic"
     for name in ("eta", "nu", "U", "u_ac", "J", "e_c", "e_a", "W_a2_t", "W_c2_t"):
         np.testing.assert_allclose(f.arrays[name], g.arrays[name], rtol=0, atol=1e-10, err_msg=name)

@@ -10,6 +10,7 @@ import importlib
 import sys
 
 from ..errors import ConfigError
+from ..rl.cli import add_parser as add_rl_parser
 
 
 def _common(p: argparse.ArgumentParser, config: bool = True, out_required: bool = True) -> None:
@@ -88,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 30; 0 = no limit)")
     p.add_argument("--threads", type=int, default=None,
                    help="torch threads per configuration (default 1; 0 = torch's default)")
+    add_rl_parser(sp)
     return ap
 
 
@@ -98,6 +100,7 @@ COMMANDS = {
     "reproduce": "acship.cli.reproduce",
     "sweep": "acship.cli.sweep",
     "bench": "acship.cli.bench",
+    "rl": "acship.rl.cli",
 }
 
 

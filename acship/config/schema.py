@@ -117,8 +117,10 @@ class ControllerConfig:
     tde_recursion: str = opt("own", "Previous input in eq. 17: the controller's own u_TDC or the "
                              "applied U.", "D16", choices=("own", "applied"))
     learner: LearnerConfig = sub(LearnerConfig, "Actor-critic settings (kind = 'actdc').")
-    params: dict = opt({}, "The controller's own typed parameters (a registered controller declares them; "
-                       "the built-ins take theirs from the keys of this section).", "issue 10")
+    params: dict = opt({}, "The controller's own typed parameters (a registered controller declares them and "
+                       "checks them at load; the built-in tdc and actdc take theirs from the keys of this "
+                       "section; kind = 'policy': {checkpoint = 'RUN/model_final.zip'} and the keys of "
+                       "docs/RL.md).", "issue 10, 14")
 
 
 @dataclass

@@ -1,0 +1,50 @@
+"""``acship rl ...`` (issue 14).  Thin: parse, call :func:`acship.rl.train.train`, print.
+
+Light at import (argparse only): ``acship --help`` builds this parser without importing torch,
+gymnasium or stable-baselines3.  Bad input exits 2 with one line on stderr naming the field
+(acship.cli.main prints the ConfigError), and writes nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..config import ConfigError
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("rl", help="reinforcement-learning baselines: SB3 PPO / SAC on the batched "
+                              "ships (docs/RL.md)")
+    sp = p.add_subparsers(dest="rl_command", required=True)
+    t = sp.add_parser("train", help="train a PPO or SAC policy (residual on TDC, or direct)")
+    t.add_argument("config", help="learning config: a run config with an [rl] table "
+                   "(e.g. research/learning/rl_case1.toml)")
+    t.add_argument("--algo", default=None, help="'ppo' or 'sac' (default: rl.algo)")
+    t.add_argument("--mode", default=None, help="'residual' or 'direct' (default: rl.env.mode)")
+    t.add_argument("--steps", type=int, default=None, help="environment steps, all ships together "
+                   "(default: rl.<algo>.n_timesteps)")
+    t.add_argument("--envs", type=int, default=None, help="ships stepped together, B (default: rl.<algo>.n_envs)")
+    t.add_argument("--seed", type=int, default=None, help="seed of the model and of the ships (ship i: seed + i)")
+    t.add_argument("--out", required=True, help="output folder")
+    t.add_argument("--resume", default=None, metavar="CKPT", help="continue from an SB3 checkpoint (.zip)")
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. --set rl.ppo.n_steps=256 or --set sim.duration=5")
+    t.add_argument("--force", action="store_true", help="write into an output folder that holds a run")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def cmd_rl(args) -> int:
+    try:
+        from .train import train
+    except ImportError as exc:
+        raise ConfigError(f"needs the rl extra (pip install 'acship[rl]'): {exc}") from None
+    s = train(args.config, args.out, algo=args.algo, mode=args.mode, steps=args.steps, envs=args.envs,
+              seed=args.seed, resume=args.resume, overrides=args.set, force=args.force,
+              progress=not args.no_progress)
+    print(f"acship rl train: {s['algo']} {s['mode']}, {s['timesteps']} steps on {s['n_envs']} ship(s), "
+          f"{s['episodes']} episode(s) finished, {s['wall_time_s']:.1f} s -> {s['out']}")
+    if s["episodes"]:
+        print(f"  last episodes: RMSE position {s['last_rmse_pos']:.4g} m")
+    print(f"  evaluate: acship simulate {s['out']}/policy.toml --out {s['out']}/eval")
+    return 0

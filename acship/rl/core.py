@@ -1,0 +1,175 @@
+"""The batched ships under the Gymnasium environments (issue 14).
+
+:class:`ShipBatch` holds B ships, each at its own step of its own episode, and steps them
+together in one batched torch call per control step: the project's plant (eq. 1, RK4, D6),
+disturbance (eq. 3, 4, 53; D5, D7-D9), reference paths (D10) and TDC (eq. 17-18, D12-D16).
+The observation, the input map and the cost are :mod:`acship.rl.obs`'s, shared with the
+trained-policy controller.  Per control step, for every ship (docs/RL.md has the symbols and
+the scales)::
+
+    obs_k = [R^T e_xy, e_psi, R^T e_dot_xy, e_psi_dot, sin e_psi, cos e_psi,
+             R^T eta_d_dot, R^T eta_d_ddot, (R^T u_TDC), (a_(k-1))] / scales
+    U_k   = u_TDC,k + G (action_scale a_I)          residual  (eq. 23, D17)
+          = action_scale_direct a_I                  direct    (D4)
+    r_k   = -(w_e (||e_(k+1)||^2 + ||e_dot_(k+1)||^2) + w_u ||a_k||^2)            (D22-style)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..control.base import Observation, Reference
+from ..control.tdc import TDCController
+from ..plant import CyberShip2, ShipParams
+from ..plant.disturbance import Disturbance, deterministic_gamma, window_mask
+from ..plant.paths import build_path
+from .obs import input_from_action, observation, residual_gain, stage_cost
+from .options import EnvOptions
+
+# --------------------------------------------------------------------------- device
+DTYPES = {"float64": torch.float64, "float32": torch.float32}
+
+
+def resolve_device(name: str) -> torch.device:
+    """As the runner's: a missing CUDA device is a config error, not a crash later."""
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device: 'cuda' was asked for but torch sees no CUDA device; allowed here: 'cpu'")
+    return torch.device(name)
+
+
+# --------------------------------------------------------------------------- the batch
+class ShipBatch:
+    """B ships, each at its own step k_i of its own episode, stepped together.
+
+    Ship i's episode n with seed s_i draws the disturbance noise of ``simulate`` with
+    ``seed = s_i``, ``batch = 1``, ``episode = n`` (ship 0's stream, D8), so that a ship
+    equals a one-ship run of the runner, whatever B is.
+    """
+
+    def __init__(self, cfg, opts: EnvOptions, batch: int):
+        """cfg: a validated RunConfig (plant, disturbance, path, TDC gains, sim bounds)."""
+        if batch < 1:
+            raise ValueError(f"num_envs: must be >= 1, got {batch}")
+        self.cfg, self.opts, self.B = cfg, opts, batch
+        self.dtype, self.device = DTYPES[cfg.dtype], resolve_device(cfg.device)
+        self.h, self.T = cfg.sim.dt, cfg.steps
+        dt, dev, B = self.dtype, self.device, batch
+        self.params = ShipParams.from_config(cfg.plant, dt, dev)
+        self.plant = CyberShip2(self.params, cfg.disturbance.frame, cfg.sim.substeps)
+        t = torch.arange(self.T + 1, dtype=torch.float64) * self.h   # as Simulation.reference
+        self.eta_d, self.eta_d_dot, self.eta_d_ddot = (x.to(dev, dt) for x in build_path(cfg.path).evaluate(t))
+        c = cfg.controller
+        self.tdc = TDCController(self.h, c.mbar, c.kp, c.kd, c.velocity, opts.tde_recursion)
+        self.tdc.reset(B, dt, dev)
+        self.gain = residual_gain(self.tdc.mbar, opts)
+        d = cfg.disturbance
+        self.det_on = d.deterministic_scale > 0 and bool(d.deterministic_windows)
+        self.det_mask = window_mask(d.deterministic_windows, self.T, self.h).to(dev)
+        self.noise = torch.zeros(self.T, B, 3, dtype=dt, device=dev)     # Gamma_tilde_k per ship (D8)
+        self.eta0 = self.eta_d[0] + torch.tensor(cfg.initial.offset, dtype=dt, device=dev)   # D11
+        self.nu0 = torch.tensor(cfg.initial.nu0, dtype=dt, device=dev)
+        z3 = torch.zeros(B, 3, dtype=dt, device=dev)
+        self.eta, self.nu, self.last_action = z3.clone(), z3.clone(), z3.clone()
+        self.k = torch.zeros(B, dtype=torch.long, device=dev)
+        self.ships = torch.arange(B, device=dev)
+        self.seeds = np.zeros(B, dtype=np.int64)
+        self.episodes = np.zeros(B, dtype=np.int64)
+        self.sq_err, self.effort = z3.clone(), torch.zeros(B, dtype=dt, device=dev)
+        self.n_samples = torch.zeros(B, dtype=torch.long, device=dev)
+        self.ret = torch.zeros(B, dtype=torch.float64, device=dev)
+        self._started = False
+
+    # ------------------------------------------------------------ episodes
+    def reset(self, mask: np.ndarray, seeds: np.ndarray, episodes: np.ndarray) -> None:
+        """Start a new episode for the ships in ``mask`` (seed and episode index per ship)."""
+        if not self._started and not mask.all():
+            raise ValueError("the first reset must reset every ship")
+        for i in np.nonzero(mask)[0]:   # once per episode, never per step (D8 streams, issue 2)
+            self.seeds[i], self.episodes[i] = int(seeds[i]), int(episodes[i])
+            dist = Disturbance(self.cfg.disturbance, self.T, self.h, 1, int(seeds[i]), self.dtype,
+                               self.device, int(episodes[i]))
+            self.noise[:, i] = dist.stochastic[:, 0]
+        m = torch.from_numpy(np.asarray(mask, dtype=bool)).to(self.device)
+        m3 = m[:, None]
+        self.eta = torch.where(m3, self.eta0, self.eta)
+        self.nu = torch.where(m3, self.nu0, self.nu)
+        self.k = torch.where(m, 0, self.k)
+        self.last_action = torch.where(m3, 0.0, self.last_action)
+        tdc = self.tdc
+        if not self._started:     # D14: eta(-h) = eta(-2h) = eta(0), u_TDC(-h) = 0, as TDC's own start
+            tdc.eta_1 = tdc.eta_2 = self.eta
+            self._started = True
+        else:
+            tdc.eta_1 = torch.where(m3, self.eta, tdc.eta_1)
+            tdc.eta_2 = torch.where(m3, self.eta, tdc.eta_2)
+            tdc.u_prev = torch.where(m3, 0.0, tdc.u_prev)
+        self.sq_err = torch.where(m3, 0.0, self.sq_err)
+        self.effort = torch.where(m, 0.0, self.effort)
+        self.n_samples = torch.where(m, 0, self.n_samples)
+        self.ret = torch.where(m, 0.0, self.ret)
+
+    def reference(self, k: torch.Tensor) -> Reference:
+        k = k.clamp(max=self.T)
+        return Reference(self.eta_d[k], self.eta_d_dot[k], self.eta_d_ddot[k])
+
+    def observe(self) -> torch.Tensor:
+        """(B, obs_dim) at the ships' current states; caches u_TDC, e, e_dot for the step."""
+        ref = self.reference(self.k)
+        self.u_tdc, self.e, self.e_dot = self.tdc.tdc(Observation(eta=self.eta, nu=self.nu), ref)
+        return observation(self.e, self.e_dot, self.eta[:, 2], ref, self.u_tdc, self.last_action, self.opts)
+
+    def accumulate(self, mask: torch.Tensor | None = None) -> None:
+        """Add the current e to the episode's RMSE sums (samples k = 0..T, as D31's `all`)."""
+        if mask is None:
+            self.sq_err = self.sq_err + self.e * self.e
+            self.n_samples = self.n_samples + 1
+        else:
+            self.sq_err = torch.where(mask[:, None], self.sq_err + self.e * self.e, self.sq_err)
+            self.n_samples = torch.where(mask, self.n_samples + 1, self.n_samples)
+
+    # ------------------------------------------------------------ step
+    def gamma(self, nu: torch.Tensor) -> torch.Tensor:
+        """Gamma_k per ship at its own k (D6-D8), as Disturbance.__call__ for each ship."""
+        k = self.k.clamp(max=self.T - 1)
+        g = self.noise[k, self.ships]
+        if self.det_on:
+            t = (k.to(torch.float64) * self.h).to(self.dtype)   # t_k = k h in double, as the runner
+            det = g + self.cfg.disturbance.deterministic_scale * deterministic_gamma(nu, t)
+            g = torch.where(self.det_mask[k][:, None], det, g)
+        return g
+
+    def step(self, a: torch.Tensor):
+        """One control step of every ship with actions a: (B, 3) in [-1, 1].
+
+        Returns (obs, reward (B,) float64, terminated, truncated (B,) bool tensors, U).
+        A ship that diverges (non-finite, or beyond sim.position_bound / velocity_bound, as
+        the runner decides, issue 2) stays at its last finite state and is terminated.
+        """
+        U = input_from_action(a, self.u_tdc, self.eta[:, 2], self.gain, self.opts)
+        self.tdc.commit(self.u_tdc, U)                       # D16 picks which input is remembered
+        eta_n, nu_n = self.plant.step(self.eta, self.nu, U, self.gamma(self.nu), self.h)
+        sim = self.cfg.sim
+        finite = torch.isfinite(eta_n).all(-1) & torch.isfinite(nu_n).all(-1)
+        big = (eta_n.abs() > sim.position_bound).any(-1) | (nu_n.abs() > sim.velocity_bound).any(-1)
+        bad = ~finite | big
+        self.eta = torch.where(bad[:, None], self.eta, eta_n)
+        self.nu = torch.where(bad[:, None], self.nu, nu_n)
+        self.k = self.k + 1
+        self.last_action = a
+        self.effort = self.effort + self.h * (U * U).sum(-1)     # D31 effort, h sum ||U||^2
+        obs = self.observe()
+        self.accumulate()
+        cost = stage_cost(self.e, self.e_dot, a, self.opts).to(torch.float64)
+        reward = -cost - self.opts.termination_penalty * bad.to(torch.float64)
+        self.ret = self.ret + reward
+        return obs, reward, bad, (self.k >= self.T) & ~bad, U
+
+    def episode_stats(self, diverged: torch.Tensor) -> dict:
+        """Per-ship numpy summaries of the episodes now ending (tracking/* tags)."""
+        n = self.n_samples.clamp(min=1)[:, None].to(self.dtype)
+        rmse = (self.sq_err / n).sqrt().double().cpu().numpy()      # as MetricsAccumulator.result
+        return {"rmse_x": rmse[:, 0], "rmse_y": rmse[:, 1], "rmse_psi": rmse[:, 2],
+                "rmse_pos": np.sqrt(rmse[:, 0] ** 2 + rmse[:, 1] ** 2),
+                "effort": self.effort.double().cpu().numpy(), "return": self.ret.cpu().numpy(),
+                "length": self.k.cpu().numpy().copy(), "diverged": diverged.cpu().numpy().copy()}
