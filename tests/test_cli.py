@@ -33,10 +33,13 @@ def test_trajectory_arrays(run_dir):
     T, B = 10, 2
     with np.load(run_dir / "trajectory.npz") as z:
         assert z["t"].shape == (T + 1,) and z["t"][-1] == pytest.approx(0.2)
-        for k in ("eta", "nu", "eta_d"):
+        for k in ("eta", "nu"):
             assert z[k].shape == (T + 1, B, 3), k
-        for k in ("U", "u_tdc", "gamma"):
+        for k in ("U", "gamma"):
             assert z[k].shape == (T, B, 3), k
+        # format version 2 (acship.runs.lean): the path once, and TDC's u_tdc = U left out
+        assert int(z["format_version"]) == 2 and z["eta_d"].shape == (T + 1, 3)
+        assert "u_tdc" not in z.files and z["same_as"].tolist() == ["u_tdc=U"]
         assert z["eta"][0, 0].tolist() == [5.0, 0.0, 0.0]          # eta(0) = eta_d(0) on the circle
         assert np.isfinite(z["eta"]).all() and not z["gamma"].any()   # case 1 has no noise before 6 s
 

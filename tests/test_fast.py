@@ -257,7 +257,7 @@ def test_memory_estimate_by_hand():
     assert est["recorder_state_bytes"] == 5 * 2 * 6 * 8
     assert est["recorder_step_bytes"] == 4 * 2 * 22 * 8
     assert est["noise_bytes"] == 10 * 2 * 3 * 8
-    assert est["eta_d_bytes"] == 5 * 2 * 3 * 8
+    assert est["eta_d_bytes"] == 5 * 3 * 8       # one path, a view over the ships
     # the default at B = 8192: 1501 x 8192 x 6 + 1500 x 8192 x 22 values of the recorder, in float64
     big = memory_estimate(bench_config("actdc", 8192, "float64", "cpu", duration=30.0))
     assert big["recorder_state_bytes"] + big["recorder_step_bytes"] == (1501 * 6 + 1500 * 22) * 8192 * 8

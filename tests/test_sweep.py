@@ -274,7 +274,7 @@ def test_results_match_an_independent_recomputation(tiny):
         d = out / "cells" / r["cell"]
         assert (d / "done.json").is_file() and (d / "config.toml").is_file()
         z = np.load(d / "trajectory.npz")
-        e = z["eta_d"] - z["eta"]
+        e = z["eta_d"][:, None, :] - z["eta"]  # format version 2: the path once, (S, 3) (acship.runs.lean)
         e[..., 2] = _wrap(e[..., 2])
         per_ship = metrics_from_arrays(z["t"], e, z["U"], 0.02, 5.0)[r["metric"]]
         assert per_ship.shape == (2,) and per_ship[0] != per_ship[1]  # the ships differ (own noise)

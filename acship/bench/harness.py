@@ -96,7 +96,7 @@ def memory_estimate(cfg) -> dict:
     The runner's recorder preallocates (T' + 1, B, 3) state and (T', B, ...)
     per-step buffers (T' = the samples kept by ``record.every``); the
     disturbance holds its (T, B, 3) held noise for the whole episode; at the
-    end the runner adds eta_d repeated over ships.  The learner's own tensors
+    end the runner adds the path eta_d, once (a view over ships).  The learner's own tensors
     and the weights over time (record.ships) are small and left out.
     """
     from ..control import CONTROLLERS
@@ -112,7 +112,7 @@ def memory_estimate(cfg) -> dict:
     rec_step = n_step * B * per_step * item
     noise = T * B * 3 * item                                  # Disturbance.stochastic
     noise_setup = 2 * T * B * 3 * 8                           # float64 draws and one temporary, while it is built
-    eta_d = n_state * B * 3 * item                            # arrays["eta_d"], at the end
+    eta_d = n_state * 3 * item                                # arrays["eta_d"]: one (S, 3) path, broadcast
     held = rec_state + rec_step + noise + eta_d
     return {"batch": B, "steps": T, "record_every": every, "dtype": cfg.dtype,
             "recorder_state_bytes": rec_state, "recorder_step_bytes": rec_step,

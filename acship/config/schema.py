@@ -173,6 +173,10 @@ class RecordConfig:
                      "every step).", "issue 7", lo=1)
     ships: list = opt([0, 1, 2, 3], "Ships whose output weights are recorded over time.", "issue 3")
     trajectories: bool = opt(True, "Write trajectory.npz.", "issue 2")
+    dtype: str = opt("auto", "Float dtype of the per-ship arrays in trajectory.npz: 'auto' the run's dtype, "
+                     "'float32' halves the file of a float64 run (about 7 significant digits: ample for "
+                     "figures; the metrics are computed during the run, in the run's dtype).", "issue 12",
+                     choices=("auto", "float32", "float64"))
 
 
 @dataclass

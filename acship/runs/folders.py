@@ -9,13 +9,13 @@ from __future__ import annotations
 import platform
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from .._version import __version__
 from ..config.load import config_to_toml
 from ..errors import OutputExists
 from .atomic import atomic_write_json, atomic_write_npz, atomic_write_text, holds_run
+from .lean import FORMAT_VERSION, pack
 
 
 def prepare_out(out: str | Path, force: bool = False) -> Path:
@@ -38,10 +38,11 @@ def write_run(out: str | Path, result, extra_meta: dict | None = None) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     cfg = result.config
     if cfg.record.trajectories:
-        atomic_write_npz(out / "trajectory.npz", **{k: np.asarray(v) for k, v in result.arrays.items()})
+        # lean storage (eta_d once, u_tdc only where it differs from U, record.dtype): acship.runs.lean
+        atomic_write_npz(out / "trajectory.npz", **pack(result.arrays, cfg.record.dtype))
     for name, arrays in result.extra.get("weights_files", {}).items():
         atomic_write_npz(out / name, **arrays)
-    metrics = result.metrics_json()
+    metrics = {"format_version": FORMAT_VERSION, **result.metrics_json()}
     metrics["meta"] = run_meta(cfg, extra_meta)
     atomic_write_json(out / "metrics.json", metrics)
     atomic_write_text(out / "config.toml", config_to_toml(cfg, run_meta(cfg, extra_meta)))

@@ -97,8 +97,8 @@ class Runner:
 
             from tqdm import tqdm
 
-            bar = tqdm(total=T, desc=cfg.name, unit="step", delay=2.0, leave=False, file=sys.stderr,
-                       disable=None)  # disable=None: quiet when stderr is not a terminal
+            bar = tqdm(total=T, desc=f"{cfg.name} ({B} ship{'s' if B != 1 else ''})", unit="step", delay=2.0,
+                       leave=False, file=sys.stderr, disable=None)  # disable=None: quiet when not a terminal
 
         obs_fields = {}
         for k in range(T + 1):
@@ -115,7 +115,7 @@ class Runner:
             acc.add_input(k, U)
             rec.step(k, {"U": U, "gamma": gamma, "gamma_tilde": gamma_tilde, **info})
             if log is not None:
-                log.step(k, e, U, info)
+                log.step(k, e, U, {**info, "gamma": gamma, "gamma_tilde": gamma_tilde})  # disturbance/ tags
             eta_n, nu_n = self.plant.step(eta, nu, U, gamma, h)
             self.observer.after_control(k, U)
             # divergence (issue 2), on the device
@@ -148,7 +148,9 @@ class Runner:
 
         arrays = rec.numpy(div_np)
         arrays["t"] = arrays["step_index"] * h
-        arrays["eta_d"] = eta_d[arrays["step_index"]].cpu().numpy()[:, None, :].repeat(B, 1)
+        # one path for every ship: a (S, B, 3) view of the (S, 3) path, no B-fold copy (acship.runs.lean)
+        path = eta_d[arrays["step_index"]].cpu().numpy()
+        arrays["eta_d"] = np.broadcast_to(path[:, None, :], (path.shape[0], B, 3))
         arrays["diverged_step"] = np.where(diverged_mask, div_np, -1)
         per_ship = acc.result(diverged_mask)
         per_ship.update(self.controller.metrics_extra())
