@@ -7,12 +7,18 @@ every ``cfg.log.every`` steps, namespaced scalars (STYLE.md, after CleanRL)::
     tracking/e_x, tracking/e_y, tracking/e_psi         e(t_k) = eta_d - eta, yaw wrapped (D31)
     control/U_x .. control/U_psi                       U of eq. 23 (the applied input)
     control/u_tdc_x .., control/u_ac_x ..              the two terms of eq. 23 (D17)
+    disturbance/gamma_x .., disturbance/gamma_tilde_x ..  Gamma of eq. 3, 4, 53 and its stochastic part (D7, D8)
     learner/J, learner/e_c, learner/e_a                critic output and errors (eq. 32-38, 41-48, D23)
     learner/n_critic_steps, learner/n_actor_steps      inner steps used (D26)
     learner/rho_c, learner/rho_a                       learning rates (D28)
     weights/W_a2/j_k, weights/W_c2/j_0                 every output weight (paper Figs. 8-10, 14-16)
 
-and, every ``hist_every`` steps and at the last step, histograms of each weight matrix over
+Every controller gets the tracking, control and disturbance tags (the runner hands Gamma in
+``info``), so TDC and AC-TDC runs overlay in one ``tensorboard --logdir``; a controller adds its
+own through ``Controller.tensorboard_scalars``.  :func:`log_recorded` writes the same tags from
+a finished run's recorded arrays (the sweep driver, which gets the results of worker processes).
+
+And, every ``hist_every`` steps and at the last step, histograms of each weight matrix over
 all ships (``weights_hist/W_a2`` ...).  ``final(result)`` adds the run's hyperparameters
 (hparams plugin) with its final metrics (``final/rmse_x_all`` ...).  Ships other than the
 selected one appear only in the histograms.
@@ -41,8 +47,13 @@ AXES = ("x", "y", "psi")
 VECTOR_KEYS = ("u_tdc", "u_ac")
 # info keys holding a (B,) per-ship scalar, logged under learner/<key>
 LEARNER_KEYS = ("J", "e_c", "e_a", "n_critic_steps", "n_actor_steps", "rho_c", "rho_a")
+# what the runner adds to every controller's info: Gamma and its stochastic part (eq. 3, 4; D8)
+DISTURBANCE_SCALARS = {"gamma": "disturbance", "gamma_tilde": "disturbance"}
 # the built-in controllers' per-step outputs (info key -> namespace), when the caller names none
 DEFAULT_SCALARS = {**{k: "control" for k in VECTOR_KEYS}, **{k: "learner" for k in LEARNER_KEYS}}
+# namespaces in tag order; a (B, 3) output of the vector ones gets _x, _y, _psi tags
+NAMESPACES = ("control", "disturbance", "learner")
+VECTOR_NAMESPACES = ("control/", "disturbance/")
 # final metrics from result.aggregate[name]["mean"] (D31), plus n_diverged
 FINAL_METRICS = tuple(f"rmse_{ax}_{w}" for w in ("all", "after") for ax in AXES) + ("effort_all",)
 
@@ -122,11 +133,23 @@ def _per_ship_tags(prefix: str, shape: tuple) -> list[str]:
     """Tags of one ship's slice of a (B, *shape) tensor."""
     if len(shape) == 0 or shape == (1,):
         return [prefix]
-    if shape == (len(AXES),) and prefix.startswith("control/"):
+    if shape == (len(AXES),) and prefix.startswith(VECTOR_NAMESPACES):
         return [f"{prefix}_{ax}" for ax in AXES]
     if len(shape) == 2:
         return [f"{prefix}/{j}_{k}" for j in range(shape[0]) for k in range(shape[1])]
     return [f"{prefix}/{i}" for i in range(math.prod(shape))]
+
+
+def scalar_tags(per_namespace, weights=()) -> list[str]:
+    """The per-step tags of one step: tracking/, control/U, then each namespace's outputs
+    (``per_namespace``: for each of :data:`NAMESPACES`, ((name, per-ship shape), ...)), then weights/."""
+    tags = [f"tracking/e_{ax}" for ax in AXES] + [f"control/U_{ax}" for ax in AXES]
+    for space, group in zip(NAMESPACES, per_namespace):
+        for name, shape in group:
+            tags += _per_ship_tags(f"{space}/{name}", shape)
+    for name, shape in weights:
+        tags += _per_ship_tags(f"weights/{name}", shape)
+    return tags
 
 
 # --------------------------------------------------------------------------
@@ -164,7 +187,7 @@ class RunLogger:
         self.hist_bins = hist_bins
         self.step_offset = step_offset
         # the controller's declared per-step outputs (Controller.tensorboard_scalars); None: the built-ins'
-        self.scalars = dict(DEFAULT_SCALARS if scalars is None else scalars)
+        self.scalars = {**(DEFAULT_SCALARS if scalars is None else scalars), **DISTURBANCE_SCALARS}
         self.last_step = cfg.steps - 1
         self._layout = None
         self._row: _ScalarRow | None = None
@@ -173,15 +196,8 @@ class RunLogger:
         self._closed = False
 
     def _tags_for(self, layout) -> list[str]:
-        vec, learn, weights = layout
-        tags = [f"tracking/e_{ax}" for ax in AXES] + [f"control/U_{ax}" for ax in AXES]
-        for name, shape in vec:
-            tags += _per_ship_tags(f"control/{name}", shape)
-        for name, shape in learn:
-            tags += _per_ship_tags(f"learner/{name}", shape)
-        for name, shape in weights:
-            tags += _per_ship_tags(f"weights/{name}", shape)
-        return tags
+        *per_ns, weights = layout
+        return scalar_tags(per_ns, weights)
 
     @torch.no_grad()
     def step(self, k: int, e: torch.Tensor, U: torch.Tensor, info: dict) -> None:
@@ -194,17 +210,15 @@ class RunLogger:
             return
         step = self.step_offset + k
         if scalars:
-            vec = [n for n, ns in self.scalars.items() if ns == "control" and n in info]
-            learn = [n for n, ns in self.scalars.items() if ns == "learner" and n in info]
-            layout = (tuple((n, tuple(info[n].shape[1:])) for n in vec),
-                      tuple((n, tuple(info[n].shape[1:])) for n in learn),
+            names = [[n for n, ns in self.scalars.items() if ns == space and n in info] for space in NAMESPACES]
+            layout = (*(tuple((n, tuple(info[n].shape[1:])) for n in group) for group in names),
                       tuple((n, tuple(w.shape[1:])) for n, w in weights.items()))
             if layout != self._layout:
                 self._layout, self._row = layout, _ScalarRow(self._tags_for(layout))
             s = self.ship
             parts = [e[s], U[s]]
-            parts += [info[n][s].reshape(-1) for n in vec]
-            parts += [info[n][s].reshape(-1) for n in learn]
+            for group in names:
+                parts += [info[n][s].reshape(-1) for n in group]
             parts += [w[s].reshape(-1) for w in weights.values()]
             values = torch.cat(parts).cpu().tolist()  # the step's one host sync
             self._row.write(self.writer, values, step)
@@ -279,3 +293,41 @@ class EpisodeLogger:
         if not self._closed:
             self.writer.close()
             self._closed = True
+
+
+def log_recorded(logdir: str | Path, cfg, arrays: dict, scalars: dict | None = None) -> int:
+    """RunLogger's per-step tags for ship ``cfg.log.ship``, every ``cfg.log.every`` steps, from a
+    finished run's recorded arrays (the sweep driver gets its cells' results from worker
+    processes).  The values are those a :class:`RunLogger` in the run would have written at the
+    recorded steps (``record.every``); the weights (recorded for ``record.ships`` only) and the
+    histograms are left out.  ``scalars`` as for :class:`RunLogger`.  Returns the steps written."""
+    B = int(np.shape(arrays["U"])[1])
+    ship = cfg.log.ship if cfg.log.ship < B else 0  # a sweep cell's batch may be below log.ship
+    steps = np.asarray(arrays["input_step_index"])
+    at = {int(k): i for i, k in enumerate(np.asarray(arrays["step_index"]))}
+    rows = np.array([at[int(k)] for k in steps], dtype=np.int64)  # the state samples at the input steps
+    e = np.asarray(arrays["eta_d"], dtype=np.float64)[rows, ship] - np.asarray(arrays["eta"], np.float64)[rows, ship]
+    e[:, 2] = np.remainder(e[:, 2] + math.pi, 2.0 * math.pi) - math.pi  # D15, as the runner wraps it
+    declared = {**(DEFAULT_SCALARS if scalars is None else scalars), **DISTURBANCE_SCALARS}
+    per_ns, columns = [], [e, np.asarray(arrays["U"], dtype=np.float64)[:, ship]]
+    for space in NAMESPACES:
+        group = []
+        for name, ns in declared.items():
+            a = arrays.get(name)
+            if ns != space or a is None or np.ndim(a) < 2 or np.shape(a)[0] != len(steps):
+                continue
+            group.append((name, tuple(np.shape(a)[2:])))
+            columns.append(np.asarray(a, dtype=np.float64)[:, ship].reshape(len(steps), -1))
+        per_ns.append(tuple(group))
+    values = np.concatenate(columns, axis=1)
+    row = _ScalarRow(scalar_tags(per_ns))
+    writer = _open_writer(Path(logdir))
+    n = 0
+    try:
+        for i, k in enumerate(steps):
+            if int(k) % cfg.log.every == 0:
+                row.write(writer, values[i].tolist(), int(k))
+                n += 1
+    finally:
+        writer.close()
+    return n

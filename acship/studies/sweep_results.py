@@ -233,7 +233,7 @@ class SweepWriter:
                "wall_time": float(result.wall_time),
                "summary": cell_summary(result.per_ship, self.sweep.metrics, float(result.wall_time)),
                "per_ship": _ship_values(result.per_ship, self.sweep.metrics)}
-        self.tensorboard(c, rec)
+        self.tensorboard(c, rec, result)
         atomic_write_json(d / DONE, {**rec, "summary": _null_nan(rec["summary"]),  # last: the done-marker
                                      "per_ship": _null_nan(rec["per_ship"])})
         self.records[c.cell_id] = rec
@@ -251,8 +251,10 @@ class SweepWriter:
         self.records[c.cell_id] = rec
         return rec
 
-    def tensorboard(self, c: Cell, rec: dict) -> None:
-        """The cell's columns (hyperparameters) and final metric means in the hparams view.
+    def tensorboard(self, c: Cell, rec: dict, result=None) -> None:
+        """The cell's columns (hyperparameters) and final metric means in the hparams view, and
+        (with ``result``) the per-step tracking, control, disturbance and learner scalars under
+        RunLogger's tags, whatever the controller (``tensorboard --logdir`` overlays the cells).
         Written into a temporary folder that is renamed when closed (no half-written events)."""
         from torch.utils.tensorboard import SummaryWriter
         from torch.utils.tensorboard.summary import hparams
@@ -278,6 +280,12 @@ class SweepWriter:
             for k, v in metric.items():
                 w.add_scalar(k, v, 0)
             w.close()
+            if result is not None:
+                from ..control.base import CONTROLLERS
+                from ..runs.tblog import log_recorded
+
+                scalars = CONTROLLERS.get(result.config.controller.kind).tensorboard_scalars
+                log_recorded(tmp, result.config, result.arrays, scalars)
             os.replace(tmp, final)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
