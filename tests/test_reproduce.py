@@ -1,6 +1,7 @@
 """`acship reproduce` (issue 4): the quick run end to end, the pairing, the paired 95% interval."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -15,10 +16,19 @@ CTRLS = ("tdc", "actdc")
 T975 = {3: 3.182446305284263, 4: 2.776445105197799}
 
 
+QUICK_STDOUT = []
+
+
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
+    import contextlib
+    import io
+
     out = tmp_path_factory.mktemp("repro") / "run"
-    rc = main(["reproduce", "--quick", "--out", str(out), "--no-progress"])
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["reproduce", "--quick", "--out", str(out), "--no-progress"])
+    QUICK_STDOUT.append(buf.getvalue())
     assert rc == 0
     return out
 
@@ -39,8 +49,9 @@ def test_quick_writes_every_figure_and_table(quick_run):
             assert f"{case}/figures/{name}.png" in text
         for ctrl in CTRLS:
             assert (quick_run / case / ctrl / "trajectory.npz").exists()
-        # AC-TDC writes TensorBoard events (issue 4, item 5) and its weight files (issue 3)
-        assert list((quick_run / case / "actdc" / "tensorboard").rglob("events.out.tfevents.*"))
+        # every run writes TensorBoard events (issue 4, item 5; TDC too, issue 12) and AC-TDC its weights
+        for ctrl in CTRLS:
+            assert list((quick_run / case / ctrl / "tensorboard").rglob("events.out.tfevents.*"))
         assert (quick_run / case / "actdc" / "weights_final.npz").exists()
     assert "skipped" not in text  # the AC arrays are there, so no figure is skipped
 
@@ -99,14 +110,15 @@ def test_metrics_csv_equals_recomputation_from_trajectories(quick_run):
 
 
 def test_report_sentences_follow_the_table(quick_run):
-    """Each claim's verdict in reproduce.json is the one the csv's intervals imply."""
-    import json
-
+    """The full run's verdict logic on the quick run's folders: each claim's verdict is the one the
+    csv's intervals imply (a --quick report itself states none, see the next test)."""
     table = report.read_metrics_csv(quick_run / "metrics.csv")
-    facts = json.loads((quick_run / "reproduce.json").read_text())
-    assert len(facts["claims"]) == len(report.CLAIMS)
-    text = (quick_run / "report.md").read_text()
-    for c in facts["claims"]:
+    runs_by_case = {case: {c: report.load_run(quick_run / case / c) for c in CTRLS} for case in CASES}
+    tables = {case: report.case_table(runs) for case, runs in runs_by_case.items()}
+    text, claims = report.claims_section(tables, runs_by_case)
+    text += report.overview_lines(tables, runs_by_case)
+    assert len(claims) == len(report.CLAIMS)
+    for c in claims:
         for m, v in c["metrics"].items():
             row = table[(c["case"], m, report.DIFF)]
             expect = "lower" if row["ci_high"] < 0 else "higher" if row["ci_low"] > 0 else "unresolved"
@@ -118,6 +130,33 @@ def test_report_sentences_follow_the_table(quick_run):
               for m in report.MAIN_METRICS for r in [table[(case, m, report.DIFF)]]]
         assert (f"- {case}: of 11 main metrics, AC-TDC is resolved lower on {vs.count('lower')}, resolved higher "
                 f"on {vs.count('higher')}, unresolved on {vs.count('unresolved')}") in text
+
+
+#: words of a verdict (reproduce's claims, the weights' settling, bench's targets): never in --quick output
+VERDICT_WORDS = re.compile(r"\b(supported|contradicted|unresolved|resolved(?! config)|verdicts?:|settles|met|missed|"
+                           r"mixed)\b", re.IGNORECASE)
+
+
+def test_quick_output_states_no_verdict(quick_run):
+    """Issue 12, item 5: a --quick run's printed summary, report.md and reproduce.json say it is a
+    smoke test and judge nothing."""
+    import json
+
+    facts = json.loads((quick_run / "reproduce.json").read_text())
+    assert [c["verdict"] for c in facts["claims"]] == [report.QUICK_VERDICT] * len(report.CLAIMS)
+    assert all(c["metrics"] == {} for c in facts["claims"])
+    text = (quick_run / "report.md").read_text()
+    assert "smoke test" in text and "not results" in text
+    prose = "\n".join(line for line in text.splitlines() if not line.startswith("|"))  # tables: numbers only
+    assert not VERDICT_WORDS.search(prose), VERDICT_WORDS.search(prose)
+    printed = QUICK_STDOUT[0]
+    assert "smoke test" in printed and printed.count("not judged") == len(report.CLAIMS)
+    assert not VERDICT_WORDS.search(printed), printed
+    # the report opens with one summary figure per case (issue 12, item 8)
+    head = text.split("## Metrics")[0]
+    for case in CASES:
+        assert f"({case}/figures/summary.png)" in head
+        assert (quick_run / case / "figures" / "summary.png").stat().st_size > 5000
 
 
 def test_existing_output_needs_force(quick_run, capsys):

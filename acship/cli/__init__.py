@@ -1,6 +1,8 @@
 """The ``acship`` command line.  Thin: parse, build from config, call the library, write.
 
-Bad input exits with status 2 and one line on stderr, never a traceback.
+Bad input exits with status 2 and one line on stderr, never a traceback.  Every option's help
+names its default; every command's help ends with examples that work as written from the
+repository root.  Progress goes to stderr, only on a terminal, and ``--quiet`` silences it.
 """
 
 from __future__ import annotations
@@ -11,75 +13,155 @@ import sys
 
 from ..errors import ConfigError
 
+CONFIGS = "research/configs"
 
-def _common(p: argparse.ArgumentParser, config: bool = True, out_required: bool = True) -> None:
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the examples' line breaks and appends '(default: X)' to an option that has a default
+    its help does not name already (flags and options whose default is 'not given' say it in words)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        d = action.default
+        if ("default" in text or not action.option_strings or d is None or d is False or d == []
+                or d is argparse.SUPPRESS):
+            return text
+        return text + " (default: %(default)s)"
+
+
+def _examples(*lines: str) -> str:
+    return "examples:\n" + "\n".join(f"  {x}" for x in lines)
+
+
+def _quiet(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-q", "--quiet", "--no-progress", dest="no_progress", action="store_true",
+                   help="no progress bars on stderr (default: shown, and only when stderr is a terminal)")
+
+
+def _common(p: argparse.ArgumentParser, example: str, note: str = "", config: bool = True,
+            out_required: bool = True) -> None:
     if config:
-        p.add_argument("config", help="TOML config file (e.g. research/configs/case1_tdc.toml)")
-    p.add_argument("--out", required=out_required, help="output folder")
-    p.add_argument("--batch", type=int, default=None, help="ships simulated at once (B)")
-    p.add_argument("--seed", type=int, default=None, help="seed of every random stream")
-    p.add_argument("--device", choices=("cpu", "cuda"), default=None)
+        p.add_argument("config", help=f"TOML config file or a run's config.toml (e.g. {example}){note}")
+    p.add_argument("--out", required=out_required, metavar="DIR", help="output folder (required)")
+    p.add_argument("--batch", type=int, default=None, metavar="B",
+                   help="ships simulated at once (default: the config's batch)")
+    p.add_argument("--seed", type=int, default=None, help="seed of every random stream (default: the config's seed)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default=None, help="torch device (default: the config's)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, e.g. --set controller.kp=3 (repeatable)")
-    p.add_argument("--force", action="store_true", help="overwrite an output folder that holds a run")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+                   help="override a config field, e.g. --set controller.kp=3 (repeatable; default: none)")
+    p.add_argument("--force", action="store_true", help="overwrite an output folder that holds a run "
+                   "(default: refuse)")
+    _quiet(p)
+
+
+def _sub(sp, name: str, help: str, epilog: str):
+    return sp.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".", epilog=epilog,
+                         formatter_class=HelpFormatter)
 
 
 def build_parser() -> argparse.ArgumentParser:
     from .._version import __version__
 
-    ap = argparse.ArgumentParser(prog="acship", description="AC-TDC on CyberShip II: simulate, "
-                                 "train, evaluate, reproduce the paper, sweep, benchmark.")
+    ap = argparse.ArgumentParser(
+        prog="acship", formatter_class=HelpFormatter,
+        description="AC-TDC on CyberShip II: simulate, train, evaluate, reproduce the paper, sweep, benchmark, "
+                    "plot and compare saved runs.",
+        epilog=_examples(f"acship simulate {CONFIGS}/case1_tdc.toml --out runs/tdc --batch 8",
+                         f"acship simulate {CONFIGS}/case1_actdc.toml --out runs/actdc --batch 8",
+                         "acship plot runs/actdc", "acship compare runs/tdc runs/actdc",
+                         "acship COMMAND --help     (every option, its default, examples)"))
     ap.add_argument("--version", action="version", version=f"acship {__version__}")
-    sp = ap.add_subparsers(dest="command", required=True)
+    sp = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sp.add_parser("simulate", help="one batched closed-loop run from a config")
-    _common(p)
+    p = _sub(sp, "simulate", "one batched closed-loop run from a config, written to a run folder",
+             _examples(f"acship simulate {CONFIGS}/case1_tdc.toml --out runs/c1 --batch 32",
+                       f"acship simulate {CONFIGS}/case1_actdc.toml --out runs/c1_ac --batch 32 --set controller.kp=3",
+                       "acship simulate runs/c1/config.toml --out runs/c1_again     (repeat a run)"))
+    _common(p, f"{CONFIGS}/case1_tdc.toml")
 
-    p = sp.add_parser("train", help="N episodes, weights carried from episode to episode")
-    _common(p)
-    p.add_argument("--episodes", type=int, required=True)
+    p = _sub(sp, "train", "N episodes of a learning controller, weights carried from episode to episode",
+             _examples(f"acship train {CONFIGS}/case2_actdc.toml --episodes 5 --out runs/train --batch 16",
+                       f"acship train {CONFIGS}/case1_actdc.toml --episodes 3 --out runs/train1 "
+                       "--set log.tensorboard=true"))
+    _common(p, f"{CONFIGS}/case2_actdc.toml", "; train needs a learning controller (controller.kind = 'actdc')")
+    p.add_argument("--episodes", type=int, required=True, help="episodes to train (required)")
 
-    p = sp.add_parser("evaluate", help="held-out episodes from a checkpoint")
-    _common(p)
-    p.add_argument("--weights", required=True, help="checkpoint (.pt or .npz) written by train")
-    p.add_argument("--frozen", action="store_true", help="no learning during evaluation")
-    p.add_argument("--episodes", type=int, default=1)
+    p = _sub(sp, "evaluate", "held-out episodes of a learning controller from a checkpoint of train",
+             _examples(f"acship evaluate {CONFIGS}/case2_actdc.toml --weights runs/train/checkpoints/final.pt "
+                       "--frozen --out runs/eval --batch 16"))
+    _common(p, f"{CONFIGS}/case2_actdc.toml", "; a learning controller, as for train")
+    p.add_argument("--weights", required=True, help="checkpoint (.pt or .npz) written by train (required)")
+    p.add_argument("--frozen", action="store_true", help="no learning during evaluation (default: learning on)")
+    p.add_argument("--episodes", type=int, default=1, help="held-out episodes")
 
-    p = sp.add_parser("reproduce", help="the paper's two case studies, TDC against AC-TDC")
-    p.add_argument("--out", default="runs/reproduce")
-    p.add_argument("--ships", type=int, default=None, help="Monte Carlo ships per run (default 32)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
-    p.add_argument("--quick", action="store_true", help="few ships, short runs, same code path")
-    p.add_argument("--force", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
+    p = _sub(sp, "reproduce", "the paper's two case studies, TDC against AC-TDC on paired ships",
+             _examples("acship reproduce --out runs/reproduce", "acship reproduce --quick --out runs/quick     "
+                       "(a smoke test: no verdicts)"))
+    p.add_argument("--out", default="runs/reproduce", metavar="DIR", help="output folder")
+    p.add_argument("--ships", type=int, default=None,
+                   help="Monte Carlo ships per run (default: 32; 4 with --quick)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every run (the same for TDC and AC-TDC)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device")
+    p.add_argument("--quick", action="store_true", help="a smoke test: 4 ships, 12 s runs, same code path; "
+                   "its numbers are not results and no claim is judged (default: the full study)")
+    p.add_argument("--force", action="store_true", help="overwrite a folder that holds a reproduction "
+                   "(default: refuse)")
+    _quiet(p)
 
-    p = sp.add_parser("sweep", help="an ablation grid of batched runs")
-    p.add_argument("sweep", help="sweep TOML file")
-    p.add_argument("--out", required=True)
-    p.add_argument("--backend", choices=("local", "ray"), default="local")
-    p.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
-    p.add_argument("--resume", action="store_true")
-    p.add_argument("--jobs", type=int, default=1)
-    p.add_argument("--force", action="store_true")
-    p.add_argument("--ships", type=int, default=None, help="override the sweep file's ships per cell")
+    p = _sub(sp, "sweep", "an ablation grid of batched runs (docs/SWEEP.md)",
+             _examples("acship sweep research/ablations/a_update_rule.toml --out runs/ablation_a",
+                       "acship sweep research/ablations/a_update_rule.toml --out runs/a_small --ships 4 "
+                       "--set sim.duration=5"))
+    p.add_argument("sweep", help="sweep TOML file (e.g. research/ablations/a_update_rule.toml)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (required)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local", help="where the cells run")
+    p.add_argument("--address", default=None, help="Ray cluster address (backend ray; default: a local Ray)")
+    p.add_argument("--resume", action="store_true", help="keep finished cells, run the rest (default: refuse a "
+                   "folder that holds a sweep)")
+    p.add_argument("--jobs", type=int, default=1, help="cells run at once (processes, or Ray tasks)")
+    p.add_argument("--force", action="store_true", help="start over in a folder that holds a sweep (default: refuse)")
+    p.add_argument("--ships", type=int, default=None, help="ships per cell (default: the sweep file's)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field in every cell, after the cell's own overrides")
+                   help="override a config field in every cell, after the cell's own overrides (default: none)")
+    _quiet(p)
 
-    p = sp.add_parser("bench", help="speed benchmark (ship-steps per second)")
+    p = _sub(sp, "bench", "speed benchmark (ship-steps per second), each configuration in its own process",
+             _examples("acship bench --out bench.jsonl", "acship bench --quick --out runs/bench_quick.jsonl     "
+                       "(a smoke test: targets not judged)"))
     p.add_argument("--out", default="bench.jsonl", help="JSON-lines output file")
-    p.add_argument("--batches", default=None, help="comma-separated B values")
-    p.add_argument("--dtypes", default="float64,float32")
-    p.add_argument("--devices", default=None, help="comma-separated; default cpu (+cuda if present)")
-    p.add_argument("--duration", type=float, default=30.0)
-    p.add_argument("--quick", action="store_true", help="tiny sizes, for a smoke test")
-    p.add_argument("--numpy-ships", type=int, default=2)
+    p.add_argument("--batches", default=None, help="comma-separated B values (default: 1,64,1024,8192; 1,8 with "
+                   "--quick)")
+    p.add_argument("--dtypes", default="float64,float32", help="comma-separated dtypes")
+    p.add_argument("--devices", default=None, help="comma-separated devices (default: cpu, and cuda if present)")
+    p.add_argument("--duration", type=float, default=30.0, help="episode length in s")
+    p.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test whose timings are not judged "
+                   "against the targets (default: the full set)")
+    p.add_argument("--numpy-ships", type=int, default=2, help="ships run through the per-ship NumPy port")
     p.add_argument("--budget", type=float, default=None,
                    help="seconds per configuration before it is stopped and its episode time extrapolated "
-                        "(default 30; 0 = no limit)")
+                        "(default: 30; 20 with --quick; 0 = no limit)")
     p.add_argument("--threads", type=int, default=None,
-                   help="torch threads per configuration (default 1; 0 = torch's default)")
+                   help="torch threads per configuration (default: 1; 0 = torch's default)")
+    _quiet(p)
+
+    p = _sub(sp, "plot", "the standard figures of a saved run folder (any command's output)",
+             _examples("acship plot runs/c1", "acship plot runs/c1 --ships 0,3 --format png,pdf --out runs/c1_figs"))
+    p.add_argument("run", metavar="RUN", help="run folder (holds config.toml, metrics.json, trajectory.npz)")
+    p.add_argument("--out", default=None, metavar="DIR", help="figure folder (default: RUN/figures)")
+    p.add_argument("--ships", default=None, help="comma-separated ships whose lines are drawn (default: the "
+                   "median ship by position RMSE after metrics.t_after)")
+    p.add_argument("--format", default="png", help="comma-separated file formats: png, pdf, svg")
+
+    p = _sub(sp, "compare", "a paired table (D31 metrics, 95%% intervals) and overlay figures of saved runs",
+             _examples("acship compare runs/c1 runs/c1_ac", "acship compare runs/a runs/b runs/c --out runs/abc",
+                       "acship compare runs/seed0 runs/seed1 --unpaired"))
+    p.add_argument("runs", nargs="+", metavar="RUN", help="two or more run folders; the first is the baseline")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder (default: compare_<A>_<B> beside RUN_A)")
+    p.add_argument("--unpaired", action="store_true", help="compare runs whose sim.dt, sim.duration or "
+                   "metrics.t_after differ, by their means (default: refuse them)")
+    p.add_argument("--format", default="png", help="comma-separated figure formats: png, pdf, svg")
+    p.add_argument("--no-figures", action="store_true", help="tables only (default: tables and figures)")
     return ap
 
 
@@ -90,6 +172,8 @@ COMMANDS = {
     "reproduce": "acship.cli.reproduce",
     "sweep": "acship.cli.sweep",
     "bench": "acship.cli.bench",
+    "plot": "acship.cli.plot",
+    "compare": "acship.cli.compare",
 }
 
 
@@ -99,7 +183,9 @@ def main(argv: list[str] | None = None) -> int:
         mod = importlib.import_module(COMMANDS[args.command])
         return int(getattr(mod, f"cmd_{args.command}")(args) or 0)
     except KeyboardInterrupt:
-        print("acship: interrupted; files already written are complete", file=sys.stderr)
+        # on a terminal a progress bar (or the ^C echo) may hold the cursor mid-line
+        lead = "\n" if sys.stderr.isatty() else ""
+        print(f"{lead}acship: interrupted; files already written are complete", file=sys.stderr)
         return 130
     except (ConfigError, ValueError, FileNotFoundError, RuntimeError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -26,7 +26,8 @@ def cmd_reproduce(args) -> int:
     facts = reproduce(args.out, ships=args.ships, seed=args.seed, device=args.device, quick=args.quick,
                       force=args.force, progress=not args.no_progress, command=command_line(args))
     plan = facts["plan"]
-    print(f"acship reproduce: {plan['ships']} ships x 2 cases x 2 controllers in {plan['wall_total_s']:.1f} s "
+    kind = " (--quick: a smoke test; its numbers are not results)" if plan["quick"] else ""
+    print(f"acship reproduce{kind}: {plan['ships']} ships x 2 cases x 2 controllers in {plan['wall_total_s']:.1f} s "
           f"-> {Path(args.out) / 'report.md'}")
     for c in facts["claims"]:
         print(f"  {c['case']} ({c['where']}): {c['verdict']}")

@@ -49,9 +49,7 @@ from .tables import (  # noqa: F401  (re-exported: acship.studies.report is the 
 
 def tracking_error(run: RunData) -> np.ndarray:
     """e = eta_d - eta (eq. 5), yaw wrapped to [-pi, pi) (D15): (T+1, B, 3)."""
-    e = run.arrays["eta_d"] - run.arrays["eta"]
-    e[..., 2] = np.remainder(e[..., 2] + math.pi, 2 * math.pi) - math.pi
-    return e
+    return run.tracking_error()
 
 
 # --------------------------------------------------------------------------
@@ -238,13 +236,26 @@ def config_summary(run: RunData) -> str:
     return "; ".join(parts)
 
 
-def build_report(out: str | Path, figures: dict, notes: dict, plan: dict, runs_by_case: dict | None = None) -> dict:
+#: what a --quick run says in place of every verdict (issue 12, item 5): its numbers are not results
+QUICK_VERDICT = "not judged: --quick is a smoke test of the code path, its numbers are not results"
+
+
+def quick_claims() -> list[dict]:
+    """The claims of a --quick run: each one named, none judged."""
+    return [{"case": c.case, "where": c.where, "claim": c.text, "verdict": QUICK_VERDICT, "metrics": {}}
+            for c in CLAIMS]
+
+
+def build_report(out: str | Path, figures: dict, notes: dict, plan: dict, runs_by_case: dict | None = None,
+                 summaries: dict | None = None) -> dict:
     """Write metrics.csv, metrics.md and report.md under ``out`` from its run folders.
 
     ``figures``: case -> [(caption, relative png path)]; ``notes``: case ->
     [str] (figures skipped and why); ``plan``: run facts (ships, seed,
     quick, overrides, presets, wall times) for the report's header;
-    ``runs_by_case``: case -> {controller: RunData}, loaded from ``out`` when None.
+    ``runs_by_case``: case -> {controller: RunData}, loaded from ``out`` when None;
+    ``summaries``: case -> relative path of its paired-difference figure (the report opens with them).
+    A --quick plan (``plan["quick"]``) gets no verdicts: its claims say :data:`QUICK_VERDICT`.
     """
     out = Path(out)
     from ..runs.atomic import atomic_write_text
@@ -254,15 +265,18 @@ def build_report(out: str | Path, figures: dict, notes: dict, plan: dict, runs_b
     tables = {case: case_table(runs) for case, runs in runs_by_case.items()}
     atomic_write_text(out / "metrics.csv", metrics_csv(tables))
     atomic_write_text(out / "metrics.md", metrics_markdown(tables, runs_by_case))
-    claims_md, claims = claims_section(tables, runs_by_case)
-    weights_md = weights_sentences(runs_by_case)
-    text = report_markdown(plan, runs_by_case, tables, figures, notes, claims_md, weights_md)
+    if plan.get("quick"):
+        claims_md, claims, weights_md = "", quick_claims(), ""
+    else:
+        claims_md, claims = claims_section(tables, runs_by_case)
+        weights_md = weights_sentences(runs_by_case)
+    text = report_markdown(plan, runs_by_case, tables, figures, notes, claims_md, weights_md, summaries)
     atomic_write_text(out / "report.md", text)
     return {"tables": tables, "claims": claims, "runs": runs_by_case, "claims_md": claims_md,
             "weights_md": weights_md}
 
 
-def report_markdown(plan, runs_by_case, tables, figures, notes, claims_md, weights_md) -> str:
+def report_markdown(plan, runs_by_case, tables, figures, notes, claims_md, weights_md, summaries=None) -> str:
     n = plan["ships"]
     p = [f"# acship reproduce: TDC against AC-TDC ({n} ships per run, seed {plan['seed']})\n\n",
          "Reproduction of Esfahani and Szlapczynski (2021), Sect. 4-5, as this project reads the paper "
@@ -272,10 +286,20 @@ def report_markdown(plan, runs_by_case, tables, figures, notes, claims_md, weigh
          f"Command: `{plan['command']}`  \n",
          f"Wall time: {plan['wall_total_s']:.1f} s in all ("
          + ", ".join(f"{k} {v:.1f} s" for k, v in plan["wall_s"].items()) + f"); {plan['platform']}.\n\n"]
-    if plan.get("quick"):
-        p.append(f"**Quick run** (`--quick`): {n} ships"
+    quick = bool(plan.get("quick"))
+    if quick:
+        p.append(f"**Quick run** (`--quick`): a smoke test of the code path ({n} ships"
                  + (f", sim.duration = {plan['quick_duration']:g} s" if plan.get("quick_duration") else "")
-                 + "; the same code path as the default run, for smoke tests. Its intervals are wide.\n\n")
+                 + "). Its numbers are not results, and no claim of the paper is judged here: "
+                 "`acship reproduce` without `--quick` runs the full study and states the verdicts.\n\n")
+    if summaries:
+        p.append("## Summary\n\n" + ("Paired differences AC-TDC minus TDC (ship by ship, same noise), as % of "
+                                      "TDC's mean, with 95% intervals; left of the zero line AC-TDC is lower.\n\n"))
+        for case, rel in summaries.items():
+            p.append(f"![{case}: paired differences AC-TDC - TDC with 95% intervals]({rel})\n\n")
+    if quick:
+        p.append("Divergence:\n\n" + divergence_lines(runs_by_case) + "\n")
+        return _report_tail(p, plan, runs_by_case, tables, figures, notes)
     p.append("## What the numbers say about the paper's claims\n\n")
     p.append("Rule: a claim that AC-TDC does better on a metric is supported when the 95% interval of the "
              "paired difference (AC-TDC minus TDC) lies below 0, contradicted when it lies above 0, and "
@@ -285,6 +309,11 @@ def report_markdown(plan, runs_by_case, tables, figures, notes, claims_md, weigh
     p.append("Weights (descriptive; the rule: a weight set 'settles' when its mean step-to-step change in "
              "the last 5 s is under a tenth of that in the first 5 s):\n\n" + weights_md + "\n")
     p.append("Divergence:\n\n" + divergence_lines(runs_by_case) + "\n")
+    return _report_tail(p, plan, runs_by_case, tables, figures, notes)
+
+
+def _report_tail(p: list, plan, runs_by_case, tables, figures, notes) -> str:
+    """The report after its verdicts: metrics, figures, configs."""
     p.append("## Metrics\n\n" + TABLE_NOTE + " Full table: `metrics.md`, `metrics.csv`.\n")
     for case, table in tables.items():
         t_after = runs_by_case[case]["tdc"].cfg.metrics.t_after
@@ -308,6 +337,6 @@ def report_markdown(plan, runs_by_case, tables, figures, notes, claims_md, weigh
             p.append(f"- {case} {LABEL[ctrl]}: preset `{preset}`"
                      + (f", overrides `{' '.join(ov)}`" if ov else "")
                      + f"; resolved config `{case}/{ctrl}/config.toml`: {config_summary(r)}.\n")
-    p.append("\nTensorBoard (AC-TDC runs): `tensorboard --logdir "
+    p.append("\nTensorBoard (every run, TDC and AC-TDC under the same tags): `tensorboard --logdir "
              f"{plan['out']}`.\n")
     return "".join(p)

@@ -32,12 +32,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from ..config import load_config
 from ..config import preset_path as packaged_preset
 from ..runs.atomic import atomic_write_json, holds_run
+from .figures import representative_ship  # noqa: F401  (re-exported: the tests' and scripts' name)
 
 CASES = ("case1", "case2")
 CONTROLLERS = ("tdc", "actdc")
@@ -47,8 +47,10 @@ QUICK_SHIPS = 4
 #: t >= 5 s metric window, case 1's first stochastic stage and two of case 2's deterministic
 #: windows, and brings the whole quick run (AC-TDC included) under a minute on 2 cores.
 QUICK_DURATION: float | None = 12.0
-#: overrides every AC-TDC run gets: TensorBoard events for `tensorboard --logdir OUT` (issue 4, item 5).
-ACTDC_OVERRIDES = ("log.tensorboard=true",)
+#: overrides every run gets: TensorBoard events, so that `tensorboard --logdir OUT` overlays TDC and AC-TDC
+#: under the same tags (issue 4, item 5; issue 12, item 3).
+RUN_OVERRIDES = ("log.tensorboard=true",)
+ACTDC_OVERRIDES = RUN_OVERRIDES  # the name before TDC runs logged too
 
 
 def preset_path(case: str, ctrl: str) -> Path:
@@ -64,8 +66,7 @@ def plan_runs(ships: int, seed: int, device: str, quick: bool) -> list[dict]:
             ov = []
             if quick and QUICK_DURATION is not None:
                 ov.append(f"sim.duration={QUICK_DURATION}")
-            if ctrl == "actdc":
-                ov.extend(ACTDC_OVERRIDES)
+            ov.extend(RUN_OVERRIDES)
             runs.append({"case": case, "controller": ctrl, "preset": preset_path(case, ctrl), "overrides": ov,
                          "ships": ships, "seed": seed, "device": device})
     return runs
@@ -84,17 +85,6 @@ def execute(run: dict, folder: Path, force: bool, progress: bool) -> float:
     t0 = time.perf_counter()
     run_to_folder(cfg, folder, force, progress)
     return time.perf_counter() - t0
-
-
-def representative_ship(runs: dict) -> int:
-    """The median ship by position RMSE after t_after, averaged over both controllers
-    (the lower median for an even count; diverged ships are left out)."""
-    score = np.mean([np.hypot(r.per_ship["rmse_x_after"], r.per_ship["rmse_y_after"]) for r in runs.values()], 0)
-    ok = np.flatnonzero(np.isfinite(score))
-    if ok.size == 0:
-        return 0
-    order = ok[np.argsort(score[ok], kind="stable")]
-    return int(order[(ok.size - 1) // 2])
 
 
 def existing_outputs(out: Path) -> list[Path]:
@@ -126,7 +116,8 @@ def reproduce(out: str | Path, ships: int | None = None, seed: int = 0, device: 
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(runs), desc="acship reproduce", unit="run", file=sys.stderr)
+        bar = tqdm(total=len(runs), desc="acship reproduce", unit="run", file=sys.stderr,
+                   disable=None)  # quiet when stderr is not a terminal
     try:
         for run in runs:
             name = f"{run['case']}/{run['controller']}"
@@ -176,10 +167,15 @@ def report_from_runs(out: str | Path, plan: dict, t_start: float | None = None) 
         made, nts = plots.make_figures(case, data, ship, out / case / "figures")
         figures[case] = [(cap, p.relative_to(out).as_posix()) for _, cap, p in made]
         notes[case] = nts
+    summaries = {}
+    for case in plan["cases"]:  # the report opens with these (issue 12, item 8)
+        t_after = loaded[case]["tdc"].cfg.metrics.t_after
+        path = plots.plot_summary(case, report.case_table(loaded[case]), t_after, out / case / "figures")
+        summaries[case] = path.relative_to(out).as_posix()
     wall["figures"] = time.perf_counter() - t_fig
     plan["representative_ship"] = rep_ships
     plan["wall_total_s"] = time.perf_counter() - t_start
-    facts = report.build_report(out, figures, notes, plan, loaded)
+    facts = report.build_report(out, figures, notes, plan, loaded, summaries)
     plan["wall_total_s"] = time.perf_counter() - t_start
     atomic_write_json(out / "reproduce.json", {**plan, "claims": facts["claims"], "figures": figures,
                                                "notes": notes})

@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from ..runs.atomic import atomic_write_bytes
-from .sweep_spec import _fmt_value, column_value
+from .sweep_spec import _fmt_value, column_value, get_dotted
+from .tables import metric_label
 
 MAX_LINES = 8
 
@@ -134,7 +135,12 @@ def _errs(stats):
     return m, np.where(np.isfinite(lo), m - lo, 0.0), np.where(np.isfinite(hi), hi - m, 0.0), lo, hi
 
 
-def plot_bars(tab: Table, metric: str, x: str | None, path: Path, title: str = "") -> Path:
+def _ylabel(metric: str, t_after: float, what: str = "mean, 95% interval") -> str:
+    """The metric's name, window and unit (acship.studies.tables.metric_label), and what is drawn."""
+    return f"{metric_label(metric, t_after)}\n{what}"
+
+
+def plot_bars(tab: Table, metric: str, x: str | None, path: Path, title: str = "", t_after: float = 5.0) -> Path:
     """Bars of the mean with 95% intervals, one per value of ``x`` (or per cell)."""
     if x is None:
         axes = tab.axes()
@@ -157,15 +163,16 @@ def plot_bars(tab: Table, metric: str, x: str | None, path: Path, title: str = "
     ax.set_xticks(pos)
     ax.set_xticklabels(labels, rotation=30 if len(cells) > 4 else 0, ha="right" if len(cells) > 4 else "center")
     ax.set_xlabel(x or "cell")
-    ax.set_ylabel(f"{metric} (mean, 95% CI)")
+    ax.set_ylabel(_ylabel(metric, t_after, "mean over ships, 95% interval (bars)"), fontsize=8)
     ax.set_title(title or metric)
     ax.grid(axis="y", alpha=0.3)
     return _save(fig, path)
 
 
 def plot_lines(tab: Table, metric: str, x: str, color: str | None, path: Path, title: str = "",
-               log_x: bool | None = None) -> Path:
-    """Mean against a numeric ``x`` with a 95% band, one line per value of ``color``."""
+               log_x: bool | None = None, t_after: float = 5.0) -> Path:
+    """Mean against a numeric ``x`` with its 95% interval at each point (error bars) and, where a
+    line has two points or more, the band between them; one line per value of ``color``."""
     fig = _figure()
     ax = fig.subplots()
     groups = _sorted_values(tab, color) if color else [None]
@@ -173,24 +180,27 @@ def plot_lines(tab: Table, metric: str, x: str, color: str | None, path: Path, t
         cells = [c for c in tab.cells if g is None or tab.values[c][color] == g]
         cells.sort(key=lambda c: float(parse_cell_value(tab.values[c][x])))
         xs = np.array([float(parse_cell_value(tab.values[c][x])) for c in cells])
-        m, _, _, lo, hi = _errs([tab.stat(c, metric) for c in cells])
+        m, el, eh, lo, hi = _errs([tab.stat(c, metric) for c in cells])
         (ln,) = ax.plot(xs, m, marker="o", label=None if g is None else f"{color} = {g}")
+        # an interval is drawn at every point (a single point has no band to show it)
+        ax.errorbar(xs, m, yerr=[el, eh], fmt="none", ecolor=ln.get_color(), capsize=3, linewidth=0.8)
         ok = np.isfinite(lo) & np.isfinite(hi)
-        ax.fill_between(xs[ok], lo[ok], hi[ok], color=ln.get_color(), alpha=0.2, linewidth=0)
+        if ok.sum() >= 2:
+            ax.fill_between(xs[ok], lo[ok], hi[ok], color=ln.get_color(), alpha=0.2, linewidth=0)
     if metric.startswith("delta_"):
-        ax.axhline(0.0, color="black", linewidth=0.8)
+        ax.axhline(0.0, color="black", linewidth=0.8, label="0: no difference")
     if log_x if log_x is not None else _log_x(tab, x):
         ax.set_xscale("log")
     ax.set_xlabel(x)
-    ax.set_ylabel(f"{metric} (mean, 95% band)")
+    ax.set_ylabel(_ylabel(metric, t_after, "mean over ships, 95% interval (bars, band)"), fontsize=8)
     ax.set_title(title or metric)
     ax.grid(alpha=0.3)
-    if color:
+    if color or metric.startswith("delta_"):
         ax.legend(fontsize=8)
     return _save(fig, path)
 
 
-def plot_heatmap(tab: Table, metric: str, x: str, y: str, path: Path, title: str = "") -> Path:
+def plot_heatmap(tab: Table, metric: str, x: str, y: str, path: Path, title: str = "", t_after: float = 5.0) -> Path:
     """Mean of ``metric`` over a two-key grid (failed cells blank)."""
     xs, ys = _sorted_values(tab, x), _sorted_values(tab, y)
     grid = np.full((len(ys), len(xs)), np.nan)
@@ -200,7 +210,7 @@ def plot_heatmap(tab: Table, metric: str, x: str, y: str, path: Path, title: str
     fig = _figure(max(4.5, 0.9 * len(xs) + 2.5), max(3.5, 0.6 * len(ys) + 2))
     ax = fig.subplots()
     im = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap="viridis")
-    fig.colorbar(im, ax=ax, label=f"{metric} (mean)")
+    fig.colorbar(im, ax=ax, label=_ylabel(metric, t_after, "mean over ships"))
     ax.set_xticks(range(len(xs)))
     ax.set_xticklabels(xs, rotation=30 if len(xs) > 5 else 0)
     ax.set_yticks(range(len(ys)))
@@ -220,7 +230,7 @@ def plot_heatmap(tab: Table, metric: str, x: str, y: str, path: Path, title: str
 
 
 def plot_scatter(tab: Table, xm: str, ym: str, color: str | None, label: str | None, path: Path,
-                 title: str = "") -> Path:
+                 title: str = "", t_after: float = 5.0) -> Path:
     """Metric against metric, one point per cell with 95% intervals on both, coloured by a column."""
     fig = _figure(6.5, 4.5)
     ax = fig.subplots()
@@ -236,8 +246,8 @@ def plot_scatter(tab: Table, xm: str, ym: str, color: str | None, label: str | N
                 if np.isfinite(a) and np.isfinite(b):
                     ax.annotate(tab.values[c].get(label, ""), (a, b), fontsize=6, xytext=(3, 3),
                                 textcoords="offset points")
-    ax.set_xlabel(f"{xm} (mean, 95% CI)")
-    ax.set_ylabel(f"{ym} (mean, 95% CI)")
+    ax.set_xlabel(_ylabel(xm, t_after).replace("\n", ": "), fontsize=8)
+    ax.set_ylabel(_ylabel(ym, t_after), fontsize=8)
     ax.set_title(title or f"{ym} against {xm}")
     ax.grid(alpha=0.3)
     if color:
@@ -276,6 +286,8 @@ def plot_sweep(sweep, rows: list[dict], out: Path) -> list[Path]:
     tab = Table(rows, sweep.columns)
     if not tab.cells:
         return []
+    # the metric window of the labels: the first cell's (a sweep that varies it says so in its columns)
+    t_after = float(get_dotted(sweep.cells[0].raw, "metrics.t_after", 5.0)) if sweep.cells else 5.0
     out = Path(out)
     paths: list[Path] = []
     specs = sweep.plots or [{"kind": "auto"}]  # a sweep's own [[plots]] replace the automatic ones
@@ -298,7 +310,7 @@ def plot_sweep(sweep, rows: list[dict], out: Path) -> list[Path]:
         if kind == "scatter":
             fn = out / f"{_safe((name + '_' if name else '') + 'scatter_' + p['y'] + '_vs_' + p['x'])}.png"
             t = title or (f"{p['y']} against {p['x']} ({sub})" if sub else "")
-            paths.append(plot_scatter(tab, p["x"], p["y"], p.get("color"), p.get("label"), fn, t))
+            paths.append(plot_scatter(tab, p["x"], p["y"], p.get("color"), p.get("label"), fn, t, t_after))
             continue
         kinds = auto_kinds(tab) if kind == "auto" else [(kind, p["x"], p.get("y", p.get("color")))]
         for k, x, y in kinds:
@@ -310,11 +322,11 @@ def plot_sweep(sweep, rows: list[dict], out: Path) -> list[Path]:
                 t = title or (f"{m} ({sub})" if sub else "")
                 try:
                     if k == "bars":
-                        paths.append(plot_bars(tab, m, x, fn, t))
+                        paths.append(plot_bars(tab, m, x, fn, t, t_after))
                     elif k == "lines":
-                        paths.append(plot_lines(tab, m, x, y, fn, t, p.get("log_x")))
+                        paths.append(plot_lines(tab, m, x, y, fn, t, p.get("log_x"), t_after))
                     elif k == "heatmap":
-                        paths.append(plot_heatmap(tab, m, x, y, fn, t))
+                        paths.append(plot_heatmap(tab, m, x, y, fn, t, t_after))
                 except (ValueError, KeyError, IndexError) as exc:  # one bad figure must not stop the rest
                     print(f"acship sweep: plot {fn.name} skipped ({type(exc).__name__}: {exc})", file=sys.stderr)
     return paths

@@ -28,15 +28,36 @@ _UNIT = {("rmse", "x"): "m", ("rmse", "y"): "m", ("rmse", "psi"): "rad",
          ("iae", "x"): "m s", ("iae", "y"): "m s", ("iae", "psi"): "rad s"}
 
 
+#: metrics a sweep adds (acship.studies.sweep_results.derived_metrics, Controller.derived_metrics)
+_OTHER = {"diverged_frac": ("fraction of ships diverged", "-"),
+          "critic_steps_mean": ("critic inner steps per control step (D26)", "-"),
+          "actor_steps_mean": ("actor inner steps per control step (D26)", "-"),
+          "actor_saturation": ("share of |u_AC| > 0.95 action_scale (D17)", "-"),
+          "wall_time_s": ("wall time of the cell", "s")}
+
+
 def metric_label(name: str, t_after: float = 5.0) -> str:
-    """'rmse_x_after' -> 'RMSE x, t >= 5 s (m)'."""
+    """'rmse_x_after' -> 'RMSE x, t >= 5 s (m)'; also a sweep's 'rmse_pos_all', its 'delta_<metric>'
+    (the paired difference against the baseline cell) and its other metrics; a name it does not know
+    is returned as it is."""
+    if name.startswith("delta_"):
+        return "paired difference of " + metric_label(name[len("delta_"):], t_after)
+    if name in _OTHER:
+        what, unit = _OTHER[name]
+        return f"{what} ({unit})"
     *kind, last = name.split("_")
+    if last not in ("all", "after") or not kind:
+        return name
+    if kind == ["rmse", "pos"]:
+        return f"position RMSE, {'whole run' if last == 'all' else f't >= {t_after:g} s'} (m)"
     window = f"t >= {t_after:g} s" if last == "after" else "whole run"
     if kind[0] in ("effort", "tv"):
         what, unit = ("effort h sum |U|^2", "N^2 s") if kind[0] == "effort" else ("total variation of U", "N")
         return f"{what}, {window} ({unit})"
     ax = kind[-1]
     k = "_".join(kind[:-1])
+    if (k, ax) not in _UNIT:
+        return name
     return f"{_KIND[k]} {ax}, {window} ({_UNIT[(k, ax)]})"
 
 

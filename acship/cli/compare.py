@@ -1,0 +1,23 @@
+"""``acship compare RUN_A RUN_B [...]``: a paired table and overlay figures of saved runs (thin: the
+work is in :mod:`acship.studies.compare`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..studies.compare import MAIN_METRICS, compare_runs, default_out, markdown_table, write_comparison
+from ..studies.runplots import parse_formats
+
+
+def cmd_compare(args) -> int:
+    formats = parse_formats(args.format)
+    comp = compare_runs(args.runs, unpaired=args.unpaired)
+    out = Path(args.out) if args.out else default_out(args.runs)
+    files = write_comparison(comp, out, formats, figures=not args.no_figures)
+    print(f"acship compare: {' against '.join(comp.labels)}")
+    print(comp.statement)
+    print()
+    print(markdown_table(comp, MAIN_METRICS), end="")
+    print(f"\nacship compare: {len(files)} file(s) -> {out} (compare.md, compare.csv"
+          + (", figures/)" if not args.no_figures else ")"))
+    return 0
