@@ -3,15 +3,28 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 from ..bench.harness import _run_subprocess, bench_config, memory_estimate
 from ..bench.report import HEADER, _fmt, targets_report
 from ..bench.specs import _specs, machine_info
 
+#: what a --quick run says in place of a target's verdict (issue 12, item 5)
+QUICK_STATUS = "not judged: --quick is a smoke test, its timings are not results"
+
+
+def spec_name(spec: dict) -> str:
+    """'actdc fast cpu float64 B=1024' for the progress bar."""
+    if spec["controller"] == "numpy":
+        return f"numpy port, {spec['batch']} ship(s)"
+    what = "recording share" if spec.get("recording_share") else spec.get("implementation", "auto")
+    return f"{spec['controller']} {what} {spec['device']} {spec['dtype']} B={spec['batch']}"
+
 
 def cmd_bench(args) -> int:
     specs = _specs(args)
+    quick = bool(getattr(args, "quick", False))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     meta = machine_info()
@@ -20,7 +33,8 @@ def cmd_bench(args) -> int:
     budget = specs[0].get("budget") if specs else None
     meta["budget_s"] = budget
     threads = specs[0]["threads"] if specs else 0
-    print(f"acship bench: {meta['cpu']}, {meta['cpus']} CPUs, torch {meta['torch']}, "
+    print(f"acship bench{' (--quick: a smoke test; its timings are not results)' if quick else ''}: "
+          f"{meta['cpu']}, {meta['cpus']} CPUs, torch {meta['torch']}, "
           f"{threads or meta['torch_threads']} torch thread(s) per run"
           + (f", CUDA {meta['cuda']}" if meta["cuda"] else ""))
     if meta["load_avg"] is not None:
@@ -39,10 +53,16 @@ def cmd_bench(args) -> int:
         # the NumPy port first, so every later row can show its ratio
         order = [s for s in specs if s["controller"] == "numpy"] + [s for s in specs if s["controller"] != "numpy"]
         np_rate = None
-        print(HEADER)
+        print(HEADER, flush=True)
         shares = []
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(order), desc="acship bench", unit="config", file=sys.stderr,
+                   disable=True if getattr(args, "no_progress", False) else None)
         for spec in order:
+            bar.set_postfix_str(spec_name(spec))  # which configuration runs (each one up to its budget)
             row = _run_subprocess(spec)
+            bar.update(1)
             if row.get("kind") == "recording_share":
                 shares.append(row)
                 f.write(json.dumps(row) + "\n")
@@ -54,8 +74,14 @@ def cmd_bench(args) -> int:
                 row["speedup_vs_numpy"] = row["ship_steps_per_s"] / np_rate
             f.write(json.dumps(row) + "\n")
             f.flush()
-            print(_fmt(row, np_rate), flush=True)
+            if bar.disable:
+                print(_fmt(row, np_rate), flush=True)
+            else:
+                bar.write(_fmt(row, np_rate), file=sys.stdout)  # keeps the bar on stderr whole
+        bar.close()
         tg = targets_report(rows)
+        if quick:  # tiny sizes: a timing is a smoke test's, never a target met or missed
+            tg = [{**t, "status": QUICK_STATUS} if t["status"] != "not measured" else t for t in tg]
         for t in tg:
             f.write(json.dumps({"kind": "target", **t}) + "\n")
     print("  episode s: wall time of one episode of B ships (~: extrapolated from the steps run in the budget); "
@@ -76,7 +102,8 @@ def cmd_bench(args) -> int:
             print(f"  target {t['target']}: not measured")
         else:
             val = f"{t['measured_s']:.2f} s" if "measured_s" in t else f"{t['measured_ratio']:.0f}x"
-            how = "met" if t["status"] == "met" else f"missed by {t['factor']:.1f}x"
+            how = ("met" if t["status"] == "met" else QUICK_STATUS if t["status"] == QUICK_STATUS
+                   else f"missed by {t['factor']:.1f}x")
             print(f"  target {t['target']}: {val}{' (extrapolated)' if t['extrapolated'] else ''}: {how}")
     print(f"acship bench: {len(rows)} rows -> {out}")
     return 1 if any("error" in r for r in rows) else 0

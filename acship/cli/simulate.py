@@ -6,6 +6,7 @@ import sys
 
 from ..config import load_config
 from ..runs.folders import run_to_folder
+from .summary import rmse_lines
 
 
 def config_from_args(args):
@@ -17,10 +18,11 @@ def cmd_simulate(args) -> int:
     result = run_to_folder(cfg, args.out, args.force, progress=not args.no_progress)
     out = args.out
     agg = result.aggregate
-    print(f"acship simulate: {cfg.batch} ship(s), {cfg.steps} steps in {result.wall_time:.2f} s -> {out}")
-    for ax in ("x", "y", "psi"):
-        m = agg[f"rmse_{ax}_all"]
-        print(f"  RMSE {ax}: {m['mean']:.4g} (95% CI {m['ci_low']:.4g} .. {m['ci_high']:.4g})")
+    print(f"acship simulate: {cfg.batch} ship(s), {cfg.steps} steps ({cfg.sim.duration:g} s at dt {cfg.sim.dt:g} s) "
+          f"in {result.wall_time:.2f} s -> {out}")
+    for line in rmse_lines(agg, cfg.metrics.t_after):
+        print(line)
+    print(f"  figures: acship plot {out}")
     if result.diverged:
         print(f"  {len(result.diverged)} ship(s) diverged (see metrics.json)", file=sys.stderr)
     return 0

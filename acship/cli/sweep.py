@@ -14,7 +14,7 @@ def cmd_sweep(args) -> int:
     sweep = load_sweep(args.sweep, getattr(args, "set", None), getattr(args, "ships", None))
     t0 = time.perf_counter()
     res = run_sweep(sweep, args.out, backend=args.backend, jobs=args.jobs, address=args.address,
-                    resume=args.resume, force=args.force)
+                    resume=args.resume, force=args.force, progress=not getattr(args, "no_progress", False))
     n = len(sweep.cells)
     print(f"acship sweep: {sweep.name}: {n} cell(s) x {sweep.ships} ship(s); ran {res['ran']}, "
           f"kept {res['skipped']}, failed {res['failed']} in {time.perf_counter() - t0:.1f} s "

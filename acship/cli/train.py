@@ -19,6 +19,7 @@ from ..runs.episodes import (
 )
 from ..runs.folders import prepare_out, run_meta, write_run
 from ..runs.runner import Simulation
+from .summary import short_rmse
 
 __all__ = ["EVAL_EPISODE_OFFSET", "cmd_evaluate", "cmd_train", "controller_from_checkpoint", "load_checkpoint"]
 
@@ -27,6 +28,24 @@ def _cfg(args):
     cfg = load_config(args.config, args.set, batch=args.batch, seed=args.seed, device=args.device)
     require_learning_controller(cfg, args.command)
     return cfg
+
+
+def episode_bar(total: int, desc: str, quiet: bool):
+    """Progress over episodes on stderr (only on a terminal, none with --quiet); the runner's
+    step bar shows inside it."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="episode", file=sys.stderr, disable=True if quiet else None)
+
+
+def say(bar, line: str) -> None:
+    """A line on stderr that does not break the progress bars."""
+    from tqdm import tqdm
+
+    if bar.disable:
+        print(line, file=sys.stderr)
+    else:
+        tqdm.write(line, file=sys.stderr)
 
 
 def cmd_train(args) -> int:
@@ -46,6 +65,7 @@ def _train(args, cfg) -> int:
 
         ep_log = EpisodeLogger(out / "tensorboard")
     history = []
+    bar = episode_bar(args.episodes, "acship train", args.no_progress)
     try:
         for ep in range(args.episodes):
             result = Simulation(cfg, controller=controller, episode=ep).run(progress=not args.no_progress)
@@ -54,17 +74,21 @@ def _train(args, cfg) -> int:
             save_checkpoint(out / "checkpoints" / f"episode_{ep:04d}.pt", cfg, controller, ep, summary)
             if ep_log is not None:
                 ep_log.episode(ep, summary)
-            print(f"episode {ep}: RMSE x {summary['rmse_x_all']:.4g} y {summary['rmse_y_all']:.4g} "
-                  f"psi {summary['rmse_psi_all']:.4g}", file=sys.stderr)
+            say(bar, f"episode {ep}: {short_rmse(summary)}")
+            bar.update(1)
             atomic_write_json(out / "episodes.json", history)
     finally:
         if ep_log is not None:
             ep_log.close()
+        bar.close()
     write_run(out / "last_episode", result, {"episode": args.episodes - 1})
-    atomic_write_bytes(out / "checkpoints" / "final.pt",
-                       (out / "checkpoints" / f"episode_{args.episodes - 1:04d}.pt").read_bytes())
+    last = out / "checkpoints" / f"episode_{args.episodes - 1:04d}"
+    atomic_write_bytes(out / "checkpoints" / "final.pt", last.with_suffix(".pt").read_bytes())
+    atomic_write_bytes(out / "checkpoints" / "final.npz", last.with_suffix(".npz").read_bytes())  # the .npz twin
     atomic_write_bytes(out / "config.toml", config_to_toml(cfg, run_meta(cfg)).encode())
-    print(f"acship train: {args.episodes} episode(s) of {cfg.batch} ship(s) -> {out}")
+    print(f"acship train: {args.episodes} episode(s) of {cfg.batch} ship(s) -> {out}; last episode "
+          f"{short_rmse(history[-1])}")
+    print(f"  figures of the last episode: acship plot {out / 'last_episode'}")
     return 0
 
 
@@ -80,6 +104,7 @@ def _evaluate(args, cfg) -> int:
     if args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
     summaries = []
+    bar = episode_bar(args.episodes, "acship evaluate", args.no_progress)
     for i in range(args.episodes):
         controller = controller_from_checkpoint(cfg, state, args.frozen)
         ep = EVAL_EPISODE_OFFSET + i
@@ -87,8 +112,8 @@ def _evaluate(args, cfg) -> int:
         folder = out if args.episodes == 1 else out / f"episode_{i:04d}"
         write_run(folder, result, {"episode": ep, "weights": str(args.weights), "frozen": bool(args.frozen)})
         summaries.append({"episode": ep, **episode_summary(result)})
+        bar.update(1)
+    bar.close()
     atomic_write_json(out / "episodes.json", summaries)
-    s = summaries[-1]
-    print(f"acship evaluate: {'frozen' if args.frozen else 'learning'}, RMSE x {s['rmse_x_all']:.4g} "
-          f"y {s['rmse_y_all']:.4g} psi {s['rmse_psi_all']:.4g} -> {out}")
+    print(f"acship evaluate: {'frozen' if args.frozen else 'learning'}, {short_rmse(summaries[-1])} -> {out}")
     return 0

@@ -59,7 +59,8 @@ def run_cell(payload: dict) -> dict:
     try:
         with torch_threads(int(payload.get("threads", 1))):
             cfg = config_from_dict(copy.deepcopy(payload["raw"]))
-            result = runner.simulate(cfg)
+            # progress inside the cell (steps, ships, elapsed, remaining) when run in the driver
+            result = runner.simulate(cfg, progress=bool(payload.get("progress", False)))
         result.per_ship.update(derived_metrics(result.per_ship, result.arrays))
         result.per_ship.update(CONTROLLERS.get(cfg.controller.kind).derived_metrics(cfg, result.arrays))
         return {"cell_id": payload["cell_id"], "status": "ok", "result": result}
@@ -77,8 +78,12 @@ def _plan_json(sweep: Sweep) -> dict:
                       for c in sweep.cells]}
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+def _log(msg: str, bar=None) -> None:
+    """A line on stderr that keeps the progress bars whole (tqdm.write while one shows)."""
+    if bar is not None and not bar.disable:
+        bar.write(msg, file=sys.stderr)
+    else:
+        print(msg, file=sys.stderr, flush=True)
 
 
 def _pre_validate(c: Cell) -> str | None:
@@ -90,8 +95,12 @@ def _pre_validate(c: Cell) -> str | None:
 
 
 def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int = 1, address: str | None = None,
-              resume: bool = False, force: bool = False, plots: bool = True) -> dict:
-    """Run (or finish) a sweep into ``out``; returns {"ran", "skipped", "failed", "rows"}."""
+              resume: bool = False, force: bool = False, plots: bool = True, progress: bool = True) -> dict:
+    """Run (or finish) a sweep into ``out``; returns {"ran", "skipped", "failed", "rows"}.
+
+    ``progress``: a bar over the cells and, for cells run in this process, one over the running
+    cell's steps, on stderr when it is a terminal (tqdm's ``disable=None``); the per-cell lines
+    go to stderr too.  ``progress=False`` (``--quiet``): neither, only failures and warnings."""
     out = Path(out)
     if backend not in ("local", "ray"):
         raise ConfigError(f"--backend: {backend!r} is not allowed; allowed values: 'local', 'ray'")
@@ -116,10 +125,14 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
             _log(f"acship sweep: cell {c.cell_id} failed: {err}")
             continue
         todo.append(c)
-    if skipped:
+    if skipped and progress:
         _log(f"acship sweep: {skipped} finished cell(s) kept (--resume)")
     by_id = {c.cell_id: c for c in todo}
     n_total, n_done = len(todo), 0
+    from tqdm import tqdm
+
+    bar = tqdm(total=n_total, desc=f"acship sweep {sweep.name}", unit="cell", file=sys.stderr,
+               disable=None if progress else True)
 
     def on_result(res: dict) -> None:
         nonlocal n_done
@@ -127,21 +140,27 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         n_done += 1
         if res["status"] == "ok":
             rec = wr.record_ok(c, res["result"])
-            _log(f"acship sweep: [{n_done}/{n_total}] {c.cell_id} ok ({rec['wall_time']:.2f} s, "
-                 f"{rec['diverged']} diverged)")
+            if progress:
+                _log(f"acship sweep: [{n_done}/{n_total}] {c.cell_id} ok ({rec['wall_time']:.2f} s, "
+                     f"{rec['diverged']} diverged)", bar)
         else:
             wr.record_failed(c, res["error"], res.get("traceback", ""))
-            _log(f"acship sweep: [{n_done}/{n_total}] {c.cell_id} failed: {res['error']}")
+            _log(f"acship sweep: [{n_done}/{n_total}] {c.cell_id} failed: {res['error']}", bar)
         wr.write_tables()  # a live table after every cell
+        bar.update(1)
 
     payloads = [_payload(c, sweep) for c in todo]
-    if backend == "ray":
-        _run_ray(payloads, on_result, jobs, address)
-    elif jobs > 1 and len(payloads) > 1:
-        _run_pool(payloads, on_result, jobs)
-    else:
-        for p in payloads:
-            on_result(run_cell(p))
+    try:
+        if backend == "ray":
+            _run_ray(payloads, on_result, jobs, address)
+        elif jobs > 1 and len(payloads) > 1:
+            _run_pool(payloads, on_result, jobs)
+        else:
+            for p in payloads:
+                bar.set_postfix_str(f"{p['cell_id']}, {sweep.ships} ships")
+                on_result(run_cell({**p, "progress": progress and not bar.disable}))
+    finally:
+        bar.close()
 
     rows = wr.write_tables()
     if plots:
