@@ -194,7 +194,7 @@ def differences(groups: dict, base_label: str, title: str = "", relative: bool =
     ``groups``: {run label: [(metric label, diff summary, baseline mean)]}; ``relative``: the
     difference as a % of the baseline run's mean (metrics of different units on one axis)."""
     names = [m for m, _, _ in next(iter(groups.values()))]
-    fig = new_figure(8.5, 0.42 * len(names) * max(1, len(groups)) ** 0.5 + 2.2)
+    fig = new_figure(8, 0.32 * len(names) * max(1, len(groups)) ** 0.5 + 1.8)
     ax = fig.subplots()
     n = len(groups)
     handles, labels = [], []
