@@ -35,6 +35,10 @@ def test_train_twice_is_bit_identical_and_weights_only_loadable(tmp_path):
     # the npz twin holds the same numbers
     with np.load(a / "checkpoints" / "episode_0001.npz") as z:
         np.testing.assert_array_equal(z["W_c2"], final["weights"]["W_c2"].numpy())
+    # ... and final.pt has its .npz twin too (issue 12, item 7), loadable by evaluate --weights
+    assert load_checkpoint(a / "checkpoints" / "final.npz")["k_global"] == 30
+    with np.load(a / "checkpoints" / "final.npz") as z:
+        np.testing.assert_array_equal(z["W_a2"], final["weights"]["W_a2"].numpy())
 
 
 def test_evaluate_frozen_reproduces_checkpoint_actions(tmp_path):
