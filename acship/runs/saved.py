@@ -86,6 +86,10 @@ def load_run(folder: str | Path) -> RunData:
     for name in ("config.toml", "trajectory.npz", "metrics.json"):
         if not (folder / name).is_file():
             why = " (a run with record.trajectories = false writes none)" if name == "trajectory.npz" else ""
+            if (folder / "last_episode").is_dir():
+                why = f"; a train folder's last run is {str(folder / 'last_episode')!r}"
+            elif (folder / "cells").is_dir():
+                why = f"; a sweep's runs are the folders under {str(folder / 'cells')!r}"
             raise ConfigError(f"{str(folder)!r} is not a run folder: it has no {name}{why}")
     cfg = load_config_toml(folder / "config.toml")
     try:

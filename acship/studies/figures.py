@@ -371,11 +371,13 @@ def disturbance(series: list[Series], ships, title: str = "") -> Figure:
         gbar = r.arrays["gamma"][:, b] - gt
         for i, ax in enumerate(axes):
             if j == 0 or len(series) == 1:
-                (ln,) = ax.plot(r.t_step, gt[:, i], color="0.55" if len(lines) == 1 else color, lw=0.5)
+                # grey: one noise for every run of the seed; one run's several ships: each its colour
+                (ln,) = ax.plot(r.t_step, gt[:, i], color=color if len(series) == 1 and len(lines) > 1 else "0.55",
+                                lw=0.5)
                 seen.setdefault(r"$\tilde\Gamma$ stochastic part, " + (label if len(series) == 1 else
                                 f"ship {b} (every run of seed {r.cfg.seed})"), ln)
             if np.nanmax(np.abs(gbar[:, i]), initial=0.0) > 0:
-                (lb,) = ax.plot(r.t_step, gbar[:, i], color=color, lw=1.0)
+                (lb,) = ax.plot(r.t_step, gbar[:, i], color=color, lw=1.0, zorder=3)
                 seen.setdefault(rf"$\bar\Gamma$ deterministic part (eq. 53), {label}", lb)
     for i, ax in enumerate(axes):
         ax.set_ylabel(f"{GAMMA_NAMES[i]} ({units[i]})")
