@@ -1,7 +1,8 @@
-"""``python -m acship``: the command line (the same as the ``acship`` script)."""
+"""``python -m acship``: the ``acship`` command line (acship.cli)."""
 
 import sys
 
 from .cli import main
 
-sys.exit(main())
+if __name__ == "__main__":
+    sys.exit(main())

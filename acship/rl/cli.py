@@ -13,10 +13,17 @@ from ..config import ConfigError
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    examples = ("examples:\n"
+                "  acship rl train research/learning/rl_case1.toml --algo ppo --mode residual --steps 100000 "
+                "--out runs/ppo1\n"
+                "  acship rl train research/learning/rl_case2.toml --algo sac --steps 20000 --out runs/sac2\n"
+                "  acship simulate runs/ppo1/policy.toml --out runs/ppo1/eval     (the trained policy as a controller)")
     p = subparsers.add_parser("rl", help="reinforcement-learning baselines: SB3 PPO / SAC on the batched "
-                              "ships (docs/RL.md)")
+                              "ships (docs/RL.md)", epilog=examples,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     sp = p.add_subparsers(dest="rl_command", required=True)
-    t = sp.add_parser("train", help="train a PPO or SAC policy (residual on TDC, or direct)")
+    t = sp.add_parser("train", help="train a PPO or SAC policy (residual on TDC, or direct)", epilog=examples,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("config", help="learning config: a run config with an [rl] table "
                    "(e.g. research/learning/rl_case1.toml)")
     t.add_argument("--algo", default=None, help="'ppo' or 'sac' (default: rl.algo)")
@@ -24,13 +31,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--steps", type=int, default=None, help="environment steps, all ships together "
                    "(default: rl.<algo>.n_timesteps)")
     t.add_argument("--envs", type=int, default=None, help="ships stepped together, B (default: rl.<algo>.n_envs)")
-    t.add_argument("--seed", type=int, default=None, help="seed of the model and of the ships (ship i: seed + i)")
-    t.add_argument("--out", required=True, help="output folder")
-    t.add_argument("--resume", default=None, metavar="CKPT", help="continue from an SB3 checkpoint (.zip)")
+    t.add_argument("--seed", type=int, default=None, help="seed of the model and of the ships (ship i: seed + i; default: the config's seed)")
+    t.add_argument("--out", required=True, help="output folder (required)")
+    t.add_argument("--resume", default=None, metavar="CKPT", help="continue from an SB3 checkpoint (.zip) (default: start afresh)")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, e.g. --set rl.ppo.n_steps=256 or --set sim.duration=5")
-    t.add_argument("--force", action="store_true", help="write into an output folder that holds a run")
-    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+                   help="override a config key, e.g. --set rl.ppo.n_steps=256 or --set sim.duration=5 "
+                   "(repeatable; default: none)")
+    t.add_argument("--force", action="store_true", help="write into an output folder that holds a run "
+                   "(default: refuse)")
+    t.add_argument("-q", "--quiet", "--no-progress", dest="no_progress", action="store_true",
+                   help="no progress bar on stderr (default: shown, and only when stderr is a terminal)")
     return p
 
 
