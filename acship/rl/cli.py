@@ -31,9 +31,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--steps", type=int, default=None, help="environment steps, all ships together "
                    "(default: rl.<algo>.n_timesteps)")
     t.add_argument("--envs", type=int, default=None, help="ships stepped together, B (default: rl.<algo>.n_envs)")
-    t.add_argument("--seed", type=int, default=None, help="seed of the model and of the ships (ship i: seed + i; default: the config's seed)")
+    t.add_argument("--seed", type=int, default=None, help="seed of the model and of the ships (ship i: seed + i; "
+                   "default: the config's seed)")
     t.add_argument("--out", required=True, help="output folder (required)")
-    t.add_argument("--resume", default=None, metavar="CKPT", help="continue from an SB3 checkpoint (.zip) (default: start afresh)")
+    t.add_argument("--resume", default=None, metavar="CKPT", help="continue from an SB3 checkpoint (.zip) "
+                   "(default: start afresh)")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set rl.ppo.n_steps=256 or --set sim.duration=5 "
                    "(repeatable; default: none)")
