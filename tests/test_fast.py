@@ -38,7 +38,7 @@ from acship.bench.report import targets_report
 from acship.bench.specs import _specs
 from acship.config import load_config
 from acship.learning.fast import closed_form_steps
-from acship.runs.runner import simulate
+from acship.runs.runner import Simulation, simulate
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
 F64 = torch.float64
@@ -97,7 +97,12 @@ def test_fast_path_equals_generic_path(case, critic_step, gradient, tol_a):
 
 
 def test_auto_picks_fast_for_paper_rule_and_generic_otherwise():
-    assert run(1, duration=0.04, batch=1).extra["learner_implementation"] == "fast"
+    from conftest import expected_implementation
+
+    paper = run(1, duration=0.04, batch=1)      # the fused kernel where it builds (issue 13), else fast
+    assert paper.extra["learner_implementation"] == expected_implementation(paper.config) in ("fused", "fast")
+    eager = Simulation(paper.config).run()      # step by step, the same rule takes the closed form
+    assert eager.extra["learner_implementation"] == "fast"
     assert run(1, 'controller.learner.rule="backprop"', duration=0.04,
                batch=1).extra["learner_implementation"] == "generic"
 

@@ -563,7 +563,10 @@ def test_frozen_layers_bit_for_bit(rule, impl):
     res = simulate(case2(f'controller.learner.rule="{rule}"', f'controller.learner.implementation="{impl}"',
                          duration=0.1, batch=2))
     w0, w1 = res.extra["weights_files"]["weights_init.npz"], res.extra["weights_files"]["weights_final.npz"]
-    assert res.extra["learner_implementation"] == ("fast" if impl == "auto" else "generic")
+    from conftest import expected_implementation
+
+    assert res.extra["learner_implementation"] == expected_implementation(res.config)
+    assert impl == "generic" or res.extra["learner_implementation"] in ("fused", "fast")
     for k in KEYS:
         assert w0[k].shape == w1[k].shape == (2,) + SHAPES[k]
     # D21: the initial weights lie in [-0.2, 0.2]
@@ -638,10 +641,9 @@ def test_every_option_runs(field, value):
         assert (a["n_actor_steps"] == 0).all()
     else:
         assert np.abs(a["u_ac"]).max() <= lc.action_scale      # D17: u_AC in scale * [-1, 1] (sigma saturates)
-    from acship.learning.fast import fast_path_supported
-    expect = "fast" if lc.implementation == "fast" or (lc.implementation == "auto" and fast_path_supported(lc)[0]) \
-        else "generic"
-    assert res.extra["learner_implementation"] == expect
+    from conftest import expected_implementation
+
+    assert res.extra["learner_implementation"] == expected_implementation(cfg)
     rho0 = {"lr_start": 0.1}.get(field, 0.2)
     assert a["rho_c"][0] == pytest.approx([rho0, rho0])
     if field == "lr_every":                                     # rho_k = 0.2 - 0.01 floor(k / 2)

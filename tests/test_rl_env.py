@@ -16,7 +16,12 @@ from gymnasium.vector import AutoresetMode  # noqa: E402
 from acship.config import load_config  # noqa: E402
 from acship.rl import ENV_ID, register_envs  # noqa: E402
 from acship.rl.env import CyberShip2Env, CyberShip2VectorEnv  # noqa: E402
-from acship.runs.runner import simulate  # noqa: E402
+from acship.runs.runner import Simulation  # noqa: E402
+
+
+def simulate(cfg):
+    """The eager runner: the env steps the same torch code (the fused kernel agrees to 1e-10, not bit for bit)."""
+    return Simulation(cfg).run()
 
 H = 0.02
 CASE2 = Path(__file__).resolve().parent.parent / "research" / "configs" / "case2_tdc.toml"

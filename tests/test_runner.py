@@ -41,6 +41,12 @@ def case1_b3():
     return simulate(short_cfg("case1", batch=3, seed=5))
 
 
+@pytest.fixture(scope="module")
+def case1_b3_eager():
+    """The same run on the eager runner, beside which custom controllers (always eager) are compared."""
+    return Simulation(short_cfg("case1", batch=3, seed=5)).run()
+
+
 # --------------------------------------------------------------------------
 # Batch consistency (D8 seeding; ship i of B equals ship i of B + 1)
 # --------------------------------------------------------------------------
@@ -162,7 +168,8 @@ class BlowUp(Controller):
 
 @pytest.mark.parametrize("value, reason", [(1e9, "state beyond sim.position_bound/velocity_bound"),
                                            (float("nan"), "state not finite")])
-def test_diverging_ship_reported_and_others_untouched(tmp_path, capsys, case1_b3, value, reason):
+def test_diverging_ship_reported_and_others_untouched(tmp_path, capsys, case1_b3_eager, value, reason):
+    case1_b3 = case1_b3_eager
     cfg = case1_b3.config
     res = Simulation(cfg, controller=BlowUp(cfg, ship=1, k0=5, value=value)).run()
     # U_5 = 1e9 N gives |nu_6| ~ 1e9 h / 25.8 >> velocity_bound = 1e3: diverged at step 6

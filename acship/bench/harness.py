@@ -60,6 +60,10 @@ TARGETS = [
     ("AC-TDC, B = 65536, float64, cuda: episode <= 30 s", ("actdc", "fast", "cuda", "float64", 65536), 30.0),
 ]
 SPEEDUP_TARGET = (("actdc", "fast", "cpu", "float64", 1024), 300.0)
+# issue 13: the fused kernel (whole control steps compiled), ratios to the NumPy port in the same run
+TARGETS += [("TDC, B = 1024, float64, cpu, fused: episode <= 1 s", ("tdc", "fused", "cpu", "float64", 1024), 1.0)]
+FUSED_SPEEDUP_TARGETS = [(("actdc", "fused", "cpu", "float64", b), need) for b, need in ((1, 5.0), (64, 200.0),
+                                                                                       (1024, 1000.0))]
 
 
 def configs_dir() -> Path:
@@ -210,10 +214,47 @@ def _timed_run(cfg, budget, sync) -> dict:
             "mean_actor_steps": None if sw.na is None else float(sw.na) / n_rec}
 
 
+def _run_fused(spec: dict) -> dict:
+    """One episode in the fused kernel (issue 13), its build timed apart: compile (or cache load)
+    first, a short warm-up run, then the timed episode on ``fused_threads`` OpenMP threads."""
+    import numpy as np
+
+    from ..fused.build import build
+    from ..fused.episode import run_fused
+
+    t0 = time.perf_counter()
+    lib = build()
+    build_s = time.perf_counter() - t0
+    if lib is None:
+        raise RuntimeError("the fused kernel cannot be built here (see the warning)")
+    cfg = bench_config(spec["controller"], spec["batch"], "float64", "cpu", spec["duration"], "fused",
+                       spec.get("record_every"))
+    threads = int(spec.get("fused_threads") or spec.get("threads") or 1)
+    run_fused(bench_config(spec["controller"], spec["batch"], "float64", "cpu", 2 * cfg.sim.dt, "fused"), lib=lib,
+              threads=threads)
+    rss0 = _rss_mib()
+    t1 = time.perf_counter()
+    res = run_fused(cfg, lib=lib, threads=threads)
+    wall = time.perf_counter() - t1
+    T, B = cfg.steps, cfg.batch
+    a = res.arrays
+    nc = float(np.nanmean(a["n_critic_steps"])) if "n_critic_steps" in a else None
+    na = float(np.nanmean(a["n_actor_steps"])) if "n_actor_steps" in a else None
+    return {"kind": "run", "controller": spec["controller"], "implementation": "fused", "device": "cpu",
+            "dtype": "float64", "batch": B, "duration_s": cfg.sim.duration, "steps": T, "steps_run": T,
+            "complete": True, "wall_s": wall, "episode_s": wall, "step_ms": 1e3 * wall / T,
+            "ship_steps_per_s": B * T / wall, "peak_rss_mib": _peak_rss_mib(), "rss_before_mib": rss0,
+            "mean_critic_steps": nc, "mean_actor_steps": na, "threads": threads,
+            "record_every": cfg.record.every, "label": spec.get("label", ""), "build_s": build_s,
+            "compiled_now": bool(getattr(lib, "acship_build_info", {}).get("compiled_now", False))}
+
+
 def run_one(spec: dict) -> dict:
     """Time one configuration in this process; ``spec`` as built by :func:`_specs`."""
     if spec["controller"] == "numpy":
         return _run_numpy(spec)
+    if spec.get("implementation") == "fused":
+        return _run_fused(spec)
     import torch
 
     from ..runs.metrics import t_quantile

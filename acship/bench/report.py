@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .harness import SPEEDUP_TARGET, TARGETS
+from .harness import FUSED_SPEEDUP_TARGETS, SPEEDUP_TARGET, TARGETS
 
 HEADER = (f"{'controller':<10} {'path':<8} {'device':<6} {'dtype':<8} {'B':>6} {'rec':>4} {'episode s':>10} "
           f"{'ship-steps/s':>13} {'x NumPy':>8} {'peak MiB':>9} {'critic':>7} {'actor':>6} {'load':>5}")
@@ -14,7 +14,7 @@ def _fmt(row: dict, numpy_rate: float | None) -> str:
                 f"{row.get('dtype', '?'):<8} {row.get('batch', 0):>6}  error: {row['error']}")
     mark = " " if row["complete"] else "~"
     speed = row["ship_steps_per_s"]
-    ratio = "" if not numpy_rate or row["controller"] != "actdc" else f"{speed / numpy_rate:.3g}x"
+    ratio = "" if not numpy_rate or row["controller"] != "actdc" else f"{speed / numpy_rate:.4g}x"
     mem = row.get("cuda_peak_mib", row["peak_rss_mib"])
 
     def steps(v):
@@ -52,13 +52,14 @@ def targets_report(rows: list[dict]) -> list[dict]:
         v = r["episode_s"]
         out.append({"target": label, "measured_s": v, "status": "met" if v <= limit else "missed",
                     "factor": v / limit, "extrapolated": not r["complete"]})
-    key, need = SPEEDUP_TARGET
-    r = _select(rows, key)
-    label = f"AC-TDC, B = 1024, float64, cpu: >= {need:.0f}x the NumPy port's ship-steps/s"
-    if r is None or np_row is None:
-        out.append({"target": label, "status": "not measured"})
-    else:
-        ratio = r["ship_steps_per_s"] / np_row["ship_steps_per_s"]
-        out.append({"target": label, "measured_ratio": ratio, "status": "met" if ratio >= need else "missed",
-                    "factor": need / ratio, "extrapolated": not (r["complete"] and np_row["complete"])})
+    for key, need in [SPEEDUP_TARGET, *FUSED_SPEEDUP_TARGETS]:
+        r = _select(rows, key)
+        path = "" if key[1] == "fast" else f", {key[1]}"
+        label = f"AC-TDC, B = {key[4]}, float64, cpu{path}: >= {need:.0f}x the NumPy port's ship-steps/s"
+        if r is None or np_row is None:
+            out.append({"target": label, "status": "not measured"})
+        else:
+            ratio = r["ship_steps_per_s"] / np_row["ship_steps_per_s"]
+            out.append({"target": label, "measured_ratio": ratio, "status": "met" if ratio >= need else "missed",
+                        "factor": need / ratio, "extrapolated": not (r["complete"] and np_row["complete"])})
     return out

@@ -97,6 +97,7 @@ def cmd_bench(args) -> int:
               f"{100 * sh['share']:.1f}% of the episode ({sh['with_s']:.2f} s with record.every = 1, "
               f"{sh['without_s']:.2f} s keeping only the first and last samples"
               + ("" if sh["complete"] else "; extrapolated") + ")")
+    _fused_lines(rows, quick=bool(getattr(args, "quick", False)))
     for t in tg:
         if t["status"] == "not measured":
             print(f"  target {t['target']}: not measured")
@@ -107,3 +108,42 @@ def cmd_bench(args) -> int:
             print(f"  target {t['target']}: {val}{' (extrapolated)' if t['extrapolated'] else ''}: {how}")
     print(f"acship bench: {len(rows)} rows -> {out}")
     return 1 if any("error" in r for r in rows) else 0
+
+
+def _fused_lines(rows: list[dict], quick: bool) -> None:
+    """The fused kernel's build time, its 1 -> 2 thread scaling and its ratio to the physical
+    estimate (issue 13, item 5): the tanh count of an AC-TDC ship-step times this machine's
+    measured tanh rate bounds an episode from below."""
+    fused = [r for r in rows if r.get("implementation") == "fused" and "error" not in r]
+    if not fused:
+        return
+    b = max(fused, key=lambda r: r.get("build_s") or 0.0)
+    if b.get("build_s") is not None:
+        print(f"  fused kernel: {'compiled' if b.get('compiled_now') else 'loaded from the cache'} in "
+              f"{b['build_s']:.2f} s (outside every episode time above)")
+    ac = {(r["batch"], r.get("threads", 1)): r for r in fused if r["controller"] == "actdc"}
+    big = max((k[0] for k in ac), default=None)
+    if big is not None and (big, 1) in ac and (big, 2) in ac:
+        t1, t2 = ac[(big, 1)]["episode_s"], ac[(big, 2)]["episode_s"]
+        print(f"  fused, AC-TDC B = {big}: 1 thread {t1:.2f} s, 2 threads {t2:.2f} s ({t1 / t2:.2f}x)")
+    if quick:
+        return
+    from ..bench.fused import physical_estimate, tanh_per_ship_step
+    from ..fused.build import build
+
+    lib = build()
+    if lib is None:
+        return
+    phys = physical_estimate(lib)
+    n_tanh = tanh_per_ship_step(bench_config("actdc", 1))
+    print(f"  physical estimate: {n_tanh} tanh per AC-TDC ship-step (Table 2 budgets, csrc/fused.cpp); this "
+          f"machine, one thread: torch.tanh {phys['torch_tanh_ns_per_element']:.2f} ns, the kernel's vector tanh "
+          f"{phys['kernel_tanh_ns_per_element']:.2f} ns per element, FMA {phys['fma_gflops']:.1f} GFLOP/s")
+    for (B, thr), r in sorted(ac.items()):
+        if thr != 1:
+            continue
+        if not r.get("steps"):
+            continue
+        floor = B * r["steps"] * n_tanh * phys["kernel_tanh_ns_per_element"] * 1e-9
+        print(f"    AC-TDC B = {B}: tanh-bound floor {floor:.3g} s, fused {r['episode_s']:.3g} s "
+              f"({r['episode_s'] / floor:.2f}x the floor)")

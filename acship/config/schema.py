@@ -96,9 +96,10 @@ class LearnerConfig:
     lr_decrement: float = opt(0.01, "rho drops by this every lr_every steps.", "D28", lo=0.0)
     lr_every: int = opt(5, "Control steps between learning-rate drops.", "D28", lo=1)
     lr_floor: float = opt(0.005, "Lowest learning rate.", "D28", lo=0.0)
-    implementation: str = opt("auto", "'auto' takes the fastest registered learner implementation that "
-                              "supports the rule (the closed-form 'fast' path where it applies), 'generic' "
-                              "forces the torch.optim + autograd path.", "issue 7",
+    implementation: str = opt("auto", "'auto' takes the fastest registered implementation that supports the "
+                              "rule and the run: 'fused' (whole episodes in one compiled C++ kernel, for TDC too; "
+                              "CPU, float64, no sensors/estimator/TensorBoard), else 'fast' (the closed-form "
+                              "path), else 'generic' (torch.optim + autograd hooks, every rule).", "issue 7, 13",
                               registry="learner_implementation", also=("auto",))
     early_exit: str = opt("auto", "End an inner loop once every ship has stopped: 'auto' on CPU only "
                           "(a free check there; on CUDA it would sync), 'never' runs the full budget.",

@@ -187,3 +187,13 @@ def closed_form_steps(e0: torch.Tensor, a: torch.Tensor, tol: float, cap: int) -
         fwd = conv & (n < cap) & (0.5 * cur * cur > tol)
         n = torch.where(fwd, n + 1, n)
     return n.long()
+
+
+@register_learner("fused")
+class FusedStepLearner(FastHDPLearner):
+    """``implementation = "fused"``: whole episodes run in the compiled kernel of acship.fused
+    (``acship.runs.runner.simulate``); where a run goes control step by control step (``train``,
+    TensorBoard logging, parts a caller hands in) the same closed forms run eagerly, as ``fast``."""
+
+    implementation = "fast"
+    speed_rank = 20

@@ -27,31 +27,17 @@ import torch
 from ..config.load import validate_config
 from ..config.schema import RunConfig
 from ..control.base import Reference
+from ..fused.episode import fused_engine, run_fused
 from ..logs import get_logger
 from ..plant.gnc import wrap_angle
 from .build import DTYPES, Parts, build_parts, resolve_device, torch_threads
 from .metrics import MetricsAccumulator, aggregate
 from .recorder import Recorder
+from .result import RunResult
 
 LOG = get_logger("acship.runs")
 
 __all__ = ["DTYPES", "RunResult", "Runner", "Simulation", "divergence_lines", "resolve_device", "simulate"]
-
-
-@dataclass
-class RunResult:
-    config: RunConfig
-    arrays: dict                        # name -> numpy array (T+1 or T, B, ...)
-    per_ship: dict                      # metric name -> (B,)
-    aggregate: dict                     # metric name -> summary
-    diverged: list = field(default_factory=list)  # [{"ship", "step", "t", "reason"}]
-    wall_time: float = 0.0
-    extra: dict = field(default_factory=dict)      # controller extras (weights, ...)
-
-    def metrics_json(self) -> dict:
-        return {"per_ship": self.per_ship, "aggregate": self.aggregate,
-                "diverged": self.diverged, "n_ships": self.config.batch,
-                "n_diverged": len(self.diverged), "wall_time_s": self.wall_time}
 
 
 class Runner:
@@ -170,9 +156,15 @@ class Simulation(Runner):
 
 def simulate(cfg: RunConfig, progress: bool = False, controller=None, observer=None,
              episode: int = 0, log=None, disturbance=None) -> RunResult:
-    """Validate ``cfg`` (the loader's checks and messages), build its parts and run one episode
-    on ``cfg.threads`` torch threads (restored after)."""
+    """Validate ``cfg`` (the loader's checks and messages) and run one episode: in the fused kernel
+    where ``controller.learner.implementation`` ('auto', 'fused') and the config allow it and no
+    part of the caller's is given (acship.fused), else built from parts on the eager runner, on
+    ``cfg.threads`` torch threads (restored after)."""
     cfg = validate_config(cfg)
+    if controller is None and observer is None and disturbance is None and log is None:
+        lib = fused_engine(cfg)   # issue 13: the whole episode in one compiled kernel where it applies
+        if lib is not None:
+            return run_fused(cfg, episode=episode, progress=progress, lib=lib)
     with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
         return Simulation(cfg, controller, observer, episode, disturbance).run(progress=progress, log=log)
 

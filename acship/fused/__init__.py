@@ -1,0 +1,15 @@
+"""The fused compiled control step (issue 13): a whole episode of B ships in one C++ call.
+
+- :mod:`acship.fused.build`: ``build()`` compiles ``csrc/fused.cpp`` with g++ at first use into a
+  cache folder and loads it with ctypes; None and one warning where it cannot (callers then run
+  the eager fast path).
+- :mod:`acship.fused.episode`: :func:`fused_supported`, :func:`run_fused` (a
+  :class:`acship.runs.result.RunResult` equal to the eager runner's to 1e-10) and
+  :func:`fused_engine` (what ``acship.runs.runner.simulate`` asks: the kernel, or None for eager).
+- :mod:`acship.bench.fused`: fused against the eager fast path and the NumPy port, in one process.
+"""
+
+from .build import FusedUnavailableWarning
+from .episode import FusedUnavailable, fused_engine, fused_supported, run_fused
+
+__all__ = ["FusedUnavailable", "FusedUnavailableWarning", "fused_engine", "fused_supported", "run_fused"]

@@ -1,0 +1,872 @@
+// The fused control step of acship (issue 13): TDC (eq. 17-18) or AC-TDC (eq. 23) with the
+// closed-form HDP learner of acship/learner/fast.py, the zero-order-held disturbance (eq. 3, 4,
+// 53; D5-D8) and the RK4 plant (eq. 1, D1-D6), for B ships and a chunk [k0, k1) of control
+// steps in one call.
+//
+// Plain C++17, no torch headers (a build takes a few seconds): the caller (episode.py) passes
+// float64 arrays by pointer (contiguous, but for Gamma_tilde's strides).  Layout and conventions:
+//
+// - Ships are processed in blocks of W lanes (one ship per lane, "ship-last" vectors of GCC's
+//   vector extension).  A block whose ships run out is padded with clones of the last ship;
+//   clones are computed and never written.  Every ship therefore runs through the same vector
+//   instructions whatever B, its lane or its thread: ship i's numbers do not depend on B or on
+//   the thread count, bit for bit (issue 13).  Built with -ffp-contract=off, so the compiler
+//   fuses no multiply-add on its own; the hot loops fuse them explicitly (fmadd below), the
+//   same instruction for every lane.
+// - A block's whole state (weights, TDC histories, metric sums, ...) lives in the caller's
+//   `blob` between calls, so an episode can be run in chunks (progress, interrupts); within a
+//   call it is copied to an aligned per-thread buffer and stays in L1/L2 for the whole chunk.
+// - Every output entry of a valid ship in the chunk's rows is written exactly once: a value
+//   while the ship is alive, NaN from its divergence step on (the runner's convention), so the
+//   caller may hand in uninitialised arrays.
+//
+// Ships never interact, so the parallel loop (OpenMP) is over blocks, whole chunks at a time.
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <limits>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#define ACSHIP_AVX512 1
+#else
+#define ACSHIP_AVX512 0
+#endif
+
+// GCC's flow analysis reads a lane-by-lane fill of a vector (v[l] = ...) as a use before set
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+
+namespace {
+
+// lanes per block: one AVX-512 register of doubles (two AVX2, four SSE2).  16 (two registers per
+// vector, more independent work per loop step) measured 4x slower here: GCC spills the halves.
+constexpr int W = 8;
+typedef double vd __attribute__((vector_size(W * sizeof(double))));
+typedef int64_t vl __attribute__((vector_size(W * sizeof(int64_t))));
+
+constexpr double NaN = std::numeric_limits<double>::quiet_NaN();
+
+// ------------------------------------------------------------------ parameters (ABI)
+// Integer parameters, in this order (episode.py: INT_PARAMS).
+enum IParam {
+    I_B, I_T, I_K0, I_K1, I_NA, I_NC, I_KIND, I_VELOCITY, I_TDE, I_FRAME, I_ACTOR, I_CSTEP,
+    I_ASTEP, I_AGRAD, I_LEARNING, I_SUBSTEPS, I_THREADS, I_NC_CAP, I_NA_CAP, I_K_AFTER,
+    I_N_WSHIPS, I_GT_STRIDE_K, I_GT_STRIDE_B, I_COUNT
+};
+// Float parameters, in this order (episode.py: FLOAT_PARAMS); [n] marks an n-vector.
+enum DParam {
+    D_H, D_POS_BOUND, D_VEL_BOUND, D_MBAR, D_KP = D_MBAR + 3, D_KD = D_KP + 3, D_GAIN = D_KD + 3,
+    D_FIXED_GAIN = D_GAIN + 3, D_M = D_FIXED_GAIN + 3, D_MINV = D_M + 9, D_DAMP = D_MINV + 9,
+    D_SCALE = D_DAMP + 15, D_NLMS_EPS, D_TOL_C, D_TOL_A, D_ZETA, D_REWARD_W, D_DET_SCALE,
+    D_ETA0, D_NU0 = D_ETA0 + 3, D_COUNT = D_NU0 + 3
+};
+// Pointers, in this order (episode.py: POINTERS).
+enum PParam {
+    P_ETA_D, P_ETA_D_DOT, P_ETA_D_DDOT,      // (T+1, 3) reference (D10)
+    P_G_TILDE,                               // (T, B, 3) held stochastic Gamma_tilde_k (D8), strides
+                                             // I_GT_STRIDE_K, I_GT_STRIDE_B (elements; the last is 1)
+    P_DET_MASK,                              // (T,) uint8: eq. 53 window at step k (D8)
+    P_RHO,                                   // (T,) learning rate at step k (D28, k_global carried)
+    P_STATE_POS, P_STEP_POS,                 // (T+1,), (T,) int64: output row or -1 (record.every)
+    P_WA1, P_WA2, P_WC1, P_WC2,              // (B,12,Na) (B,Na,3) (B,15,Nc) (B,Nc): read at k0 = 0;
+                                             // W_a2, W_c2 get the final (or frozen) weights
+    P_WSLOT,                                 // (B,) int64: slot among the recorded ships or -1
+    P_WA_T, P_WC_T,                          // (Tu, S, Na, 3), (Tu, S, Nc): output weights over time
+    P_ETA, P_NU,                             // (Ts, B, 3) states
+    P_U, P_GAMMA, P_GAMMA_TILDE, P_U_TDC, P_U_AC,  // (Tu, B, 3)
+    P_J, P_E_C, P_E_A, P_N_C, P_N_A, P_RHO_C, P_RHO_A,  // (Tu, B)
+    P_METRICS,                               // (B, 22): D31 sums, see M_* below
+    P_DIV_STEP, P_REASON,                    // (B,) int64
+    P_BLOB,                                  // (n_blocks * block_doubles) the carried state
+    P_COUNT
+};
+
+// D31 sums per ship in P_METRICS: window w (0: all samples, 1: t >= t_after) at w * 11 +
+enum { M_SQ = 0, M_IAE = 3, M_MAX = 6, M_EFFORT = 9, M_TV = 10, M_PER_WINDOW = 11 };
+
+// ------------------------------------------------------------------ vector helpers
+inline vd splat(double x) { return vd{} + x; }
+inline vd vabs(vd x) { return (vd)((vl)x & (vl{} + 0x7fffffffffffffffLL)); }
+inline bool any(vl m) {
+    bool r = false;
+    for (int l = 0; l < W; ++l) r |= m[l] != 0;
+    return r;
+}
+
+// a * b + c and c - a * b in one rounding where the target has AVX-512 (explicit instructions:
+// contraction is off everywhere else, and every lane runs the same instruction either way)
+inline vd fmadd(vd a, vd b, vd c) {
+#if ACSHIP_AVX512
+    return (vd)_mm512_fmadd_pd((__m512d)a, (__m512d)b, (__m512d)c);
+#else
+    return a * b + c;
+#endif
+}
+inline vd fnmadd(vd a, vd b, vd c) {
+#if ACSHIP_AVX512
+    return (vd)_mm512_fnmadd_pd((__m512d)a, (__m512d)b, (__m512d)c);
+#else
+    return c - a * b;
+#endif
+}
+
+// n / d for the tanh below.  With AVX-512: a 14-bit reciprocal, two Newton steps and one
+// residual correction (within an ulp of the quotient), which keeps the divider, the bottleneck
+// of a division per tanh, free.  d is never 0, subnormal or infinite there.
+inline vd tanh_div(vd n, vd d) {
+#if ACSHIP_AVX512
+    const vd one = splat(1.0);
+    vd y = (vd)_mm512_rcp14_pd((__m512d)d);
+    y = fmadd(y, fnmadd(d, y, one), y);
+    y = fmadd(y, fnmadd(d, y, one), y);
+    const vd q = n * y;
+    return fmadd(fnmadd(d, q, n), y, q);
+#else
+    return n / d;
+#endif
+}
+
+// tanh for W lanes at once, within a few ulp (Cephes' tanh and exp, one quotient).
+//   |x| < 0.625:  tanh x = x + x s P(s) / Q(s), s = x^2       (rational minimax, Cephes tanh.c)
+//   |x| >= 0.625: tanh x = sign(x) (e - 1) / (e + 1), e = exp(2|x|) = 2^n (q + p) / (q - p)
+//                 with 2|x| = n ln2 + r, p = r P(r^2), q = Q(r^2)  (Cephes exp.c), so that
+//                 tanh = (2^n (q + p) - (q - p)) / (2^n (q + p) + (q - p)).
+// Both branches are computed and blended per lane, so a lane's value does not depend on its
+// neighbours.  NaN propagates; |x| > 22 gives +-1 exactly (as tanh rounds there).
+inline vd tanh_small(vd x, vd& den) {   // x + x s P(s) / Q(s) as (num, den)
+    const vd s = x * x;
+    const vd Ps = fmadd(fmadd(splat(-9.64399179425052238628E-1), s, splat(-9.92877231001918586564E1)), s,
+                        splat(-1.61468768441708447952E3));
+    den = fmadd(fmadd(s + 1.12811678491632931402E2, s, splat(2.23548839060100448583E3)), s,
+                splat(4.84406305325125486048E3));
+    return fmadd(x * s, Ps, x * den);
+}
+inline vd tanh_large(vd z, vl sign, vd& den) {  // sign (e - 1) / (e + 1), e = exp(2z), as (num, den)
+    vd t = z + z;
+    t = (t > 44.0) ? splat(44.0) : t;                              // exp(44) -> tanh = 1 exactly
+    const vd nd = fmadd(t, splat(1.4426950408889634073599), splat(6755399441055744.0)) - 6755399441055744.0;
+    const vd r = fnmadd(nd, splat(1.42860682030941723212E-6), fnmadd(nd, splat(6.93145751953125E-1), t));
+    const vd rr = r * r;
+    const vd p = r * fmadd(fmadd(splat(1.26177193074810590878E-4), rr, splat(3.02994407707441961300E-2)), rr,
+                           splat(9.99999999999999999910E-1));
+    const vd q = fmadd(fmadd(fmadd(splat(3.00198505138664455042E-6), rr, splat(2.52448340349684104192E-3)), rr,
+                             splat(2.27265548208155028766E-1)), rr, splat(2.00000000000000000009E0));
+    const vl ni = __builtin_convertvector(nd, vl);
+    const vd A = (vd)((ni + 1023) << 52) * (q + p), Bq = q - p;
+    den = A + Bq;
+    return (vd)((vl)(A - Bq) | sign);
+}
+inline vd vtanh(vd x) {
+    const vl sign = (vl)x & (vl{} + (int64_t)0x8000000000000000ULL);
+    const vd z = (vd)((vl)x ^ sign);
+    const vl small = z < 0.625;
+    bool any_small = false, all_small = true;
+    for (int l = 0; l < W; ++l) { any_small |= small[l] != 0; all_small &= small[l] != 0; }
+    vd num, den;
+    // a branch only skips work: each lane takes its own branch's value whichever are computed
+    if (all_small) {
+        num = tanh_small(x, den);
+    } else if (!any_small) {
+        num = tanh_large(z, sign, den);
+    } else {
+        vd den_s, den_l;
+        const vd num_s = tanh_small(x, den_s), num_l = tanh_large(z, sign, den_l);
+        num = small ? num_s : num_l;
+        den = small ? den_s : den_l;
+    }
+    return tanh_div(num, den);
+}
+
+// sigma(z) = tanh(z / 2) (eq. 31, D19)
+inline vd vsigma(vd z) { return vtanh(0.5 * z); }
+
+// [-pi, pi) as torch.remainder(x + pi, 2 pi) - pi (D15, controllers/tdc.py wrap_angle)
+inline double wrap(double x) {
+    const double two_pi = 2.0 * M_PI;
+    double m = std::fmod(x + M_PI, two_pi);
+    if (m != 0.0 && m < 0.0) m += two_pi;
+    return m - M_PI;
+}
+
+// ------------------------------------------------------------------ context
+struct Ctx {
+    int64_t B, T, k0, k1, Na, Nc, kind, velocity, tde, frame, actor, cstep, astep, agrad, learning;
+    int64_t substeps, threads, nc_cap, na_cap, k_after, n_wships, gt_sk, gt_sb;
+    double h, pos_b, vel_b, mbar[3], kp[3], kd[3], gain[3], fixed_gain[3], M[9], Minv[9], damp[15];
+    double scale, nlms_eps, tol_c, tol_a, zeta, reward_w, det_scale, eta0[3], nu0[3];
+    const double *eta_d, *eta_d_dot, *eta_d_ddot, *g_tilde, *rho;
+    const uint8_t* det_mask;
+    const int64_t *state_pos, *step_pos, *wslot;
+    const double *Wa1, *Wc1;
+    double *Wa2, *Wc2, *Wa_t, *Wc_t, *eta_o, *nu_o, *U_o, *gam_o, *gt_o, *utdc_o, *uac_o;
+    double *J_o, *ec_o, *ea_o, *nc_o, *na_o, *rhoc_o, *rhoa_o, *metrics;
+    int64_t *div_o, *reason_o;
+    double* blob;
+    // block layout, in vectors (W doubles each)
+    int64_t o_eta, o_nu, o_eta1, o_eta2, o_uprev, o_omp, o_cprev, o_wa1, o_wa2, o_wc1, o_wc2;
+    int64_t o_msq, o_miae, o_mmax, o_meff, o_mtv, o_muprev, o_alive, o_div, o_reason, n_vec;
+};
+
+void layout(Ctx& c) {
+    int64_t o = 0;
+    auto take = [&o](int64_t n) { int64_t r = o; o += n; return r; };
+    c.o_eta = take(3); c.o_nu = take(3); c.o_eta1 = take(3); c.o_eta2 = take(3); c.o_uprev = take(3);
+    c.o_omp = take(6); c.o_cprev = take(15);
+    c.o_wa1 = take(12 * c.Na); c.o_wa2 = take(c.Na * 3); c.o_wc1 = take(15 * c.Nc); c.o_wc2 = take(c.Nc);
+    c.o_msq = take(6); c.o_miae = take(6); c.o_mmax = take(6); c.o_meff = take(2); c.o_mtv = take(2);
+    c.o_muprev = take(3); c.o_alive = take(1); c.o_div = take(1); c.o_reason = take(1);
+    c.n_vec = o;
+}
+
+// ------------------------------------------------------------------ plant (eq. 1, D1-D6)
+// (eta_dot, nu_dot) as plant.py's _derivative_fast: tau = R^T U + tau_env (D4, D5), C(nu) nu (D2),
+// D(nu) nu (D3 / eq. 52), nu_dot = M^-1 (tau - C nu - D nu).
+inline void derivative(const Ctx& c, const vd* eta, const vd* nu, const vd* U, const vd* G, vd* ke, vd* kn) {
+    vd cs = splat(0.0), sn = splat(0.0);
+    for (int l = 0; l < W; ++l) { cs[l] = std::cos(eta[2][l]); sn[l] = std::sin(eta[2][l]); }
+    const vd u = nu[0], v = nu[1], r = nu[2];
+    vd tau[3];
+    if (c.frame == 0) {            // paper-eq1: R^T U + M R^T Gamma
+        const vd ru0 = cs * U[0] + sn * U[1], ru1 = cs * U[1] - sn * U[0];
+        const vd rg0 = cs * G[0] + sn * G[1], rg1 = cs * G[1] - sn * G[0], rg2 = G[2];
+        const vd ru[3] = {ru0, ru1, U[2]};
+        for (int i = 0; i < 3; ++i)
+            tau[i] = ru[i] + (rg0 * c.M[3 * i] + rg1 * c.M[3 * i + 1] + rg2 * c.M[3 * i + 2]);
+    } else if (c.frame == 1) {     // inertial-force: R^T (U + Gamma)
+        const vd x0 = U[0] + G[0], x1 = U[1] + G[1];
+        tau[0] = cs * x0 + sn * x1; tau[1] = cs * x1 - sn * x0; tau[2] = U[2] + G[2];
+    } else {                       // body-force: R^T U + Gamma
+        tau[0] = (cs * U[0] + sn * U[1]) + G[0]; tau[1] = (cs * U[1] - sn * U[0]) + G[1]; tau[2] = U[2] + G[2];
+    }
+    const double* d = c.damp;
+    const double m11 = c.M[0], m22 = c.M[4], m23 = c.M[5];
+    const vd a = m22 * v + m23 * r, b = m11 * u;                    // D2
+    const vd au = vabs(u), av = vabs(v), ar = vabs(r);
+    const vd d11u = (d[0] + d[1] * au + d[2] * u * u) * u;         // D3
+    vd dv[4];
+    for (int i = 0; i < 4; ++i) dv[i] = d[3 * (i + 1)] + (av * d[3 * (i + 1) + 1] + ar * d[3 * (i + 1) + 2]);
+    const vd lat0 = dv[0] * v + dv[1] * r, lat1 = dv[2] * v + dv[3] * r;
+    const vd cd[3] = {d11u - a * r, b * r + lat0, a * u - b * v + lat1};
+    const vd f0 = tau[0] - cd[0], f1 = tau[1] - cd[1], f2 = tau[2] - cd[2];
+    for (int i = 0; i < 3; ++i) kn[i] = f0 * c.Minv[3 * i] + f1 * c.Minv[3 * i + 1] + f2 * c.Minv[3 * i + 2];
+    ke[0] = cs * u - sn * v; ke[1] = sn * u + cs * v; ke[2] = r;
+}
+
+// classical RK4 over one control step, U and Gamma held (D6), `substeps` steps of h / substeps
+inline void rk4(const Ctx& c, vd* eta, vd* nu, const vd* U, const vd* G) {
+    const double dt = c.h / (double)c.substeps;
+    for (int64_t sub = 0; sub < c.substeps; ++sub) {
+        vd k1e[3], k1n[3], k2e[3], k2n[3], k3e[3], k3n[3], k4e[3], k4n[3], te[3], tn[3];
+        derivative(c, eta, nu, U, G, k1e, k1n);
+        for (int i = 0; i < 3; ++i) { te[i] = eta[i] + (0.5 * dt) * k1e[i]; tn[i] = nu[i] + (0.5 * dt) * k1n[i]; }
+        derivative(c, te, tn, U, G, k2e, k2n);
+        for (int i = 0; i < 3; ++i) { te[i] = eta[i] + (0.5 * dt) * k2e[i]; tn[i] = nu[i] + (0.5 * dt) * k2n[i]; }
+        derivative(c, te, tn, U, G, k3e, k3n);
+        for (int i = 0; i < 3; ++i) { te[i] = eta[i] + dt * k3e[i]; tn[i] = nu[i] + dt * k3n[i]; }
+        derivative(c, te, tn, U, G, k4e, k4n);
+        for (int i = 0; i < 3; ++i) {
+            eta[i] = eta[i] + (dt / 6.0) * (k1e[i] + 2.0 * (k2e[i] + k3e[i]) + k4e[i]);
+            nu[i] = nu[i] + (dt / 6.0) * (k1n[i] + 2.0 * (k2n[i] + k3n[i]) + k4n[i]);
+        }
+    }
+}
+
+// ------------------------------------------------------------------ learner pieces
+// D26 closed form of the critic loop (learner/fast.py closed_form_steps, replicated step by step,
+// its correction loop included): the first n with (e0 a^n)^2 / 2 <= tol, at most cap.
+double closed_form_steps(double e0, double a, double tol, int64_t cap_i) {
+    const double cap = (double)cap_i;
+    const double thr = std::sqrt(2.0 * tol);
+    const double ae = std::fabs(e0), aa = std::fabs(a);
+    const bool need = 0.5 * e0 * e0 > tol;
+    const bool conv = (aa < 1.0) && need;
+    const double safe_aa = (conv && aa > 0.0) ? aa : 0.5;
+    const double safe_ae = conv ? ae : 1.0;
+    double est = std::ceil(std::log(thr / safe_ae) / std::log(safe_aa));
+    if (aa == 0.0) est = 1.0;
+    if (std::isnan(est)) est = cap;
+    else if (std::isinf(est)) est = est > 0 ? cap : 1.0;
+    est = std::min(std::max(est, 1.0), cap);
+    double n = conv ? est : (need ? cap : 0.0);
+    for (int it = 0; it < 2; ++it) {  // step back if e_{n-1} met the tolerance; on if e_n has not
+        const double prev = e0 * std::pow(a, std::max(n - 1.0, 0.0));
+        if (conv && n > 1.0 && 0.5 * prev * prev <= tol) n -= 1.0;
+        const double cur = e0 * std::pow(a, n);
+        if (conv && n < cap && 0.5 * cur * cur > tol) n += 1.0;
+    }
+    return n;
+}
+
+struct Lanes {
+    int64_t ship[W];   // ship whose inputs lane l reads (clones of the last ship pad a block)
+    bool valid[W];     // lane l is a real ship: its outputs are written
+};
+
+inline void put3(double* out, int64_t row, int64_t B, const Lanes& ln, const vd* x, const vd& alive) {
+    if (row < 0) return;
+    for (int l = 0; l < W; ++l) {
+        if (!ln.valid[l]) continue;
+        double* p = out + (row * B + ln.ship[l]) * 3;
+        const bool ok = alive[l] != 0.0;
+        for (int j = 0; j < 3; ++j) p[j] = ok ? x[j][l] : NaN;
+    }
+}
+
+inline void put1(double* out, int64_t row, int64_t B, const Lanes& ln, const vd& x, const vd& alive) {
+    if (row < 0) return;
+    for (int l = 0; l < W; ++l)
+        if (ln.valid[l]) out[row * B + ln.ship[l]] = alive[l] != 0.0 ? x[l] : NaN;
+}
+
+// output weights over time of the recorded ships (issue 3): after this step's update
+void put_weights(const Ctx& c, int64_t row, const Lanes& ln, const vd* S, const vd& alive) {
+    if (row < 0 || c.n_wships == 0) return;
+    const vd* wa2 = S + c.o_wa2;
+    const vd* wc2 = S + c.o_wc2;
+    for (int l = 0; l < W; ++l) {
+        if (!ln.valid[l]) continue;
+        const int64_t slot = c.wslot[ln.ship[l]];
+        if (slot < 0) continue;
+        const bool ok = alive[l] != 0.0;
+        double* pa = c.Wa_t + (row * c.n_wships + slot) * c.Na * 3;
+        for (int64_t i = 0; i < c.Na * 3; ++i) pa[i] = ok ? wa2[i][l] : NaN;
+        double* pc = c.Wc_t + (row * c.n_wships + slot) * c.Nc;
+        for (int64_t j = 0; j < c.Nc; ++j) pc[j] = ok ? wc2[j][l] : NaN;
+    }
+}
+
+// final (or, for a diverged ship, frozen) output weights
+void put_final_weights(const Ctx& c, const Lanes& ln, const vd* S, int l) {
+    if (!ln.valid[l] || c.kind != 1) return;
+    const int64_t b = ln.ship[l];
+    for (int64_t i = 0; i < c.Na * 3; ++i) c.Wa2[b * c.Na * 3 + i] = S[c.o_wa2 + i][l];
+    for (int64_t j = 0; j < c.Nc; ++j) c.Wc2[b * c.Nc + j] = S[c.o_wc2 + j][l];
+}
+
+// D31 state sample k: sum e^2, trapezoidal IAE, max |e| per window (metrics.py MetricsAccumulator)
+inline void metrics_state(const Ctx& c, vd* S, int64_t k, const vd* e) {
+    for (int w = 0; w < 2; ++w) {
+        if (w == 1 && k < c.k_after) break;
+        const bool first = k == (w == 0 ? 0 : c.k_after);
+        const double weight = (k == c.T) ? (first ? 0.0 : 0.5 * c.h) : (first ? 0.5 * c.h : c.h);
+        for (int j = 0; j < 3; ++j) {
+            const vd a = vabs(e[j]);
+            S[c.o_msq + 3 * w + j] += e[j] * e[j];
+            S[c.o_miae + 3 * w + j] += a * weight;
+            vd& m = S[c.o_mmax + 3 * w + j];
+            m = (a > m) ? a : m;
+        }
+    }
+}
+
+// D31 input sample k: effort h ||U||^2 and total variation ||U_k - U_(k-1)||
+inline void metrics_input(const Ctx& c, vd* S, int64_t k, const vd* U) {
+    const vd nrm2 = U[0] * U[0] + U[1] * U[1] + U[2] * U[2];
+    vd tv = splat(0.0);
+    if (k > 0) {
+        const vd d0 = U[0] - S[c.o_muprev], d1 = U[1] - S[c.o_muprev + 1], d2 = U[2] - S[c.o_muprev + 2];
+        const vd sq = d0 * d0 + d1 * d1 + d2 * d2;
+        for (int l = 0; l < W; ++l) tv[l] = std::sqrt(sq[l]);
+    }
+    for (int w = 0; w < 2; ++w) {
+        if (w == 1 && k < c.k_after) break;
+        S[c.o_meff + w] += c.h * nrm2;
+        if (k > 0 && (w == 0 || k > c.k_after)) S[c.o_mtv + w] += tv;
+    }
+    for (int j = 0; j < 3; ++j) S[c.o_muprev + j] = U[j];
+}
+
+// ------------------------------------------------------------------ one block
+void init_block(const Ctx& c, const Lanes& ln, vd* S) {
+    for (int64_t i = 0; i < c.n_vec; ++i) S[i] = splat(0.0);
+    for (int j = 0; j < 3; ++j) { S[c.o_eta + j] = splat(c.eta0[j]); S[c.o_nu + j] = splat(c.nu0[j]); }
+    // D14: u_TDC(-h) = 0 (zeroed above); eta(-h) = eta(-2h) = eta(0) is set at k = 0
+    if (c.kind == 1) {
+        for (int l = 0; l < W; ++l) {
+            const int64_t b = ln.ship[l];
+            for (int64_t i = 0; i < 12 * c.Na; ++i) S[c.o_wa1 + i][l] = c.Wa1[b * 12 * c.Na + i];
+            for (int64_t i = 0; i < c.Na * 3; ++i) S[c.o_wa2 + i][l] = c.Wa2[b * c.Na * 3 + i];
+            for (int64_t i = 0; i < 15 * c.Nc; ++i) S[c.o_wc1 + i][l] = c.Wc1[b * 15 * c.Nc + i];
+            for (int64_t i = 0; i < c.Nc; ++i) S[c.o_wc2 + i][l] = c.Wc2[b * c.Nc + i];
+        }
+    }
+    S[c.o_alive] = splat(1.0);
+    S[c.o_div] = splat((double)(c.T + 1));
+}
+
+// Per-step scratch of the learner, sized at run time (Na, Nc): one heap block per thread.
+struct Scratch {
+    vd *h_a, *zq, *th, *phi, *wh, *wcu_half, *zq_half;
+    void* mem = nullptr;
+    bool alloc(int64_t Na, int64_t Nc) {
+        const int64_t n = Na + 5 * Nc + 3 * Nc;
+        mem = std::aligned_alloc(64, (size_t)((n * (int64_t)sizeof(vd) + 63) / 64 * 64));
+        if (!mem) return false;
+        vd* p = (vd*)mem;
+        h_a = p; p += Na; zq = p; p += Nc; th = p; p += Nc; phi = p; p += Nc; wh = p; p += Nc;
+        zq_half = p; p += Nc; wcu_half = p;
+        return true;
+    }
+    ~Scratch() { std::free(mem); }
+};
+
+// The AC part of one control step (D18, D22-D28; learner/fast.py FastHDPLearner.step), for the
+// block's lanes.  In: q (12), omega (for fixed-pd).  Out: u_AC (3) and the recorded statistics.
+void learner_step(const Ctx& c, vd* S, Scratch& sc, int64_t k, const vd* q, const vd* omega, const vd& alive,
+                  vd* u, vd& J_out, vd& e_c_out, vd& e_a_out, vd& n_c_out, vd& n_a_out) {
+    const int64_t Na = c.Na, Nc = c.Nc;
+    const vd* Wa1 = S + c.o_wa1;
+    vd* Wa2 = S + c.o_wa2;
+    const vd* Wc1 = S + c.o_wc1;        // rows 0..11: q-part, rows 12..14: u-part (W_cu)
+    const vd* Wcu = Wc1 + 12 * Nc;
+    vd* w = S + c.o_wc2;
+    const double rho = c.rho[k];
+    const double scale = c.scale;
+    vd* h_a = sc.h_a;
+    vd* zq = sc.zq;
+    // eq. 41-42: actor hidden layer; q-part of the critic's pre-activation (fixed within the step)
+    for (int64_t n = 0; n < Na; ++n) {
+        vd z = splat(0.0);
+        for (int i = 0; i < 12; ++i) z += q[i] * Wa1[i * Na + n];
+        h_a[n] = vsigma(z);
+    }
+    for (int64_t j = 0; j < Nc; ++j) {
+        vd z = splat(0.0);
+        for (int i = 0; i < 12; ++i) z += q[i] * Wc1[i * Nc + j];
+        zq[j] = z;
+    }
+    auto policy = [&](vd* uu) {  // eq. 43-44, D17: u_AC = action_scale * sigma(W_a2^T h_a)
+        for (int kk = 0; kk < 3; ++kk) {
+            vd g = splat(0.0);
+            for (int64_t n = 0; n < Na; ++n) g += h_a[n] * Wa2[n * 3 + kk];
+            uu[kk] = scale * vsigma(g);
+        }
+    };
+    if (c.actor == 0) {
+        policy(u);
+    } else {  // fixed-pd (issue 6 i): u_AC = K (e + e_dot) per axis, q[6:] = omega(t)
+        for (int kk = 0; kk < 3; ++kk) u[kk] = c.fixed_gain[kk] * (omega[2 * kk] + omega[2 * kk + 1]);
+    }
+    // D22 / eq. 24: r = reward_weight (q^T q + u^T u)
+    vd qq = splat(0.0), uu2 = splat(0.0);
+    for (int i = 0; i < 12; ++i) qq += q[i] * q[i];
+    for (int kk = 0; kk < 3; ++kk) uu2 += u[kk] * u[kk];
+    const vd rwd = c.reward_w * (qq + uu2);
+    vd* th = sc.th;
+    auto critic_hidden = [&](const vd* uu, vd* out) {  // eq. 32-33 at c = [q; u]
+        for (int64_t j = 0; j < Nc; ++j)
+            out[j] = vsigma(zq[j] + (uu[0] * Wcu[j] + uu[1] * Wcu[Nc + j] + uu[2] * Wcu[2 * Nc + j]));
+    };
+    critic_hidden(u, th);                                   // th_now at c(t)
+    n_c_out = splat(0.0);
+    e_c_out = splat(0.0);
+    const bool learn = c.learning != 0;
+    // ---- critic loop, closed form (D23 hdp target held, D25, D26; fast.py): e_i = e0 a^i
+    if (learn && k > 0 && c.nc_cap > 0) {
+        const vd* cprev = S + c.o_cprev;
+        vd* phi = sc.phi;
+        for (int64_t j = 0; j < Nc; ++j) {
+            vd z = splat(0.0);
+            for (int i = 0; i < 15; ++i) z += cprev[i] * Wc1[i * Nc + j];
+            phi[j] = vsigma(z);                             // frozen W_c1 (D21): fixed in the loop
+        }
+        vd jn = splat(0.0), jp = splat(0.0), s = splat(0.0);
+        for (int64_t j = 0; j < Nc; ++j) { jn += th[j] * w[j]; jp += phi[j] * w[j]; s += phi[j] * phi[j]; }
+        const vd e0 = c.zeta * jn + rwd - jp;               // eq. 29
+        const vd a = (c.cstep == 0) ? 1.0 - rho * s / (c.nlms_eps + s) : 1.0 - rho * s;  // D25 nlms | plain
+        vd coef = splat(0.0), ncv = splat(0.0);
+        for (int l = 0; l < W; ++l) {
+            const double n = closed_form_steps(e0[l], a[l], c.tol_c, c.nc_cap);
+            const double en = e0[l] * std::pow(a[l], n);
+            ncv[l] = n;
+            coef[l] = s[l] > 0.0 ? (e0[l] - en) / s[l] : 0.0;   // w_n = w_0 + phi (e0 - e_n) / s
+        }
+        // a diverged lane's weights are frozen (issue 13): it learns nothing more
+        coef = (alive != 0.0) ? coef : splat(0.0);
+        for (int64_t j = 0; j < Nc; ++j) w[j] += phi[j] * coef;
+        n_c_out = ncv;
+        e_c_out = e0;
+    }
+    // ---- actor loop (D24, D25, D26; fast.py _actor_loop): carries g2 = gamma / 2, per-ship stop
+    n_a_out = splat(0.0);
+    bool have_ea = false;
+    if (learn && c.actor == 0 && c.na_cap > 0) {
+        const bool exact = c.agrad == 0, nlms = c.astep == 1;
+        const double tol2 = 2.0 * c.tol_a, eps = c.nlms_eps;
+        const double cst = 0.5 * scale * (exact ? 0.5 : 1.0) * (nlms ? 1.0 : -rho);
+        vd* wh = sc.wh;
+        vd* zq_half = sc.zq_half;
+        vd* wcu_half = sc.wcu_half;
+        for (int64_t j = 0; j < Nc; ++j) {
+            wh[j] = cst * w[j];
+            zq_half[j] = 0.5 * zq[j];
+            for (int kk = 0; kk < 3; ++kk) wcu_half[kk * Nc + j] = (0.5 * scale) * Wcu[kk * Nc + j];
+        }
+        vd h_sq = splat(0.0);
+        for (int64_t n = 0; n < Na; ++n) h_sq += h_a[n] * h_a[n];
+        const vd hs = 0.5 * h_sq;                           // g2 moves by ||h||^2 d / 2
+        vd g2[3], total[3];
+        for (int kk = 0; kk < 3; ++kk) {
+            vd g = splat(0.0);
+            for (int64_t n = 0; n < Na; ++n) g += h_a[n] * Wa2[n * 3 + kk];
+            g2[kk] = 0.5 * g;
+            total[kk] = splat(0.0);
+        }
+        vl active = alive != 0.0;                           // a diverged lane does not step (frozen)
+        vd nsteps = splat(0.0), e0 = splat(0.0);
+        for (int64_t it = 0; it < c.na_cap; ++it) {
+            vd a[3];
+            for (int kk = 0; kk < 3; ++kk) a[kk] = vtanh(g2[kk]);          // eq. 44
+            for (int64_t j = 0; j < Nc; ++j)                                // eq. 32-33
+                th[j] = vtanh(fmadd(a[2], wcu_half[2 * Nc + j], fmadd(a[1], wcu_half[Nc + j],
+                                                                     fmadd(a[0], wcu_half[j], zq_half[j]))));
+            vd J0 = splat(0.0), J1 = splat(0.0);                            // eq. 34, two partial sums
+            int64_t j = 0;
+            for (; j + 1 < Nc; j += 2) { J0 = fmadd(th[j], w[j], J0); J1 = fmadd(th[j + 1], w[j + 1], J1); }
+            if (j < Nc) J0 = fmadd(th[j], w[j], J0);
+            const vd J = J0 + J1;
+            if (it == 0) e0 = J;                            // e_a = J - O_d, O_d = 0 (eq. 45)
+            active = active & (J * J > tol2);               // E_a = J^2 / 2 > T_a (D26)
+            if (!any(active)) break;                        // every lane stopped: nothing changes
+            vd g[3] = {splat(0.0), splat(0.0), splat(0.0)};
+            for (int64_t jj = 0; jj < Nc; ++jj) {           // W_c2^T alpha (eq. 48), constants in wh
+                const vd t = fnmadd(th[jj] * th[jj], wh[jj], wh[jj]);
+                for (int kk = 0; kk < 3; ++kk) g[kk] = fmadd(t, Wcu[kk * Nc + jj], g[kk]);
+            }
+            if (exact)                                      // D24 exact: sigma'(gamma) kept
+                for (int kk = 0; kk < 3; ++kk) g[kk] = g[kk] * (1.0 - a[kk] * a[kk]);
+            vd d[3];
+            if (nlms) {                                     // D25: -rho J g / (eps + ||h||^2 ||g||^2)
+                const vd gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+                const vd den = eps + h_sq * gg;
+                for (int kk = 0; kk < 3; ++kk) d[kk] = (-rho) * J * g[kk] / den;
+            } else {                                        // D25 plain: -rho J g (rho in wh)
+                for (int kk = 0; kk < 3; ++kk) d[kk] = J * g[kk];
+            }
+            for (int kk = 0; kk < 3; ++kk) {
+                d[kk] = active ? d[kk] : splat(0.0);
+                g2[kk] = fmadd(hs, d[kk], g2[kk]);
+                total[kk] = total[kk] + d[kk];
+            }
+            nsteps = nsteps + (active ? splat(1.0) : splat(0.0));
+        }
+        for (int64_t n = 0; n < Na; ++n)                     // dW_a2 = h_a total^T
+            for (int kk = 0; kk < 3; ++kk) Wa2[n * 3 + kk] += h_a[n] * total[kk];
+        n_a_out = nsteps;
+        e_a_out = e0;
+        have_ea = true;
+        policy(u);                                          // u_AC with the updated actor (D27)
+    }
+    critic_hidden(u, th);
+    vd J = splat(0.0);
+    for (int64_t j = 0; j < Nc; ++j) J += th[j] * w[j];    // eq. 34
+    J_out = J;
+    if (!have_ea) e_a_out = J;
+    vd* cprev = S + c.o_cprev;                              // c(t) = [q(t); u_AC(t)] for the next step
+    for (int i = 0; i < 12; ++i) cprev[i] = q[i];
+    for (int kk = 0; kk < 3; ++kk) cprev[12 + kk] = u[kk];
+}
+
+// ship-row helpers for the inputs indexed by ship
+inline void load_gt(const Ctx& c, const Lanes& ln, int64_t k, vd* gt) {
+    const double* base = c.g_tilde + k * c.gt_sk;
+    for (int l = 0; l < W; ++l)
+        for (int j = 0; j < 3; ++j) gt[j][l] = base[ln.ship[l] * c.gt_sb + j];
+}
+
+void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
+    Lanes ln;
+    for (int l = 0; l < W; ++l) {
+        const int64_t b = blk * W + l;
+        ln.valid[l] = b < c.B;
+        ln.ship[l] = std::min(b, c.B - 1);
+    }
+    if (c.k0 == 0) init_block(c, ln, S);
+    const int64_t B = c.B;
+    vd* eta = S + c.o_eta;
+    vd* nu = S + c.o_nu;
+    vd* eta1 = S + c.o_eta1;
+    vd* eta2 = S + c.o_eta2;
+    vd* uprev = S + c.o_uprev;
+    vd* omp = S + c.o_omp;
+    vd& alive = S[c.o_alive];
+    vd& divs = S[c.o_div];
+    vd& reason = S[c.o_reason];
+    const vd nanv = splat(NaN);
+    int64_t k = c.k0;
+    for (; k < c.k1; ++k) {
+        bool any_alive = false;
+        for (int l = 0; l < W; ++l) any_alive |= alive[l] != 0.0;
+        if (!any_alive) break;
+        const int64_t srow = c.state_pos[k], urow = c.step_pos[k];
+        put3(c.eta_o, srow, B, ln, eta, alive);
+        put3(c.nu_o, srow, B, ln, nu, alive);
+        // ---- TDC (eq. 17-18; D13-D16; controllers/tdc.py)
+        if (k == 0)  // D14: missing past samples equal eta(0)
+            for (int j = 0; j < 3; ++j) { eta1[j] = eta[j]; eta2[j] = eta[j]; }
+        const double* ed = c.eta_d + 3 * k;
+        const double* edd = c.eta_d_dot + 3 * k;
+        const double* eddd = c.eta_d_ddot + 3 * k;
+        vd eta_dot[3];
+        if (c.velocity == 1) {   // D13 measured: eta_dot = R(psi) nu (the truth observer's nu)
+            vd cs = splat(0.0), sn = splat(0.0);
+            for (int l = 0; l < W; ++l) { cs[l] = std::cos(eta[2][l]); sn[l] = std::sin(eta[2][l]); }
+            eta_dot[0] = cs * nu[0] - sn * nu[1]; eta_dot[1] = sn * nu[0] + cs * nu[1]; eta_dot[2] = nu[2];
+        } else {                 // D13 difference: backward difference of eta
+            for (int j = 0; j < 3; ++j) eta_dot[j] = (eta[j] - eta1[j]) / c.h;
+        }
+        vd e[3], e_dot[3], u_tdc[3];
+        for (int j = 0; j < 3; ++j) e[j] = ed[j] - eta[j];            // eq. 5
+        for (int l = 0; l < W; ++l) e[2][l] = wrap(e[2][l]);          // D15
+        for (int j = 0; j < 3; ++j) e_dot[j] = edd[j] - eta_dot[j];    // eq. 6
+        metrics_state(c, S, k, e);
+        for (int j = 0; j < 3; ++j) {
+            const vd edd_prev = (eta[j] - 2.0 * eta1[j] + eta2[j]) / (c.h * c.h);          // eq. 18
+            u_tdc[j] = uprev[j] - c.mbar[j] * edd_prev
+                       + c.mbar[j] * (eddd[j] + c.kd[j] * e_dot[j] + c.kp[j] * e[j]);       // eq. 17
+        }
+        vd U[3];
+        if (c.kind == 1) {
+            // ---- AC-TDC: D18 q = [omega(t-h); omega(t)], omega = [e_x, e_x', e_y, e_y', e_psi, e_psi']
+            vd omega[6], q[12];
+            for (int j = 0; j < 3; ++j) { omega[2 * j] = e[j]; omega[2 * j + 1] = e_dot[j]; }
+            if (k == 0) for (int i = 0; i < 6; ++i) omp[i] = omega[i];   // omega(-h) = omega(0)
+            for (int i = 0; i < 6; ++i) { q[i] = omp[i]; q[6 + i] = omega[i]; }
+            vd u_ac[3], J, e_c, e_a, n_c, n_a;
+            learner_step(c, S, sc, k, q, omega, alive, u_ac, J, e_c, e_a, n_c, n_a);
+            for (int j = 0; j < 3; ++j) U[j] = u_tdc[j] + c.gain[j] * u_ac[j];   // eq. 23, D17
+            for (int i = 0; i < 6; ++i) omp[i] = omega[i];
+            put3(c.uac_o, urow, B, ln, u_ac, alive);
+            put1(c.J_o, urow, B, ln, J, alive);
+            put1(c.ec_o, urow, B, ln, e_c, alive);
+            put1(c.ea_o, urow, B, ln, e_a, alive);
+            put1(c.nc_o, urow, B, ln, n_c, alive);
+            put1(c.na_o, urow, B, ln, n_a, alive);
+            put1(c.rhoc_o, urow, B, ln, splat(c.rho[k]), alive);
+            put1(c.rhoa_o, urow, B, ln, splat(c.rho[k]), alive);
+            put_weights(c, urow, ln, S, alive);
+        } else {
+            for (int j = 0; j < 3; ++j) U[j] = u_tdc[j];
+        }
+        // D16: the TDE recursion remembers the controller's own u_TDC or the applied U
+        const bool own = c.tde == 0 || c.kind == 0;
+        for (int j = 0; j < 3; ++j) {
+            uprev[j] = own ? u_tdc[j] : U[j];
+            eta2[j] = eta1[j];
+            eta1[j] = eta[j];
+        }
+        // ---- disturbance, evaluated once at t_k from nu_k and held (eq. 3, 4, 53; D6-D8)
+        vd gt[3] = {splat(0.0), splat(0.0), splat(0.0)}, G[3];
+        load_gt(c, ln, k, gt);
+        if (c.det_mask[k] && c.det_scale > 0.0) {
+            const double st = 0.01 * std::sin((double)k * c.h);
+            const vd uu = nu[0], vv = nu[1], rr = nu[2];
+            const vd det[3] = {0.1 * (vv * vv * vv) + 0.06 * uu + st, uu * rr + 0.1 * uu + st,
+                               0.4 * uu * rr + vv * vv + st};                 // eq. 53 (D7)
+            for (int j = 0; j < 3; ++j) G[j] = gt[j] + c.det_scale * det[j];
+        } else {
+            for (int j = 0; j < 3; ++j) G[j] = gt[j];
+        }
+        metrics_input(c, S, k, U);
+        put3(c.U_o, urow, B, ln, U, alive);
+        put3(c.gam_o, urow, B, ln, G, alive);
+        put3(c.gt_o, urow, B, ln, gt, alive);
+        put3(c.utdc_o, urow, B, ln, u_tdc, alive);
+        // ---- plant (D6) and divergence (issue 2): non-finite or beyond the bounds -> frozen
+        vd en[3] = {eta[0], eta[1], eta[2]}, nn[3] = {nu[0], nu[1], nu[2]};
+        rk4(c, en, nn, U, G);
+        for (int l = 0; l < W; ++l) {
+            if (alive[l] == 0.0) continue;
+            bool finite = true, big = false;
+            for (int j = 0; j < 3; ++j) {
+                finite = finite && std::isfinite(en[j][l]) && std::isfinite(nn[j][l]);
+                big = big || std::fabs(en[j][l]) > c.pos_b || std::fabs(nn[j][l]) > c.vel_b;
+            }
+            if (!finite || big) {
+                alive[l] = 0.0;
+                divs[l] = (double)(k + 1);
+                reason[l] = finite ? 2.0 : 1.0;
+                put_final_weights(c, ln, S, l);   // the weights it had when it diverged
+            } else {
+                for (int j = 0; j < 3; ++j) { eta[j][l] = en[j][l]; nu[j][l] = nn[j][l]; }
+            }
+        }
+    }
+    // every ship of the block diverged: its remaining rows are NaN (the runner's convention)
+    for (; k < c.k1; ++k) {
+        const int64_t srow = c.state_pos[k], urow = c.step_pos[k];
+        put3(c.eta_o, srow, B, ln, eta, alive);
+        put3(c.nu_o, srow, B, ln, nu, alive);
+        put3(c.U_o, urow, B, ln, eta, alive);
+        put3(c.gam_o, urow, B, ln, eta, alive);
+        put3(c.gt_o, urow, B, ln, eta, alive);
+        put3(c.utdc_o, urow, B, ln, eta, alive);
+        if (c.kind == 1) {
+            put3(c.uac_o, urow, B, ln, eta, alive);
+            for (double* o : {c.J_o, c.ec_o, c.ea_o, c.nc_o, c.na_o, c.rhoc_o, c.rhoa_o}) put1(o, urow, B, ln, nanv, alive);
+            put_weights(c, urow, ln, S, alive);
+        }
+    }
+    if (c.k1 == c.T) {  // the final state t_T: recorded, and its D31 sample
+        const int64_t srow = c.state_pos[c.T];
+        put3(c.eta_o, srow, B, ln, eta, alive);
+        put3(c.nu_o, srow, B, ln, nu, alive);
+        vd e[3];
+        const double* ed = c.eta_d + 3 * c.T;
+        for (int j = 0; j < 3; ++j) e[j] = ed[j] - eta[j];
+        for (int l = 0; l < W; ++l) e[2][l] = wrap(e[2][l]);
+        metrics_state(c, S, c.T, e);
+    }
+    for (int l = 0; l < W; ++l) {
+        if (!ln.valid[l]) continue;
+        const int64_t b = ln.ship[l];
+        if (alive[l] != 0.0) put_final_weights(c, ln, S, l);
+        double* m = c.metrics + b * 2 * M_PER_WINDOW;
+        for (int w = 0; w < 2; ++w) {
+            for (int j = 0; j < 3; ++j) {
+                m[w * M_PER_WINDOW + M_SQ + j] = S[c.o_msq + 3 * w + j][l];
+                m[w * M_PER_WINDOW + M_IAE + j] = S[c.o_miae + 3 * w + j][l];
+                m[w * M_PER_WINDOW + M_MAX + j] = S[c.o_mmax + 3 * w + j][l];
+            }
+            m[w * M_PER_WINDOW + M_EFFORT] = S[c.o_meff + w][l];
+            m[w * M_PER_WINDOW + M_TV] = S[c.o_mtv + w][l];
+        }
+        c.div_o[b] = (int64_t)divs[l];
+        c.reason_o[b] = (int64_t)reason[l];
+    }
+}
+
+}  // namespace
+
+extern "C" {
+
+int fused_abi_version() { return 1; }
+int fused_block_width() { return W; }
+int64_t fused_int_params() { return I_COUNT; }
+int64_t fused_float_params() { return D_COUNT; }
+int64_t fused_pointers() { return P_COUNT; }
+
+// doubles of carried state per block (the caller allocates n_blocks times this for P_BLOB)
+int64_t fused_block_doubles(int64_t Na, int64_t Nc) {
+    Ctx c{};
+    c.Na = Na; c.Nc = Nc;
+    layout(c);
+    return c.n_vec * W;
+}
+
+// Run control steps [k0, k1) of an episode for every ship.  Returns 0, or a negative code:
+// -1 bad sizes, -2 out of memory.
+int fused_run(const int64_t* ip, const double* dp, void* const* pp) {
+    Ctx c{};
+    c.B = ip[I_B]; c.T = ip[I_T]; c.k0 = ip[I_K0]; c.k1 = ip[I_K1]; c.Na = ip[I_NA]; c.Nc = ip[I_NC];
+    c.kind = ip[I_KIND]; c.velocity = ip[I_VELOCITY]; c.tde = ip[I_TDE]; c.frame = ip[I_FRAME];
+    c.actor = ip[I_ACTOR]; c.cstep = ip[I_CSTEP]; c.astep = ip[I_ASTEP]; c.agrad = ip[I_AGRAD];
+    c.learning = ip[I_LEARNING]; c.substeps = ip[I_SUBSTEPS]; c.threads = ip[I_THREADS];
+    c.nc_cap = ip[I_NC_CAP]; c.na_cap = ip[I_NA_CAP]; c.k_after = ip[I_K_AFTER]; c.n_wships = ip[I_N_WSHIPS];
+    c.gt_sk = ip[I_GT_STRIDE_K]; c.gt_sb = ip[I_GT_STRIDE_B];
+    if (c.B < 1 || c.T < 1 || c.k0 < 0 || c.k1 > c.T || c.k0 > c.k1 || c.Na < 1 || c.Nc < 1 || c.substeps < 1)
+        return -1;
+    c.h = dp[D_H]; c.pos_b = dp[D_POS_BOUND]; c.vel_b = dp[D_VEL_BOUND];
+    for (int j = 0; j < 3; ++j) {
+        c.mbar[j] = dp[D_MBAR + j]; c.kp[j] = dp[D_KP + j]; c.kd[j] = dp[D_KD + j]; c.gain[j] = dp[D_GAIN + j];
+        c.fixed_gain[j] = dp[D_FIXED_GAIN + j]; c.eta0[j] = dp[D_ETA0 + j]; c.nu0[j] = dp[D_NU0 + j];
+    }
+    for (int i = 0; i < 9; ++i) { c.M[i] = dp[D_M + i]; c.Minv[i] = dp[D_MINV + i]; }
+    for (int i = 0; i < 15; ++i) c.damp[i] = dp[D_DAMP + i];
+    c.scale = dp[D_SCALE]; c.nlms_eps = dp[D_NLMS_EPS]; c.tol_c = dp[D_TOL_C]; c.tol_a = dp[D_TOL_A];
+    c.zeta = dp[D_ZETA]; c.reward_w = dp[D_REWARD_W]; c.det_scale = dp[D_DET_SCALE];
+    c.eta_d = (const double*)pp[P_ETA_D]; c.eta_d_dot = (const double*)pp[P_ETA_D_DOT];
+    c.eta_d_ddot = (const double*)pp[P_ETA_D_DDOT]; c.g_tilde = (const double*)pp[P_G_TILDE];
+    c.det_mask = (const uint8_t*)pp[P_DET_MASK]; c.rho = (const double*)pp[P_RHO];
+    c.state_pos = (const int64_t*)pp[P_STATE_POS]; c.step_pos = (const int64_t*)pp[P_STEP_POS];
+    c.Wa1 = (const double*)pp[P_WA1]; c.Wa2 = (double*)pp[P_WA2]; c.Wc1 = (const double*)pp[P_WC1];
+    c.Wc2 = (double*)pp[P_WC2]; c.wslot = (const int64_t*)pp[P_WSLOT];
+    c.Wa_t = (double*)pp[P_WA_T]; c.Wc_t = (double*)pp[P_WC_T];
+    c.eta_o = (double*)pp[P_ETA]; c.nu_o = (double*)pp[P_NU]; c.U_o = (double*)pp[P_U];
+    c.gam_o = (double*)pp[P_GAMMA]; c.gt_o = (double*)pp[P_GAMMA_TILDE]; c.utdc_o = (double*)pp[P_U_TDC];
+    c.uac_o = (double*)pp[P_U_AC]; c.J_o = (double*)pp[P_J]; c.ec_o = (double*)pp[P_E_C];
+    c.ea_o = (double*)pp[P_E_A]; c.nc_o = (double*)pp[P_N_C]; c.na_o = (double*)pp[P_N_A];
+    c.rhoc_o = (double*)pp[P_RHO_C]; c.rhoa_o = (double*)pp[P_RHO_A]; c.metrics = (double*)pp[P_METRICS];
+    c.div_o = (int64_t*)pp[P_DIV_STEP]; c.reason_o = (int64_t*)pp[P_REASON]; c.blob = (double*)pp[P_BLOB];
+    layout(c);
+    const int64_t n_blocks = (c.B + W - 1) / W;
+    const int64_t stride = c.n_vec * W;
+    int status = 0;
+#ifdef _OPENMP
+    const int nt = c.threads > 0 ? (int)c.threads : omp_get_max_threads();
+#pragma omp parallel num_threads(nt)
+#endif
+    {
+        Scratch sc;
+        vd* S = (vd*)std::aligned_alloc(64, (size_t)(c.n_vec * (int64_t)sizeof(vd)));
+        const bool ok = S != nullptr && sc.alloc(c.Na, c.Nc);
+        if (!ok) {
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+            status = -2;
+        }
+#ifdef _OPENMP
+#pragma omp for schedule(dynamic, 1)
+#endif
+        for (int64_t blk = 0; blk < n_blocks; ++blk) {
+            if (!ok) continue;
+            double* src = c.blob + blk * stride;
+            std::memcpy((void*)S, src, (size_t)stride * sizeof(double));
+            run_block(c, blk, S, sc);
+            std::memcpy(src, (const void*)S, (size_t)stride * sizeof(double));
+        }
+        std::free(S);
+    }
+    return status;
+}
+
+// vtanh over an array (tests: its accuracy against std::tanh; bench: its cost per element)
+void fused_tanh(int64_t n, const double* x, double* y) {
+    int64_t i = 0;
+    for (; i + W <= n; i += W) {
+        vd v;
+        std::memcpy(&v, x + i, sizeof v);
+        v = vtanh(v);
+        std::memcpy(y + i, &v, sizeof v);
+    }
+    if (i < n) {
+        vd v = splat(0.0);
+        for (int64_t j = i; j < n; ++j) v[j - i] = x[j];
+        v = vtanh(v);
+        for (int64_t j = i; j < n; ++j) y[j] = v[j - i];
+    }
+}
+
+// The machine's multiply-add rate (bench: the physical estimate): 8 independent chains of
+// W-lane a = a * m + b, `iters` times; returns a sum so that nothing is optimised away.
+double fused_muladd_loop(int64_t iters) {
+    vd acc[8];
+    for (int i = 0; i < 8; ++i) acc[i] = splat(1.0 + 1e-3 * i);
+    const vd m = splat(0.999999), b = splat(1e-7);
+    for (int64_t it = 0; it < iters; ++it)
+        for (int i = 0; i < 8; ++i) acc[i] = acc[i] * m + b;
+    double s = 0.0;
+    for (int i = 0; i < 8; ++i)
+        for (int l = 0; l < W; ++l) s += acc[i][l];
+    return s;
+}
+
+// The same with fused multiply-adds where the target has them (-march=native): 64 independent
+// a = fma(a, m, b) per iteration, a loop GCC turns into vector FMA instructions.
+double fused_fma_loop(int64_t iters) {
+    double acc[64];
+    for (int i = 0; i < 64; ++i) acc[i] = 1.0 + 1e-3 * i;
+    for (int64_t it = 0; it < iters; ++it)
+        for (int i = 0; i < 64; ++i) acc[i] = __builtin_fma(acc[i], 0.999999, 1e-7);
+    double s = 0.0;
+    for (int i = 0; i < 64; ++i) s += acc[i];
+    return s;
+}
+
+}  // extern "C"

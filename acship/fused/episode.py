@@ -1,0 +1,327 @@
+"""A whole episode in the fused kernel (issue 13): the runner's outputs, from one C++ call.
+
+:func:`run_fused` prepares in torch exactly what :class:`acship.runner.Simulation`
+prepares (the reference path, the held stochastic Gamma_tilde of every step
+from each ship's own stream (D8), the initial weights from each ship's own
+streams (D21)), hands them to ``fused_run`` (csrc/fused.cpp), which runs the
+control steps for every ship (TDC eq. 17-18, the AC-TDC learner of
+acship/learner/fast.py, eq. 53 and the RK4 plant), and assembles a
+:class:`acship.runner.RunResult` with the same arrays, per-ship metrics (D31),
+aggregate, diverged list and extras as ``simulate(cfg)``.
+
+Where the fused run differs from the runner, by design:
+
+- A diverged ship is frozen from its divergence step on, its learner too: its
+  ``weights_final`` are the weights it had when it diverged and its rows of
+  ``W_a2_t`` / ``W_c2_t`` are NaN from that step on, like every other per-step
+  array.  The runner keeps the controller of a diverged ship acting (and
+  learning) on its frozen state, and stops every ship once all have diverged,
+  so its weights of a diverged ship depend on the other ships; every recorded
+  state, input and statistic is the same either way (NaN after divergence).
+- ``extra["k_global"]``: the D28 counter after the episode (T more when
+  learning), to hand to the next episode (``acship train``).
+
+float64 and the CPU only; :func:`fused_supported` says what else it needs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import sys
+import time
+
+import numpy as np
+import torch
+
+from ..config.checks import register_check
+from ..errors import ConfigError
+from ..learning.fast import fast_path_supported
+from ..learning.implementations import build_learner
+from ..learning.rules import learning_rate
+from ..logs import get_logger
+from ..plant.cybership2 import ShipParams
+from ..plant.disturbance import Disturbance
+from ..plant.paths import build_path
+from ..runs.metrics import AXES, aggregate
+from ..runs.result import RunResult
+from .build import FusedUnavailableWarning, build
+
+#: the D5 frames the kernel knows, in the order of its frame codes (csrc/fused.cpp)
+DISTURBANCE_FRAMES = ("paper-eq1", "inertial-force", "body-force")
+LOG = get_logger("acship.fused")
+
+# The kernel's parameter arrays, in the order of csrc/fused.cpp's IParam, DParam and PParam.
+INT_PARAMS = ("B", "T", "k0", "k1", "Na", "Nc", "kind", "velocity", "tde", "frame", "actor", "critic_step",
+              "actor_step", "actor_gradient", "learning", "substeps", "threads", "n_c", "n_a", "k_after",
+              "n_weight_ships", "g_tilde_stride_k", "g_tilde_stride_b")
+FLOAT_PARAMS = (("h", 1), ("position_bound", 1), ("velocity_bound", 1), ("mbar", 3), ("kp", 3), ("kd", 3),
+                ("gain", 3), ("fixed_gain", 3), ("M", 9), ("Minv", 9), ("damping", 15), ("action_scale", 1),
+                ("nlms_eps", 1), ("tol_c", 1), ("tol_a", 1), ("zeta", 1), ("reward_weight", 1),
+                ("deterministic_scale", 1), ("eta0", 3), ("nu0", 3))
+POINTERS = ("eta_d", "eta_d_dot", "eta_d_ddot", "g_tilde", "det_mask", "rho", "state_pos", "step_pos",
+            "W_a1", "W_a2", "W_c1", "W_c2", "wslot", "W_a_t", "W_c_t", "eta", "nu", "U", "gamma",
+            "gamma_tilde", "u_tdc", "u_ac", "J", "e_c", "e_a", "n_critic_steps", "n_actor_steps", "rho_c",
+            "rho_a", "metrics", "diverged_step", "reason", "blob")
+METRIC_NAMES = ("rmse", "iae", "max_abs")   # the order of MetricsAccumulator.result
+PER_WINDOW = 11                              # csrc: M_SQ 0..2, M_IAE 3..5, M_MAX 6..8, M_EFFORT 9, M_TV 10
+KINDS = {"tdc": 0, "actdc": 1}
+AC_FIELDS = ("u_ac", "J", "e_c", "e_a", "n_critic_steps", "n_actor_steps", "rho_c", "rho_a")
+
+
+class FusedUnavailable(RuntimeError):
+    """run_fused was asked for but the kernel could not be built or loaded."""
+
+
+def fused_supported(cfg) -> tuple[bool, str]:
+    """(True, "") when :func:`run_fused` computes what ``simulate(cfg)`` computes; else (False, why)."""
+    if cfg.device != "cpu":
+        return False, f"device must be 'cpu', got {cfg.device!r}"
+    if cfg.dtype != "float64":
+        return False, f"dtype must be 'float64', got {cfg.dtype!r}"
+    if cfg.controller.kind not in KINDS:
+        return False, f"controller.kind must be 'tdc' or 'actdc', got {cfg.controller.kind!r}"
+    if cfg.sensors.enabled or cfg.estimator.kind != "none":
+        return False, "the controller must see the truth (sensors.enabled = false, estimator.kind = 'none')"
+    if cfg.disturbance.frame not in DISTURBANCE_FRAMES:
+        return False, f"disturbance.frame {cfg.disturbance.frame!r} is not one of {DISTURBANCE_FRAMES}"
+    if cfg.log.tensorboard:
+        return False, "log.tensorboard: per-step TensorBoard logging needs the eager runner"
+    if cfg.controller.kind == "actdc":
+        ok, why = fast_path_supported(cfg.controller.learner)
+        if not ok:
+            return False, why
+    return True, ""
+
+
+def _check_abi(lib) -> None:
+    got = (lib.fused_int_params(), lib.fused_float_params(), lib.fused_pointers())
+    want = (len(INT_PARAMS), sum(n for _, n in FLOAT_PARAMS), len(POINTERS))
+    if got != want:
+        raise FusedUnavailable(f"the kernel's parameter counts {got} differ from episode.py's {want}")
+
+
+def _positions(T: int, every: int):
+    """The runner's Recorder rows: states at 0, every, ... and T; inputs at 0, every, ... < T."""
+    state_idx = list(range(0, T + 1, every))
+    if state_idx[-1] != T:
+        state_idx.append(T)
+    step_idx = list(range(0, T, every))
+    state_pos = np.full(T + 1, -1, dtype=np.int64)
+    state_pos[state_idx] = np.arange(len(state_idx))
+    step_pos = np.full(T, -1, dtype=np.int64)
+    step_pos[step_idx] = np.arange(len(step_idx))
+    return state_idx, step_idx, state_pos, step_pos
+
+
+def _ptr(a) -> int | None:
+    return None if a is None else a.ctypes.data
+
+
+def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: int = 0, learning: bool = True,
+              threads: int | None = None, chunk_steps: int | None = None, progress: bool = False,
+              lib=None) -> RunResult:
+    """One episode of ``cfg`` in the fused kernel: the RunResult ``simulate(cfg)`` gives (see the module).
+
+    ``episode`` seeds the noise streams (D8) as the runner's; ``weights`` (an export() dict,
+    (B, in, out) arrays) and ``k_global`` (D28) continue a learner, as ``acship train`` carries
+    them; ``learning=False`` freezes it (``acship evaluate --frozen``); ``threads`` (None: the
+    config's, 0: OpenMP's default) only changes the speed; ``chunk_steps`` runs the episode in
+    calls of that many control steps (``progress`` shows a bar), with results identical to one call.
+    """
+    ok, why = fused_supported(cfg)
+    if not ok:
+        raise ValueError(f"run_fused: {why}")
+    lib = lib if lib is not None else build()
+    if lib is None:
+        raise FusedUnavailable("run_fused: the fused kernel could not be built (see the warning)")
+    _check_abi(lib)
+    t_start = time.perf_counter()
+    B, T, h = cfg.batch, cfg.steps, cfg.sim.dt
+    f64 = torch.float64
+    c = cfg.controller
+    actdc = c.kind == "actdc"
+
+    # ---- what the runner builds in torch: path (D10), noise (D8), plant parameters (D1-D3)
+    t = torch.arange(T + 1, dtype=torch.float64) * h
+    eta_d, eta_d_dot, eta_d_ddot = (np.ascontiguousarray(x.to(f64).numpy()) for x in build_path(cfg.path).evaluate(t))
+    dist = Disturbance(cfg.disturbance, T, h, B, cfg.seed, f64, "cpu", episode)
+    g_tilde = dist.stochastic.numpy()              # (T, B, 3), read in place: the kernel takes its strides
+    if g_tilde.strides[2] != 8:
+        g_tilde = np.ascontiguousarray(g_tilde)
+    det_mask = np.asarray(dist.det_mask, dtype=np.uint8)
+    params = ShipParams.from_config(cfg.plant, f64, "cpu")
+    eta0 = (torch.from_numpy(eta_d[0]) + torch.tensor(cfg.initial.offset, dtype=f64)).numpy()   # D11
+
+    # ---- the learner's initial weights, from each ship's own streams (D21), or the caller's
+    if actdc:
+        lc = c.learner
+        learner = build_learner(lc, B, cfg.seed, f64, "cpu")
+        if weights is not None:
+            learner.load(weights)
+        w_init = learner.export()
+        Wa1 = np.ascontiguousarray(w_init["W_a1"])
+        Wc1 = np.ascontiguousarray(w_init["W_c1"])
+        Wa2 = np.array(w_init["W_a2"], order="C")                   # in: initial, out: final
+        Wc2 = np.array(w_init["W_c2"][:, :, 0], order="C")
+        Na, Nc = Wa1.shape[2], Wc1.shape[2]
+        mbar = torch.tensor(c.mbar, dtype=f64)
+        gain = (1.0 / mbar if lc.gain == "inverse" else mbar).numpy()  # eq. 23, D17
+        # D28: rho at control step k; the counter advances once per step while learning
+        rho = np.array([learning_rate(k_global + (k if learning else 0), lc.lr_start, lc.lr_decrement,
+                                      lc.lr_every, lc.lr_floor) for k in range(T)], dtype=np.float64)
+    else:
+        lc = None
+        Wa1 = Wa2 = Wc1 = Wc2 = None
+        Na = Nc = 1
+        gain = np.ones(3)
+        rho = np.zeros(T)
+
+    # ---- recorded rows (record.every) and the recorded ships' weights (issue 3)
+    every = cfg.record.every
+    state_idx, step_idx, state_pos, step_pos = _positions(T, every)
+    Ts, Tu = len(state_idx), len(step_idx)
+    rec_ships = [s for s in cfg.record.ships if s < B] if actdc else []
+    uniq = sorted(set(rec_ships))
+    wslot = np.full(B, -1, dtype=np.int64)
+    for i, s in enumerate(uniq):
+        wslot[s] = i
+    out = {"eta": np.empty((Ts, B, 3)), "nu": np.empty((Ts, B, 3))}
+    for name in ("U", "gamma", "gamma_tilde", "u_tdc"):
+        out[name] = np.empty((Tu, B, 3))
+    if actdc:
+        out["u_ac"] = np.empty((Tu, B, 3))
+        for name in AC_FIELDS[1:]:
+            out[name] = np.empty((Tu, B))
+    Wa_t = np.empty((Tu, len(uniq), Na, 3)) if actdc else None
+    Wc_t = np.empty((Tu, len(uniq), Nc)) if actdc else None
+    metrics = np.empty((B, 2 * PER_WINDOW))
+    div_step = np.empty(B, dtype=np.int64)
+    reason = np.empty(B, dtype=np.int64)
+    k_after = int(math.ceil(cfg.metrics.t_after / h - 1e-9))   # as MetricsAccumulator
+    blob = np.zeros(((B + lib.fused_block_width() - 1) // lib.fused_block_width()) * lib.fused_block_doubles(Na, Nc))
+
+    # ---- the parameter arrays
+    codes = {
+        "B": B, "T": T, "k0": 0, "k1": T, "Na": Na, "Nc": Nc, "kind": KINDS[c.kind],
+        "velocity": {"difference": 0, "measured": 1}[c.velocity], "tde": {"own": 0, "applied": 1}[c.tde_recursion],
+        "frame": DISTURBANCE_FRAMES.index(cfg.disturbance.frame),
+        "actor": {"network": 0, "fixed-pd": 1}[lc.actor] if actdc else 0,
+        "critic_step": {"nlms": 0, "plain": 1}[lc.critic_step] if actdc else 0,
+        "actor_step": {"plain": 0, "nlms": 1}[lc.actor_step] if actdc else 0,
+        "actor_gradient": {"exact": 0, "eq47-literal": 1}[lc.actor_gradient] if actdc else 0,
+        "learning": int(bool(learning)), "substeps": cfg.sim.substeps,
+        "threads": cfg.threads if threads is None else int(threads),
+        "n_c": lc.n_c if actdc else 0, "n_a": lc.n_a if actdc else 0, "k_after": k_after,
+        "n_weight_ships": len(uniq),
+        "g_tilde_stride_k": g_tilde.strides[0] // 8, "g_tilde_stride_b": g_tilde.strides[1] // 8,
+    }
+    ip = np.array([codes[n] for n in INT_PARAMS], dtype=np.int64)
+    fvals = {
+        "h": h, "position_bound": cfg.sim.position_bound, "velocity_bound": cfg.sim.velocity_bound,
+        "mbar": c.mbar, "kp": c.kp, "kd": c.kd, "gain": gain,
+        "fixed_gain": lc.fixed_gain if actdc else [0.0] * 3,
+        "M": params.M.numpy().ravel(), "Minv": params.Minv.numpy().ravel(), "damping": params.damping.numpy().ravel(),
+        "action_scale": lc.action_scale if actdc else 0.0, "nlms_eps": lc.nlms_eps if actdc else 0.0,
+        "tol_c": lc.tol_c if actdc else 0.0, "tol_a": lc.tol_a if actdc else 0.0, "zeta": lc.zeta if actdc else 0.0,
+        "reward_weight": lc.reward_weight if actdc else 0.0, "deterministic_scale": dist.det_scale,
+        "eta0": eta0, "nu0": cfg.initial.nu0,
+    }
+    dp = np.concatenate([np.asarray(fvals[n], dtype=np.float64).reshape(size) for n, size in FLOAT_PARAMS])
+    arrays_in = {"eta_d": eta_d, "eta_d_dot": eta_d_dot, "eta_d_ddot": eta_d_ddot, "g_tilde": g_tilde,
+                 "det_mask": det_mask, "rho": rho, "state_pos": state_pos, "step_pos": step_pos,
+                 "W_a1": Wa1, "W_a2": Wa2, "W_c1": Wc1, "W_c2": Wc2, "wslot": wslot, "W_a_t": Wa_t, "W_c_t": Wc_t,
+                 **{n: out.get(n) for n in ("eta", "nu", "U", "gamma", "gamma_tilde", "u_tdc", *AC_FIELDS)},
+                 "metrics": metrics, "diverged_step": div_step, "reason": reason, "blob": blob}
+    ptrs = (ctypes.c_void_p * len(POINTERS))(*[_ptr(arrays_in[n]) for n in POINTERS])
+
+    # ---- run: one call, or chunks of control steps (the kernel carries the state in `blob`)
+    K = T if not chunk_steps else max(1, int(chunk_steps))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=T, desc=cfg.name, unit="step", delay=2.0, leave=False, file=sys.stderr)
+    for k0 in range(0, T, K):
+        ip[INT_PARAMS.index("k0")], ip[INT_PARAMS.index("k1")] = k0, min(T, k0 + K)
+        rc = lib.fused_run(ip.ctypes.data, dp.ctypes.data, ptrs)
+        if rc != 0:
+            raise RuntimeError(f"fused_run returned {rc} ({'bad sizes' if rc == -1 else 'out of memory'})")
+        if bar is not None:
+            bar.update(min(T, k0 + K) - k0)
+    if bar is not None:
+        bar.close()
+
+    # ---- divergence (issue 2) as the runner reports it
+    diverged_mask = div_step <= T
+    diverged = []
+    for b in np.nonzero(diverged_mask)[0]:
+        s = int(div_step[b])
+        why = "state not finite" if reason[b] == 1 else "state beyond sim.position_bound/velocity_bound"
+        diverged.append({"ship": int(b), "step": s, "t": s * h, "reason": why})
+        LOG.warning(f"acship: ship {b} diverged at step {s} (t = {s * h:.2f} s): {why}; "
+                    "its later samples are NaN")
+
+    # ---- metrics (D31) from the kernel's sums, as MetricsAccumulator.result
+    n_win = [T + 1, max(0, T - k_after + 1)]
+    per_ship = {}
+    for w, tag in ((0, "all"), (1, "after")):
+        m = metrics[:, w * PER_WINDOW:(w + 1) * PER_WINDOW]
+        vals = {"rmse": np.sqrt(m[:, 0:3] / max(n_win[w], 1)), "iae": m[:, 3:6], "max_abs": m[:, 6:9]}
+        for name in METRIC_NAMES:
+            v = vals[name]
+            if n_win[w] == 0:
+                v = np.full_like(v, np.nan)
+            for i, ax in enumerate(AXES):
+                col = v[:, i].copy()
+                col[diverged_mask] = np.nan
+                per_ship[f"{name}_{ax}_{tag}"] = col
+        for name, col in (("effort", m[:, 9]), ("tv", m[:, 10])):
+            col = col.copy()
+            col[diverged_mask] = np.nan
+            per_ship[f"{name}_{tag}"] = col
+
+    # ---- arrays, in the runner's order
+    arrays = dict(out)
+    arrays["step_index"] = np.array(state_idx)
+    arrays["input_step_index"] = np.array(step_idx)
+    arrays["t"] = arrays["step_index"] * h
+    arrays["eta_d"] = np.empty((Ts, B, 3))             # eta_d over ships (a broadcast copy beats repeat)
+    arrays["eta_d"][:] = eta_d[arrays["step_index"]][:, None, :]
+    arrays["diverged_step"] = np.where(diverged_mask, div_step, -1)
+    extra = {}
+    if actdc:
+        inv = [uniq.index(s) for s in rec_ships]
+        extra_arrays = {"W_a2_t": Wa_t[:, inv], "W_c2_t": Wc_t[:, inv][..., None],
+                        "weights_ships": np.asarray(rec_ships, dtype=np.int64)}
+        final = {"W_a1": Wa1.copy(), "W_a2": Wa2, "W_c1": Wc1.copy(), "W_c2": Wc2[:, :, None].copy()}
+        extra = {"weights_files": {"weights_init.npz": w_init, "weights_final.npz": final},
+                 "arrays": extra_arrays, "learner_implementation": "fused",
+                 "k_global": int(k_global + (T if learning else 0))}
+        arrays.update(extra_arrays)
+    wall = time.perf_counter() - t_start
+    return RunResult(cfg, arrays, per_ship, aggregate(per_ship), diverged, wall, extra)
+
+
+def fused_engine(cfg):
+    """The loaded kernel when ``simulate(cfg)`` should run in it, else None (then the eager runner).
+
+    Fused when ``controller.learner.implementation`` is 'auto' or 'fused' (for TDC too: the field
+    is the run's choice of implementation), :func:`fused_supported` holds and the kernel builds
+    (a failed build warns once, naming why, and the eager fast path runs).
+    """
+    if cfg.controller.learner.implementation not in ("auto", "fused") or not fused_supported(cfg)[0]:
+        return None
+    return build()
+
+
+@register_check("fused")
+def _check_fused(cfg) -> None:
+    if cfg.controller.learner.implementation == "fused":
+        ok, why = fused_supported(cfg)
+        if not ok:
+            raise ConfigError(f"controller.learner.implementation: 'fused' is not possible here ({why}); "
+                              "use 'auto' (the fastest that applies), 'fast' or 'generic'")
+
+
+__all__ = ["FusedUnavailable", "FusedUnavailableWarning", "fused_engine", "fused_supported", "run_fused"]
