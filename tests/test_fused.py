@@ -394,3 +394,22 @@ def test_build_compiles_once_into_the_cache(monkeypatch, tmp_path):
     w = np.empty_like(z)
     lib.fused_tanh(z.size, z.ctypes.data, w.ctypes.data)
     assert np.isnan(w[0]) and list(w[1:]) == [1.0, -1.0, 1.0, -1.0]
+
+
+def test_run_folder_with_tensorboard_takes_the_kernel_and_replays_the_events(lib, tmp_path):
+    """acship simulate / reproduce: the fused run, its TensorBoard tags written from the recorded
+    arrays afterwards; the same numbers as the eager runner's folder to 1e-10."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from acship.runs.folders import run_to_folder
+
+    cfg = config(2, "actdc", "log.tensorboard=true", batch=3, duration=0.5, impl="auto")
+    res = run_to_folder(cfg, tmp_path / "f", progress=False)
+    assert res.extra["learner_implementation"] == "fused"
+    ref = simulate(cfg)          # the eager runner (it logs live; here without a logger)
+    np.testing.assert_allclose(res.arrays["U"], ref.arrays["U"], rtol=0, atol=TOL)
+    acc = EventAccumulator(str(tmp_path / "f" / "tensorboard"), size_guidance={"scalars": 0})
+    acc.Reload()
+    tags = acc.Tags()["scalars"]
+    assert {"tracking/e_x", "control/u_ac_x", "learner/J", "weights/W_a2/0_0", "final/rmse_x_all"} <= set(tags)
+    assert len(acc.Scalars("learner/J")) == cfg.steps

@@ -60,16 +60,18 @@ def test_actdc_has_the_same_shared_tags(tmp_path, configs_dir):
 
 @pytest.mark.parametrize("preset", ["case2_tdc.toml", "case2_actdc.toml"])
 def test_log_recorded_equals_the_run_logger(tmp_path, configs_dir, preset):
-    """The sweep driver's replay from the recorded arrays writes what RunLogger wrote (weights and
-    histograms aside), tag for tag and value for value."""
+    """The replay from the recorded arrays (the sweep driver, the fused kernel's runs) writes what
+    RunLogger wrote (histograms aside; the output weights from W_a2_t / W_c2_t, the log ship being
+    a recorded one), tag for tag and value for value."""
     extra = ["controller.learner.n_c=3", "controller.learner.n_a=3"] if "actdc" in preset else []
     cfg, res, live = run_logged(tmp_path / "live", configs_dir, preset, *extra)
     kind = CONTROLLERS.get(cfg.controller.kind)
     n = log_recorded(tmp_path / "replay", cfg, res.arrays, kind.tensorboard_scalars)
     assert n == cfg.steps
     replay = read(tmp_path / "replay")
-    want = {t for t in live.Tags()["scalars"] if not t.startswith("weights/")}
+    want = set(live.Tags()["scalars"])
     assert set(replay.Tags()["scalars"]) == want
+    assert ("actdc" not in preset) or any(t.startswith("weights/W_a2/") for t in want)
     for tag in want:
         assert series(replay, tag) == series(live, tag), tag
 

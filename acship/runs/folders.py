@@ -57,6 +57,9 @@ def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
     cfg = validate_config(cfg)
     resolve_device(cfg.device)  # a bad --device fails before the output folder is made
     out = prepare_out(out, force)
+    fast = _run_fused_to_folder(cfg, out, progress)
+    if fast is not None:
+        return fast
     sim = Simulation(cfg)
     log = None
     if cfg.log.tensorboard:
@@ -70,6 +73,33 @@ def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
         if log is not None:
             log.close()
     if log is not None:
+        log.final(result)
+    write_run(out, result)
+    return result
+
+
+def _run_fused_to_folder(cfg, out: Path, progress: bool):
+    """The run in the fused kernel (issue 13) where it applies, its TensorBoard events written
+    afterwards from the recorded arrays (the same per-step tags, at the recorded steps); None
+    where the eager runner must run it."""
+    import dataclasses
+
+    from ..fused.episode import fused_engine, run_fused
+
+    quiet = dataclasses.replace(cfg, log=dataclasses.replace(cfg.log, tensorboard=False))
+    lib = fused_engine(quiet)
+    if lib is None:
+        return None
+    result = run_fused(quiet, lib=lib, progress=progress)
+    result.config = cfg
+    if cfg.log.tensorboard:
+        from ..control.base import CONTROLLERS
+        from .tblog import RunLogger, log_recorded
+
+        scalars = CONTROLLERS.get(cfg.controller.kind).tensorboard_scalars
+        log = RunLogger(out / "tensorboard", cfg, scalars=scalars)   # the config text, then closed
+        log.close()
+        log_recorded(out / "tensorboard", cfg, result.arrays, scalars)
         log.final(result)
     write_run(out, result)
     return result

@@ -299,8 +299,8 @@ def log_recorded(logdir: str | Path, cfg, arrays: dict, scalars: dict | None = N
     """RunLogger's per-step tags for ship ``cfg.log.ship``, every ``cfg.log.every`` steps, from a
     finished run's recorded arrays (the sweep driver gets its cells' results from worker
     processes).  The values are those a :class:`RunLogger` in the run would have written at the
-    recorded steps (``record.every``); the weights (recorded for ``record.ships`` only) and the
-    histograms are left out.  ``scalars`` as for :class:`RunLogger`.  Returns the steps written."""
+    recorded steps (``record.every``); the output weights come from their recorded arrays
+    (``W_a2_t`` ..., when the log ship is one of ``record.ships``); histograms are left out.  ``scalars`` as for :class:`RunLogger`.  Returns the steps written."""
     B = int(np.shape(arrays["U"])[1])
     ship = cfg.log.ship if cfg.log.ship < B else 0  # a sweep cell's batch may be below log.ship
     steps = np.asarray(arrays["input_step_index"])
@@ -319,8 +319,16 @@ def log_recorded(logdir: str | Path, cfg, arrays: dict, scalars: dict | None = N
             group.append((name, tuple(np.shape(a)[2:])))
             columns.append(np.asarray(a, dtype=np.float64)[:, ship].reshape(len(steps), -1))
         per_ns.append(tuple(group))
+    weights = []   # the recorded ships' output weights over time (record.ships), when the log ship is one
+    ws = list(np.asarray(arrays.get("weights_ships", []), dtype=np.int64))
+    for name in sorted(k for k in arrays if k.startswith("W_") and k.endswith("_t")):
+        a = np.asarray(arrays[name])
+        if ship in ws and a.ndim >= 3 and a.shape[0] == len(steps):
+            w = a[:, ws.index(ship)]
+            weights.append((name[:-2], tuple(w.shape[1:])))
+            columns.append(np.asarray(w, dtype=np.float64).reshape(len(steps), -1))
     values = np.concatenate(columns, axis=1)
-    row = _ScalarRow(scalar_tags(per_ns))
+    row = _ScalarRow(scalar_tags(per_ns, weights))
     writer = _open_writer(Path(logdir))
     n = 0
     try:
