@@ -1,0 +1,67 @@
+"""Study 4a: pick the best TDC of each case's grid sweep and write it as a run config.
+
+Reads OUT/a_case{1,2}/results.csv (the sweeps of a_tdc_grid_case{1,2}.toml on the tuning seed 0),
+keeps the cells whose mean effort (h sum ||U||^2, D31) is no more than the paper TDC's
+(Kp = Kd = 2, Mbar = the preset's, D12) and none of whose ships diverged, and takes the one with
+the lowest mean position RMSE after 5 s (D31).  Writes research/learning/best_tdc_case{1,2}.toml
+(base = the case's TDC preset plus the chosen kp, kd, mbar) and results/a/grid_case{1,2}.csv
+(the Pareto front of error against effort, and the choice).
+
+    python research/learning/tune_tdc.py /tmp/learning
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+PRESET_MBAR = {1: [1.0, 1.0, 1.0], 2: [0.5, 0.4, 0.6]}   # D12
+
+
+def read(path):
+    cells = {}
+    with open(path) as f:
+        for r in csv.DictReader(f):
+            c = cells.setdefault(r["cell"], {"kp": float(r["controller.kp"]), "kd": float(r["controller.kd"]),
+                                             "f": float(r["mbar_f"])})
+            c[r["metric"]] = float(r["mean"]) if r["status"] == "ok" else float("nan")
+    return list(cells.values())
+
+
+def main(root):
+    out = HERE / "results" / "a"
+    out.mkdir(parents=True, exist_ok=True)
+    for case in (1, 2):
+        cells = read(Path(root) / f"a_case{case}" / "results.csv")
+        paper = next(c for c in cells if c["kp"] == 2 and c["kd"] == 2 and c["f"] == 1)
+        ok = [c for c in cells if c["diverged_frac"] == 0 and c["effort_all"] <= paper["effort_all"]]
+        best = min(ok, key=lambda c: c["rmse_pos_after"])
+        front = [c for c in cells if c["diverged_frac"] == 0 and not any(
+            o["rmse_pos_after"] < c["rmse_pos_after"] and o["effort_all"] < c["effort_all"] for o in cells
+            if o["diverged_frac"] == 0)]
+        with open(out / f"grid_case{case}.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["kp", "kd", "mbar_f", "rmse_pos_after", "rmse_psi_after", "effort_all", "tv_all",
+                        "diverged_frac", "pareto", "within_paper_effort", "chosen", "paper"])
+            for c in sorted(cells, key=lambda c: (c["kp"], c["kd"], c["f"])):
+                w.writerow([c["kp"], c["kd"], c["f"], f"{c['rmse_pos_after']:.5g}", f"{c['rmse_psi_after']:.5g}",
+                            f"{c['effort_all']:.6g}", f"{c['tv_all']:.6g}", c["diverged_frac"], int(c in front),
+                            int(c in ok), int(c is best), int(c is paper)])
+        mbar = [round(best["f"] * m, 6) for m in PRESET_MBAR[case]]
+        (HERE / f"best_tdc_case{case}.toml").write_text(
+            f"# Study 4a: the best TDC of a_tdc_grid_case{case}.toml (tuning seed 0, 16 ships), written by\n"
+            f"# tune_tdc.py: lowest position RMSE after 5 s at no more effort than the paper TDC\n"
+            f"# (paper: rmse_pos_after {paper['rmse_pos_after']:.4g} m, effort {paper['effort_all']:.5g};"
+            f" chosen: {best['rmse_pos_after']:.4g} m, {best['effort_all']:.5g}).\n"
+            f'base = "../configs/case{case}_tdc.toml"\nname = "best_tdc_case{case}"\n\n[controller]\n'
+            f"kp = [{best['kp']}, {best['kp']}, {best['kp']}]\nkd = [{best['kd']}, {best['kd']}, {best['kd']}]\n"
+            f"mbar = {mbar}   # {best['f']} x the preset's (D12)\n")
+        print(f"case{case}: paper {paper['rmse_pos_after']:.4g} m / {paper['effort_all']:.5g}; best kp {best['kp']} "
+              f"kd {best['kd']} f {best['f']}: {best['rmse_pos_after']:.4g} m / {best['effort_all']:.5g}; "
+              f"{len(ok)} cells within the paper's effort, {len(front)} on the Pareto front")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "/tmp/learning")
