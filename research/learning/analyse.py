@@ -1,0 +1,276 @@
+"""Study 4 (issue 14): every paired table and figure of research/learning/README.md, from the run folders.
+
+    python research/learning/analyse.py [--eval /tmp/learning/eval] [--b /tmp/learning/b] [--rl /tmp/learning/rl]
+
+Reads the held-out runs of evaluate.py (OUT/<condition>/<controller>/metrics.json: per-ship D31 metrics
+of 32 ships, seed 1000, episode 10000), the grids' picks (results/a/grid_case*.csv, tune_tdc.py), the
+training logs (`acship train` episodes.json and times.txt; `acship rl train` episodes.csv and times.txt)
+and writes results/heldout.csv (every controller, condition, metric: mean and 95% interval, and the
+paired difference against tdc-best and tdc-paper), results/tables.md (the Markdown tables of the
+write-up), results/compute.csv and the figures results/fig_*.png.  Paired differences: per ship b,
+d_b = controller_b - baseline_b, mean and 95% Student-t interval (acship.studies.tables.paired_difference,
+D31); ships that diverged in either run are left out of the pair.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from acship.runs.metrics import summarize  # noqa: E402
+from acship.studies.tables import paired_difference  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+RES = HERE / "results"
+CONDS = ["case1", "case2", "case1-shifted", "case2-shifted"]
+METRICS = [("rmse_pos_after", "pos. RMSE t>=5 s (m)"), ("rmse_psi_after", "psi RMSE t>=5 s (rad)"),
+           ("effort_all", "effort h sum|U|^2 (N^2 s)"), ("tv_all", "TV of U (N)")]
+
+
+def load(eval_root: Path) -> dict:
+    runs = {}
+    for m in sorted(eval_root.glob("*/*/metrics.json")):
+        d = json.loads(m.read_text())
+        ps = {k: np.array([np.nan if v is None else v for v in vals], float) for k, vals in d["per_ship"].items()}
+        if "rmse_pos_after" not in ps:
+            ps["rmse_pos_after"] = np.hypot(ps["rmse_x_after"], ps["rmse_y_after"])
+            ps["rmse_pos_all"] = np.hypot(ps["rmse_x_all"], ps["rmse_y_all"])
+        ps["_diverged"] = d["n_diverged"]
+        ps["_wall"] = d["meta"].get("eval_wall_s", d.get("wall_time_s", float("nan")))
+        runs[(m.parent.parent.name, m.parent.name)] = ps
+    return runs
+
+
+def g(x, n=4):
+    return "n/a" if not np.isfinite(x) else f"{x:.{n}g}"
+
+
+def ci(s, n=4):
+    return f"{g(s['mean'], n)} [{g(s['ci_low'], 3)}, {g(s['ci_high'], 3)}]"
+
+
+def rel(d, base):
+    return f"{100 * d['mean'] / base:+.0f}%" if np.isfinite(d["mean"]) and base else ""
+
+
+def verdict(d):
+    if not (np.isfinite(d["ci_low"]) and np.isfinite(d["ci_high"])):
+        return "n/a"
+    return "lower" if d["ci_high"] < 0 else "higher" if d["ci_low"] > 0 else "unresolved"
+
+
+def heldout_csv(runs):
+    rows = []
+    for (cond, name), ps in sorted(runs.items()):
+        for met, _ in METRICS:
+            s = summarize(ps[met])
+            row = {"condition": cond, "controller": name, "metric": met, **{k: s[k] for k in ("mean", "ci_low", "ci_high", "n")},
+                   "diverged": ps["_diverged"]}
+            for base in ("tdc-best", "tdc-paper"):
+                b = runs.get((cond, base))
+                if b is not None and base != name:
+                    d = paired_difference(ps[met], b[met])
+                    row.update({f"d_{base}_mean": d["mean"], f"d_{base}_ci_low": d["ci_low"],
+                                f"d_{base}_ci_high": d["ci_high"], f"d_{base}_n": d["n"]})
+            rows.append(row)
+    keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99)
+    with open(RES / "heldout.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+
+
+def beats(runs, name, base="tdc-best"):
+    """Per nominal case: pos. RMSE resolved lower than base and effort not resolved higher."""
+    out = {}
+    for cond in ("case1", "case2"):
+        a, b = runs.get((cond, name)), runs.get((cond, base))
+        if a is None or b is None:
+            out[cond] = "not run"
+            continue
+        de = paired_difference(a["rmse_pos_after"], b["rmse_pos_after"])
+        du = paired_difference(a["effort_all"], b["effort_all"])
+        out[cond] = "yes" if (de["ci_high"] < 0 and du["ci_low"] <= 0 and a["_diverged"] == 0) else "no"
+    return out
+
+
+def table(runs, conds, names, base, title):
+    lines = [f"#### {title}", "",
+             f"| condition | controller | pos. RMSE t>=5 s (m) | - {base} (paired) | | effort (N^2 s) | - {base} (paired) "
+             f"| | psi RMSE t>=5 s (rad) | TV of U (N) | diverged |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for cond in conds:
+        b = runs.get((cond, base))
+        for name in names:
+            a = runs.get((cond, name))
+            if a is None:
+                continue
+            s_e, s_u = summarize(a["rmse_pos_after"]), summarize(a["effort_all"])
+            if name != base and b is None:
+                continue  # no pair on this condition
+            if name == base:
+                de = du = None
+            else:
+                de = paired_difference(a["rmse_pos_after"], b["rmse_pos_after"])
+                du = paired_difference(a["effort_all"], b["effort_all"])
+            bm = summarize(b["rmse_pos_after"])["mean"] if b is not None else np.nan
+            bu = summarize(b["effort_all"])["mean"] if b is not None else np.nan
+            lines.append(
+                f"| {cond} | {name} | {ci(s_e)} | {ci(de) if de else '(baseline)'} | {rel(de, bm) if de else ''} "
+                f"{verdict(de) if de else ''} | {g(s_u['mean'], 5)} | {ci(du, 4) if du else '(baseline)'} | "
+                f"{rel(du, bu) if du else ''} {verdict(du) if du else ''} | {g(summarize(a['rmse_psi_after'])['mean'])} "
+                f"| {g(summarize(a['tv_all'])['mean'], 5)} | {a['_diverged']}/32 |")
+    return "\n".join(lines) + "\n"
+
+
+def fig_grid():
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, case in zip(axs, (1, 2)):
+        p = RES / "a" / f"grid_case{case}.csv"
+        if not p.exists():
+            continue
+        rows = list(csv.DictReader(open(p)))
+        for f, mk in (("0.5", "v"), ("1.0", "o"), ("2.0", "^")):
+            rr = [r for r in rows if r["mbar_f"] == f]
+            ax.scatter([float(r["effort_all"]) for r in rr], [float(r["rmse_pos_after"]) for r in rr], marker=mk,
+                       s=18, alpha=0.6, label=f"Mbar = {f} x preset")
+        for key, c, lab in (("paper", "k", "paper TDC (2, 2, 1)"), ("chosen", "r", "best TDC (chosen)")):
+            r = next(r for r in rows if r[key] == "1")
+            ax.scatter(float(r["effort_all"]), float(r["rmse_pos_after"]), s=90, facecolors="none", edgecolors=c,
+                       linewidths=2, label=lab)
+        paper = next(r for r in rows if r["paper"] == "1")
+        ax.axvline(float(paper["effort_all"]), color="k", ls=":", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("effort h sum |U|^2 (N^2 s), mean of 16 ships")
+        ax.set_ylabel("position RMSE t >= 5 s (m)")
+        ax.set_title(f"case {case}: TDC grid Kp x Kd x Mbar (tuning seed 0)")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(RES / "fig_a_grid.png", dpi=80)
+    plt.close(fig)
+
+
+def fig_forest(runs, names):
+    fig, axs = plt.subplots(1, 4, figsize=(14, 0.35 * len(names) + 1.6), sharey=True)
+    for ax, cond in zip(axs, CONDS):
+        b = runs.get((cond, "tdc-best"))
+        for i, name in enumerate(names):
+            a = runs.get((cond, name))
+            if a is None or b is None or name == "tdc-best":
+                continue
+            bm = summarize(b["rmse_pos_after"])["mean"]
+            d = paired_difference(a["rmse_pos_after"], b["rmse_pos_after"])
+            ax.errorbar([100 * d["mean"] / bm], [i], xerr=[[100 * (d["mean"] - d["ci_low"]) / bm],
+                        [100 * (d["ci_high"] - d["mean"]) / bm]], fmt="o", color="C0" if d["ci_high"] < 0 else "C3")
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_xscale("symlog", linthresh=10)
+        ax.set_title(cond, fontsize=9)
+        ax.set_xlabel("pos. RMSE - best TDC (% of best TDC)")
+    axs[0].set_yticks(range(len(names)))
+    axs[0].set_yticklabels(names, fontsize=7)
+    fig.suptitle("held-out seed 1000, 32 ships: paired difference to the best TDC, 95% interval (blue: resolved lower)",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(RES / "fig_heldout_vs_best.png", dpi=80)
+    plt.close(fig)
+
+
+def fig_training(b_root: Path, rl_root: Path):
+    fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
+    for p in sorted(b_root.glob("case*_*_*/episodes.json")):
+        h = json.loads(p.read_text())
+        axs[0].plot([e["episode"] for e in h], [np.hypot(e["rmse_x_all"], e["rmse_y_all"]) for e in h], "o-", ms=3,
+                    label=p.parent.name)
+    axs[0].set_xlabel("training episode (30 s, 32 ships, seed 0)")
+    axs[0].set_ylabel("position RMSE, whole run (m)")
+    axs[0].set_title("4b: AC-TDC under acship train")
+    axs[0].legend(fontsize=7)
+    for p in sorted(rl_root.glob("*_case*_s*/episodes.csv")):
+        rows = list(csv.DictReader(open(p)))
+        if not rows:
+            continue
+        t = np.array([float(r["timesteps"]) for r in rows])
+        y = np.array([float(r["rmse_pos"]) for r in rows])
+        axs[1].plot(t, y, ".", ms=3, label=p.parent.name)
+    axs[1].set_yscale("log")
+    axs[1].set_xlabel("environment steps (all ships)")
+    axs[1].set_ylabel("episode position RMSE (m)")
+    axs[1].set_title("4c: RL training episodes")
+    axs[1].legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(RES / "fig_training.png", dpi=80)
+    plt.close(fig)
+
+
+def compute_csv(b_root, rl_root, eval_root):
+    rows = []
+    for root, kind in ((b_root, "acship train"), (rl_root, "acship rl train")):
+        t = root / "times.txt"
+        if t.exists():
+            for line in t.read_text().splitlines():
+                rows.append((kind, line))
+    t = eval_root / "times.csv"
+    if t.exists():
+        tot = sum(float(x.split(",")[2]) for x in t.read_text().splitlines() if x)
+        rows.append(("evaluate.py", f"{len(t.read_text().splitlines())} held-out runs of 32 ships x 1500 steps, "
+                                    f"{tot:.0f} s simulate time in all"))
+    with open(RES / "compute.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["command", "run and wall time"])
+        w.writerows(rows)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--eval", default="/tmp/learning/eval")
+    ap.add_argument("--b", default="/tmp/learning/b")
+    ap.add_argument("--rl", default="/tmp/learning/rl")
+    a = ap.parse_args()
+    RES.mkdir(exist_ok=True)
+    runs = load(Path(a.eval))
+    names = sorted({n for _, n in runs}, key=lambda n: (not n.startswith("tdc"), n))
+    heldout_csv(runs)
+    fig_grid()
+    fig_forest(runs, names)
+    fig_training(Path(a.b), Path(a.rl))
+    compute_csv(Path(a.b), Path(a.rl), Path(a.eval))
+    md = ["<!-- generated by research/learning/analyse.py; do not edit by hand -->", ""]
+    md.append(table(runs, CONDS, ["tdc-paper", "tdc-best"], "tdc-paper", "4a: best TDC against the paper's TDC"))
+    b_names = [n for n in names if n.startswith("actdc")]
+    md.append(table(runs, CONDS, ["tdc-best", "tdc-paper", *b_names], "tdc-best",
+                    "4b, 4d: AC-TDC (trained, fresh) and the 4d variant against the best TDC"))
+    md.append(table(runs, CONDS, ["tdc-paper", *b_names], "tdc-paper", "4b, 4d: the same against the paper's TDC"))
+    for cfg in sorted({n.rsplit("-", 1)[0] for n in b_names if n.endswith("-fresh")}):
+        pair = [n for n in b_names if n.startswith(cfg + "-") and n != cfg + "-fresh"
+                and (n.startswith(cfg + "-trained") or n.startswith(cfg + "-tracking"))]
+        if pair:
+            md.append(table(runs, CONDS, [cfg + "-fresh", *pair], cfg + "-fresh",
+                            f"4b/4d: {cfg} trained (or the 4d variant) against the same config from its initial weights"))
+    rl_names = [n for n in names if n.split("_")[0] in ("ppo", "sac")]
+    md.append(table(runs, CONDS, ["tdc-best", "tdc-paper", *rl_names], "tdc-best", "4c: PPO and SAC against the best TDC"))
+    md.append(table(runs, CONDS, ["tdc-paper", *rl_names], "tdc-paper", "4c: PPO and SAC against the paper's TDC"))
+    md += ["#### Who beats the best TDC on both cases at no more effort", "",
+           "yes = position RMSE after 5 s resolved lower (95% interval of the paired difference below 0) and effort "
+           "not resolved higher (the interval's lower end <= 0), no ship diverged; held-out seed 1000, 32 ships.", "",
+           "| controller | case1 | case2 | both |", "|---|---|---|---|"]
+    for n in names:
+        if n == "tdc-best":
+            continue
+        v = beats(runs, n)
+        md.append(f"| {n} | {v['case1']} | {v['case2']} | {'yes' if v['case1'] == v['case2'] == 'yes' else 'no'} |")
+    (RES / "tables.md").write_text("\n".join(md) + "\n")
+    print((RES / "tables.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
