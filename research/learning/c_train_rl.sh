@@ -3,8 +3,7 @@
 # rl_case{1,2}.toml), residual on the paper's TDC, residual on the best TDC of study 4a
 # (best_tdc_case{1,2}.toml, read by this script), and direct; one training seed (0).
 # COMMITTED (REDUCED) SIZE: the zoo's budgets (PPO 1e5 env steps on 4 ships, SAC 2e4 on 1), one
-# seed, the runs of RUNS below in this order (the study's priority; the mixed-case training of the
-# issue is cut).  Bigger machine / Ray: SEEDS="0 1 2 3 4", PPO_STEPS=1000000, SAC_STEPS=200000,
+# seed, the runs of RUNS below (the mixed-case training of the issue is cut).  Bigger machine / Ray: SEEDS="0 1 2 3 4", PPO_STEPS=1000000, SAC_STEPS=200000,
 # RUNS with every algo x {residual-paper, residual-best, direct} x case {1, 2}; each run is one
 # process on one core, so they spread over cores (xargs -P) or Ray tasks independently.
 #   bash research/learning/c_train_rl.sh /tmp/learning/rl
@@ -14,7 +13,9 @@ PY=${PY:-python}
 SEEDS=${SEEDS:-0}
 PPO_STEPS=${PPO_STEPS:-100000}
 SAC_STEPS=${SAC_STEPS:-20000}
-RUNS=${RUNS:-"ppo:best:2 ppo:best:1 sac:best:2 sac:best:1 ppo:paper:2 ppo:direct:2 ppo:paper:1 sac:paper:2"}
+# The runs of the committed study (SAC is ~18 min a run here; CUT: sac:best:1 sac:paper:2 sac:paper:1
+# ppo:direct:1 and the mixed-case training):
+RUNS=${RUNS:-"ppo:best:2 ppo:best:1 sac:best:2 ppo:paper:2 ppo:direct:2 ppo:paper:1"}
 STOP_AT=${STOP_AT:-}          # epoch seconds: launch no new run after this (time box)
 cd "$(dirname "$0")/../.."
 mkdir -p "$OUT"
