@@ -3,7 +3,8 @@
 # rl_case{1,2}.toml), residual on the paper's TDC, residual on the best TDC of study 4a
 # (best_tdc_case{1,2}.toml, read by this script), and direct; one training seed (0).
 # COMMITTED (REDUCED) SIZE: the zoo's budgets (PPO 1e5 env steps on 4 ships, SAC 2e4 on 1), one
-# seed, the runs of RUNS below (the mixed-case training of the issue is cut).  Bigger machine / Ray: SEEDS="0 1 2 3 4", PPO_STEPS=1000000, SAC_STEPS=200000,
+# seed, the runs of RUNS below (the mixed-case training of the issue is cut).
+# Bigger machine / Ray: SEEDS="0 1 2 3 4", PPO_STEPS=1000000, SAC_STEPS=200000,
 # RUNS with every algo x {residual-paper, residual-best, direct} x case {1, 2}; each run is one
 # process on one core, so they spread over cores (xargs -P) or Ray tasks independently.
 #   bash research/learning/c_train_rl.sh /tmp/learning/rl
