@@ -1,0 +1,84 @@
+"""Episodes of one controller: ``train`` (weights carried) and ``evaluate`` (held-out noise).
+
+train: N episodes of the same B ships, each with fresh disturbance noise
+(episode index e seeds the noise streams), every ship's trainable state
+(the actor and critic weights, the D28 learning-rate state) carried from one
+episode to the next, as Si and Wang carry them across trials.  Documented
+choice: the learning-rate counter of D28 is carried too, so the schedule
+continues (after the first 100 control steps it sits at the floor); each
+episode starts with no stored c(t - h) (no critic step at its first control
+step, D23).
+
+evaluate: held-out episodes (noise streams 10000 + e, never used by train),
+starting from a checkpoint's state, learning on or frozen.
+
+Nothing here names a controller: any registered controller whose class says
+``learns = True`` and implements ``state_dict`` / ``load_state_dict`` trains.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..config.load import config_to_toml
+from ..control.base import CONTROLLERS, build_controller
+from ..errors import ConfigError
+from .atomic import atomic_write_bytes, atomic_write_npz
+from .build import DTYPES
+from .folders import run_meta
+
+EVAL_EPISODE_OFFSET = 10_000
+SUMMARY_METRICS = ("rmse_x_all", "rmse_y_all", "rmse_psi_all", "rmse_x_after", "rmse_y_after",
+                   "rmse_psi_after", "effort_all", "tv_all")
+
+
+def require_learning_controller(cfg, command: str) -> None:
+    cls = CONTROLLERS.get(cfg.controller.kind)
+    if not cls.learns:
+        learning = [n for n, c in CONTROLLERS.items() if c.learns]
+        raise ConfigError(f"controller.kind: {command} needs a learning controller "
+                          f"({', '.join(repr(n) for n in learning)}), got {cfg.controller.kind!r}")
+
+
+def episode_summary(result) -> dict:
+    return {k: result.aggregate[k]["mean"] for k in SUMMARY_METRICS} | {"n_diverged": len(result.diverged)}
+
+
+def save_checkpoint(path: Path, cfg, controller, episode: int, metrics: dict) -> None:
+    """A checkpoint loadable with torch.load(weights_only=True), and an .npz twin of its arrays."""
+    state = controller.state_dict()
+    ck = {**state, "episode": int(episode), "config_toml": config_to_toml(cfg, run_meta(cfg)),
+          "metrics": {k: float(v) for k, v in metrics.items()}}
+    buf = io.BytesIO()
+    torch.save(ck, buf)
+    atomic_write_bytes(path, buf.getvalue())
+    npz = {k: v.numpy() for k, v in state.get("weights", {}).items()}
+    atomic_write_npz(path.with_suffix(".npz"), k_global=np.int64(state.get("k_global", 0)),
+                     episode=np.int64(episode), **npz)
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--weights {str(path)!r} does not exist")
+    if path.suffix == ".npz":
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in z.files}
+        return {"weights": {k: v for k, v in arrays.items() if k.startswith(("W_", "b_"))},
+                "k_global": int(arrays.get("k_global", 0)), "episode": int(arrays.get("episode", -1))}
+    state = torch.load(path, weights_only=True, map_location="cpu")
+    state["weights"] = {k: v.numpy() for k, v in state["weights"].items()}
+    return state
+
+
+def controller_from_checkpoint(cfg, state: dict, frozen: bool):
+    """A controller for ``cfg`` holding a checkpoint's state, learning on or ``frozen``."""
+    controller = build_controller(cfg, seed=cfg.seed)
+    controller.reset(cfg.batch, DTYPES[cfg.dtype], torch.device(cfg.device))
+    controller.load_state_dict(state)
+    controller.set_learning(not frozen)
+    return controller
