@@ -5,6 +5,11 @@ a path's parameters, a controller's own parameters, the estimator, the
 learner's implementation) are registered by that part with
 :func:`register_check`, so this module imports nothing above it and a
 plugin can add its own.
+
+Nothing a user types may be a silent no-op (issue 11): a value that cannot be
+meant is an error; one a user may well mean (a window cut short by a short
+``sim.duration`` in a quick run) is a warning naming the key, returned by
+:func:`config_warnings` and logged by the runner.
 """
 
 from __future__ import annotations
@@ -28,11 +33,42 @@ def register_check(name: str):
 
 
 def _windows(key: str, windows) -> None:
+    """[[t0, t1], ...]: finite, 0 <= t0 < t1 (s), pairwise disjoint (D8: step k is in [t0, t1)
+    when round(t0 / h) <= k < round(t1 / h); a negative t0 would be a negative slice index)."""
+    if not isinstance(windows, list):
+        raise ConfigError(f"{key}: expected a list of [t0, t1] windows (s), got {windows!r}")
     for i, w in enumerate(windows):
-        if (not isinstance(w, list) or len(w) != 2
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in w)
-                or not w[0] < w[1]):
+        if not isinstance(w, list) or len(w) != 2 or not all(is_number(x) for x in w):
+            raise ConfigError(f"{key}[{i}]: expected [t0, t1] of two finite numbers (s) with 0 <= t0 < t1, "
+                              f"got {w!r}")
+        if not w[0] < w[1]:
             raise ConfigError(f"{key}[{i}]: expected [t0, t1] with t0 < t1, got {w!r}")
+        if w[0] < 0:
+            raise ConfigError(f"{key}[{i}]: expected [t0, t1] with t0 >= 0 (s, from the start of the run), "
+                              f"got {w!r}")
+    order = sorted(range(len(windows)), key=lambda j: windows[j][0])
+    for a, b in zip(order, order[1:]):
+        if windows[b][0] < windows[a][1]:
+            raise ConfigError(f"{key}: windows [{a}] = {windows[a]!r} and [{b}] = {windows[b]!r} overlap; "
+                              "allowed: disjoint windows (one may start where another ends)")
+
+
+def _window_warnings(key: str, windows, duration: float, h: float) -> list[str]:
+    out = []
+    for i, (t0, t1) in enumerate(windows):
+        if t0 >= duration:
+            out.append(f"{key}[{i}] = {[t0, t1]!r} starts at or after sim.duration = {duration:g} s: "
+                       "it has no effect")
+        elif t1 > duration:
+            out.append(f"{key}[{i}] = {[t0, t1]!r} ends after sim.duration = {duration:g} s: it is cut there")
+        elif int(round(t0 / h)) == int(round(t1 / h)):
+            out.append(f"{key}[{i}] = {[t0, t1]!r} is shorter than one step (sim.dt = {h:g} s): "
+                       "it covers no step (D8)")
+    return out
+
+
+#: record.ships when the user leaves it alone: the first four ships that the batch has
+DEFAULT_RECORD_SHIPS = [0, 1, 2, 3]
 
 
 def core_checks(cfg) -> None:
@@ -43,9 +79,9 @@ def core_checks(cfg) -> None:
         raise ConfigError("disturbance.stochastic_delta: needs one [Du, Dv, Dr] per stochastic window "
                           f"({len(d.stochastic_windows)}), got {len(d.stochastic_delta)}")
     for i, dl in enumerate(d.stochastic_delta):
-        if (not isinstance(dl, list) or len(dl) != 3
-                or not all(isinstance(x, (int, float)) and x >= 0 for x in dl)):
-            raise ConfigError(f"disturbance.stochastic_delta[{i}]: expected three numbers >= 0, got {dl!r}")
+        if not isinstance(dl, list) or len(dl) != 3 or not all(is_number(x) and x >= 0 for x in dl):
+            raise ConfigError(f"disturbance.stochastic_delta[{i}]: expected three finite numbers >= 0 "
+                              f"[Du, Dv, Dr], got {dl!r}")
     m = cfg.plant.inertia_matrix
     if m:
         if (len(m) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in m)
@@ -64,10 +100,32 @@ def core_checks(cfg) -> None:
         if not sizes or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in sizes):
             raise ConfigError(f"controller.learner.{key}: expected a non-empty list of positive integers, "
                               f"got {sizes!r}")
-    if any((not isinstance(s, int)) or s < 0 for s in cfg.record.ships):
-        raise ConfigError(f"record.ships: expected ship indices >= 0, got {cfg.record.ships!r}")
+    ships = cfg.record.ships
+    if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in ships):
+        raise ConfigError(f"record.ships: expected ship indices >= 0, got {ships!r}")
+    if len(set(ships)) != len(ships):
+        raise ConfigError(f"record.ships: expected distinct ship indices, got {ships!r}")
+    outside = [s for s in ships if s >= cfg.batch]
+    if outside and list(ships) != DEFAULT_RECORD_SHIPS:
+        raise ConfigError(f"record.ships: ship {outside[0]} is outside the batch (batch = {cfg.batch}: ships "
+                          f"0 .. {cfg.batch - 1}); allowed: indices below batch")
+    if cfg.log.tensorboard and cfg.log.ship >= cfg.batch:
+        raise ConfigError(f"log.ship: {cfg.log.ship!r} is out of range; allowed 0 .. {cfg.batch - 1} "
+                          f"(batch = {cfg.batch})")
     if cfg.steps < 1:
         raise ConfigError("sim.duration: must be at least one control step (sim.dt)")
+
+
+def config_warnings(cfg) -> list[str]:
+    """What a valid config does that its user may not expect, one message per key (the runner logs
+    them): windows past or shorter than the run's grid, a metric window after the run's end."""
+    d, T = cfg.disturbance, cfg.sim.duration
+    out = _window_warnings("disturbance.deterministic_windows", d.deterministic_windows, T, cfg.sim.dt)
+    out += _window_warnings("disturbance.stochastic_windows", d.stochastic_windows, T, cfg.sim.dt)
+    if cfg.metrics.t_after > T:
+        out.append(f"metrics.t_after = {cfg.metrics.t_after:g} s is after sim.duration = {T:g} s: "
+                   "the *_after metrics have no samples (NaN)")
+    return out
 
 
 def check_config(cfg) -> None:

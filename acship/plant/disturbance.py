@@ -1,7 +1,9 @@
 """Disturbances Gamma = Gamma_bar + Gamma_tilde (paper eq. 3, 4, 53; D5, D7-D9).
 
 Window membership is by step index (D8): step k is inside [t0, t1) when
-round(t0 / h) <= k < round(t1 / h).
+round(t0 / h) <= k < round(t1 / h).  The config checks 0 <= t0 < t1 (issue 11);
+a window past the run is cut at its end before rounding, so no end time, however
+large, overflows the index.
 """
 
 from __future__ import annotations
@@ -11,11 +13,17 @@ import torch
 from ..seeding import per_ship_normal
 
 
+def window_steps(t0: float, t1: float, steps: int, h: float) -> slice:
+    """The steps of [t0, t1) (D8 rule), cut at the run's end."""
+    end = steps * h
+    return slice(int(round(min(t0, end) / h)), int(round(min(t1, end) / h)))
+
+
 def window_mask(windows, steps: int, h: float) -> torch.Tensor:
     """(T,) bool: step k inside any window [t0, t1) (D8 rule)."""
     mask = torch.zeros(steps, dtype=torch.bool)
     for t0, t1 in windows:
-        mask[int(round(t0 / h)):int(round(t1 / h))] = True
+        mask[window_steps(t0, t1, steps, h)] = True
     return mask
 
 
@@ -23,7 +31,7 @@ def delta_schedule(windows, deltas, steps: int, h: float) -> torch.Tensor:
     """(T, 3) Delta(t_k): piecewise constant, zero outside every window (D8)."""
     sched = torch.zeros(steps, 3, dtype=torch.float64)
     for (t0, t1), d in zip(windows, deltas):
-        sched[int(round(t0 / h)):int(round(t1 / h))] = torch.tensor(d, dtype=torch.float64)
+        sched[window_steps(t0, t1, steps, h)] = torch.tensor(d, dtype=torch.float64)
     return sched
 
 
