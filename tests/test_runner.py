@@ -3,6 +3,7 @@ wiring (D6), the recorded arrays, streamed metrics against a numpy recomputation
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -160,13 +161,15 @@ class BlowUp(Controller):
         return U, info
 
 
-@pytest.mark.parametrize("value, reason", [(1e9, "state beyond sim.position_bound/velocity_bound"),
-                                           (float("nan"), "state not finite")])
+# the reason names the component and the bound it crossed (issue 11)
+@pytest.mark.parametrize("value, reason", [(1e9, r"\|x\| = 1\.7\d*e\+37 > sim\.position_bound = 1000"),
+                                           (float("nan"), r"x = nan \(not finite\)")])
 def test_diverging_ship_reported_and_others_untouched(tmp_path, capsys, case1_b3, value, reason):
     cfg = case1_b3.config
     res = Simulation(cfg, controller=BlowUp(cfg, ship=1, k0=5, value=value)).run()
     # U_5 = 1e9 N gives |nu_6| ~ 1e9 h / 25.8 >> velocity_bound = 1e3: diverged at step 6
-    assert res.diverged == [{"ship": 1, "step": 6, "t": pytest.approx(0.12), "reason": reason}]
+    assert re.fullmatch(reason, res.diverged[0].pop("reason")), res.diverged
+    assert res.diverged == [{"ship": 1, "step": 6, "t": 0.12}]
     assert "acship: ship 1 diverged at step 6" in capsys.readouterr().err
     a = res.arrays
     assert np.isnan(a["eta"][6:, 1]).all() and np.isnan(a["nu"][6:, 1]).all()

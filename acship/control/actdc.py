@@ -5,6 +5,13 @@
 The TDC part is :class:`TDCController` unchanged, so every TDC option (D13,
 D16 in particular) is available; D16 `applied` feeds the applied U back into
 the TDE recursion.
+
+A diverged ship is frozen whole (issue 11): the runner's ``set_alive`` mask goes
+to the learner (``learner.alive``: a dead ship takes no learning step), its
+recorded weights over time are NaN from its divergence step on, like every other
+recorded array, and its weights (``weights_final.npz``, checkpoints) stay those at
+divergence: the controller puts a dead ship's weights back after each learner step,
+so this holds for a learner that does not honour ``alive`` too.
 """
 
 from __future__ import annotations
@@ -50,6 +57,7 @@ class ACTDCController(Controller):
         self.weights_init = self.learner.export()  # the weights this episode starts from
         self.learner.reset_episode()
         self.learner.learning = not self.frozen
+        self.learner.alive = self._alive = None  # every ship alive until the runner says otherwise
         self.omega_prev = None
         mbar = self.tdc.mbar
         self.gain = 1.0 / mbar if self.lc.gain == "inverse" else mbar
@@ -72,19 +80,39 @@ class ACTDCController(Controller):
         if self.omega_prev is None:
             self.omega_prev = omega  # omega(-h) = omega(0)
         q = torch.cat([self.omega_prev, omega], -1)
+        alive = self._alive
+        kept = None
+        if alive is not None and not getattr(self.learner, "honours_alive", False):
+            kept = [p.detach().clone() for p in self._learner_params()]
         u_ac, stats = self.learner.step(q)
+        if kept is not None:  # a dead ship's weights stay those at divergence, whatever the learner did
+            with torch.no_grad():
+                for p, old in zip(self._learner_params(), kept):
+                    p.copy_(torch.where(alive.view(-1, *([1] * (p.dim() - 1))), p, old))
         U = u_tdc + self.gain * u_ac                      # eq. 23, D17
         self.tdc.commit(u_tdc, U)
         self.omega_prev = omega
         i = self._rec_idx.get(k)
         if i is not None and self._rec_ships:
             wa, wc = self.learner.output_weights()
-            self.Wa_t[i] = wa.detach()[self._ships_t]
-            self.Wc_t[i] = wc.detach()[self._ships_t]
+            wa, wc = wa.detach()[self._ships_t], wc.detach()[self._ships_t]
+            if alive is not None:  # NaN from the divergence step on, as the runner records every array
+                dead = ~alive[self._ships_t].view(-1, 1, 1)
+                wa, wc = wa.masked_fill(dead, float("nan")), wc.masked_fill(dead, float("nan"))
+            self.Wa_t[i] = wa
+            self.Wc_t[i] = wc
         info = {"u_tdc": u_tdc, "u_ac": u_ac, **stats}
         wa, wc = self.learner.output_weights()
         info["weights"] = {self._out_name("a"): wa.detach(), self._out_name("c"): wc.detach()}
         return U, info
+
+    def set_alive(self, alive) -> None:
+        self._alive = alive
+        if self.learner is not None:
+            self.learner.alive = alive
+
+    def _learner_params(self) -> list:
+        return [*self.learner.actor.parameters(), *self.learner.critic.parameters()]
 
     def _out_name(self, net: str) -> str:
         n = (self.learner.actor if net == "a" else self.learner.critic).n_layers

@@ -115,6 +115,12 @@ class Controller(ABC):
     def act(self, k: int, obs: Observation, ref: Reference) -> tuple[torch.Tensor, dict]:
         """Return (U_k: (B, 3), {field: (B, *shape)})."""
 
+    def set_alive(self, alive: torch.Tensor) -> None:
+        """The runner's (B,) bool device tensor of the ships still alive, handed over after its
+        divergence check each step (no host sync).  From a ship's divergence step on nothing of
+        it may change (issue 11): a controller with state that learns freezes that ship's
+        state; the default, for a controller without such state, ignores it."""
+
     # ------------------------------------------------------------ outputs
     def metrics_extra(self) -> dict:
         """Extra per-ship scalars for metrics.json (e.g. learner statistics)."""

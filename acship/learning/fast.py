@@ -61,6 +61,7 @@ def fast_path_supported(lc) -> tuple[bool, str]:
 class FastHDPLearner(HDPLearner):
     implementation = "fast"
     speed_rank = 10
+    honours_alive = True  # a dead ship takes no step here: the controller need not restore its weights
 
     @classmethod
     def supports(cls, lc, device="cpu") -> tuple[bool, str]:

@@ -11,9 +11,15 @@ Per control step k (D6, D27):
     observer.after_control(k, U_k)
 
 Divergence (NaN, inf, or a state beyond the configured bounds) is detected
-on the device without a host sync; a diverged ship is frozen at its last
-finite state, its later samples are NaN in the outputs, and the other ships
-run on.
+on the device without a host sync; a diverged ship is frozen whole (issue 11):
+its state stays at its last finite value, the controller is told through
+``set_alive`` so that nothing of the ship learns on, its later samples are
+NaN in the outputs, and the other ships run on.  The reason names the state
+component and the bound it crossed (``|y| = 5.13 > sim.position_bound = 5.1``).
+
+The config is validated where it enters (``Runner``, ``Simulation``,
+``simulate``: the loader's checks and messages, issue 11), and the config's
+warnings (windows cut by ``sim.duration``, ...) are logged once per process.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from ..config.checks import config_warnings
 from ..config.load import validate_config
 from ..config.schema import RunConfig
 from ..control.base import Reference
@@ -35,7 +42,12 @@ from .recorder import Recorder
 
 LOG = get_logger("acship.runs")
 
-__all__ = ["DTYPES", "RunResult", "Runner", "Simulation", "divergence_lines", "resolve_device", "simulate"]
+__all__ = ["DTYPES", "RunResult", "Runner", "Simulation", "divergence_lines", "divergence_reason", "format_time",
+           "resolve_device", "simulate"]
+
+#: the state components in the order the runner stacks them, and the bound each is held to
+STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
+_WARNED: set[str] = set()
 
 
 @dataclass
@@ -58,6 +70,7 @@ class Runner:
     """One episode of B ships: the loop of D6/D27 over the parts it is handed."""
 
     def __init__(self, cfg: RunConfig, parts: Parts, episode: int = 0):
+        cfg = validate_config(cfg)  # a config built or changed in Python gets the CLI's checks (issue 11)
         self.cfg, self.parts, self.episode = cfg, parts, episode
         self.h, self.T, self.B = cfg.sim.dt, cfg.steps, cfg.batch
         self.dtype, self.device = parts.dtype, parts.device
@@ -72,6 +85,10 @@ class Runner:
     def run(self, progress: bool = False, log=None) -> RunResult:
         cfg, B, T, h, dt, dev = self.cfg, self.B, self.T, self.h, self.dtype, self.device
         t0 = time.perf_counter()
+        for msg in config_warnings(cfg):
+            if msg not in _WARNED:  # once per process: train runs one Runner per episode
+                _WARNED.add(msg)
+                LOG.warning(f"acship: warning: {msg}")
         dist = self.disturbance_factory(cfg.disturbance, T, h, B, cfg.seed, dt, dev, self.episode)
         eta_d, eta_d_dot, eta_d_ddot = self.reference()
         eta = eta_d[0].expand(B, 3) + torch.tensor(cfg.initial.offset, dtype=dt, device=dev)
@@ -86,9 +103,11 @@ class Runner:
         acc = MetricsAccumulator(T, h, cfg.metrics.t_after, B, dt, dev)
 
         alive = torch.ones(B, dtype=torch.bool, device=dev)
+        self.controller.set_alive(alive)
         div_step = torch.full((B,), T + 1, dtype=torch.long, device=dev)
-        reason = torch.zeros(B, dtype=torch.long, device=dev)
+        div_state = torch.zeros(B, 6, dtype=dt, device=dev)  # [eta, nu] that crossed (for the reason)
         pos_b, vel_b = cfg.sim.position_bound, cfg.sim.velocity_bound
+        bounds = torch.tensor([pos_b] * 3 + [vel_b] * 3, dtype=dt, device=dev)
         on_cpu = dev.type == "cpu"
 
         bar = None
@@ -118,13 +137,13 @@ class Runner:
                 log.step(k, e, U, info)
             eta_n, nu_n = self.plant.step(eta, nu, U, gamma, h)
             self.observer.after_control(k, U)
-            # divergence (issue 2), on the device
-            finite = torch.isfinite(eta_n).all(-1) & torch.isfinite(nu_n).all(-1)
-            big = (eta_n.abs() > pos_b).any(-1) | (nu_n.abs() > vel_b).any(-1)
-            bad = alive & (~finite | big)
-            div_step = torch.where(bad, torch.full_like(div_step, k + 1), div_step)
-            reason = torch.where(bad, torch.where(finite, 2, 1), reason)
+            # divergence (issue 2), on the device; the crossing state is kept for the reason
+            state = torch.cat([eta_n, nu_n], -1)
+            bad = alive & (~torch.isfinite(state).all(-1) | (state.abs() > bounds).any(-1))
+            div_step = torch.where(bad, k + 1, div_step)
+            div_state = torch.where(bad[:, None], state, div_state)
             alive = alive & ~bad
+            self.controller.set_alive(alive)  # from this step on nothing of a diverged ship changes
             a = alive[:, None]
             eta = torch.where(a, eta_n, eta)
             nu = torch.where(a, nu_n, nu)
@@ -136,13 +155,13 @@ class Runner:
             bar.close()
 
         div_np = div_step.cpu().numpy()
-        reasons = reason.cpu().numpy()
+        states = div_state.cpu().numpy()
         diverged_mask = div_np <= T
         diverged = []
         for b in np.nonzero(diverged_mask)[0]:
             s = int(div_np[b])
-            why = "state not finite" if reasons[b] == 1 else "state beyond sim.position_bound/velocity_bound"
-            diverged.append({"ship": int(b), "step": s, "t": s * h, "reason": why})
+            diverged.append({"ship": int(b), "step": s, "t": round(s * h, 9),
+                             "reason": divergence_reason(states[b], pos_b, vel_b)})
         for line in divergence_lines(diverged):
             LOG.warning(line)
 
@@ -163,6 +182,7 @@ class Simulation(Runner):
 
     def __init__(self, cfg: RunConfig, controller=None, observer=None, episode: int = 0,
                  disturbance=None):
+        cfg = validate_config(cfg)  # before any part is built from it
         super().__init__(cfg, build_parts(cfg, controller, observer, disturbance), episode)
 
 
@@ -175,7 +195,36 @@ def simulate(cfg: RunConfig, progress: bool = False, controller=None, observer=N
         return Simulation(cfg, controller, observer, episode, disturbance).run(progress=progress, log=log)
 
 
+def format_time(t: float) -> str:
+    """A time in s as a user reads it: 8.04, not 8.040000000000001 (k h in floating point)."""
+    return f"{round(float(t), 9):.12g}"
+
+
+def _fmt_beyond(v: float, bound: float) -> str:
+    """|v| > bound with the fewest significant digits (at least 3) that still read as beyond it."""
+    for digits in range(3, 18):
+        text = f"{v:.{digits}g}"
+        if float(text) > bound:
+            return text
+    return repr(v)
+
+
+def divergence_reason(state, position_bound: float, velocity_bound: float) -> str:
+    """Why a ship diverged, from the [x, y, psi, u, v, r] that crossed: the first component that
+    is not finite (``v = nan (not finite)``), else the first beyond its bound
+    (``|y| = 5.13 > sim.position_bound = 5.1``)."""
+    state = [float(x) for x in state]
+    for name, x in zip(STATE_NAMES, state):
+        if not np.isfinite(x):
+            return f"{name} = {x} (not finite)"
+    for i, (name, x) in enumerate(zip(STATE_NAMES, state)):
+        key, bound = ("sim.position_bound", position_bound) if i < 3 else ("sim.velocity_bound", velocity_bound)
+        if abs(x) > bound:
+            return f"|{name}| = {_fmt_beyond(abs(x), bound)} > {key} = {bound:.15g}"
+    return "state beyond sim.position_bound / sim.velocity_bound"  # pragma: no cover - not reached
+
+
 def divergence_lines(diverged: list[dict]) -> list[str]:
     """One line per diverged ship (the runner logs them to the ``acship`` logger; it prints nothing)."""
-    return [f"acship: ship {d['ship']} diverged at step {d['step']} (t = {d['t']:.2f} s): {d['reason']}; "
-            "its later samples are NaN" for d in diverged]
+    return [f"acship: ship {d['ship']} diverged at step {d['step']} (t = {format_time(d['t'])} s): "
+            f"{d['reason']}; its later samples are NaN" for d in diverged]
