@@ -84,14 +84,36 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
     return data
 
 
-def load_raw(path: str | Path) -> dict:
+def read_toml(path: str | Path, what: str = "config file") -> tuple[dict, str]:
+    """(data, text) of a TOML file; a ConfigError naming the file and what is wrong with it
+    (missing, a folder, unreadable, not UTF-8, not TOML) otherwise."""
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{what} {str(path)!r} is a folder; expected a TOML file")
     if not path.is_file():
-        raise ConfigError(f"config file {str(path)!r} does not exist")
+        raise ConfigError(f"{what} {str(path)!r} does not exist")
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{what} {str(path)!r} is not UTF-8 text (byte {exc.start}); expected a TOML file "
+                          "in UTF-8") from None
+    except OSError as exc:
+        raise ConfigError(f"{what} {str(path)!r} cannot be read ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
+    path = Path(path)
+    here = path.resolve()
+    if here in _chain:  # a base = cycle would recurse for ever
+        names = " -> ".join(p.name for p in (*_chain, here))
+        raise ConfigError(f"{path}: base = ... forms a cycle ({names}); a config may not extend itself")
+    data, _ = read_toml(path, "config file" if not _chain else f"base config (of {_chain[-1].name})")
+    if not isinstance(data.get("base", ""), str):
+        raise ConfigError(f"{path}: base: expected a path (string) to a config file, got {data['base']!r}")
     # the [meta] table that config_to_toml writes (seed, versions) is information, not config:
     # a run's config.toml loads back as the config that produced it.
     data.pop("meta", None)
@@ -99,7 +121,7 @@ def load_raw(path: str | Path) -> dict:
         data["plugins"] = [resolve_plugin(p, path.parent) for p in data["plugins"]]
     base = data.pop("base", None)
     if base is not None:  # a config may extend another (path relative to itself)
-        parent = load_raw(path.parent / base)
+        parent = load_raw(path.parent / base, (*_chain, here))
         data = merge(parent, data)
     return data
 

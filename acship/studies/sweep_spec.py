@@ -8,11 +8,11 @@ import hashlib
 import itertools
 import json
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..config import ConfigError, RunConfig, load_raw
+from ..config.load import read_toml
 
 SWEEP_KEYS = ("name", "description", "base", "ships", "seed", "threads", "metrics", "set", "grid",
               "cells", "baseline", "plots")
@@ -232,13 +232,7 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
     ``overrides`` (``KEY=VALUE`` strings, as ``--set``) apply to every cell after its own
     overrides, and ``ships`` replaces the file's: both for quick or resized runs of a study."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"sweep file {str(path)!r} does not exist")
-    text = path.read_text()
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data, text = read_toml(path, "sweep file")  # missing, a folder, not UTF-8, not TOML: one line
     unknown = [k for k in data if k not in SWEEP_KEYS]
     if unknown:
         raise ConfigError(f"sweep file: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(SWEEP_KEYS))
