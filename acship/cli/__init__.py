@@ -1,6 +1,8 @@
 """The ``acship`` command line.  Thin: parse, build from config, call the library, write.
 
-Bad input exits with status 2 and one line on stderr, never a traceback.
+Bad input exits with status 2 and one line on stderr, never a traceback: a bad
+flag (argparse), a bad config value, file or folder (ConfigError and the OS's
+errors, naming the file).  Ctrl-C exits with status 130 and one line.
 """
 
 from __future__ import annotations
@@ -10,6 +12,13 @@ import importlib
 import sys
 
 from ..errors import ConfigError
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a bad flag is one line (the usage block would bury it), exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _common(p: argparse.ArgumentParser, config: bool = True, out_required: bool = True) -> None:
@@ -28,7 +37,7 @@ def _common(p: argparse.ArgumentParser, config: bool = True, out_required: bool 
 def build_parser() -> argparse.ArgumentParser:
     from .._version import __version__
 
-    ap = argparse.ArgumentParser(prog="acship", description="AC-TDC on CyberShip II: simulate, "
+    ap = OneLineParser(prog="acship", description="AC-TDC on CyberShip II: simulate, "
                                  "train, evaluate, reproduce the paper, sweep, benchmark.")
     ap.add_argument("--version", action="version", version=f"acship {__version__}")
     sp = ap.add_subparsers(dest="command", required=True)
@@ -39,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sp.add_parser("train", help="N episodes, weights carried from episode to episode")
     _common(p)
     p.add_argument("--episodes", type=int, required=True)
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out from its last "
+                   "whole checkpoint (same config)")
 
     p = sp.add_parser("evaluate", help="held-out episodes from a checkpoint")
     _common(p)
@@ -53,6 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     p.add_argument("--quick", action="store_true", help="few ships, short runs, same code path")
     p.add_argument("--force", action="store_true")
+    p.add_argument("--resume", action="store_true", help="keep the whole runs of an interrupted reproduction")
     p.add_argument("--no-progress", action="store_true")
 
     p = sp.add_parser("sweep", help="an ablation grid of batched runs")
@@ -101,10 +113,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("acship: interrupted; files already written are complete", file=sys.stderr)
         return 130
-    except (ConfigError, ValueError, FileNotFoundError, RuntimeError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"acship {args.command}: error: {msg}", file=sys.stderr)
+    except (ConfigError, ValueError, RuntimeError, OSError) as exc:
+        print(f"acship {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+
+
+def _one_line(exc: BaseException) -> str:
+    """The first line of an error; an OS error names its file (PermissionError: ..., 'path')."""
+    if isinstance(exc, OSError) and not isinstance(exc, FileNotFoundError) and exc.strerror:
+        where = f": {exc.filename!r}" if exc.filename else ""
+        return f"{exc.strerror}{where}"
+    text = str(exc)
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 if __name__ == "__main__":  # pragma: no cover

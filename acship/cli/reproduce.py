@@ -24,7 +24,8 @@ def command_line(args) -> str:
 
 def cmd_reproduce(args) -> int:
     facts = reproduce(args.out, ships=args.ships, seed=args.seed, device=args.device, quick=args.quick,
-                      force=args.force, progress=not args.no_progress, command=command_line(args))
+                      force=args.force, progress=not args.no_progress, command=command_line(args),
+                      resume=getattr(args, "resume", False))
     plan = facts["plan"]
     print(f"acship reproduce: {plan['ships']} ships x 2 cases x 2 controllers in {plan['wall_total_s']:.1f} s "
           f"-> {Path(args.out) / 'report.md'}")

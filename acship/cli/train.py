@@ -1,14 +1,31 @@
-"""``acship train`` and ``acship evaluate``: thin commands over :mod:`acship.runs.episodes`."""
+"""``acship train`` and ``acship evaluate``: thin commands over :mod:`acship.runs.episodes`.
+
+``train --resume`` continues an interrupted run from its last whole checkpoint
+(:mod:`acship.runs.checkpoints`) and ends with the files an uninterrupted run
+writes; TensorBoard events go to a temporary folder moved into place at the end
+(the resumed run logs the kept episodes' curves again from episodes.json).
+"""
 
 from __future__ import annotations
 
+import shutil
 import sys
+from pathlib import Path
 
 from ..config import config_to_toml, load_config
 from ..control.base import build_controller
 from ..errors import ConfigError
-from ..runs.atomic import atomic_write_bytes, atomic_write_json
+from ..runs.atomic import (
+    atomic_write_bytes,
+    atomic_write_json,
+    holds_run,
+    leftovers,
+    move_into_place,
+    removed_if_left_empty,
+    temp_dir,
+)
 from ..runs.build import torch_threads
+from ..runs.checkpoints import read_checkpoint, train_resume_point
 from ..runs.episodes import (
     EVAL_EPISODE_OFFSET,
     controller_from_checkpoint,
@@ -17,7 +34,7 @@ from ..runs.episodes import (
     require_learning_controller,
     save_checkpoint,
 )
-from ..runs.folders import prepare_out, run_meta, write_run
+from ..runs.folders import check_out, prepare_out, run_meta, write_run
 from ..runs.runner import Simulation
 
 __all__ = ["EVAL_EPISODE_OFFSET", "cmd_evaluate", "cmd_train", "controller_from_checkpoint", "load_checkpoint"]
@@ -38,16 +55,38 @@ def cmd_train(args) -> int:
 def _train(args, cfg) -> int:
     if args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
-    out = prepare_out(args.out, args.force)
-    controller = build_controller(cfg, seed=cfg.seed)
-    ep_log = None
+    with removed_if_left_empty(check_out(args.out)):
+        return _train_into(args, cfg)
+
+
+def _train_into(args, cfg) -> int:
+    out = Path(args.out)
+    start, history, controller = 0, [], None
+    if getattr(args, "resume", False) and holds_run(out):
+        point = train_resume_point(out, cfg, args.episodes)
+        if point.complete:
+            print(f"acship train: {str(out)!r} already holds all {args.episodes} episode(s); nothing to do")
+            return 0
+        for p in leftovers(out):  # a killed run's temporary files and folders
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
+        start, history = point.start, point.history
+        if point.state is not None:
+            controller = controller_from_checkpoint(cfg, point.state, frozen=False)
+        print(f"acship train: resuming at episode {start} ({start} kept)", file=sys.stderr)
+    else:
+        out = prepare_out(out, args.force)
+    if controller is None:
+        controller = build_controller(cfg, seed=cfg.seed)
+    ep_log = tb_tmp = None
     if cfg.log.tensorboard:
         from ..runs.tblog import EpisodeLogger
 
-        ep_log = EpisodeLogger(out / "tensorboard")
-    history = []
+        tb_tmp = temp_dir(out, "tensorboard")  # moved into place when training ends
+        ep_log = EpisodeLogger(tb_tmp)
+        for h in history:  # the kept episodes' curves, as the uninterrupted run wrote them
+            ep_log.episode(h["episode"], {k: v for k, v in h.items() if k != "episode"})
     try:
-        for ep in range(args.episodes):
+        for ep in range(start, args.episodes):
             result = Simulation(cfg, controller=controller, episode=ep).run(progress=not args.no_progress)
             summary = episode_summary(result)
             history.append({"episode": ep, **summary})
@@ -57,9 +96,15 @@ def _train(args, cfg) -> int:
             print(f"episode {ep}: RMSE x {summary['rmse_x_all']:.4g} y {summary['rmse_y_all']:.4g} "
                   f"psi {summary['rmse_psi_all']:.4g}", file=sys.stderr)
             atomic_write_json(out / "episodes.json", history)
+        if ep_log is not None:
+            ep_log.close()
+            move_into_place(tb_tmp, out / "tensorboard")
+            tb_tmp = None
     finally:
         if ep_log is not None:
             ep_log.close()
+        if tb_tmp is not None:  # interrupted: no partial event file stays (resume logs them again)
+            shutil.rmtree(tb_tmp, ignore_errors=True)
     write_run(out / "last_episode", result, {"episode": args.episodes - 1})
     atomic_write_bytes(out / "checkpoints" / "final.pt",
                        (out / "checkpoints" / f"episode_{args.episodes - 1:04d}.pt").read_bytes())
@@ -75,10 +120,24 @@ def cmd_evaluate(args) -> int:
 
 
 def _evaluate(args, cfg) -> int:
-    state = load_checkpoint(args.weights)
-    out = prepare_out(args.out, args.force)
     if args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
+    state = read_checkpoint(args.weights)
+    _checkpoint_fits(cfg, state, args.weights)  # before any output exists
+    with removed_if_left_empty(check_out(args.out)):
+        return _evaluate_into(args, cfg, state)
+
+
+def _checkpoint_fits(cfg, state, path) -> None:
+    try:
+        controller_from_checkpoint(cfg, state, True)
+    except (ConfigError, ValueError, KeyError, TypeError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(f"--weights {str(path)!r} does not fit this config: {msg}") from None
+
+
+def _evaluate_into(args, cfg, state) -> int:
+    out = prepare_out(args.out, args.force)
     summaries = []
     for i in range(args.episodes):
         controller = controller_from_checkpoint(cfg, state, args.frozen)

@@ -1,16 +1,55 @@
-"""Atomic output writing: every file goes to a temporary name, then os.replace."""
+"""Atomic output writing: every file goes to a temporary name, then os.replace.
+
+A file written here gets the mode an ordinary ``open()`` would give it under the
+user's umask (0644 under umask 022), not ``mkstemp``'s 0600, so that a lab's shared
+results folder stays readable (issue 11); a temporary folder (TensorBoard events,
+moved into place when the run ends) gets the mode ``mkdir`` would give it.
+
+A folder "holds a run" when it has any file or folder a run writes, or the
+leftovers of one that was killed (temporary files and folders), so that a rerun
+into it without ``--force`` (or ``--resume``) is refused instead of mixing old
+output with new.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-RUN_MARKERS = ("metrics.json", "config.toml", "trajectory.npz")
+#: what a run folder holds (write_run, run_to_folder, train); any of them marks a folder as a run's
+RUN_MARKERS = ("metrics.json", "config.toml", "trajectory.npz", "weights_init.npz", "weights_final.npz",
+               "tensorboard", "episodes.json", "checkpoints", "last_episode")
+#: the temporary names a killed writer may leave behind (atomic_file, temp_dir)
+LEFTOVER_GLOBS = (".*.tmp",)
+
+
+def current_umask() -> int:
+    """The process's umask, read without changing it where Linux says it (/proc/self/status)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    old = os.umask(0o022)  # elsewhere: set and restore (the only portable way to read it)
+    os.umask(old)
+    return old
+
+
+def _chmod_like_open(fd_or_path, mode: int) -> None:
+    wanted = mode & ~current_umask()
+    if isinstance(fd_or_path, int):
+        if hasattr(os, "fchmod"):
+            os.fchmod(fd_or_path, wanted)
+    else:
+        os.chmod(fd_or_path, wanted)
 
 
 @contextlib.contextmanager
@@ -21,6 +60,7 @@ def atomic_file(path: str | Path):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        _chmod_like_open(fd, 0o666)  # mkstemp's 0600 would hide the results from colleagues
         with os.fdopen(fd, "wb") as f:
             yield f
             f.flush()
@@ -30,6 +70,25 @@ def atomic_file(path: str | Path):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def temp_dir(parent: str | Path, name: str) -> Path:
+    """A new empty folder ``parent/.name.XXXX.tmp`` with mkdir's mode under the umask (mkdtemp's
+    is 0700), to be moved into place with :func:`move_into_place` when whole."""
+    parent = Path(parent)
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".tmp", dir=parent))
+    _chmod_like_open(tmp, 0o777)
+    return tmp
+
+
+def move_into_place(tmp: str | Path, final: str | Path) -> Path:
+    """Rename a finished temporary folder onto ``final`` (an old ``final`` is removed first)."""
+    final = Path(final)
+    if final.exists():
+        shutil.rmtree(final) if final.is_dir() else final.unlink()
+    os.replace(tmp, final)
+    return final
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -69,6 +128,42 @@ def atomic_write_npz(path, **arrays) -> None:
         np.savez(f, **arrays)
 
 
-def holds_run(folder: str | Path) -> bool:
+def leftovers(folder: str | Path) -> list[Path]:
+    """Temporary files and folders that a killed writer left in ``folder`` (not below it)."""
     folder = Path(folder)
-    return folder.is_dir() and any((folder / m).exists() for m in RUN_MARKERS)
+    return sorted(p for g in LEFTOVER_GLOBS for p in folder.glob(g))
+
+
+def holds_run(folder: str | Path) -> bool:
+    """True if ``folder`` has any output of a run, whole or partial (see the module docstring)."""
+    folder = Path(folder)
+    return folder.is_dir() and (any((folder / m).exists() for m in RUN_MARKERS) or bool(leftovers(folder)))
+
+
+def clear_run(folder: str | Path) -> None:
+    """Remove what :func:`holds_run` looks for (``--force``): a new run must not mix with an old one."""
+    folder = Path(folder)
+    for p in [folder / m for m in RUN_MARKERS] + leftovers(folder):
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+
+
+def has_no_files(folder: str | Path) -> bool:
+    """True if ``folder`` (a folder) has no file anywhere below it."""
+    return not any(p.is_file() or p.is_symlink() for p in Path(folder).rglob("*"))
+
+
+@contextlib.contextmanager
+def removed_if_left_empty(folder: str | Path):
+    """On an error (or interrupt) inside the block, remove ``folder`` if the block created it and
+    left no file in it: an error found before a run starts leaves no empty output folder."""
+    folder = Path(folder)
+    existed = folder.exists()
+    try:
+        yield folder
+    except BaseException:
+        if not existed and folder.is_dir() and has_no_files(folder):
+            shutil.rmtree(folder, ignore_errors=True)
+        raise

@@ -1,12 +1,18 @@
 """Writing a run's folder: trajectory.npz, metrics.json, config.toml (issue 2, 3).
 
 Each file is written atomically (temporary file, then rename), so a run
-killed at any moment leaves whole files or none.
+killed at any moment leaves whole files or none.  TensorBoard events go to a
+temporary folder that is moved to ``tensorboard/`` when the run ends (issue 11);
+``config.toml`` is written last, so a folder with it is a whole run.  A folder
+with any output or leftover of a run is refused without ``--force``, which
+clears it first; an error before a run starts leaves no empty folder behind.
 """
 
 from __future__ import annotations
 
+import os
 import platform
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -14,14 +20,40 @@ import torch
 
 from .._version import __version__
 from ..config.load import config_to_toml
-from ..errors import OutputExists
-from .atomic import atomic_write_json, atomic_write_npz, atomic_write_text, holds_run
+from ..errors import ConfigError, OutputExists
+from .atomic import (
+    atomic_write_json,
+    atomic_write_npz,
+    atomic_write_text,
+    clear_run,
+    holds_run,
+    move_into_place,
+    removed_if_left_empty,
+    temp_dir,
+)
+
+
+def check_out(out: str | Path, flag: str = "--out") -> Path:
+    """``out`` usable as an output folder (missing, or a folder); a ConfigError naming it otherwise."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{flag} {str(out)!r} is a file; expected a folder (created when missing)")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"{flag} {str(out)!r}: {str(parent)!r} is a file, not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK) and not out.exists():
+                raise ConfigError(f"{flag} {str(out)!r}: no permission to create it in {str(parent)!r}")
+            break
+    return out
 
 
 def prepare_out(out: str | Path, force: bool = False) -> Path:
-    out = Path(out)
-    if holds_run(out) and not force:
-        raise OutputExists(f"--out {str(out)!r} already holds a run; pass --force to overwrite it")
+    out = check_out(out)
+    if holds_run(out):
+        if not force:
+            raise OutputExists(f"--out {str(out)!r} already holds a run; pass --force to overwrite it")
+        clear_run(out)  # old files the new run would not rewrite must not stay beside it
     out.mkdir(parents=True, exist_ok=True)
     return out
 
@@ -50,25 +82,33 @@ def write_run(out: str | Path, result, extra_meta: dict | None = None) -> Path:
 
 def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
     """Run a config and write its folder (trajectory, metrics, config, weights, TensorBoard)."""
-    from .runner import Simulation, validate_config
     from .build import resolve_device, torch_threads
+    from .runner import Simulation, validate_config
 
     cfg = validate_config(cfg)
     resolve_device(cfg.device)  # a bad --device fails before the output folder is made
-    out = prepare_out(out, force)
-    sim = Simulation(cfg)
-    log = None
-    if cfg.log.tensorboard:
-        from .tblog import RunLogger
+    with removed_if_left_empty(check_out(out)):
+        out = prepare_out(out, force)
+        sim = Simulation(cfg)
+        log = tb_tmp = None
+        try:
+            if cfg.log.tensorboard:
+                from .tblog import RunLogger
 
-        log = RunLogger(out / "tensorboard", cfg, scalars=sim.controller.tensorboard_scalars)
-    try:
-        with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
-            result = sim.run(progress=progress, log=log)
-    finally:
-        if log is not None:
-            log.close()
-    if log is not None:
-        log.final(result)
-    write_run(out, result)
+                tb_tmp = temp_dir(out, "tensorboard")  # moved into place when the run is whole
+                log = RunLogger(tb_tmp, cfg, scalars=sim.controller.tensorboard_scalars)
+            try:
+                with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
+                    result = sim.run(progress=progress, log=log)
+            finally:
+                if log is not None:
+                    log.close()
+            if log is not None:
+                log.final(result)
+                move_into_place(tb_tmp, out / "tensorboard")
+                tb_tmp = None
+        finally:
+            if tb_tmp is not None:  # interrupted or failed: no partial event file stays
+                shutil.rmtree(tb_tmp, ignore_errors=True)
+        write_run(out, result)  # config.toml last: a folder with it holds a whole run
     return result

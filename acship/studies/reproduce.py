@@ -21,13 +21,17 @@ Layout of ``--out``::
 ``--quick`` changes only the sizes: QUICK_SHIPS ships and, when
 QUICK_DURATION is set, ``sim.duration`` (one ``--set``-style override, listed
 in the report); the code path is the default run's.
+
+``--resume`` (issue 11) keeps every run folder that is whole (its config.toml,
+written last, exists) and holds the planned config, reruns the others, and then
+makes the figures and the report from the saved folders, so an interrupted
+reproduction ends where an uninterrupted one ends.
 """
 
 from __future__ import annotations
 
 import platform
 import shlex
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -37,7 +41,7 @@ import torch
 
 from ..config import load_config
 from ..config import preset_path as packaged_preset
-from ..runs.atomic import atomic_write_json, holds_run
+from ..runs.atomic import atomic_write_json, holds_run, removed_if_left_empty
 
 CASES = ("case1", "case2")
 CONTROLLERS = ("tdc", "actdc")
@@ -71,19 +75,34 @@ def plan_runs(ships: int, seed: int, device: str, quick: bool) -> list[dict]:
     return runs
 
 
+def planned_config(run: dict):
+    return load_config(run["preset"], list(run["overrides"]), batch=run["ships"], seed=run["seed"],
+                       device=run["device"])
+
+
 def execute(run: dict, folder: Path, force: bool, progress: bool) -> float:
-    """One run written like ``acship simulate`` writes it (shared wiring); wall time in s."""
+    """One run written like ``acship simulate`` writes it (shared wiring); wall time in s.
+    With ``force`` the folder's old run (TensorBoard events included) is cleared first."""
     from ..runs.folders import run_to_folder
 
-    cfg = load_config(run["preset"], list(run["overrides"]), batch=run["ships"], seed=run["seed"],
-                      device=run["device"])
-    if force:
-        stale = folder / "tensorboard"   # old event files would show up next to the new ones
-        if stale.is_dir() and holds_run(folder):
-            shutil.rmtree(stale)
+    cfg = planned_config(run)
     t0 = time.perf_counter()
     run_to_folder(cfg, folder, force, progress)
     return time.perf_counter() - t0
+
+
+def finished_run(run: dict, folder: Path) -> float | None:
+    """The recorded wall time of a whole run folder that holds the planned config, else None."""
+    import json
+
+    from ..runs.saved import load_config_toml
+
+    try:
+        if not (folder / "config.toml").is_file() or load_config_toml(folder / "config.toml") != planned_config(run):
+            return None
+        return float(json.loads((folder / "metrics.json").read_text())["wall_time_s"])
+    except (OSError, ValueError, KeyError):  # unreadable or half-written: run it again
+        return None
 
 
 def representative_ship(runs: dict) -> int:
@@ -104,9 +123,13 @@ def existing_outputs(out: Path) -> list[Path]:
 
 
 def reproduce(out: str | Path, ships: int | None = None, seed: int = 0, device: str = "cpu",
-              quick: bool = False, force: bool = False, progress: bool = True, command: str = "") -> dict:
-    """Run the four runs, make the figures and write the report; returns the report's facts."""
-    out = Path(out)
+              quick: bool = False, force: bool = False, progress: bool = True, command: str = "",
+              resume: bool = False) -> dict:
+    """Run the four runs, make the figures and write the report; returns the report's facts.
+    ``resume``: keep the whole runs of an interrupted reproduction, run the rest."""
+    from ..runs.folders import check_out
+
+    out = check_out(out)
     if ships is None:
         ships = QUICK_SHIPS if quick else DEFAULT_SHIPS
     if isinstance(ships, bool) or not isinstance(ships, int) or ships < 2:
@@ -114,12 +137,21 @@ def reproduce(out: str | Path, ships: int | None = None, seed: int = 0, device: 
     if seed < 0:
         raise ValueError(f"--seed: must be >= 0, got {seed}")
     found = existing_outputs(out)
-    if found and not force:
-        raise RuntimeError(f"--out {str(out)!r} already holds a reproduction ({found[0]}); pass --force to "
-                           "overwrite it")
+    if found and not (force or resume):
+        raise RuntimeError(f"--out {str(out)!r} already holds a reproduction ({found[0]}); pass --resume to "
+                           "finish it or --force to overwrite it")
     runs = plan_runs(ships, seed, device, quick)
-    out.mkdir(parents=True, exist_ok=True)
+    from ..runs.build import resolve_device
 
+    resolve_device(device)  # a bad --device (or preset) fails before anything is written
+    for run in runs:
+        planned_config(run)
+    with removed_if_left_empty(out):
+        out.mkdir(parents=True, exist_ok=True)
+        return _reproduce_into(out, runs, ships, seed, device, quick, force, progress, command, resume)
+
+
+def _reproduce_into(out, runs, ships, seed, device, quick, force, progress, command, resume) -> dict:
     wall = {}
     t_all = time.perf_counter()
     bar = None
@@ -130,10 +162,17 @@ def reproduce(out: str | Path, ships: int | None = None, seed: int = 0, device: 
     try:
         for run in runs:
             name = f"{run['case']}/{run['controller']}"
+            folder = out / run["case"] / run["controller"]
+            kept = finished_run(run, folder) if resume else None
+            if kept is not None:
+                wall[name] = kept
+                if bar is not None:
+                    bar.update(1)
+                continue
             if bar is not None:
                 bar.set_postfix_str(f"{name}, {ships} ships")
             # the runner's per-step bar only on a terminal (in a log file it is noise)
-            wall[name] = execute(run, out / run["case"] / run["controller"], force,
+            wall[name] = execute(run, folder, force or (resume and holds_run(folder)),
                                  progress and sys.stderr.isatty())
             if bar is not None:
                 bar.update(1)

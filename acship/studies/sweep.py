@@ -21,6 +21,14 @@ Crash safety: every file goes through acship.io (temporary name, then
 rename); a cell's ``done.json`` is written after all its other files, so a
 cell folder without it is half-written and ``--resume`` reruns it.  Only the
 driver process writes; workers (processes or Ray tasks) return results.
+
+Worker processes die with their driver (issue 11): they ignore SIGINT (Ctrl-C
+to the terminal's process group reaches the driver alone, so no worker prints
+a traceback), and each exits as soon as its parent is gone (Linux's parent-death
+signal, and a watchdog thread that polls the parent). On an interrupt the
+driver records every cell that has finished, kills the workers and exits at
+once; ``--resume`` reruns the rest.  A sweep whose every cell is invalid is bad
+input: a ConfigError before anything is written.
 """
 
 from __future__ import annotations
@@ -97,6 +105,13 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         raise ConfigError(f"--backend: {backend!r} is not allowed; allowed values: 'local', 'ray'")
     if jobs < 1:
         raise ConfigError(f"--jobs: expected an integer >= 1, got {jobs}")
+    from ..runs.folders import check_out
+
+    check_out(out)
+    errors = {c.cell_id: _pre_validate(c) for c in sweep.cells}
+    if sweep.cells and all(errors.values()):  # nothing would run: bad input, not a sweep result
+        first = sweep.cells[0]
+        raise ConfigError(f"every cell of the sweep is invalid; cell {first.cell_id}: {errors[first.cell_id]}")
     prepare_sweep_out(out, resume, force)
     atomic_write_text(out / "sweep.toml", sweep.raw_text)
     atomic_write_json(out / "plan.json", _plan_json(sweep))
@@ -110,7 +125,7 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
             wr.records[c.cell_id] = rec
             skipped += 1
             continue
-        err = _pre_validate(c)
+        err = errors[c.cell_id]
         if err is not None:  # an invalid override: recorded, never dispatched
             wr.record_failed(c, err)
             _log(f"acship sweep: cell {c.cell_id} failed: {err}")
@@ -160,23 +175,33 @@ def _run_pool(payloads: list[dict], on_result, jobs: int) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    ex = ProcessPoolExecutor(max_workers=min(jobs, len(payloads)), mp_context=mp.get_context("spawn"))
+    from .workers import ignoring_sigint, stop_workers, worker_init
+
+    ex = ProcessPoolExecutor(max_workers=min(jobs, len(payloads)), mp_context=mp.get_context("spawn"),
+                             initializer=worker_init, initargs=(os.getpid(),))
+    pending: dict = {}
     try:
-        pending = {ex.submit(run_cell, p): p for p in payloads}
+        with ignoring_sigint():  # the workers start during submit and inherit SIG_IGN from birth
+            pending = {ex.submit(run_cell, p): p for p in payloads}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for f in done:
                 p = pending.pop(f)
-                try:
-                    res = f.result()
-                except Exception as exc:  # the worker itself died (e.g. out of memory)
-                    res = {"cell_id": p["cell_id"], "status": "failed",
-                           "error": f"{type(exc).__name__}: worker died ({exc})"}
-                on_result(res)
+                on_result(_pool_result(f, p))
     except BaseException:
-        ex.shutdown(wait=False, cancel_futures=True)
+        # keep every cell that has finished, then stop at once (no wait for running cells)
+        for f in [f for f in pending if f.done() and not f.cancelled()]:
+            on_result(_pool_result(f, pending.pop(f)))
+        stop_workers(ex)
         raise
     ex.shutdown(wait=True)
+
+
+def _pool_result(f, p: dict) -> dict:
+    try:
+        return f.result()
+    except Exception as exc:  # the worker itself died (e.g. out of memory)
+        return {"cell_id": p["cell_id"], "status": "failed", "error": f"{type(exc).__name__}: worker died ({exc})"}
 
 
 def _run_ray(payloads: list[dict], on_result, jobs: int, address: str | None) -> None:
