@@ -71,6 +71,22 @@ def _window_warnings(key: str, windows, duration: float, h: float) -> list[str]:
 DEFAULT_RECORD_SHIPS = [0, 1, 2, 3]
 
 
+def _ship_model(key: str, pc) -> None:
+    """A [plant]-shaped section (the true ship, or the estimator's model of it)."""
+    m = pc.inertia_matrix
+    if m:
+        if (len(m) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in m)
+                or not all(is_number(x) for r in m for x in r)):
+            raise ConfigError(f"{key}.inertia_matrix: expected a 3x3 list of lists of finite numbers, got {m!r}")
+    allowed_d = {"d11", "d22", "d23", "d32", "d33"}
+    for k, v in pc.damping_coefficients.items():
+        if k not in allowed_d:
+            raise ConfigError(f"unknown key '{key}.damping_coefficients.{k}'; allowed keys: "
+                              + ", ".join(sorted(allowed_d)))
+        if not isinstance(v, list) or len(v) != 3 or not all(is_number(x) for x in v):
+            raise ConfigError(f"{key}.damping_coefficients.{k}: expected three finite numbers, got {v!r}")
+
+
 def core_checks(cfg) -> None:
     d = cfg.disturbance
     _windows("disturbance.deterministic_windows", d.deterministic_windows)
@@ -82,18 +98,8 @@ def core_checks(cfg) -> None:
         if not isinstance(dl, list) or len(dl) != 3 or not all(is_number(x) and x >= 0 for x in dl):
             raise ConfigError(f"disturbance.stochastic_delta[{i}]: expected three finite numbers >= 0 "
                               f"[Du, Dv, Dr], got {dl!r}")
-    m = cfg.plant.inertia_matrix
-    if m:
-        if (len(m) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in m)
-                or not all(is_number(x) for r in m for x in r)):
-            raise ConfigError(f"plant.inertia_matrix: expected a 3x3 list of lists of numbers, got {m!r}")
-    allowed_d = {"d11", "d22", "d23", "d32", "d33"}
-    for k, v in cfg.plant.damping_coefficients.items():
-        if k not in allowed_d:
-            raise ConfigError(f"unknown key 'plant.damping_coefficients.{k}'; allowed keys: "
-                              + ", ".join(sorted(allowed_d)))
-        if not isinstance(v, list) or len(v) != 3 or not all(is_number(x) for x in v):
-            raise ConfigError(f"plant.damping_coefficients.{k}: expected three numbers, got {v!r}")
+    _ship_model("plant", cfg.plant)
+    _ship_model("estimator.model", cfg.estimator.model)
     ln = cfg.controller.learner
     for key in ("actor_hidden", "critic_hidden"):
         sizes = getattr(ln, key)

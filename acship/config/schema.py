@@ -165,6 +165,9 @@ class EstimatorConfig:
     measurement_floor: float = opt(1e-4, "Lower bound on each filter measurement std (m for x, y; rad for "
                                    "psi), so that a noise-free sensor still gives an invertible S.",
                                    "issue 5", lo=0.0, lo_open=True)
+    model: PlantConfig = sub(PlantConfig, "The ship the filter believes in (its own M and D, same keys as "
+                             "[plant]); default the nominal paper preset, whatever [plant] says, so that a "
+                             "model-mismatch study changes the true ship only (issue 11).")
 
 
 @dataclass

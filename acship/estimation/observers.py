@@ -23,6 +23,7 @@ import math
 import torch
 
 from ..control.base import Observation
+from ..plant.cybership2 import ShipParams
 from ..plant.gnc import wrap_angle
 from .base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel
 from .ekf import BACKENDS
@@ -156,15 +157,19 @@ class NoEstimator(Estimator):
 
 @ESTIMATORS.register("ekf")
 class EKFEstimator(Estimator):
-    """The EKF of D30 over [eta, nu] (optionally with a disturbance bias) on the nominal model."""
+    """The EKF of D30 over [eta, nu] (optionally with a disturbance bias) on its own model of the
+    ship, ``[estimator.model]`` (default the nominal paper preset), not the true plant's ``params``:
+    a model-mismatch study changes the true ship and leaves the filter's belief alone (issue 11)."""
 
     @classmethod
     def build(cls, cfg, params, sensors, sigma):
         ec = cfg.estimator
+        dev = params.M.device
         if ec.measurement_noise:
             mx, my, mpsi = ec.measurement_noise
-            meas = torch.tensor([mx, my, math.radians(mpsi)], dtype=torch.float64, device=params.M.device)
+            meas = torch.tensor([mx, my, math.radians(mpsi)], dtype=torch.float64, device=dev)
         else:
             meas = sigma
-        model = DiscreteShipModel(params, cfg.disturbance.frame, cfg.sim.dt, cfg.sim.substeps, ec.bias)
+        believed = ShipParams.from_config(ec.model, torch.float64, dev)
+        model = DiscreteShipModel(believed, cfg.disturbance.frame, cfg.sim.dt, cfg.sim.substeps, ec.bias)
         return EKFObserver(sensors, model, ec.backend, meas, ec)

@@ -11,6 +11,7 @@ import math
 
 from ..config.checks import register_check
 from ..errors import ConfigError
+from ..plant.cybership2 import ShipParams
 from .base import ESTIMATORS, SENSORS
 
 
@@ -38,6 +39,16 @@ def _scalar(path: str, v, positive: bool = False) -> None:
         raise ConfigError(f"{path}: a standard deviation must be >= 0, got {v!r}")
 
 
+def _check_model(cfg) -> None:
+    """estimator.model: an inertia that D1/D2 allow (as plant is checked), named by its own key."""
+    pc = cfg.estimator.model
+    try:
+        ShipParams.build(pc.inertia, pc.damping, pc.inertia_matrix or None, pc.inertia_scale,
+                         pc.damping_coefficients)
+    except ValueError as exc:
+        raise ConfigError(str(exc).replace("plant.", "estimator.model.", 1)) from None
+
+
 @register_check("estimation")
 def check_estimation_config(cfg) -> None:
     """Raise ConfigError naming the field when [sensors] / [estimator] do not fit together."""
@@ -62,6 +73,7 @@ def check_estimation_config(cfg) -> None:
     for key in ("p0_position", "p0_heading_deg", "p0_velocity", "bias_p0", "measurement_floor"):
         _scalar(f"estimator.{key}", getattr(e, key), positive=True)
 
+    _check_model(cfg)
     if e.kind == "ekf" and not s.enabled:
         raise ConfigError("estimator.kind = 'ekf' needs sensors.enabled = true (the filter runs on the "
                           "noisy measurements of D30); set sensors.enabled = true or estimator.kind = 'none'")

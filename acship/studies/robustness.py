@@ -1,7 +1,8 @@
 """The measurement-robustness study (issue 5, item 5; D30, D31).
 
 For each preset (TDC and AC-TDC on both cases) and each observer (raw noisy
-sensors, or sensors plus the EKF), one batched run holds every noise level:
+sensors, sensors plus the EKF, or ``ekf-mismatch``: the EKF on its nominal model
+while the true ship is 25 % heavier, :data:`MISMATCH`), one batched run holds every noise level:
 ships [j N, (j + 1) N) measure with sigma_p = levels[j] and
 sigma_psi = levels[j] / 0.05 * 1 deg (D30's pair scaled alike), through the
 observer's per-ship ``noise_scale``.
@@ -43,9 +44,13 @@ from ..plant.disturbance import Disturbance
 from ..runs.metrics import summarize
 from ..runs.runner import simulate
 
+#: the true ship of the mismatch case: 25 % heavier than nominal (a loaded ship, D1's inertia_scale),
+#: while the EKF keeps its own nominal model ([estimator.model], issue 11)
+MISMATCH = ("plant.inertia_scale=1.25",)
 OBSERVERS = {
     "raw": ["sensors.enabled=true"],
     "ekf": ["sensors.enabled=true", 'estimator.kind="ekf"'],
+    "ekf-mismatch": ["sensors.enabled=true", 'estimator.kind="ekf"', *MISMATCH],
 }
 REFERENCE_SIGMA_P = 0.05      # D30: sigma_p = 0.05 m goes with sigma_psi = 1 deg
 REFERENCE_SIGMA_PSI_DEG = 1.0
@@ -89,7 +94,7 @@ def preset_path(name: str) -> Path:
 
 def _seen_position_error(arrays: dict, observer: str) -> np.ndarray:
     """(B,) RMSE over time of the position the controller was given (z or eta_hat) against eta."""
-    seen = arrays["eta_hat"] if observer == "ekf" else arrays["z"]
+    seen = arrays["eta_hat"] if observer.startswith("ekf") else arrays["z"]
     d = seen[..., 0:2] - arrays["eta"][..., 0:2]
     return np.sqrt(np.mean(np.sum(d * d, -1), 0))
 
@@ -279,7 +284,9 @@ def plot(rows, path, metrics=None, title=None) -> Path:
     fig, axes = plt.subplots(len(cases), len(metrics), figsize=(4.8 * len(metrics), 3.6 * len(cases)),
                              squeeze=False)
     styles = {("tdc", "raw"): ("C0", "--", "o", 2.6), ("tdc", "ekf"): ("C0", "-", "o", 2.6),
-              ("actdc", "raw"): ("C3", "--", "s", 1.2), ("actdc", "ekf"): ("C3", "-", "s", 1.2)}
+              ("tdc", "ekf-mismatch"): ("C0", ":", "o", 2.6),
+              ("actdc", "raw"): ("C3", "--", "s", 1.2), ("actdc", "ekf"): ("C3", "-", "s", 1.2),
+              ("actdc", "ekf-mismatch"): ("C3", ":", "s", 1.2)}
     for i, case in enumerate(cases):
         for j, (m, label) in enumerate(metrics):
             ax = axes[i, j]
@@ -291,7 +298,8 @@ def plot(rows, path, metrics=None, title=None) -> Path:
                 y = np.array([r[m] for r in sel])
                 lo = np.array([r.get(f"{m}_lo", np.nan) for r in sel])
                 hi = np.array([r.get(f"{m}_hi", np.nan) for r in sel])
-                name = {"tdc": "TDC", "actdc": "AC-TDC"}.get(ctrl, ctrl) + (" + EKF" if obs == "ekf" else ", raw")
+                name = {"tdc": "TDC", "actdc": "AC-TDC"}.get(ctrl, ctrl) + {
+                    "ekf": " + EKF", "ekf-mismatch": " + EKF, ship 1.25 M"}.get(obs, ", raw")
                 ax.plot(x, y, color=col, ls=ls, marker=mk, ms=4, lw=lw, label=name)
                 ax.fill_between(x, lo, hi, color=col, alpha=0.15, lw=0)
             vals = np.array([r[m] for r in rows if r["case"] == case], dtype=float)
