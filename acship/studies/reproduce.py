@@ -41,6 +41,7 @@ import torch
 
 from ..config import load_config
 from ..config import preset_path as packaged_preset
+from ..errors import ConfigError, OutputExists
 from ..runs.atomic import atomic_write_json, holds_run, removed_if_left_empty
 
 CASES = ("case1", "case2")
@@ -133,12 +134,12 @@ def reproduce(out: str | Path, ships: int | None = None, seed: int = 0, device: 
     if ships is None:
         ships = QUICK_SHIPS if quick else DEFAULT_SHIPS
     if isinstance(ships, bool) or not isinstance(ships, int) or ships < 2:
-        raise ValueError(f"--ships: needs an integer >= 2 (a 95% interval over ships needs two), got {ships!r}")
+        raise ConfigError(f"--ships: needs an integer >= 2 (a 95% interval over ships needs two), got {ships!r}")
     if seed < 0:
-        raise ValueError(f"--seed: must be >= 0, got {seed}")
+        raise ConfigError(f"--seed: must be >= 0, got {seed}")
     found = existing_outputs(out)
     if found and not (force or resume):
-        raise RuntimeError(f"--out {str(out)!r} already holds a reproduction ({found[0]}); pass --resume to "
+        raise OutputExists(f"--out {str(out)!r} already holds a reproduction ({found[0]}); pass --resume to "
                            "finish it or --force to overwrite it")
     runs = plan_runs(ships, seed, device, quick)
     from ..runs.build import resolve_device
