@@ -67,7 +67,7 @@ def _train_into(args, cfg) -> int:
         if point.complete:
             print(f"acship train: {str(out)!r} already holds all {args.episodes} episode(s); nothing to do")
             return 0
-        for p in leftovers(out):  # a killed run's temporary files and folders
+        for p in leftovers(out, below=True):  # a killed run's temporary files and folders
             shutil.rmtree(p) if p.is_dir() else p.unlink()
         start, history = point.start, point.history
         if point.state is not None:
@@ -84,7 +84,8 @@ def _train_into(args, cfg) -> int:
         tb_tmp = temp_dir(out, "tensorboard")  # moved into place when training ends
         ep_log = EpisodeLogger(tb_tmp)
         for h in history:  # the kept episodes' curves, as the uninterrupted run wrote them
-            ep_log.episode(h["episode"], {k: v for k, v in h.items() if k != "episode"})
+            ep_log.episode(h["episode"], {k: float("nan") if v is None else v  # JSON null: NaN
+                                          for k, v in h.items() if k != "episode"})
     try:
         for ep in range(start, args.episodes):
             result = Simulation(cfg, controller=controller, episode=ep).run(progress=not args.no_progress)

@@ -128,10 +128,12 @@ def atomic_write_npz(path, **arrays) -> None:
         np.savez(f, **arrays)
 
 
-def leftovers(folder: str | Path) -> list[Path]:
-    """Temporary files and folders that a killed writer left in ``folder`` (not below it)."""
+def leftovers(folder: str | Path, below: bool = False) -> list[Path]:
+    """Temporary files and folders that a killed writer left in ``folder`` (``below``: anywhere
+    under it, e.g. a train run's checkpoints/), outermost first."""
     folder = Path(folder)
-    return sorted(p for g in LEFTOVER_GLOBS for p in folder.glob(g))
+    found = {p for g in LEFTOVER_GLOBS for p in (folder.rglob(g) if below else folder.glob(g))}
+    return sorted(p for p in found if not any(q in found for q in p.parents))
 
 
 def holds_run(folder: str | Path) -> bool:

@@ -150,13 +150,20 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         wr.write_tables()  # a live table after every cell
 
     payloads = [_payload(c, sweep) for c in todo]
-    if backend == "ray":
-        _run_ray(payloads, on_result, jobs, address)
-    elif jobs > 1 and len(payloads) > 1:
-        _run_pool(payloads, on_result, jobs)
-    else:
-        for p in payloads:
-            on_result(run_cell(p))
+    try:
+        if backend == "ray":
+            _run_ray(payloads, on_result, jobs, address)
+        elif jobs > 1 and len(payloads) > 1:
+            _run_pool(payloads, on_result, jobs)
+        else:
+            for p in payloads:
+                on_result(run_cell(p))
+    except BaseException:  # interrupted: the table lists every cell whose done-marker is written
+        for c in sweep.cells:
+            if c.cell_id not in wr.records and (rec := wr.finished(c)) is not None:
+                wr.records[c.cell_id] = rec
+        wr.write_tables()
+        raise
 
     rows = wr.write_tables()
     if plots:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -270,6 +271,7 @@ class SweepWriter:
         metric = {f"sweep/{m}": float(s["mean"]) for m, s in rec["summary"].items()
                   if s is not None and math.isfinite(s["mean"])}
         metric["sweep/diverged"] = float(rec["diverged"])
+        w = None
         try:
             w = SummaryWriter(log_dir=str(tmp))
             exp, ssi, sei = hparams(hp, metric)
@@ -280,6 +282,9 @@ class SweepWriter:
             w.close()
             os.replace(tmp, final)
         except BaseException:
+            if w is not None:  # stop its writer thread first: it would write into the removed folder
+                with contextlib.suppress(BaseException):
+                    w.close()
             shutil.rmtree(tmp, ignore_errors=True)
             raise
 
