@@ -7,6 +7,8 @@ divergence (the weights after step K0's update, the last one it took), nothing o
 learns on, and the other ships are bit-identical to a run in which nothing diverged.
 """
 
+import re
+
 import numpy as np
 import pytest
 
@@ -76,3 +78,29 @@ def test_diverged_actdc_ship_frozen_whole(impl):
 def test_diverged_tdc_ship_frozen_whole():
     kicked, calm = runs("case1_tdc")
     check_frozen(kicked, calm)
+
+
+def test_divergence_reason_names_the_component_and_bound_and_the_time_is_rounded(capsys):
+    """dt = 0.04, kicked at step 200: diverged at step 201, t = 201 * 0.04 = 8.040000000000001 in
+    floating point, printed and stored as 8.04 (defect 10)."""
+    from acship.runs.runner import divergence_reason
+
+    assert divergence_reason([0.0, 5.1289, 0, 0, 0, 0], 5.1, 10.0) == "|y| = 5.13 > sim.position_bound = 5.1"
+    assert divergence_reason([0.0, 5.1001, 0, 0, 0, 0], 5.1, 10.0) == "|y| = 5.1001 > sim.position_bound = 5.1"
+    assert divergence_reason([0, 0, 0, 0, -12.5, 0], 5.1, 10.0) == "|v| = 12.5 > sim.velocity_bound = 10"
+    assert divergence_reason([0, 0, 0, 0, 0, float("nan")], 5.1, 10.0) == "r = nan (not finite)"
+
+    class LateKick(Disturbance):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.stochastic = self.stochastic.clone()
+            self.stochastic[200, 0] = 2e3  # |u| jumps by ~80 m/s > 50
+
+    cfg = load_config("case1_tdc", ["sim.dt=0.04", "sim.duration=8.4", "sim.velocity_bound=50",
+                                    "sim.position_bound=1e9"], batch=1)
+    capsys.readouterr()
+    res = simulate(cfg, disturbance=LateKick)
+    d = res.diverged[0]
+    assert d["step"] == 201 and d["t"] == 8.04 and 201 * 0.04 != 8.04
+    assert re.fullmatch(r"\|[uvr]\| = [\d.e+]+ > sim\.velocity_bound = 50", d["reason"]), d["reason"]
+    assert f"diverged at step 201 (t = 8.04 s): {d['reason']}; its later samples are NaN" in capsys.readouterr().err
