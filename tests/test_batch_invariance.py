@@ -10,6 +10,7 @@ so it is checked over 1 s with B up to 16 (its kernels are the same at every ste
 
 import numpy as np
 import pytest
+import torch
 
 from acship import load_config
 from acship.runs.runner import simulate
@@ -55,3 +56,19 @@ def test_sensors_and_ekf_are_batch_invariant(preset):
     # the EKF's batched Jacobians (torch.func.jacrev) and 6x6 products: 1 s, B up to 16
     assert_batch_invariant(preset, ["sim.duration=1.0", "sensors.enabled=true", 'estimator.kind="ekf"'],
                            batches=(16, 5, 1), keys=("eta", "U", "z", "eta_hat", "P_eta"))
+
+
+#: On CUDA a library may pick kernels by problem size and does not promise bit-identity; this is
+#: the bound the test holds the fast path to there (U over 5 s).  NOT YET MEASURED on a device
+#: (the session that wrote it had none): docs/RELIABILITY.md says so; replace it by the measured
+#: maximum (with a margin) on the first CUDA run.
+CUDA_BOUND_U = 1e-9
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_fast_actdc_batch_bound_on_cuda():
+    runs = {B: simulate(load_config("case1_actdc", ["sim.duration=5"], batch=B, seed=7, device="cuda"))
+            for B in BATCHES}
+    worst = max(float(np.max(np.abs(runs[B].arrays["U"] - runs[64].arrays["U"][:, :B]))) for B in BATCHES)
+    print(f"CUDA: max |U(ship i of B) - U(ship i of 64)| over 5 s = {worst:.3g}")
+    assert worst <= CUDA_BOUND_U
