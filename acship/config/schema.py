@@ -151,9 +151,10 @@ class EstimatorConfig:
                      "frame, D5); the model is then driven by Gamma = b.", "issue 5")
     bias_noise: float = opt(0.05, "Std of the bias random walk (per sqrt s).", "issue 5", lo=0.0)
     bias_p0: float = opt(0.1, "Initial std of the bias.", "issue 5", lo=0.0, lo_open=True)
-    init: str = opt("measurement", "Initial estimate: 'measurement' eta_hat(0) = z(0) with P_eta(0) = R, "
-                    "'truth' eta_hat(0) = eta(0) with P_eta(0) from p0_position, p0_heading_deg; "
-                    "nu_hat(0) = initial.nu0 in both.", "D11, issue 5", choices=("measurement", "truth"))
+    init: str = opt("measurement", "Initial estimate: 'measurement' eta_hat(0) = z(0) with P_eta(0) = R "
+                    "(no update at t = 0); 'truth' the prior eta(0) with P_eta(0) from p0_position, "
+                    "p0_heading_deg, then the z(0) update (the recorded eta_hat(0) is that posterior, not "
+                    "eta(0)); nu_hat(0) = initial.nu0 in both.", "D11, issue 5", choices=("measurement", "truth"))
     p0_position: float = opt(0.01, "Initial std of x, y (m) with init = 'truth'.", "issue 5",
                              lo=0.0, lo_open=True)
     p0_heading_deg: float = opt(0.5, "Initial std of psi (deg) with init = 'truth'.", "issue 5",
