@@ -160,7 +160,7 @@ OPTIONS = [
     ('controller.learner.actor="fixed-pd"', "controller.learner.fixed_gain=[0.5, 1.0, 2.0]"),
     ("controller.learner.n_c=22", "controller.learner.tol_a=1.0", "controller.learner.lr_every=2"),  # D26, D28
     ("controller.learner.n_a=0", 'controller.velocity="measured"', 'controller.tde_recursion="applied"'),
-    ("controller.learner.n_c=0", "record.every=7", "record.ships=[4, 0, 0, 9]", "metrics.t_after=0.33"),
+    ("controller.learner.n_c=0", "record.every=7", "record.ships=[4, 0]", "metrics.t_after=0.33"),
     ("controller.learner.actor_hidden=[7]", "controller.learner.critic_hidden=[5]", "initial.offset=[0.3, -0.2, 0.1]",
      "initial.nu0=[0.1, 0.0, 0.02]"),
     ("initial.offset=[0.2, -0.1, 4.0]",),     # yaw errors beyond -pi: the D15 wrap at work
@@ -204,9 +204,10 @@ SHIP_ARRAYS = ("eta", "nu", "U", "gamma", "gamma_tilde", "u_tdc", "u_ac", "J", "
 def test_batch_thread_and_chunk_invariance(lib):
     """Ship i's numbers are bit-identical whatever B (1, 5, 16, 64), the thread count (1, 2) and
     the chunking: each ship runs the same vector instructions in whichever lane it lands."""
-    runs = {B: run_fused(config(1, "actdc", "record.ships=[0, 3]", batch=B, duration=12.0)) for B in (1, 5, 16, 64)}
-    runs["64x2"] = run_fused(config(1, "actdc", "record.ships=[0, 3]", batch=64, duration=12.0), threads=2)
-    runs["16 chunks"] = run_fused(config(1, "actdc", "record.ships=[0, 3]", batch=16, duration=12.0), chunk_steps=37)
+    # record.ships left at its default [0, 1, 2, 3], which records the ships each batch has
+    runs = {B: run_fused(config(1, "actdc", batch=B, duration=12.0)) for B in (1, 5, 16, 64)}
+    runs["64x2"] = run_fused(config(1, "actdc", batch=64, duration=12.0), threads=2)
+    runs["16 chunks"] = run_fused(config(1, "actdc", batch=16, duration=12.0), chunk_steps=37)
     base = runs[64]
     for key, r in runs.items():
         n = r.config.batch
@@ -245,7 +246,12 @@ def test_divergence_beyond_bound_matches_runner(lib):
     ref, fused = simulate(cfg), run_fused(cfg)
     div = ref.arrays["diverged_step"]
     assert sorted(d["ship"] for d in ref.diverged) == [2, 6] and div[2] != div[6]
-    assert all(d["reason"] == "state beyond sim.position_bound/velocity_bound" for d in ref.diverged)
+    import re
+
+    beyond = r"\|(x|y|psi|u|v|r)\| = \S+ > sim\.position_bound = 5\.08"   # issue 11: the component, the bound
+    assert all(re.fullmatch(beyond, d["reason"]) for d in ref.diverged), ref.diverged
+    assert [(d["ship"], d["step"], d["reason"]) for d in fused.diverged] == \
+        [(d["ship"], d["step"], d["reason"]) for d in ref.diverged]
     alive = [0, 1, 3, 4, 5, 7]
     assert_same_run(fused, ref, ships=alive)       # every array, metric and weight of the surviving ships
     for name in ("eta", "U", "u_ac", "J", "n_actor_steps"):
@@ -273,8 +279,13 @@ def test_divergence_not_finite_matches_runner(lib, kind, scale):
     cfg = config(2, kind, f"disturbance.delta_scale={scale}", "sim.position_bound=1e300", "sim.velocity_bound=1e300",
                  batch=8, duration=10.0, impl="fast")
     ref, fused = simulate(cfg), run_fused(cfg)
-    assert ref.diverged and all(d["reason"] == "state not finite" for d in ref.diverged)
-    assert fused.diverged == ref.diverged
+    import re
+
+    nonfinite = r"(x|y|psi|u|v|r) = (nan|inf|-inf) \(not finite\)"   # issue 11: the component that overflowed
+    assert ref.diverged and all(re.fullmatch(nonfinite, d["reason"]) for d in ref.diverged), ref.diverged
+    assert all(re.fullmatch(nonfinite, d["reason"]) for d in fused.diverged), fused.diverged
+    # which component overflows first can differ with the last bit of an explosive growth; ship and step do not
+    assert [(d["ship"], d["step"]) for d in fused.diverged] == [(d["ship"], d["step"]) for d in ref.diverged]
     np.testing.assert_array_equal(fused.arrays["diverged_step"], ref.arrays["diverged_step"])
     div = np.where(ref.arrays["diverged_step"] < 0, cfg.steps + 1, ref.arrays["diverged_step"])
     for name, want in ref.arrays.items():

@@ -1,6 +1,8 @@
 """The ``acship`` command line.  Thin: parse, build from config, call the library, write.
 
-Bad input exits with status 2 and one line on stderr, never a traceback.  Every option's help
+Bad input exits with status 2 and one line on stderr, never a traceback: a bad flag (argparse), a
+bad config value, file or folder (ConfigError and the OS's errors, naming the file).  Ctrl-C exits
+with status 130 and one line.  Every option's help
 names its default; every command's help ends with examples that work as written from the
 repository root.  Progress goes to stderr, only on a terminal, and ``--quiet`` silences it.
 """
@@ -15,6 +17,13 @@ from ..errors import ConfigError
 from ..rl.cli import add_parser as add_rl_parser
 
 CONFIGS = "research/configs"
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a bad flag is one line (the usage block would bury it), exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -70,7 +79,7 @@ def _sub(sp, name: str, help: str, epilog: str):
 def build_parser() -> argparse.ArgumentParser:
     from .._version import __version__
 
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="acship", formatter_class=HelpFormatter,
         description="AC-TDC on CyberShip II: simulate, train, evaluate, reproduce the paper, sweep, benchmark, "
                     "plot and compare saved runs.",
@@ -93,6 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "--set log.tensorboard=true"))
     _common(p, f"{CONFIGS}/case2_actdc.toml", "; train needs a learning controller (controller.kind = 'actdc')")
     p.add_argument("--episodes", type=int, required=True, help="episodes to train (required)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out from its last "
+                   "whole checkpoint, same config (default: refuse a folder that holds a run)")
 
     p = _sub(sp, "evaluate", "held-out episodes of a learning controller from a checkpoint of train",
              _examples(f"acship evaluate {CONFIGS}/case2_actdc.toml --weights runs/train/checkpoints/final.pt "
@@ -114,6 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "its numbers are not results and no claim is judged (default: the full study)")
     p.add_argument("--force", action="store_true", help="overwrite a folder that holds a reproduction "
                    "(default: refuse)")
+    p.add_argument("--resume", action="store_true", help="keep the whole runs of an interrupted reproduction "
+                   "and run the rest (default: refuse a folder that holds one)")
     _quiet(p)
 
     p = _sub(sp, "sweep", "an ablation grid of batched runs (docs/SWEEP.md)",
@@ -198,10 +211,18 @@ def main(argv: list[str] | None = None) -> int:
         lead = "\n" if sys.stderr.isatty() else ""
         print(f"{lead}acship: interrupted; files already written are complete", file=sys.stderr)
         return 130
-    except (ConfigError, ValueError, FileNotFoundError, RuntimeError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"acship {args.command}: error: {msg}", file=sys.stderr)
+    except (ConfigError, ValueError, RuntimeError, OSError) as exc:
+        print(f"acship {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+
+
+def _one_line(exc: BaseException) -> str:
+    """The first line of an error; an OS error names its file (PermissionError: ..., 'path')."""
+    if isinstance(exc, OSError) and not isinstance(exc, FileNotFoundError) and exc.strerror:
+        where = f": {exc.filename!r}" if exc.filename else ""
+        return f"{exc.strerror}{where}"
+    text = str(exc)
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 if __name__ == "__main__":  # pragma: no cover

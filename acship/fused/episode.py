@@ -43,6 +43,7 @@ from ..logs import get_logger
 from ..plant.cybership2 import ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import build_path
+from ..runs.divergence import divergence_lines, divergence_reason
 from ..runs.metrics import AXES, aggregate
 from ..runs.result import RunResult
 from .build import FusedUnavailableWarning, build
@@ -62,7 +63,7 @@ FLOAT_PARAMS = (("h", 1), ("position_bound", 1), ("velocity_bound", 1), ("mbar",
 POINTERS = ("eta_d", "eta_d_dot", "eta_d_ddot", "g_tilde", "det_mask", "rho", "state_pos", "step_pos",
             "W_a1", "W_a2", "W_c1", "W_c2", "wslot", "W_a_t", "W_c_t", "eta", "nu", "U", "gamma",
             "gamma_tilde", "u_tdc", "u_ac", "J", "e_c", "e_a", "n_critic_steps", "n_actor_steps", "rho_c",
-            "rho_a", "metrics", "diverged_step", "reason", "blob")
+            "rho_a", "metrics", "diverged_step", "reason", "div_state", "blob")
 METRIC_NAMES = ("rmse", "iae", "max_abs")   # the order of MetricsAccumulator.result
 PER_WINDOW = 11                              # csrc: M_SQ 0..2, M_IAE 3..5, M_MAX 6..8, M_EFFORT 9, M_TV 10
 KINDS = {"tdc": 0, "actdc": 1}
@@ -198,6 +199,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     metrics = np.empty((B, 2 * PER_WINDOW))
     div_step = np.empty(B, dtype=np.int64)
     reason = np.empty(B, dtype=np.int64)
+    div_state = np.zeros((B, 6))
     k_after = int(math.ceil(cfg.metrics.t_after / h - 1e-9))   # as MetricsAccumulator
     blob = np.zeros(((B + lib.fused_block_width() - 1) // lib.fused_block_width()) * lib.fused_block_doubles(Na, Nc))
 
@@ -232,7 +234,8 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
                  "det_mask": det_mask, "rho": rho, "state_pos": state_pos, "step_pos": step_pos,
                  "W_a1": Wa1, "W_a2": Wa2, "W_c1": Wc1, "W_c2": Wc2, "wslot": wslot, "W_a_t": Wa_t, "W_c_t": Wc_t,
                  **{n: out.get(n) for n in ("eta", "nu", "U", "gamma", "gamma_tilde", "u_tdc", *AC_FIELDS)},
-                 "metrics": metrics, "diverged_step": div_step, "reason": reason, "blob": blob}
+                 "metrics": metrics, "diverged_step": div_step, "reason": reason,
+                 "div_state": div_state, "blob": blob}
     ptrs = (ctypes.c_void_p * len(POINTERS))(*[_ptr(arrays_in[n]) for n in POINTERS])
 
     # ---- run: one call, or chunks of control steps (the kernel carries the state in `blob`)
@@ -257,10 +260,10 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     diverged = []
     for b in np.nonzero(diverged_mask)[0]:
         s = int(div_step[b])
-        why = "state not finite" if reason[b] == 1 else "state beyond sim.position_bound/velocity_bound"
-        diverged.append({"ship": int(b), "step": s, "t": s * h, "reason": why})
-        LOG.warning(f"acship: ship {b} diverged at step {s} (t = {s * h:.2f} s): {why}; "
-                    "its later samples are NaN")
+        why = divergence_reason(div_state[b], cfg.sim.position_bound, cfg.sim.velocity_bound)
+        diverged.append({"ship": int(b), "step": s, "t": round(s * h, 9), "reason": why})
+    for line in divergence_lines(diverged):
+        LOG.warning(line)
 
     # ---- metrics (D31) from the kernel's sums, as MetricsAccumulator.result
     n_win = [T + 1, max(0, T - k_after + 1)]

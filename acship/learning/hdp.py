@@ -28,6 +28,7 @@ class HDPLearner:
 
     implementation = "generic"
     speed_rank = 0
+    honours_alive = True  # a dead ship (self.alive False) is masked out of every inner loop (hooks, step)
 
     @classmethod
     def supports(cls, lc, device="cpu") -> tuple[bool, str]:

@@ -11,9 +11,15 @@ Per control step k (D6, D27):
     observer.after_control(k, U_k)
 
 Divergence (NaN, inf, or a state beyond the configured bounds) is detected
-on the device without a host sync; a diverged ship is frozen at its last
-finite state, its later samples are NaN in the outputs, and the other ships
-run on.
+on the device without a host sync; a diverged ship is frozen whole (issue 11):
+its state stays at its last finite value, the controller is told through
+``set_alive`` so that nothing of the ship learns on, its later samples are
+NaN in the outputs, and the other ships run on.  The reason names the state
+component and the bound it crossed (``|y| = 5.13 > sim.position_bound = 5.1``).
+
+The config is validated where it enters (``Runner``, ``Simulation``,
+``simulate``: the loader's checks and messages, issue 11), and the config's
+warnings (windows cut by ``sim.duration``, ...) are logged once per process.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from ..config.checks import config_warnings
 from ..config.load import validate_config
 from ..config.schema import RunConfig
 from ..control.base import Reference
@@ -32,18 +39,24 @@ from ..logs import get_logger
 from ..plant.gnc import wrap_angle
 from .build import DTYPES, Parts, build_parts, resolve_device, torch_threads
 from .metrics import MetricsAccumulator, aggregate
+from .divergence import STATE_NAMES, divergence_lines, divergence_reason, format_time  # noqa: F401
 from .recorder import Recorder
 from .result import RunResult
 
 LOG = get_logger("acship.runs")
 
-__all__ = ["DTYPES", "RunResult", "Runner", "Simulation", "divergence_lines", "resolve_device", "simulate"]
+__all__ = ["DTYPES", "RunResult", "Runner", "Simulation", "divergence_lines", "divergence_reason", "format_time",
+           "resolve_device", "simulate"]
+
+#: the state components in the order the runner stacks them, and the bound each is held to
+_WARNED: set[str] = set()
 
 
 class Runner:
     """One episode of B ships: the loop of D6/D27 over the parts it is handed."""
 
     def __init__(self, cfg: RunConfig, parts: Parts, episode: int = 0):
+        cfg = validate_config(cfg)  # a config built or changed in Python gets the CLI's checks (issue 11)
         self.cfg, self.parts, self.episode = cfg, parts, episode
         self.h, self.T, self.B = cfg.sim.dt, cfg.steps, cfg.batch
         self.dtype, self.device = parts.dtype, parts.device
@@ -58,6 +71,7 @@ class Runner:
     def run(self, progress: bool = False, log=None) -> RunResult:
         cfg, B, T, h, dt, dev = self.cfg, self.B, self.T, self.h, self.dtype, self.device
         t0 = time.perf_counter()
+        warn_once(cfg)
         dist = self.disturbance_factory(cfg.disturbance, T, h, B, cfg.seed, dt, dev, self.episode)
         eta_d, eta_d_dot, eta_d_ddot = self.reference()
         eta = eta_d[0].expand(B, 3) + torch.tensor(cfg.initial.offset, dtype=dt, device=dev)
@@ -72,9 +86,11 @@ class Runner:
         acc = MetricsAccumulator(T, h, cfg.metrics.t_after, B, dt, dev)
 
         alive = torch.ones(B, dtype=torch.bool, device=dev)
+        self.controller.set_alive(alive)
         div_step = torch.full((B,), T + 1, dtype=torch.long, device=dev)
-        reason = torch.zeros(B, dtype=torch.long, device=dev)
+        div_state = torch.zeros(B, 6, dtype=dt, device=dev)  # [eta, nu] that crossed (for the reason)
         pos_b, vel_b = cfg.sim.position_bound, cfg.sim.velocity_bound
+        bounds = torch.tensor([pos_b] * 3 + [vel_b] * 3, dtype=dt, device=dev)
         on_cpu = dev.type == "cpu"
 
         bar = None
@@ -104,13 +120,13 @@ class Runner:
                 log.step(k, e, U, {**info, "gamma": gamma, "gamma_tilde": gamma_tilde})  # disturbance/ tags
             eta_n, nu_n = self.plant.step(eta, nu, U, gamma, h)
             self.observer.after_control(k, U)
-            # divergence (issue 2), on the device
-            finite = torch.isfinite(eta_n).all(-1) & torch.isfinite(nu_n).all(-1)
-            big = (eta_n.abs() > pos_b).any(-1) | (nu_n.abs() > vel_b).any(-1)
-            bad = alive & (~finite | big)
-            div_step = torch.where(bad, torch.full_like(div_step, k + 1), div_step)
-            reason = torch.where(bad, torch.where(finite, 2, 1), reason)
+            # divergence (issue 2), on the device; the crossing state is kept for the reason
+            state = torch.cat([eta_n, nu_n], -1)
+            bad = alive & (~torch.isfinite(state).all(-1) | (state.abs() > bounds).any(-1))
+            div_step = torch.where(bad, k + 1, div_step)
+            div_state = torch.where(bad[:, None], state, div_state)
             alive = alive & ~bad
+            self.controller.set_alive(alive)  # from this step on nothing of a diverged ship changes
             a = alive[:, None]
             eta = torch.where(a, eta_n, eta)
             nu = torch.where(a, nu_n, nu)
@@ -122,13 +138,13 @@ class Runner:
             bar.close()
 
         div_np = div_step.cpu().numpy()
-        reasons = reason.cpu().numpy()
+        states = div_state.cpu().numpy()
         diverged_mask = div_np <= T
         diverged = []
         for b in np.nonzero(diverged_mask)[0]:
             s = int(div_np[b])
-            why = "state not finite" if reasons[b] == 1 else "state beyond sim.position_bound/velocity_bound"
-            diverged.append({"ship": int(b), "step": s, "t": s * h, "reason": why})
+            diverged.append({"ship": int(b), "step": s, "t": round(s * h, 9),
+                             "reason": divergence_reason(states[b], pos_b, vel_b)})
         for line in divergence_lines(diverged):
             LOG.warning(line)
 
@@ -151,7 +167,17 @@ class Simulation(Runner):
 
     def __init__(self, cfg: RunConfig, controller=None, observer=None, episode: int = 0,
                  disturbance=None):
+        cfg = validate_config(cfg)  # before any part is built from it
         super().__init__(cfg, build_parts(cfg, controller, observer, disturbance), episode)
+
+
+def warn_once(cfg) -> None:
+    """The config's warnings (a window cut by sim.duration, ...), each logged once per process:
+    train runs one episode after another, a study many runs."""
+    for msg in config_warnings(cfg):
+        if msg not in _WARNED:
+            _WARNED.add(msg)
+            LOG.warning(f"acship: warning: {msg}")
 
 
 def simulate(cfg: RunConfig, progress: bool = False, controller=None, observer=None,
@@ -164,12 +190,7 @@ def simulate(cfg: RunConfig, progress: bool = False, controller=None, observer=N
     if controller is None and observer is None and disturbance is None and log is None:
         lib = fused_engine(cfg)   # issue 13: the whole episode in one compiled kernel where it applies
         if lib is not None:
+            warn_once(cfg)
             return run_fused(cfg, episode=episode, progress=progress, lib=lib)
     with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
         return Simulation(cfg, controller, observer, episode, disturbance).run(progress=progress, log=log)
-
-
-def divergence_lines(diverged: list[dict]) -> list[str]:
-    """One line per diverged ship (the runner logs them to the ``acship`` logger; it prints nothing)."""
-    return [f"acship: ship {d['ship']} diverged at step {d['step']} (t = {d['t']:.2f} s): {d['reason']}; "
-            "its later samples are NaN" for d in diverged]

@@ -82,6 +82,7 @@ enum PParam {
     P_J, P_E_C, P_E_A, P_N_C, P_N_A, P_RHO_C, P_RHO_A,  // (Tu, B)
     P_METRICS,                               // (B, 22): D31 sums, see M_* below
     P_DIV_STEP, P_REASON,                    // (B,) int64
+    P_DIV_STATE,                             // (B, 6) [eta, nu] that crossed (the reason names it)
     P_BLOB,                                  // (n_blocks * block_doubles) the carried state
     P_COUNT
 };
@@ -206,10 +207,11 @@ struct Ctx {
     double *Wa2, *Wc2, *Wa_t, *Wc_t, *eta_o, *nu_o, *U_o, *gam_o, *gt_o, *utdc_o, *uac_o;
     double *J_o, *ec_o, *ea_o, *nc_o, *na_o, *rhoc_o, *rhoa_o, *metrics;
     int64_t *div_o, *reason_o;
+    double *divstate_o;
     double* blob;
     // block layout, in vectors (W doubles each)
     int64_t o_eta, o_nu, o_eta1, o_eta2, o_uprev, o_omp, o_cprev, o_wa1, o_wa2, o_wc1, o_wc2;
-    int64_t o_msq, o_miae, o_mmax, o_meff, o_mtv, o_muprev, o_alive, o_div, o_reason, n_vec;
+    int64_t o_msq, o_miae, o_mmax, o_meff, o_mtv, o_muprev, o_alive, o_div, o_reason, o_dstate, n_vec;
 };
 
 void layout(Ctx& c) {
@@ -220,6 +222,7 @@ void layout(Ctx& c) {
     c.o_wa1 = take(12 * c.Na); c.o_wa2 = take(c.Na * 3); c.o_wc1 = take(15 * c.Nc); c.o_wc2 = take(c.Nc);
     c.o_msq = take(6); c.o_miae = take(6); c.o_mmax = take(6); c.o_meff = take(2); c.o_mtv = take(2);
     c.o_muprev = take(3); c.o_alive = take(1); c.o_div = take(1); c.o_reason = take(1);
+    c.o_dstate = take(6);
     c.n_vec = o;
 }
 
@@ -691,6 +694,10 @@ void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
                 alive[l] = 0.0;
                 divs[l] = (double)(k + 1);
                 reason[l] = finite ? 2.0 : 1.0;
+                for (int j = 0; j < 3; ++j) {   // the state that crossed, for the reason (issue 11)
+                    S[c.o_dstate + j][l] = en[j][l];
+                    S[c.o_dstate + 3 + j][l] = nn[j][l];
+                }
                 put_final_weights(c, ln, S, l);   // the weights it had when it diverged
             } else {
                 for (int j = 0; j < 3; ++j) { eta[j][l] = en[j][l]; nu[j][l] = nn[j][l]; }
@@ -738,6 +745,7 @@ void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
         }
         c.div_o[b] = (int64_t)divs[l];
         c.reason_o[b] = (int64_t)reason[l];
+        for (int j = 0; j < 6; ++j) c.divstate_o[6 * b + j] = S[c.o_dstate + j][l];
     }
 }
 
@@ -792,7 +800,8 @@ int fused_run(const int64_t* ip, const double* dp, void* const* pp) {
     c.uac_o = (double*)pp[P_U_AC]; c.J_o = (double*)pp[P_J]; c.ec_o = (double*)pp[P_E_C];
     c.ea_o = (double*)pp[P_E_A]; c.nc_o = (double*)pp[P_N_C]; c.na_o = (double*)pp[P_N_A];
     c.rhoc_o = (double*)pp[P_RHO_C]; c.rhoa_o = (double*)pp[P_RHO_A]; c.metrics = (double*)pp[P_METRICS];
-    c.div_o = (int64_t*)pp[P_DIV_STEP]; c.reason_o = (int64_t*)pp[P_REASON]; c.blob = (double*)pp[P_BLOB];
+    c.div_o = (int64_t*)pp[P_DIV_STEP]; c.reason_o = (int64_t*)pp[P_REASON];
+    c.divstate_o = (double*)pp[P_DIV_STATE]; c.blob = (double*)pp[P_BLOB];
     layout(c);
     const int64_t n_blocks = (c.B + W - 1) / W;
     const int64_t stride = c.n_vec * W;
