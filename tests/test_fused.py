@@ -107,6 +107,7 @@ def mixed_steps(n: np.ndarray, cap: int) -> int:
 # Full episodes
 # ============================================================================
 
+@pytest.mark.xdist_group("generic_30s")  # one worker computes the shared generic episodes (conftest)
 @pytest.mark.slow
 @pytest.mark.parametrize("case", [1, 2])
 def test_full_episode_equals_generic_path(lib, case):

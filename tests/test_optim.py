@@ -126,6 +126,7 @@ def test_checkpoint_round_trip_continues_bit_identically(tmp_path, impl):
         np.testing.assert_array_equal(arr, r3.arrays[name], err_msg=name)
 
 
+@pytest.mark.xdist_group("generic_30s")  # one worker computes the shared generic episodes (conftest)
 @pytest.mark.slow
 @pytest.mark.parametrize("case", [1, 2])
 def test_closed_form_solver_equals_the_optimizer_path_over_a_full_episode(case):
