@@ -122,13 +122,18 @@ def test_library_modules_do_not_print():
     assert not offenders, offenders
 
 
+#: references to the workplace's files beside the checkout, which a user does not have (split so that
+#: this file does not name them itself)
+OUTSIDE = ("shared" + "/spec", ".." + "/shared", "ACTDC" + ".md")
+
+
 def test_nothing_points_outside_the_repository():
     root = PKG.parent
     hits = []
     for p in [*root.glob("*.md"), *(root / "docs").rglob("*.md"), *PKG.rglob("*.py"), *(root / "research").rglob("*"),
               *(root / "examples").rglob("*"), *(root / "tests").rglob("*.py"), *(root / "scripts").rglob("*")]:
-        if p.is_file() and p.suffix in (".md", ".py", ".toml", ".sh", ".txt") and p.name != "test_architecture.py":
+        if p.is_file() and p.suffix in (".md", ".py", ".toml", ".sh", ".txt"):
             text = p.read_text(encoding="utf-8", errors="replace")
-            if "shared/spec" in text or "../shared" in text or "ACTDC.md" in text:
+            if any(bad in text for bad in OUTSIDE):
                 hits.append(str(p.relative_to(root)))
     assert not hits, hits

@@ -73,7 +73,7 @@ def atomic_file(path: str | Path):
 
 
 def temp_dir(parent: str | Path, name: str) -> Path:
-    """A new empty folder ``parent/.name.XXXX.tmp`` with mkdir's mode under the umask (mkdtemp's
+    """A new empty folder ``parent/.name.<random>.tmp`` with mkdir's mode under the umask (mkdtemp's
     is 0700), to be moved into place with :func:`move_into_place` when whole."""
     parent = Path(parent)
     parent.mkdir(parents=True, exist_ok=True)
