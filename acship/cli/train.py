@@ -66,10 +66,15 @@ def say(bar, line: str) -> None:
         tqdm.write(line, file=sys.stderr)
 
 
-def cmd_train(args) -> int:
+def _on_threads(args, body) -> int:
+    """``body(args, cfg)`` on the config's torch threads (restored after), as simulate runs."""
     cfg = _cfg(args)
     with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
-        return _train(args, cfg)
+        return body(args, cfg)
+
+
+def cmd_train(args) -> int:
+    return _on_threads(args, _train)
 
 
 def _train(args, cfg) -> int:
@@ -140,9 +145,7 @@ def _train_into(args, cfg) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    cfg = _cfg(args)
-    with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
-        return _evaluate(args, cfg)
+    return _on_threads(args, _evaluate)
 
 
 def _evaluate(args, cfg) -> int:
