@@ -67,3 +67,63 @@ def test_evaluate_rejects_tdc_and_missing_checkpoint(tmp_path, capsys):
     assert "controller.kind" in capsys.readouterr().err
     assert main(["evaluate", CFG, "--weights", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "y")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def _episodes(out):
+    import json
+
+    return json.loads((out / "episodes.json").read_text())
+
+
+def test_train_and_evaluate_on_the_fused_kernel_equal_the_eager_runner(tmp_path, monkeypatch):
+    """Issue 13: `train` and `evaluate` run their episodes in the fused kernel where simulate would;
+    the weights, the D28 counter and every episode's metrics equal the eager runner's (the closed-form
+    `fast` learner stepping the controller itself) to 1e-10, under D16 own/applied x D17 inverse/mbar."""
+    import acship.runs.episodes as episodes
+
+    calls = []
+    real = episodes.run_fused
+    monkeypatch.setattr(episodes, "run_fused", lambda *a, **k: calls.append(k["learning"]) or real(*a, **k))
+    cfg2 = "research/configs/case2_actdc.toml"
+    run = ["--set", "sim.duration=2", "--batch", "3", "--no-progress", "--episodes", "3"]
+    for tde, gain in (("own", "inverse"), ("applied", "mbar")):
+        opts = [*run, "--set", f"controller.tde_recursion={tde}", "--set", f"controller.learner.gain={gain}"]
+        outs = {}
+        for impl in ("auto", "fast"):
+            out = outs[impl] = tmp_path / f"{tde}-{gain}-{impl}"
+            n = len(calls)
+            assert main(["train", cfg2, "--out", str(out), *opts,
+                         "--set", f"controller.learner.implementation={impl}"]) == 0
+            assert len(calls) - n == (3 if impl == "auto" else 0)   # auto: every episode fused
+        for ep in range(3):
+            f = torch.load(outs["auto"] / "checkpoints" / f"episode_{ep:04d}.pt", weights_only=True)
+            e = torch.load(outs["fast"] / "checkpoints" / f"episode_{ep:04d}.pt", weights_only=True)
+            assert f["k_global"] == e["k_global"] == 100 * (ep + 1)   # 2 s = 100 control steps (D6)
+            # the D28 schedule state lives in the optimizers' param groups (issue 10): carried too
+            for net in e["optimizer"]:
+                assert f["optimizer"][net]["param_groups"][0]["k"] == e["optimizer"][net]["param_groups"][0]["k"]
+            for k in e["weights"]:
+                np.testing.assert_allclose(f["weights"][k].numpy(), e["weights"][k].numpy(), rtol=0, atol=1e-10)
+        for hf, he in zip(_episodes(outs["auto"]), _episodes(outs["fast"]), strict=True):
+            for k, v in he.items():
+                if v is None:   # a NaN metric (the *_after window is past 2 s): NaN on both
+                    assert hf[k] is None, k
+                    continue
+                assert abs(hf[k] - v) <= 1e-10 * max(1.0, abs(v)), (k, hf[k], v)
+        # evaluate, frozen and still learning, from the trained checkpoint
+        ck = outs["fast"] / "checkpoints" / "final.pt"
+        for frozen in ([], ["--frozen"]):
+            evs = {}
+            for impl in ("auto", "fast"):
+                evs[impl] = tmp_path / f"ev-{tde}-{gain}-{impl}-{bool(frozen)}"
+                assert main(["evaluate", cfg2, "--weights", str(ck), "--out", str(evs[impl]), *frozen,
+                             "--set", "sim.duration=2", "--batch", "3", "--no-progress",
+                             "--set", f"controller.learner.implementation={impl}"]) == 0
+            for name in ("weights_final.npz", "trajectory.npz"):
+                if not (evs["fast"] / name).exists():
+                    continue
+                with np.load(evs["auto"] / name) as za, np.load(evs["fast"] / name) as zb:
+                    for k in zb.files:
+                        if zb[k].dtype.kind == "f":
+                            np.testing.assert_allclose(za[k], zb[k], rtol=0, atol=1e-9, err_msg=f"{name}:{k}")
+    assert calls.count(False) == 2 and calls.count(True) == 8   # 2 x 3 train episodes + 2 learning evaluations

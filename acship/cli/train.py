@@ -32,10 +32,10 @@ from ..runs.episodes import (
     episode_summary,
     load_checkpoint,
     require_learning_controller,
+    run_episode,
     save_checkpoint,
 )
 from ..runs.folders import check_out, prepare_out, run_meta, write_run
-from ..runs.runner import Simulation
 from .summary import short_rmse
 
 __all__ = ["EVAL_EPISODE_OFFSET", "cmd_evaluate", "cmd_train", "controller_from_checkpoint", "load_checkpoint"]
@@ -114,7 +114,7 @@ def _train_into(args, cfg) -> int:
     bar = episode_bar(args.episodes, "acship train", args.no_progress)
     try:
         for ep in range(start, args.episodes):
-            result = Simulation(cfg, controller=controller, episode=ep).run(progress=not args.no_progress)
+            result = run_episode(cfg, controller, ep, learning=True, progress=not args.no_progress)
             summary = episode_summary(result)
             history.append({"episode": ep, **summary})
             save_checkpoint(out / "checkpoints" / f"episode_{ep:04d}.pt", cfg, controller, ep, summary)
@@ -172,7 +172,7 @@ def _evaluate_into(args, cfg, state) -> int:
     for i in range(args.episodes):
         controller = controller_from_checkpoint(cfg, state, args.frozen)
         ep = EVAL_EPISODE_OFFSET + i
-        result = Simulation(cfg, controller=controller, episode=ep).run(progress=not args.no_progress)
+        result = run_episode(cfg, controller, ep, learning=not args.frozen, progress=not args.no_progress)
         folder = out if args.episodes == 1 else out / f"episode_{i:04d}"
         write_run(folder, result, {"episode": ep, "weights": str(args.weights), "frozen": bool(args.frozen)})
         summaries.append({"episode": ep, **episode_summary(result)})
