@@ -119,14 +119,19 @@ def test_summarize_drops_non_finite_and_edge_sizes():
     assert none["n"] == 0 and math.isnan(none["mean"])
 
 
-def test_t_quantile_without_scipy(monkeypatch):
-    """scipy is a test dependency only: the fallback must give the same quantiles."""
-    table = {(0.975, 1): 12.706204736174694, (0.975, 2): 4.302652729749464, (0.975, 3): T975_3,
-             (0.975, 9): 2.262157162798205, (0.975, 30): 2.0422724563012373, (0.995, 4): 4.604094871350383,
-             (0.975, 1000): 1.9623390808264078}
-    for (p, n), v in table.items():
-        assert t_quantile(p, n) == pytest.approx(v, rel=1e-12)
-    monkeypatch.setitem(sys.modules, "scipy.stats", None)    # import scipy.stats now fails
-    for (p, n), v in table.items():
-        assert t_quantile(p, n) == pytest.approx(v, rel=1e-9), (p, n)
-    assert t_quantile(0.025, 3) == pytest.approx(-T975_3, rel=1e-9)
+def test_t_quantile_against_scipy(monkeypatch):
+    """acship computes its own t quantiles (scipy is a test dependency only): scipy.stats.t.ppf
+    is the independent reference, exact for dof <= 200, Cornish-Fisher (1e-9) beyond."""
+    from scipy.stats import t as student_t
+
+    for dof in (1, 2, 3, 4, 5, 9, 15, 30, 31, 63, 100, 199, 200):
+        for p in (0.6, 0.9, 0.95, 0.975, 0.995, 0.9995):
+            assert t_quantile(p, dof) == pytest.approx(float(student_t.ppf(p, dof)), rel=1e-12), (p, dof)
+            assert t_quantile(1.0 - p, dof) == pytest.approx(float(student_t.ppf(1.0 - p, dof)), rel=1e-12)
+    for dof in (201, 500, 1000, 10**5):
+        for p in (0.9, 0.975, 0.995):
+            assert t_quantile(p, dof) == pytest.approx(float(student_t.ppf(p, dof)), rel=1e-9), (p, dof)
+    assert t_quantile(0.975, 3) == pytest.approx(T975_3, rel=1e-14)   # the tabulated value
+    monkeypatch.setitem(sys.modules, "scipy.stats", None)    # and it never needs scipy
+    t_quantile.cache_clear()
+    assert t_quantile(0.975, 30) == pytest.approx(2.0422724563012373, rel=1e-12)

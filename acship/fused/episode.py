@@ -37,7 +37,7 @@ import torch
 from ..config.checks import register_check
 from ..errors import ConfigError
 from ..learning.fast import fast_path_supported
-from ..learning.implementations import build_learner
+from ..learning.hdp import initial_networks
 from ..learning.rules import learning_rate
 from ..logs import get_logger
 from ..plant.cybership2 import ShipParams
@@ -157,10 +157,11 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     # ---- the learner's initial weights, from each ship's own streams (D21), or the caller's
     if actdc:
         lc = c.learner
-        learner = build_learner(lc, B, cfg.seed, f64, "cpu")
+        actor, critic = initial_networks(lc, B, cfg.seed, f64, "cpu")   # D21, no optimizer built
         if weights is not None:
-            learner.load(weights)
-        w_init = learner.export()
+            actor.load_export("a", weights)
+            critic.load_export("c", weights)
+        w_init = {**actor.export("a"), **critic.export("c")}
         Wa1 = np.ascontiguousarray(w_init["W_a1"])
         Wc1 = np.ascontiguousarray(w_init["W_c1"])
         Wa2 = np.array(w_init["W_a2"], order="C")                   # in: initial, out: final

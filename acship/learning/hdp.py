@@ -22,6 +22,19 @@ from .rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES
 Q_DIM, U_DIM = 12, 3
 
 
+def initial_networks(lc, batch: int, seed: int, dtype: torch.dtype = torch.float64, device="cpu"):
+    """(actor, critic): the B ships' networks with their D21 initial weights (ship b from its own
+    streams), before any rule or optimizer is attached.  The learners start from these; the fused
+    kernel (acship.fused) takes their weights without building an optimizer (whose first
+    construction in a process imports torch._dynamo, seconds of start-up)."""
+    out = "sigma-st" if lc.actor_gradient == "eq47-literal" else "sigma"
+    actor = BatchedMLP([Q_DIM, *lc.actor_hidden, U_DIM], batch, out, lc.bias)
+    critic = BatchedMLP([Q_DIM + U_DIM, *lc.critic_hidden, 1], batch, "linear", lc.bias)
+    actor.init_uniform(seed, "actor", lc.init_range)
+    critic.init_uniform(seed, "critic", lc.init_range)
+    return actor.to(torch.device(device), dtype), critic.to(torch.device(device), dtype)
+
+
 @register_learner("generic")
 class HDPLearner:
     """B ships' actors and critics, and the state the HDP recursion carries."""
@@ -37,13 +50,7 @@ class HDPLearner:
     def __init__(self, lc, batch: int, seed: int, dtype: torch.dtype, device, early_exit: bool | None = None):
         self.lc, self.B, self.seed = lc, batch, seed
         self.dtype, self.device = dtype, torch.device(device)
-        out = "sigma-st" if lc.actor_gradient == "eq47-literal" else "sigma"
-        self.actor = BatchedMLP([Q_DIM, *lc.actor_hidden, U_DIM], batch, out, lc.bias)
-        self.critic = BatchedMLP([Q_DIM + U_DIM, *lc.critic_hidden, 1], batch, "linear", lc.bias)
-        self.actor.init_uniform(seed, "actor", lc.init_range)
-        self.critic.init_uniform(seed, "critic", lc.init_range)
-        self.actor.to(self.device, dtype)
-        self.critic.to(self.device, dtype)
+        self.actor, self.critic = initial_networks(lc, batch, seed, dtype, self.device)
         rule = LAYER_RULES.get(lc.rule)()
         self.actor_params = rule.apply(self.actor)
         self.critic_params = rule.apply(self.critic)

@@ -8,6 +8,7 @@ ships: mean, standard deviation and a 95% Student-t interval.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -16,14 +17,13 @@ import torch
 AXES = ("x", "y", "psi")
 
 
+@functools.lru_cache(maxsize=256)
 def t_quantile(p: float, dof: int) -> float:
-    """Student-t quantile: scipy when present, else :func:`_t_quantile_no_scipy` (scipy is a test
-    dependency only, so an installed acship must not need it)."""
-    try:
-        from scipy.stats import t as student_t
-    except ImportError:
-        return _t_quantile_no_scipy(p, dof)
-    return float(student_t.ppf(p, dof))
+    """Student-t quantile, computed here (:func:`_t_quantile_no_scipy`): exact to rounding for
+    dof <= 200, below 1e-9 beyond; tests/test_metrics.py checks it against scipy.stats.t.ppf.
+    Not scipy itself: importing scipy.stats costs 1-3 s of start-up in every process that
+    summarises a run (a sweep worker, reproduce), and an installed acship must not need it."""
+    return _t_quantile_no_scipy(p, dof)
 
 
 def _t_cdf_central(x: float, dof: int) -> float:
