@@ -495,3 +495,20 @@ def test_every_study_file_expands_to_valid_configs():
         assert s.ships >= 16, f.name  # sized for clear intervals
         for c in s.cells:
             assert sw._pre_validate(c) is None, (f.name, c.cell_id, sw._pre_validate(c))
+
+
+def test_parallel_dispatch_sends_the_kernels_unsupported_cells_first():
+    """Issue 13 (the ablation set's wall time): with --jobs > 1 the cells the fused kernel cannot
+    run (here weight_renorm and a two-layer actor, the generic autograd path) are dispatched
+    before the kernel's cells, in the sweep's order otherwise."""
+    from acship.config.load import load_raw, merge
+
+    raw = load_raw("research/configs/case1_actdc.toml")
+    cfg0 = config_from_dict(merge(raw, {}))
+    fused = {"cell_id": "fused", "raw": dict(raw)}
+    slow1 = {"cell_id": "renorm", "raw": merge(raw, {"controller": {"learner": {"weight_renorm": True}}})}
+    slow2 = {"cell_id": "two-layer", "raw": merge(raw, {"controller": {"learner": {"actor_hidden": [10, 10]}}})}
+    tdc = {"cell_id": "tdc", "raw": merge(raw, {"controller": {"kind": "tdc"}})}
+    assert cfg0.controller.kind == "actdc"
+    order = [p["cell_id"] for p in sw._slow_first([fused, slow1, tdc, slow2])]
+    assert order == ["renorm", "two-layer", "fused", "tdc"]

@@ -165,6 +165,8 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         bar.update(1)
 
     payloads = [_payload(c, sweep) for c in todo]
+    if jobs > 1 or backend == "ray":
+        payloads = _slow_first(payloads)
     try:
         if backend == "ray":
             _run_ray(payloads, on_result, jobs, address)
@@ -193,6 +195,24 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
             _log(f"acship sweep: plots skipped ({type(exc).__name__}: {exc})")
     failed = sum(1 for r in wr.records.values() if r["status"] != "ok")
     return {"ran": n_total, "skipped": skipped, "failed": failed, "rows": rows}
+
+
+def _slow_first(payloads: list[dict]) -> list[dict]:
+    """Dispatch order for parallel backends: the cells the fused kernel cannot run (the eager
+    runner, 100-1000x slower) first, so that one of them does not start last and leave the other
+    workers idle (longest first, with the kernel's support as the estimate); otherwise the sweep's
+    order.  Results do not depend on the order (each cell is its own function of its config)."""
+    from ..fused.episode import fused_supported
+
+    def eager(p: dict) -> bool:
+        try:
+            cfg = config_from_dict(copy.deepcopy(p["raw"]))
+        except ConfigError:
+            return False
+        return cfg.controller.learner.implementation not in ("auto", "fused") or not fused_supported(cfg)[0]
+
+    flags = [eager(p) for p in payloads]
+    return [p for p, f in zip(payloads, flags) if f] + [p for p, f in zip(payloads, flags) if not f]
 
 
 def _run_pool(payloads: list[dict], on_result, jobs: int) -> None:
