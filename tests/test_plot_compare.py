@@ -211,3 +211,24 @@ def test_one_ship_summary_has_no_nan_interval():
     assert fmt_summary(s) == "0.5 (n = 1: no interval)"
     d = welch_difference([1.0], [0.5])
     assert d["mean"] == 0.5 and math.isnan(d["ci_low"])
+
+
+def test_second_format_keeps_the_first_formats_layout(runs, tmp_path):
+    """figures.save solves the constrained layout once, on the first format, and keeps it for the
+    others: the axes sit where a fresh constrained-layout save puts them (checked on a PNG written
+    after the freeze against one written by an independent figure with the layout engine on)."""
+    import matplotlib.image as mpimg
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    data = load_run(runs["tdc"])
+    figs = [F.path_xy([F.Series("a", data, "tab:blue")], [0], title="t") for _ in range(2)]
+    F.save(figs[0], tmp_path / "both", "f", ("png", "pdf"))
+    assert not isinstance(figs[0].get_layout_engine(), ConstrainedLayoutEngine)   # frozen after the PNG
+    F.save(figs[0], tmp_path / "again", "f", ("png",))        # after the freeze
+    F.save(figs[1], tmp_path / "fresh", "f", ("png",))        # layout solved by its own save
+    assert (tmp_path / "both" / "f.pdf").stat().st_size > 0
+    a = mpimg.imread(tmp_path / "again" / "f.png")
+    b = mpimg.imread(tmp_path / "fresh" / "f.png")
+    assert a.shape == b.shape and np.array_equal(a, b)
+    boxes = [[tuple(np.round(ax.get_position().bounds, 12)) for ax in f.axes] for f in figs]
+    assert boxes[0] == boxes[1]

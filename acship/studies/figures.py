@@ -156,9 +156,13 @@ def save(fig: Figure, fig_dir: str | Path, name: str, formats=("png",)) -> Path:
     """Write ``fig`` as ``fig_dir/name.<ext>`` for each format (atomically); the first path."""
     fig_dir = Path(fig_dir)
     paths = []
-    for ext in formats:
+    for i, ext in enumerate(formats):
         buf = io.BytesIO()
         fig.savefig(buf, format=ext, dpi=DPI)
+        if i == 0 and len(formats) > 1:
+            # the constrained layout is solved by the first save; the other formats keep it
+            # instead of solving it again (a fifth of `acship reproduce`'s figure time)
+            fig.set_layout_engine("none")
         atomic_write_bytes(fig_dir / f"{name}.{ext}", buf.getvalue())
         paths.append(fig_dir / f"{name}.{ext}")
     return paths[0]
