@@ -41,16 +41,20 @@ def test_fast_actdc_is_batch_invariant_over_30_s(case):
             assert np.array_equal(w, runs[64].extra["weights_files"]["weights_final.npz"][name][:B]), name
 
 
-@pytest.mark.parametrize("impl", ["auto", "fast"])   # auto: the fused kernel; fast: the eager runner
+# auto: the fused kernel (its double and its float instantiation); fast: the eager runner
+@pytest.mark.parametrize("impl,dtype", [("auto", "float64"), ("auto", "float32"), ("fast", "float64")])
 @pytest.mark.parametrize("case", ["case1", "case2"])
-def test_tdc_is_batch_invariant_over_30_s(case, impl):
-    assert_batch_invariant(f"{case}_tdc", ["sim.duration=30", f'controller.learner.implementation="{impl}"'])
+def test_tdc_is_batch_invariant_over_30_s(case, impl, dtype):
+    assert_batch_invariant(f"{case}_tdc", ["sim.duration=30", f'controller.learner.implementation="{impl}"',
+                                           f'dtype="{dtype}"'])
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
 @pytest.mark.parametrize("case", ["case1", "case2"])
-def test_fused_actdc_is_batch_invariant_over_30_s(case):
-    runs = assert_batch_invariant(f"{case}_actdc", ["sim.duration=30"], keys=("eta", "nu", "U", "u_ac", "J", "e_c"))
+def test_fused_actdc_is_batch_invariant_over_30_s(case, dtype):
+    runs = assert_batch_invariant(f"{case}_actdc", ["sim.duration=30", f'dtype="{dtype}"'],
+                                  keys=("eta", "nu", "U", "u_ac", "J", "e_c"))
     from conftest import expected_implementation
 
     assert all(r.extra["learner_implementation"] == expected_implementation(r.config) for r in runs.values())

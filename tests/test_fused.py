@@ -12,7 +12,9 @@
   a vanishing gradient), so the fast and the generic paths themselves part after about 1 s;
   compared on 0.4 s, the weights relatively.
 - Batch invariance: ship i of B in {1, 5, 16, 64} is bit-identical to ship i of any other B,
-  and to itself under 1 or 2 threads and a chunked run.
+  and to itself under 1 or 2 threads and a chunked run, in float64 and in float32 (the kernel's
+  float instantiation, 16 ships a block; its agreement with the eager float32 runner and with
+  float64 is in tests/test_fused_f32.py).
 - Divergence: ships that leave the position bound, or whose state overflows, at different
   steps; their arrays, NaN masks, diverged list and metrics match the runner's.
 - Carried learners (train, evaluate --frozen) and the fallback when no kernel can be built.
@@ -202,13 +204,16 @@ SHIP_ARRAYS = ("eta", "nu", "U", "gamma", "gamma_tilde", "u_tdc", "u_ac", "J", "
                "n_actor_steps", "rho_c")
 
 
-def test_batch_thread_and_chunk_invariance(lib):
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_batch_thread_and_chunk_invariance(lib, dtype):
     """Ship i's numbers are bit-identical whatever B (1, 5, 16, 64), the thread count (1, 2) and
     the chunking: each ship runs the same vector instructions in whichever lane it lands."""
     # record.ships left at its default [0, 1, 2, 3], which records the ships each batch has
-    runs = {B: run_fused(config(1, "actdc", batch=B, duration=12.0)) for B in (1, 5, 16, 64)}
-    runs["64x2"] = run_fused(config(1, "actdc", batch=64, duration=12.0), threads=2)
-    runs["16 chunks"] = run_fused(config(1, "actdc", batch=16, duration=12.0), chunk_steps=37)
+    dt = f'dtype="{dtype}"'
+    runs = {B: run_fused(config(1, "actdc", dt, batch=B, duration=12.0)) for B in (1, 5, 16, 64)}
+    runs["64x2"] = run_fused(config(1, "actdc", dt, batch=64, duration=12.0), threads=2)
+    runs["16 chunks"] = run_fused(config(1, "actdc", dt, batch=16, duration=12.0), chunk_steps=37)
+    assert all(r.arrays["U"].dtype == np.dtype(dtype) for r in runs.values())
     base = runs[64]
     for key, r in runs.items():
         n = r.config.batch
@@ -225,9 +230,11 @@ def test_batch_thread_and_chunk_invariance(lib):
     assert np.array_equal(runs["64x2"].arrays["U"], base.arrays["U"])
 
 
-def test_tdc_batch_invariance(lib):
-    runs = {B: run_fused(config(2, "tdc", batch=B, duration=10.0)) for B in (1, 5, 16, 64)}
-    runs["2 threads"] = run_fused(config(2, "tdc", batch=64, duration=10.0), threads=2)
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_tdc_batch_invariance(lib, dtype):
+    dt = f'dtype="{dtype}"'
+    runs = {B: run_fused(config(2, "tdc", dt, batch=B, duration=10.0)) for B in (1, 5, 16, 64)}
+    runs["2 threads"] = run_fused(config(2, "tdc", dt, batch=64, duration=10.0), threads=2)
     for r in runs.values():
         n = r.config.batch
         for name in ("eta", "nu", "U", "gamma", "u_tdc"):
@@ -337,7 +344,6 @@ def test_second_training_episode_and_frozen_evaluation(lib):
 # ============================================================================
 
 @pytest.mark.parametrize("sets,why", [
-    (('dtype="float32"',), "dtype"),
     (("sensors.enabled=true",), "truth"),
     (('estimator.kind="ekf"', "sensors.enabled=true"), "truth"),
     (('controller.learner.rule="backprop"',), "rule"),
@@ -360,8 +366,14 @@ def test_hook_runs_fused_where_supported_and_the_runner_elsewhere(lib):
     for impl in ("generic", "fast"):                                     # asked for by name: the runner
         named = config(1, "actdc", batch=2, duration=0.2, impl=impl)
         assert simulate_fused_or_eager(named).extra["learner_implementation"] == impl
-    f32 = config(1, "actdc", 'dtype="float32"', batch=2, duration=0.2, impl="auto")
-    assert simulate_fused_or_eager(f32).extra["learner_implementation"] == "fast"
+    f32 = config(1, "actdc", 'dtype="float32"', batch=2, duration=0.2, impl="auto")   # the float instantiation
+    res = simulate_fused_or_eager(f32)
+    assert res.extra["learner_implementation"] == "fused" and res.arrays["U"].dtype == np.float32
+    for impl in ("fused", "fast"):      # named: the kernel (accepted in float32 too), or the eager runner
+        named = config(1, "actdc", 'dtype="float32"', batch=2, duration=0.2, impl=impl)
+        assert simulate_fused_or_eager(named).extra["learner_implementation"] == impl
+    sensors = config(1, "actdc", 'dtype="float32"', "sensors.enabled=true", batch=2, duration=0.2, impl="auto")
+    assert simulate_fused_or_eager(sensors).extra["learner_implementation"] == "fast"   # not fused: still eager
 
 
 @pytest.mark.parametrize("env,value,why", [("ACSHIP_FUSED_FORCE_FAIL", "1", "ACSHIP_FUSED_FORCE_FAIL"),

@@ -36,7 +36,7 @@ SOURCE = Path(__file__).resolve().parent / "csrc" / "fused.cpp"
 BASE_FLAGS = ("-O3", "-std=c++17", "-ffp-contract=off", "-fno-math-errno", "-fopenmp", "-shared", "-fPIC")
 #: tried first; the build falls back to BASE_FLAGS alone where the compiler refuses it
 NATIVE_FLAGS = ("-march=native",)
-ABI_VERSION = 1
+ABI_VERSION = 2   # 2: the float32 instantiation (fused_run_f32, ...)
 LIB_NAME = "fused.so"
 
 _lock = threading.Lock()
@@ -132,14 +132,19 @@ def _load(path: Path) -> ctypes.CDLL:
     if lib.fused_abi_version() != ABI_VERSION:
         raise OSError(f"{path}: ABI version {lib.fused_abi_version()}, expected {ABI_VERSION}")
     i64, vp = ctypes.c_int64, ctypes.c_void_p
-    lib.fused_run.argtypes = [vp, vp, vp]
-    lib.fused_run.restype = ctypes.c_int
-    lib.fused_block_doubles.argtypes = [i64, i64]
-    lib.fused_block_doubles.restype = i64
+    for suffix in ("", "_f32"):                 # the float64 and the float32 instantiation
+        run = getattr(lib, "fused_run" + suffix)
+        run.argtypes = [vp, vp, vp]
+        run.restype = ctypes.c_int
+        getattr(lib, "fused_block_width" + suffix).restype = ctypes.c_int
+        tanh = getattr(lib, "fused_tanh" + suffix)
+        tanh.argtypes = [i64, vp, vp]
+        tanh.restype = None
+    for name in ("fused_block_doubles", "fused_block_floats"):
+        getattr(lib, name).argtypes = [i64, i64]
+        getattr(lib, name).restype = i64
     for name in ("fused_int_params", "fused_float_params", "fused_pointers"):
         getattr(lib, name).restype = i64
-    lib.fused_tanh.argtypes = [i64, vp, vp]
-    lib.fused_tanh.restype = None
     for name in ("fused_fma_loop", "fused_muladd_loop"):
         getattr(lib, name).argtypes = [i64]
         getattr(lib, name).restype = ctypes.c_double

@@ -21,7 +21,14 @@ Where the fused run differs from the runner, by design:
 - ``extra["k_global"]``: the D28 counter after the episode (T more when
   learning), to hand to the next episode (``acship train``).
 
-float64 and the CPU only; :func:`fused_supported` says what else it needs.
+float64 or float32 (``cfg.dtype``: the kernel's double or float instantiation, ``fused_run`` or
+``fused_run_f32``), on the CPU only; :func:`fused_supported` says what else it needs.  A float32
+run takes its arrays in float32 and gives the eager float32 runner's dtypes back (float32 arrays
+and weights, float64 per-ship metrics computed from float32 sums, ``t`` in float64).  In float64
+it equals the eager runner to 1e-10; in float32 it follows the eager float32 run (and the float64
+one) only to the tolerances of tests/test_fused_f32.py: both round every operation to float32,
+but in different orders and with different tanh, sin and cos, and 1500 steps of a closed loop
+amplify those last-bit differences (docs/PERFORMANCE.md).
 """
 
 from __future__ import annotations
@@ -68,6 +75,11 @@ METRIC_NAMES = ("rmse", "iae", "max_abs")   # the order of MetricsAccumulator.re
 PER_WINDOW = 11                              # csrc: M_SQ 0..2, M_IAE 3..5, M_MAX 6..8, M_EFFORT 9, M_TV 10
 KINDS = {"tdc": 0, "actdc": 1}
 AC_FIELDS = ("u_ac", "J", "e_c", "e_a", "n_critic_steps", "n_actor_steps", "rho_c", "rho_a")
+#: per run dtype: its torch and numpy dtypes and the kernel's entry points (run, ships per block,
+#: blob values per block).  The parameter arrays (INT_PARAMS, FLOAT_PARAMS, rho) are int64 / float64
+#: for both.
+KERNELS = {"float64": (torch.float64, np.float64, "fused_run", "fused_block_width", "fused_block_doubles"),
+           "float32": (torch.float32, np.float32, "fused_run_f32", "fused_block_width_f32", "fused_block_floats")}
 
 
 class FusedUnavailable(RuntimeError):
@@ -78,8 +90,8 @@ def fused_supported(cfg) -> tuple[bool, str]:
     """(True, "") when :func:`run_fused` computes what ``simulate(cfg)`` computes; else (False, why)."""
     if cfg.device != "cpu":
         return False, f"device must be 'cpu', got {cfg.device!r}"
-    if cfg.dtype != "float64":
-        return False, f"dtype must be 'float64', got {cfg.dtype!r}"
+    if cfg.dtype not in KERNELS:
+        return False, f"dtype must be one of {tuple(KERNELS)}, got {cfg.dtype!r}"
     if cfg.controller.kind not in KINDS:
         return False, f"controller.kind must be 'tdc' or 'actdc', got {cfg.controller.kind!r}"
     if cfg.sensors.enabled or cfg.estimator.kind != "none":
@@ -139,25 +151,27 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     _check_abi(lib)
     t_start = time.perf_counter()
     B, T, h = cfg.batch, cfg.steps, cfg.sim.dt
-    f64 = torch.float64
+    dt, npdt, run_name, width_name, size_name = KERNELS[cfg.dtype]   # the run's dtype: the kernel's scalar type
+    item = np.dtype(npdt).itemsize
     c = cfg.controller
     actdc = c.kind == "actdc"
 
     # ---- what the runner builds in torch: path (D10), noise (D8), plant parameters (D1-D3)
     t = torch.arange(T + 1, dtype=torch.float64) * h
-    eta_d, eta_d_dot, eta_d_ddot = (np.ascontiguousarray(x.to(f64).numpy()) for x in build_path(cfg.path).evaluate(t))
-    dist = Disturbance(cfg.disturbance, T, h, B, cfg.seed, f64, "cpu", episode)
+    eta_d, eta_d_dot, eta_d_ddot = (np.ascontiguousarray(x.to(dt).numpy()) for x in build_path(cfg.path).evaluate(t))
+    dist = Disturbance(cfg.disturbance, T, h, B, cfg.seed, dt, "cpu", episode)
     g_tilde = dist.stochastic.numpy()              # (T, B, 3), read in place: the kernel takes its strides
-    if g_tilde.strides[2] != 8:
+    if g_tilde.strides[2] != item:
         g_tilde = np.ascontiguousarray(g_tilde)
     det_mask = np.asarray(dist.det_mask, dtype=np.uint8)
-    params = ShipParams.from_config(cfg.plant, f64, "cpu")
-    eta0 = (torch.from_numpy(eta_d[0]) + torch.tensor(cfg.initial.offset, dtype=f64)).numpy()   # D11
+    # parameters in the run's dtype, as the eager runner holds them, handed over in float64 (exactly)
+    params = ShipParams.from_config(cfg.plant, dt, "cpu")
+    eta0 = (torch.from_numpy(eta_d[0]) + torch.tensor(cfg.initial.offset, dtype=dt)).numpy()   # D11
 
     # ---- the learner's initial weights, from each ship's own streams (D21), or the caller's
     if actdc:
         lc = c.learner
-        learner = build_learner(lc, B, cfg.seed, f64, "cpu")
+        learner = build_learner(lc, B, cfg.seed, dt, "cpu")
         if weights is not None:
             learner.load(weights)
         w_init = learner.export()
@@ -166,7 +180,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
         Wa2 = np.array(w_init["W_a2"], order="C")                   # in: initial, out: final
         Wc2 = np.array(w_init["W_c2"][:, :, 0], order="C")
         Na, Nc = Wa1.shape[2], Wc1.shape[2]
-        mbar = torch.tensor(c.mbar, dtype=f64)
+        mbar = torch.tensor(c.mbar, dtype=dt)
         gain = (1.0 / mbar if lc.gain == "inverse" else mbar).numpy()  # eq. 23, D17
         # D28: rho at control step k; the counter advances once per step while learning
         rho = np.array([learning_rate(k_global + (k if learning else 0), lc.lr_start, lc.lr_decrement,
@@ -187,21 +201,22 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     wslot = np.full(B, -1, dtype=np.int64)
     for i, s in enumerate(uniq):
         wslot[s] = i
-    out = {"eta": np.empty((Ts, B, 3)), "nu": np.empty((Ts, B, 3))}
+    out = {"eta": np.empty((Ts, B, 3), npdt), "nu": np.empty((Ts, B, 3), npdt)}
     for name in ("U", "gamma", "gamma_tilde", "u_tdc"):
-        out[name] = np.empty((Tu, B, 3))
+        out[name] = np.empty((Tu, B, 3), npdt)
     if actdc:
-        out["u_ac"] = np.empty((Tu, B, 3))
+        out["u_ac"] = np.empty((Tu, B, 3), npdt)
         for name in AC_FIELDS[1:]:
-            out[name] = np.empty((Tu, B))
-    Wa_t = np.empty((Tu, len(uniq), Na, 3)) if actdc else None
-    Wc_t = np.empty((Tu, len(uniq), Nc)) if actdc else None
-    metrics = np.empty((B, 2 * PER_WINDOW))
+            out[name] = np.empty((Tu, B), npdt)
+    Wa_t = np.empty((Tu, len(uniq), Na, 3), npdt) if actdc else None
+    Wc_t = np.empty((Tu, len(uniq), Nc), npdt) if actdc else None
+    metrics = np.empty((B, 2 * PER_WINDOW), npdt)          # D31 sums in the run's dtype, as MetricsAccumulator
     div_step = np.empty(B, dtype=np.int64)
     reason = np.empty(B, dtype=np.int64)
-    div_state = np.zeros((B, 6))
+    div_state = np.zeros((B, 6), npdt)
     k_after = int(math.ceil(cfg.metrics.t_after / h - 1e-9))   # as MetricsAccumulator
-    blob = np.zeros(((B + lib.fused_block_width() - 1) // lib.fused_block_width()) * lib.fused_block_doubles(Na, Nc))
+    width = getattr(lib, width_name)()
+    blob = np.zeros(((B + width - 1) // width) * getattr(lib, size_name)(Na, Nc), npdt)
 
     # ---- the parameter arrays
     codes = {
@@ -216,7 +231,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
         "threads": cfg.threads if threads is None else int(threads),
         "n_c": lc.n_c if actdc else 0, "n_a": lc.n_a if actdc else 0, "k_after": k_after,
         "n_weight_ships": len(uniq),
-        "g_tilde_stride_k": g_tilde.strides[0] // 8, "g_tilde_stride_b": g_tilde.strides[1] // 8,
+        "g_tilde_stride_k": g_tilde.strides[0] // item, "g_tilde_stride_b": g_tilde.strides[1] // item,
     }
     ip = np.array([codes[n] for n in INT_PARAMS], dtype=np.int64)
     fvals = {
@@ -239,6 +254,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     ptrs = (ctypes.c_void_p * len(POINTERS))(*[_ptr(arrays_in[n]) for n in POINTERS])
 
     # ---- run: one call, or chunks of control steps (the kernel carries the state in `blob`)
+    kernel = getattr(lib, run_name)
     K = T if not chunk_steps else max(1, int(chunk_steps))
     bar = None
     if progress:
@@ -247,9 +263,9 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
         bar = tqdm(total=T, desc=cfg.name, unit="step", delay=2.0, leave=False, file=sys.stderr)
     for k0 in range(0, T, K):
         ip[INT_PARAMS.index("k0")], ip[INT_PARAMS.index("k1")] = k0, min(T, k0 + K)
-        rc = lib.fused_run(ip.ctypes.data, dp.ctypes.data, ptrs)
+        rc = kernel(ip.ctypes.data, dp.ctypes.data, ptrs)
         if rc != 0:
-            raise RuntimeError(f"fused_run returned {rc} ({'bad sizes' if rc == -1 else 'out of memory'})")
+            raise RuntimeError(f"{run_name} returned {rc} ({'bad sizes' if rc == -1 else 'out of memory'})")
         if bar is not None:
             bar.update(min(T, k0 + K) - k0)
     if bar is not None:
@@ -265,7 +281,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     for line in divergence_lines(diverged):
         LOG.warning(line)
 
-    # ---- metrics (D31) from the kernel's sums, as MetricsAccumulator.result
+    # ---- metrics (D31) from the kernel's sums, as MetricsAccumulator.result (in the run's dtype, then float64)
     n_win = [T + 1, max(0, T - k_after + 1)]
     per_ship = {}
     for w, tag in ((0, "all"), (1, "after")):
@@ -276,11 +292,11 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
             if n_win[w] == 0:
                 v = np.full_like(v, np.nan)
             for i, ax in enumerate(AXES):
-                col = v[:, i].copy()
+                col = v[:, i].astype(np.float64)
                 col[diverged_mask] = np.nan
                 per_ship[f"{name}_{ax}_{tag}"] = col
         for name, col in (("effort", m[:, 9]), ("tv", m[:, 10])):
-            col = col.copy()
+            col = col.astype(np.float64)
             col[diverged_mask] = np.nan
             per_ship[f"{name}_{tag}"] = col
 
@@ -289,7 +305,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     arrays["step_index"] = np.array(state_idx)
     arrays["input_step_index"] = np.array(step_idx)
     arrays["t"] = arrays["step_index"] * h
-    arrays["eta_d"] = np.empty((Ts, B, 3))             # eta_d over ships (a broadcast copy beats repeat)
+    arrays["eta_d"] = np.empty((Ts, B, 3), npdt)       # eta_d over ships (a broadcast copy beats repeat)
     arrays["eta_d"][:] = eta_d[arrays["step_index"]][:, None, :]
     arrays["diverged_step"] = np.where(diverged_mask, div_step, -1)
     extra = {}

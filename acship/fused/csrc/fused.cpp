@@ -3,8 +3,15 @@
 // 53; D5-D8) and the RK4 plant (eq. 1, D1-D6), for B ships and a chunk [k0, k1) of control
 // steps in one call.
 //
-// Plain C++17, no torch headers (a build takes a few seconds): the caller (episode.py) passes
-// float64 arrays by pointer (contiguous, but for Gamma_tilde's strides).  Layout and conventions:
+// Plain C++17, no torch headers (a build takes a few seconds).  The kernel is a template on its
+// scalar type T, instantiated for double (fused_run) and float (fused_run_f32, a float32 run):
+// the caller (episode.py) passes the per-ship arrays, inputs and outputs, in T (contiguous, but
+// for Gamma_tilde's strides), and the parameters (IParam, DParam, the learning rates) as int64
+// and float64 whatever T.  A parameter is rounded to T where the kernel uses it, once, as torch
+// rounds a Python float in an operation on a float32 tensor; a constant derived from parameters
+// (h^2, the RK4 stage weights, the actor loop's step factor) is formed in double first and then
+// rounded, as the eager path forms it in Python.  For T = double nothing is rounded.
+// Layout and conventions:
 //
 // - Ships are processed in blocks of W lanes (one ship per lane, "ship-last" vectors of GCC's
 //   vector extension).  A block whose ships run out is padded with clones of the last ship;
@@ -43,13 +50,29 @@
 
 namespace {
 
-// lanes per block: one AVX-512 register of doubles (two AVX2, four SSE2).  16 (two registers per
-// vector, more independent work per loop step) measured 4x slower here: GCC spills the halves.
-constexpr int W = 8;
-typedef double vd __attribute__((vector_size(W * sizeof(double))));
-typedef int64_t vl __attribute__((vector_size(W * sizeof(int64_t))));
+// lanes per block: one AVX-512 register of the scalar type, 8 doubles or 16 floats (two AVX2,
+// four SSE2).  16 doubles (two registers per vector, more independent work per loop step)
+// measured 4x slower here: GCC spills the halves.
+template <typename T> struct Simd;
+template <> struct Simd<double> {
+    static constexpr int W = 8;
+    typedef double V __attribute__((vector_size(W * sizeof(double))));
+    typedef int64_t I __attribute__((vector_size(W * sizeof(int64_t))));   // lane masks, bits
+};
+template <> struct Simd<float> {
+    static constexpr int W = 16;
+    typedef float V __attribute__((vector_size(W * sizeof(float))));
+    typedef int32_t I __attribute__((vector_size(W * sizeof(int32_t))));
+};
+template <typename T> constexpr int W = Simd<T>::W;
+template <typename T> using vec = typename Simd<T>::V;
+template <typename T> using ivec = typename Simd<T>::I;
+typedef vec<double> vd;
+typedef ivec<double> vl;
+typedef vec<float> vf;
+typedef ivec<float> vi;
 
-constexpr double NaN = std::numeric_limits<double>::quiet_NaN();
+template <typename T> constexpr T NaN = std::numeric_limits<T>::quiet_NaN();
 
 // ------------------------------------------------------------------ parameters (ABI)
 // Integer parameters, in this order (episode.py: INT_PARAMS).
@@ -58,32 +81,33 @@ enum IParam {
     I_ASTEP, I_AGRAD, I_LEARNING, I_SUBSTEPS, I_THREADS, I_NC_CAP, I_NA_CAP, I_K_AFTER,
     I_N_WSHIPS, I_GT_STRIDE_K, I_GT_STRIDE_B, I_COUNT
 };
-// Float parameters, in this order (episode.py: FLOAT_PARAMS); [n] marks an n-vector.
+// Float parameters (float64 for either T), in this order (episode.py: FLOAT_PARAMS); [n] marks
+// an n-vector.
 enum DParam {
     D_H, D_POS_BOUND, D_VEL_BOUND, D_MBAR, D_KP = D_MBAR + 3, D_KD = D_KP + 3, D_GAIN = D_KD + 3,
     D_FIXED_GAIN = D_GAIN + 3, D_M = D_FIXED_GAIN + 3, D_MINV = D_M + 9, D_DAMP = D_MINV + 9,
     D_SCALE = D_DAMP + 15, D_NLMS_EPS, D_TOL_C, D_TOL_A, D_ZETA, D_REWARD_W, D_DET_SCALE,
     D_ETA0, D_NU0 = D_ETA0 + 3, D_COUNT = D_NU0 + 3
 };
-// Pointers, in this order (episode.py: POINTERS).
+// Pointers, in this order (episode.py: POINTERS).  T: the instantiation's scalar type.
 enum PParam {
-    P_ETA_D, P_ETA_D_DOT, P_ETA_D_DDOT,      // (T+1, 3) reference (D10)
-    P_G_TILDE,                               // (T, B, 3) held stochastic Gamma_tilde_k (D8), strides
+    P_ETA_D, P_ETA_D_DOT, P_ETA_D_DDOT,      // (T+1, 3) T: reference (D10)
+    P_G_TILDE,                               // (T, B, 3) T: held stochastic Gamma_tilde_k (D8), strides
                                              // I_GT_STRIDE_K, I_GT_STRIDE_B (elements; the last is 1)
     P_DET_MASK,                              // (T,) uint8: eq. 53 window at step k (D8)
-    P_RHO,                                   // (T,) learning rate at step k (D28, k_global carried)
+    P_RHO,                                   // (T,) float64: learning rate at step k (D28, k_global carried)
     P_STATE_POS, P_STEP_POS,                 // (T+1,), (T,) int64: output row or -1 (record.every)
-    P_WA1, P_WA2, P_WC1, P_WC2,              // (B,12,Na) (B,Na,3) (B,15,Nc) (B,Nc): read at k0 = 0;
+    P_WA1, P_WA2, P_WC1, P_WC2,              // (B,12,Na) (B,Na,3) (B,15,Nc) (B,Nc) T: read at k0 = 0;
                                              // W_a2, W_c2 get the final (or frozen) weights
     P_WSLOT,                                 // (B,) int64: slot among the recorded ships or -1
-    P_WA_T, P_WC_T,                          // (Tu, S, Na, 3), (Tu, S, Nc): output weights over time
-    P_ETA, P_NU,                             // (Ts, B, 3) states
-    P_U, P_GAMMA, P_GAMMA_TILDE, P_U_TDC, P_U_AC,  // (Tu, B, 3)
-    P_J, P_E_C, P_E_A, P_N_C, P_N_A, P_RHO_C, P_RHO_A,  // (Tu, B)
-    P_METRICS,                               // (B, 22): D31 sums, see M_* below
+    P_WA_T, P_WC_T,                          // (Tu, S, Na, 3), (Tu, S, Nc) T: output weights over time
+    P_ETA, P_NU,                             // (Ts, B, 3) T: states
+    P_U, P_GAMMA, P_GAMMA_TILDE, P_U_TDC, P_U_AC,  // (Tu, B, 3) T
+    P_J, P_E_C, P_E_A, P_N_C, P_N_A, P_RHO_C, P_RHO_A,  // (Tu, B) T
+    P_METRICS,                               // (B, 22) T: D31 sums, see M_* below
     P_DIV_STEP, P_REASON,                    // (B,) int64
-    P_DIV_STATE,                             // (B, 6) [eta, nu] that crossed (the reason names it)
-    P_BLOB,                                  // (n_blocks * block_doubles) the carried state
+    P_DIV_STATE,                             // (B, 6) T: [eta, nu] that crossed (the reason names it)
+    P_BLOB,                                  // (n_blocks * block_size) T: the carried state
     P_COUNT
 };
 
@@ -91,11 +115,12 @@ enum PParam {
 enum { M_SQ = 0, M_IAE = 3, M_MAX = 6, M_EFFORT = 9, M_TV = 10, M_PER_WINDOW = 11 };
 
 // ------------------------------------------------------------------ vector helpers
-inline vd splat(double x) { return vd{} + x; }
+template <typename T> inline vec<T> splat(T x) { return vec<T>{} + x; }
 inline vd vabs(vd x) { return (vd)((vl)x & (vl{} + 0x7fffffffffffffffLL)); }
-inline bool any(vl m) {
+inline vf vabs(vf x) { return (vf)((vi)x & (vi{} + 0x7fffffff)); }
+template <typename M> inline bool any(M m) {
     bool r = false;
-    for (int l = 0; l < W; ++l) r |= m[l] != 0;
+    for (int l = 0; l < (int)(sizeof(M) / sizeof(m[0])); ++l) r |= m[l] != 0;
     return r;
 }
 
@@ -115,10 +140,24 @@ inline vd fnmadd(vd a, vd b, vd c) {
     return c - a * b;
 #endif
 }
+inline vf fmadd(vf a, vf b, vf c) {
+#if ACSHIP_AVX512
+    return (vf)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c);
+#else
+    return a * b + c;
+#endif
+}
+inline vf fnmadd(vf a, vf b, vf c) {
+#if ACSHIP_AVX512
+    return (vf)_mm512_fnmadd_ps((__m512)a, (__m512)b, (__m512)c);
+#else
+    return c - a * b;
+#endif
+}
 
-// n / d for the tanh below.  With AVX-512: a 14-bit reciprocal, two Newton steps and one
-// residual correction (within an ulp of the quotient), which keeps the divider, the bottleneck
-// of a division per tanh, free.  d is never 0, subnormal or infinite there.
+// n / d for the tanh below.  With AVX-512: a 14-bit reciprocal, two Newton steps (one for
+// float: 28 bits) and one residual correction (within an ulp of the quotient), which keeps the
+// divider, the bottleneck of a division per tanh, free.  d is never 0, subnormal or infinite there.
 inline vd tanh_div(vd n, vd d) {
 #if ACSHIP_AVX512
     const vd one = splat(1.0);
@@ -126,6 +165,17 @@ inline vd tanh_div(vd n, vd d) {
     y = fmadd(y, fnmadd(d, y, one), y);
     y = fmadd(y, fnmadd(d, y, one), y);
     const vd q = n * y;
+    return fmadd(fnmadd(d, q, n), y, q);
+#else
+    return n / d;
+#endif
+}
+inline vf tanh_div(vf n, vf d) {
+#if ACSHIP_AVX512
+    const vf one = splat(1.0f);
+    vf y = (vf)_mm512_rcp14_ps((__m512)d);
+    y = fmadd(y, fnmadd(d, y, one), y);
+    const vf q = n * y;
     return fmadd(fnmadd(d, q, n), y, q);
 #else
     return n / d;
@@ -167,7 +217,7 @@ inline vd vtanh(vd x) {
     const vd z = (vd)((vl)x ^ sign);
     const vl small = z < 0.625;
     bool any_small = false, all_small = true;
-    for (int l = 0; l < W; ++l) { any_small |= small[l] != 0; all_small &= small[l] != 0; }
+    for (int l = 0; l < W<double>; ++l) { any_small |= small[l] != 0; all_small &= small[l] != 0; }
     vd num, den;
     // a branch only skips work: each lane takes its own branch's value whichever are computed
     if (all_small) {
@@ -183,38 +233,83 @@ inline vd vtanh(vd x) {
     return tanh_div(num, den);
 }
 
-// sigma(z) = tanh(z / 2) (eq. 31, D19)
-inline vd vsigma(vd z) { return vtanh(0.5 * z); }
+// tanh for 16 float lanes, within a few float ulp (Cephes' single-precision tanhf and expf):
+//   |x| < 0.625:  tanh x = x + x s P(s), s = x^2                (polynomial minimax, tanhf.c: no quotient)
+//   |x| >= 0.625: tanh x = sign(x) (e - 1) / (e + 1), e = exp(2|x|) = 2^n E(r)
+//                 with 2|x| = n ln2 + r, E(r) = 1 + r + r^2 P(r)  (expf.c), one quotient.
+// As for double: per-lane blend, NaN propagates, +-1 exactly for large |x|.
+inline vf tanh_small(vf x) {
+    const vf s = x * x;
+    const vf P = fmadd(fmadd(fmadd(fmadd(splat(-5.70498872745E-3f), s, splat(2.06390887954E-2f)), s,
+                                   splat(-5.37397155531E-2f)), s, splat(1.33314422036E-1f)), s,
+                       splat(-3.33332819422E-1f));
+    return fmadd(x * s, P, x);
+}
+inline vf tanh_large(vf z, vi sign, vf& den) {  // sign (e - 1) / (e + 1), e = exp(2z), as (num, den)
+    vf t = z + z;
+    t = (t > 44.0f) ? splat(44.0f) : t;                            // exp(44) -> tanh = 1 exactly
+    const vf nd = fmadd(t, splat(1.44269504088896341f), splat(12582912.0f)) - 12582912.0f;   // n, rounded
+    const vf r = fnmadd(nd, splat(-2.12194440E-4f), fnmadd(nd, splat(0.693359375f), t));
+    const vf P = fmadd(fmadd(fmadd(fmadd(fmadd(splat(1.9875691500E-4f), r, splat(1.3981999507E-3f)), r,
+                                         splat(8.3334519073E-3f)), r, splat(4.1665795894E-2f)), r,
+                             splat(1.6666665459E-1f)), r, splat(5.0000001201E-1f));
+    const vf E = fmadd(P, r * r, r) + 1.0f;
+    const vi ni = __builtin_convertvector(nd, vi);
+    const vf A = (vf)((ni + 127) << 23) * E;
+    den = A + 1.0f;
+    return (vf)((vi)(A - 1.0f) | sign);
+}
+inline vf vtanh(vf x) {
+    const vi sign = (vi)x & (vi{} + (int32_t)0x80000000u);
+    const vf z = (vf)((vi)x ^ sign);
+    const vi small = z < 0.625f;
+    bool any_small = false, all_small = true;
+    for (int l = 0; l < W<float>; ++l) { any_small |= small[l] != 0; all_small &= small[l] != 0; }
+    // a branch only skips work: each lane takes its own branch's value whichever are computed
+    if (all_small) return tanh_small(x);
+    vf den;
+    const vf num = tanh_large(z, sign, den);
+    const vf large = tanh_div(num, den);
+    return any_small ? (small ? tanh_small(x) : large) : large;
+}
 
-// [-pi, pi) as torch.remainder(x + pi, 2 pi) - pi (D15, controllers/tdc.py wrap_angle)
-inline double wrap(double x) {
-    const double two_pi = 2.0 * M_PI;
-    double m = std::fmod(x + M_PI, two_pi);
-    if (m != 0.0 && m < 0.0) m += two_pi;
-    return m - M_PI;
+// sigma(z) = tanh(z / 2) (eq. 31, D19)
+template <typename V> inline V vsigma(V z) { return vtanh(0.5 * z); }
+
+// [-pi, pi) as torch.remainder(x + pi, 2 pi) - pi (D15, controllers/tdc.py wrap_angle); pi and
+// 2 pi rounded to T, as torch rounds them
+template <typename T> inline T wrap(T x) {
+    const T pi = (T)M_PI, two_pi = (T)(2.0 * M_PI);
+    T m = std::fmod(x + pi, two_pi);
+    if (m != 0 && m < 0) m += two_pi;
+    return m - pi;
 }
 
 // ------------------------------------------------------------------ context
-struct Ctx {
-    int64_t B, T, k0, k1, Na, Nc, kind, velocity, tde, frame, actor, cstep, astep, agrad, learning;
+template <typename T> struct Ctx {
+    int64_t B, steps, k0, k1, Na, Nc, kind, velocity, tde, frame, actor, cstep, astep, agrad, learning;
     int64_t substeps, threads, nc_cap, na_cap, k_after, n_wships, gt_sk, gt_sb;
-    double h, pos_b, vel_b, mbar[3], kp[3], kd[3], gain[3], fixed_gain[3], M[9], Minv[9], damp[15];
-    double scale, nlms_eps, tol_c, tol_a, zeta, reward_w, det_scale, eta0[3], nu0[3];
-    const double *eta_d, *eta_d_dot, *eta_d_ddot, *g_tilde, *rho;
+    T h, pos_b, vel_b, mbar[3], kp[3], kd[3], gain[3], fixed_gain[3], M[9], Minv[9], damp[15];
+    T scale, nlms_eps, tol_c, tol_a, zeta, reward_w, det_scale, eta0[3], nu0[3];
+    // formed in double, then rounded (see the top): h^2 (eq. 18), the RK4 step and stage weights
+    T h2, dt, half_dt, sixth_dt;
+    double h_d, scale_d;            // h and action_scale unrounded: t_k = k h (eq. 53), the actor step
+    const T *eta_d, *eta_d_dot, *eta_d_ddot, *g_tilde;
+    const double* rho;
     const uint8_t* det_mask;
     const int64_t *state_pos, *step_pos, *wslot;
-    const double *Wa1, *Wc1;
-    double *Wa2, *Wc2, *Wa_t, *Wc_t, *eta_o, *nu_o, *U_o, *gam_o, *gt_o, *utdc_o, *uac_o;
-    double *J_o, *ec_o, *ea_o, *nc_o, *na_o, *rhoc_o, *rhoa_o, *metrics;
+    const T *Wa1, *Wc1;
+    T *Wa2, *Wc2, *Wa_t, *Wc_t, *eta_o, *nu_o, *U_o, *gam_o, *gt_o, *utdc_o, *uac_o;
+    T *J_o, *ec_o, *ea_o, *nc_o, *na_o, *rhoc_o, *rhoa_o, *metrics;
     int64_t *div_o, *reason_o;
-    double *divstate_o;
-    double* blob;
-    // block layout, in vectors (W doubles each)
+    T* divstate_o;
+    T* blob;
+    // block layout, in vectors (W values each)
     int64_t o_eta, o_nu, o_eta1, o_eta2, o_uprev, o_omp, o_cprev, o_wa1, o_wa2, o_wc1, o_wc2;
     int64_t o_msq, o_miae, o_mmax, o_meff, o_mtv, o_muprev, o_alive, o_div, o_reason, o_dstate, n_vec;
 };
 
-void layout(Ctx& c) {
+template <typename T> void layout(Ctx<T>& c) {
     int64_t o = 0;
     auto take = [&o](int64_t n) { int64_t r = o; o += n; return r; };
     c.o_eta = take(3); c.o_nu = take(3); c.o_eta1 = take(3); c.o_eta2 = take(3); c.o_uprev = take(3);
@@ -229,52 +324,56 @@ void layout(Ctx& c) {
 // ------------------------------------------------------------------ plant (eq. 1, D1-D6)
 // (eta_dot, nu_dot) as plant.py's _derivative_fast: tau = R^T U + tau_env (D4, D5), C(nu) nu (D2),
 // D(nu) nu (D3 / eq. 52), nu_dot = M^-1 (tau - C nu - D nu).
-inline void derivative(const Ctx& c, const vd* eta, const vd* nu, const vd* U, const vd* G, vd* ke, vd* kn) {
-    vd cs = splat(0.0), sn = splat(0.0);
-    for (int l = 0; l < W; ++l) { cs[l] = std::cos(eta[2][l]); sn[l] = std::sin(eta[2][l]); }
-    const vd u = nu[0], v = nu[1], r = nu[2];
-    vd tau[3];
+template <typename T>
+inline void derivative(const Ctx<T>& c, const vec<T>* eta, const vec<T>* nu, const vec<T>* U, const vec<T>* G,
+                       vec<T>* ke, vec<T>* kn) {
+    typedef vec<T> V;
+    V cs = splat<T>(0), sn = splat<T>(0);
+    for (int l = 0; l < W<T>; ++l) { cs[l] = std::cos(eta[2][l]); sn[l] = std::sin(eta[2][l]); }
+    const V u = nu[0], v = nu[1], r = nu[2];
+    V tau[3];
     if (c.frame == 0) {            // paper-eq1: R^T U + M R^T Gamma
-        const vd ru0 = cs * U[0] + sn * U[1], ru1 = cs * U[1] - sn * U[0];
-        const vd rg0 = cs * G[0] + sn * G[1], rg1 = cs * G[1] - sn * G[0], rg2 = G[2];
-        const vd ru[3] = {ru0, ru1, U[2]};
+        const V ru0 = cs * U[0] + sn * U[1], ru1 = cs * U[1] - sn * U[0];
+        const V rg0 = cs * G[0] + sn * G[1], rg1 = cs * G[1] - sn * G[0], rg2 = G[2];
+        const V ru[3] = {ru0, ru1, U[2]};
         for (int i = 0; i < 3; ++i)
             tau[i] = ru[i] + (rg0 * c.M[3 * i] + rg1 * c.M[3 * i + 1] + rg2 * c.M[3 * i + 2]);
     } else if (c.frame == 1) {     // inertial-force: R^T (U + Gamma)
-        const vd x0 = U[0] + G[0], x1 = U[1] + G[1];
+        const V x0 = U[0] + G[0], x1 = U[1] + G[1];
         tau[0] = cs * x0 + sn * x1; tau[1] = cs * x1 - sn * x0; tau[2] = U[2] + G[2];
     } else {                       // body-force: R^T U + Gamma
         tau[0] = (cs * U[0] + sn * U[1]) + G[0]; tau[1] = (cs * U[1] - sn * U[0]) + G[1]; tau[2] = U[2] + G[2];
     }
-    const double* d = c.damp;
-    const double m11 = c.M[0], m22 = c.M[4], m23 = c.M[5];
-    const vd a = m22 * v + m23 * r, b = m11 * u;                    // D2
-    const vd au = vabs(u), av = vabs(v), ar = vabs(r);
-    const vd d11u = (d[0] + d[1] * au + d[2] * u * u) * u;         // D3
-    vd dv[4];
+    const T* d = c.damp;
+    const T m11 = c.M[0], m22 = c.M[4], m23 = c.M[5];
+    const V a = m22 * v + m23 * r, b = m11 * u;                     // D2
+    const V au = vabs(u), av = vabs(v), ar = vabs(r);
+    const V d11u = (d[0] + d[1] * au + d[2] * u * u) * u;          // D3
+    V dv[4];
     for (int i = 0; i < 4; ++i) dv[i] = d[3 * (i + 1)] + (av * d[3 * (i + 1) + 1] + ar * d[3 * (i + 1) + 2]);
-    const vd lat0 = dv[0] * v + dv[1] * r, lat1 = dv[2] * v + dv[3] * r;
-    const vd cd[3] = {d11u - a * r, b * r + lat0, a * u - b * v + lat1};
-    const vd f0 = tau[0] - cd[0], f1 = tau[1] - cd[1], f2 = tau[2] - cd[2];
+    const V lat0 = dv[0] * v + dv[1] * r, lat1 = dv[2] * v + dv[3] * r;
+    const V cd[3] = {d11u - a * r, b * r + lat0, a * u - b * v + lat1};
+    const V f0 = tau[0] - cd[0], f1 = tau[1] - cd[1], f2 = tau[2] - cd[2];
     for (int i = 0; i < 3; ++i) kn[i] = f0 * c.Minv[3 * i] + f1 * c.Minv[3 * i + 1] + f2 * c.Minv[3 * i + 2];
     ke[0] = cs * u - sn * v; ke[1] = sn * u + cs * v; ke[2] = r;
 }
 
 // classical RK4 over one control step, U and Gamma held (D6), `substeps` steps of h / substeps
-inline void rk4(const Ctx& c, vd* eta, vd* nu, const vd* U, const vd* G) {
-    const double dt = c.h / (double)c.substeps;
+template <typename T> inline void rk4(const Ctx<T>& c, vec<T>* eta, vec<T>* nu, const vec<T>* U, const vec<T>* G) {
+    typedef vec<T> V;
+    const T dt = c.dt, half = c.half_dt, sixth = c.sixth_dt;
     for (int64_t sub = 0; sub < c.substeps; ++sub) {
-        vd k1e[3], k1n[3], k2e[3], k2n[3], k3e[3], k3n[3], k4e[3], k4n[3], te[3], tn[3];
+        V k1e[3], k1n[3], k2e[3], k2n[3], k3e[3], k3n[3], k4e[3], k4n[3], te[3], tn[3];
         derivative(c, eta, nu, U, G, k1e, k1n);
-        for (int i = 0; i < 3; ++i) { te[i] = eta[i] + (0.5 * dt) * k1e[i]; tn[i] = nu[i] + (0.5 * dt) * k1n[i]; }
+        for (int i = 0; i < 3; ++i) { te[i] = eta[i] + half * k1e[i]; tn[i] = nu[i] + half * k1n[i]; }
         derivative(c, te, tn, U, G, k2e, k2n);
-        for (int i = 0; i < 3; ++i) { te[i] = eta[i] + (0.5 * dt) * k2e[i]; tn[i] = nu[i] + (0.5 * dt) * k2n[i]; }
+        for (int i = 0; i < 3; ++i) { te[i] = eta[i] + half * k2e[i]; tn[i] = nu[i] + half * k2n[i]; }
         derivative(c, te, tn, U, G, k3e, k3n);
         for (int i = 0; i < 3; ++i) { te[i] = eta[i] + dt * k3e[i]; tn[i] = nu[i] + dt * k3n[i]; }
         derivative(c, te, tn, U, G, k4e, k4n);
         for (int i = 0; i < 3; ++i) {
-            eta[i] = eta[i] + (dt / 6.0) * (k1e[i] + 2.0 * (k2e[i] + k3e[i]) + k4e[i]);
-            nu[i] = nu[i] + (dt / 6.0) * (k1n[i] + 2.0 * (k2n[i] + k3n[i]) + k4n[i]);
+            eta[i] = eta[i] + sixth * (k1e[i] + 2.0 * (k2e[i] + k3e[i]) + k4e[i]);
+            nu[i] = nu[i] + sixth * (k1n[i] + 2.0 * (k2n[i] + k3n[i]) + k4n[i]);
         }
     }
 }
@@ -282,99 +381,104 @@ inline void rk4(const Ctx& c, vd* eta, vd* nu, const vd* U, const vd* G) {
 // ------------------------------------------------------------------ learner pieces
 // D26 closed form of the critic loop (learner/fast.py closed_form_steps, replicated step by step,
 // its correction loop included): the first n with (e0 a^n)^2 / 2 <= tol, at most cap.
-double closed_form_steps(double e0, double a, double tol, int64_t cap_i) {
-    const double cap = (double)cap_i;
-    const double thr = std::sqrt(2.0 * tol);
-    const double ae = std::fabs(e0), aa = std::fabs(a);
-    const bool need = 0.5 * e0 * e0 > tol;
-    const bool conv = (aa < 1.0) && need;
-    const double safe_aa = (conv && aa > 0.0) ? aa : 0.5;
-    const double safe_ae = conv ? ae : 1.0;
-    double est = std::ceil(std::log(thr / safe_ae) / std::log(safe_aa));
-    if (aa == 0.0) est = 1.0;
+template <typename T> T closed_form_steps(T e0, T a, T tol, int64_t cap_i) {
+    const T one = 1, zero = 0;
+    const T cap = (T)cap_i;
+    const T thr = std::sqrt(T(2) * tol);
+    const T ae = std::fabs(e0), aa = std::fabs(a);
+    const bool need = T(0.5) * e0 * e0 > tol;
+    const bool conv = (aa < one) && need;
+    const T safe_aa = (conv && aa > zero) ? aa : T(0.5);
+    const T safe_ae = conv ? ae : one;
+    T est = std::ceil(std::log(thr / safe_ae) / std::log(safe_aa));
+    if (aa == zero) est = one;
     if (std::isnan(est)) est = cap;
-    else if (std::isinf(est)) est = est > 0 ? cap : 1.0;
-    est = std::min(std::max(est, 1.0), cap);
-    double n = conv ? est : (need ? cap : 0.0);
+    else if (std::isinf(est)) est = est > zero ? cap : one;
+    est = std::min(std::max(est, one), cap);
+    T n = conv ? est : (need ? cap : zero);
     for (int it = 0; it < 2; ++it) {  // step back if e_{n-1} met the tolerance; on if e_n has not
-        const double prev = e0 * std::pow(a, std::max(n - 1.0, 0.0));
-        if (conv && n > 1.0 && 0.5 * prev * prev <= tol) n -= 1.0;
-        const double cur = e0 * std::pow(a, n);
-        if (conv && n < cap && 0.5 * cur * cur > tol) n += 1.0;
+        const T prev = e0 * std::pow(a, std::max(n - one, zero));
+        if (conv && n > one && T(0.5) * prev * prev <= tol) n -= one;
+        const T cur = e0 * std::pow(a, n);
+        if (conv && n < cap && T(0.5) * cur * cur > tol) n += one;
     }
     return n;
 }
 
-struct Lanes {
-    int64_t ship[W];   // ship whose inputs lane l reads (clones of the last ship pad a block)
-    bool valid[W];     // lane l is a real ship: its outputs are written
+template <typename T> struct Lanes {
+    int64_t ship[W<T>];   // ship whose inputs lane l reads (clones of the last ship pad a block)
+    bool valid[W<T>];     // lane l is a real ship: its outputs are written
 };
 
-inline void put3(double* out, int64_t row, int64_t B, const Lanes& ln, const vd* x, const vd& alive) {
+template <typename T>
+inline void put3(T* out, int64_t row, int64_t B, const Lanes<T>& ln, const vec<T>* x, const vec<T>& alive) {
     if (row < 0) return;
-    for (int l = 0; l < W; ++l) {
+    for (int l = 0; l < W<T>; ++l) {
         if (!ln.valid[l]) continue;
-        double* p = out + (row * B + ln.ship[l]) * 3;
-        const bool ok = alive[l] != 0.0;
-        for (int j = 0; j < 3; ++j) p[j] = ok ? x[j][l] : NaN;
+        T* p = out + (row * B + ln.ship[l]) * 3;
+        const bool ok = alive[l] != 0;
+        for (int j = 0; j < 3; ++j) p[j] = ok ? x[j][l] : NaN<T>;
     }
 }
 
-inline void put1(double* out, int64_t row, int64_t B, const Lanes& ln, const vd& x, const vd& alive) {
+template <typename T>
+inline void put1(T* out, int64_t row, int64_t B, const Lanes<T>& ln, const vec<T>& x, const vec<T>& alive) {
     if (row < 0) return;
-    for (int l = 0; l < W; ++l)
-        if (ln.valid[l]) out[row * B + ln.ship[l]] = alive[l] != 0.0 ? x[l] : NaN;
+    for (int l = 0; l < W<T>; ++l)
+        if (ln.valid[l]) out[row * B + ln.ship[l]] = alive[l] != 0 ? x[l] : NaN<T>;
 }
 
 // output weights over time of the recorded ships (issue 3): after this step's update
-void put_weights(const Ctx& c, int64_t row, const Lanes& ln, const vd* S, const vd& alive) {
+template <typename T>
+void put_weights(const Ctx<T>& c, int64_t row, const Lanes<T>& ln, const vec<T>* S, const vec<T>& alive) {
     if (row < 0 || c.n_wships == 0) return;
-    const vd* wa2 = S + c.o_wa2;
-    const vd* wc2 = S + c.o_wc2;
-    for (int l = 0; l < W; ++l) {
+    const vec<T>* wa2 = S + c.o_wa2;
+    const vec<T>* wc2 = S + c.o_wc2;
+    for (int l = 0; l < W<T>; ++l) {
         if (!ln.valid[l]) continue;
         const int64_t slot = c.wslot[ln.ship[l]];
         if (slot < 0) continue;
-        const bool ok = alive[l] != 0.0;
-        double* pa = c.Wa_t + (row * c.n_wships + slot) * c.Na * 3;
-        for (int64_t i = 0; i < c.Na * 3; ++i) pa[i] = ok ? wa2[i][l] : NaN;
-        double* pc = c.Wc_t + (row * c.n_wships + slot) * c.Nc;
-        for (int64_t j = 0; j < c.Nc; ++j) pc[j] = ok ? wc2[j][l] : NaN;
+        const bool ok = alive[l] != 0;
+        T* pa = c.Wa_t + (row * c.n_wships + slot) * c.Na * 3;
+        for (int64_t i = 0; i < c.Na * 3; ++i) pa[i] = ok ? wa2[i][l] : NaN<T>;
+        T* pc = c.Wc_t + (row * c.n_wships + slot) * c.Nc;
+        for (int64_t j = 0; j < c.Nc; ++j) pc[j] = ok ? wc2[j][l] : NaN<T>;
     }
 }
 
 // final (or, for a diverged ship, frozen) output weights
-void put_final_weights(const Ctx& c, const Lanes& ln, const vd* S, int l) {
+template <typename T> void put_final_weights(const Ctx<T>& c, const Lanes<T>& ln, const vec<T>* S, int l) {
     if (!ln.valid[l] || c.kind != 1) return;
     const int64_t b = ln.ship[l];
     for (int64_t i = 0; i < c.Na * 3; ++i) c.Wa2[b * c.Na * 3 + i] = S[c.o_wa2 + i][l];
     for (int64_t j = 0; j < c.Nc; ++j) c.Wc2[b * c.Nc + j] = S[c.o_wc2 + j][l];
 }
 
-// D31 state sample k: sum e^2, trapezoidal IAE, max |e| per window (metrics.py MetricsAccumulator)
-inline void metrics_state(const Ctx& c, vd* S, int64_t k, const vd* e) {
+// D31 state sample k: sum e^2, trapezoidal IAE, max |e| per window (metrics.py MetricsAccumulator),
+// summed in T as the accumulator sums in the run's dtype
+template <typename T> inline void metrics_state(const Ctx<T>& c, vec<T>* S, int64_t k, const vec<T>* e) {
     for (int w = 0; w < 2; ++w) {
         if (w == 1 && k < c.k_after) break;
         const bool first = k == (w == 0 ? 0 : c.k_after);
-        const double weight = (k == c.T) ? (first ? 0.0 : 0.5 * c.h) : (first ? 0.5 * c.h : c.h);
+        const T weight = (k == c.steps) ? (first ? T(0) : T(0.5) * c.h) : (first ? T(0.5) * c.h : c.h);
         for (int j = 0; j < 3; ++j) {
-            const vd a = vabs(e[j]);
+            const vec<T> a = vabs(e[j]);
             S[c.o_msq + 3 * w + j] += e[j] * e[j];
             S[c.o_miae + 3 * w + j] += a * weight;
-            vd& m = S[c.o_mmax + 3 * w + j];
+            vec<T>& m = S[c.o_mmax + 3 * w + j];
             m = (a > m) ? a : m;
         }
     }
 }
 
 // D31 input sample k: effort h ||U||^2 and total variation ||U_k - U_(k-1)||
-inline void metrics_input(const Ctx& c, vd* S, int64_t k, const vd* U) {
-    const vd nrm2 = U[0] * U[0] + U[1] * U[1] + U[2] * U[2];
-    vd tv = splat(0.0);
+template <typename T> inline void metrics_input(const Ctx<T>& c, vec<T>* S, int64_t k, const vec<T>* U) {
+    const vec<T> nrm2 = U[0] * U[0] + U[1] * U[1] + U[2] * U[2];
+    vec<T> tv = splat<T>(0);
     if (k > 0) {
-        const vd d0 = U[0] - S[c.o_muprev], d1 = U[1] - S[c.o_muprev + 1], d2 = U[2] - S[c.o_muprev + 2];
-        const vd sq = d0 * d0 + d1 * d1 + d2 * d2;
-        for (int l = 0; l < W; ++l) tv[l] = std::sqrt(sq[l]);
+        const vec<T> d0 = U[0] - S[c.o_muprev], d1 = U[1] - S[c.o_muprev + 1], d2 = U[2] - S[c.o_muprev + 2];
+        const vec<T> sq = d0 * d0 + d1 * d1 + d2 * d2;
+        for (int l = 0; l < W<T>; ++l) tv[l] = std::sqrt(sq[l]);
     }
     for (int w = 0; w < 2; ++w) {
         if (w == 1 && k < c.k_after) break;
@@ -385,12 +489,12 @@ inline void metrics_input(const Ctx& c, vd* S, int64_t k, const vd* U) {
 }
 
 // ------------------------------------------------------------------ one block
-void init_block(const Ctx& c, const Lanes& ln, vd* S) {
-    for (int64_t i = 0; i < c.n_vec; ++i) S[i] = splat(0.0);
+template <typename T> void init_block(const Ctx<T>& c, const Lanes<T>& ln, vec<T>* S) {
+    for (int64_t i = 0; i < c.n_vec; ++i) S[i] = splat<T>(0);
     for (int j = 0; j < 3; ++j) { S[c.o_eta + j] = splat(c.eta0[j]); S[c.o_nu + j] = splat(c.nu0[j]); }
     // D14: u_TDC(-h) = 0 (zeroed above); eta(-h) = eta(-2h) = eta(0) is set at k = 0
     if (c.kind == 1) {
-        for (int l = 0; l < W; ++l) {
+        for (int l = 0; l < W<T>; ++l) {
             const int64_t b = ln.ship[l];
             for (int64_t i = 0; i < 12 * c.Na; ++i) S[c.o_wa1 + i][l] = c.Wa1[b * 12 * c.Na + i];
             for (int64_t i = 0; i < c.Na * 3; ++i) S[c.o_wa2 + i][l] = c.Wa2[b * c.Na * 3 + i];
@@ -398,19 +502,20 @@ void init_block(const Ctx& c, const Lanes& ln, vd* S) {
             for (int64_t i = 0; i < c.Nc; ++i) S[c.o_wc2 + i][l] = c.Wc2[b * c.Nc + i];
         }
     }
-    S[c.o_alive] = splat(1.0);
-    S[c.o_div] = splat((double)(c.T + 1));
+    S[c.o_alive] = splat<T>(1);
+    S[c.o_div] = splat((T)(c.steps + 1));   // exact: the kernel refuses float runs of 2^24 steps or more
 }
 
 // Per-step scratch of the learner, sized at run time (Na, Nc): one heap block per thread.
-struct Scratch {
-    vd *h_a, *zq, *th, *phi, *wh, *wcu_half, *zq_half;
+template <typename T> struct Scratch {
+    typedef vec<T> V;
+    V *h_a, *zq, *th, *phi, *wh, *wcu_half, *zq_half;
     void* mem = nullptr;
     bool alloc(int64_t Na, int64_t Nc) {
         const int64_t n = Na + 5 * Nc + 3 * Nc;
-        mem = std::aligned_alloc(64, (size_t)((n * (int64_t)sizeof(vd) + 63) / 64 * 64));
+        mem = std::aligned_alloc(64, (size_t)((n * (int64_t)sizeof(V) + 63) / 64 * 64));
         if (!mem) return false;
-        vd* p = (vd*)mem;
+        V* p = (V*)mem;
         h_a = p; p += Na; zq = p; p += Nc; th = p; p += Nc; phi = p; p += Nc; wh = p; p += Nc;
         zq_half = p; p += Nc; wcu_half = p;
         return true;
@@ -420,32 +525,37 @@ struct Scratch {
 
 // The AC part of one control step (D18, D22-D28; learner/fast.py FastHDPLearner.step), for the
 // block's lanes.  In: q (12), omega (for fixed-pd).  Out: u_AC (3) and the recorded statistics.
-void learner_step(const Ctx& c, vd* S, Scratch& sc, int64_t k, const vd* q, const vd* omega, const vd& alive,
-                  vd* u, vd& J_out, vd& e_c_out, vd& e_a_out, vd& n_c_out, vd& n_a_out) {
+template <typename T>
+void learner_step(const Ctx<T>& c, vec<T>* S, Scratch<T>& sc, int64_t k, const vec<T>* q, const vec<T>* omega,
+                  const vec<T>& alive, vec<T>* u, vec<T>& J_out, vec<T>& e_c_out, vec<T>& e_a_out, vec<T>& n_c_out,
+                  vec<T>& n_a_out) {
+    typedef vec<T> V;
+    typedef ivec<T> I;
     const int64_t Na = c.Na, Nc = c.Nc;
-    const vd* Wa1 = S + c.o_wa1;
-    vd* Wa2 = S + c.o_wa2;
-    const vd* Wc1 = S + c.o_wc1;        // rows 0..11: q-part, rows 12..14: u-part (W_cu)
-    const vd* Wcu = Wc1 + 12 * Nc;
-    vd* w = S + c.o_wc2;
-    const double rho = c.rho[k];
-    const double scale = c.scale;
-    vd* h_a = sc.h_a;
-    vd* zq = sc.zq;
+    const V* Wa1 = S + c.o_wa1;
+    V* Wa2 = S + c.o_wa2;
+    const V* Wc1 = S + c.o_wc1;        // rows 0..11: q-part, rows 12..14: u-part (W_cu)
+    const V* Wcu = Wc1 + 12 * Nc;
+    V* w = S + c.o_wc2;
+    const double rho_d = c.rho[k];
+    const T rho = (T)rho_d;
+    const T scale = c.scale;
+    V* h_a = sc.h_a;
+    V* zq = sc.zq;
     // eq. 41-42: actor hidden layer; q-part of the critic's pre-activation (fixed within the step)
     for (int64_t n = 0; n < Na; ++n) {
-        vd z = splat(0.0);
+        V z = splat<T>(0);
         for (int i = 0; i < 12; ++i) z += q[i] * Wa1[i * Na + n];
         h_a[n] = vsigma(z);
     }
     for (int64_t j = 0; j < Nc; ++j) {
-        vd z = splat(0.0);
+        V z = splat<T>(0);
         for (int i = 0; i < 12; ++i) z += q[i] * Wc1[i * Nc + j];
         zq[j] = z;
     }
-    auto policy = [&](vd* uu) {  // eq. 43-44, D17: u_AC = action_scale * sigma(W_a2^T h_a)
+    auto policy = [&](V* uu) {  // eq. 43-44, D17: u_AC = action_scale * sigma(W_a2^T h_a)
         for (int kk = 0; kk < 3; ++kk) {
-            vd g = splat(0.0);
+            V g = splat<T>(0);
             for (int64_t n = 0; n < Na; ++n) g += h_a[n] * Wa2[n * 3 + kk];
             uu[kk] = scale * vsigma(g);
         }
@@ -456,107 +566,107 @@ void learner_step(const Ctx& c, vd* S, Scratch& sc, int64_t k, const vd* q, cons
         for (int kk = 0; kk < 3; ++kk) u[kk] = c.fixed_gain[kk] * (omega[2 * kk] + omega[2 * kk + 1]);
     }
     // D22 / eq. 24: r = reward_weight (q^T q + u^T u)
-    vd qq = splat(0.0), uu2 = splat(0.0);
+    V qq = splat<T>(0), uu2 = splat<T>(0);
     for (int i = 0; i < 12; ++i) qq += q[i] * q[i];
     for (int kk = 0; kk < 3; ++kk) uu2 += u[kk] * u[kk];
-    const vd rwd = c.reward_w * (qq + uu2);
-    vd* th = sc.th;
-    auto critic_hidden = [&](const vd* uu, vd* out) {  // eq. 32-33 at c = [q; u]
+    const V rwd = c.reward_w * (qq + uu2);
+    V* th = sc.th;
+    auto critic_hidden = [&](const V* uu, V* out) {  // eq. 32-33 at c = [q; u]
         for (int64_t j = 0; j < Nc; ++j)
             out[j] = vsigma(zq[j] + (uu[0] * Wcu[j] + uu[1] * Wcu[Nc + j] + uu[2] * Wcu[2 * Nc + j]));
     };
     critic_hidden(u, th);                                   // th_now at c(t)
-    n_c_out = splat(0.0);
-    e_c_out = splat(0.0);
+    n_c_out = splat<T>(0);
+    e_c_out = splat<T>(0);
     const bool learn = c.learning != 0;
     // ---- critic loop, closed form (D23 hdp target held, D25, D26; fast.py): e_i = e0 a^i
     if (learn && k > 0 && c.nc_cap > 0) {
-        const vd* cprev = S + c.o_cprev;
-        vd* phi = sc.phi;
+        const V* cprev = S + c.o_cprev;
+        V* phi = sc.phi;
         for (int64_t j = 0; j < Nc; ++j) {
-            vd z = splat(0.0);
+            V z = splat<T>(0);
             for (int i = 0; i < 15; ++i) z += cprev[i] * Wc1[i * Nc + j];
             phi[j] = vsigma(z);                             // frozen W_c1 (D21): fixed in the loop
         }
-        vd jn = splat(0.0), jp = splat(0.0), s = splat(0.0);
+        V jn = splat<T>(0), jp = splat<T>(0), s = splat<T>(0);
         for (int64_t j = 0; j < Nc; ++j) { jn += th[j] * w[j]; jp += phi[j] * w[j]; s += phi[j] * phi[j]; }
-        const vd e0 = c.zeta * jn + rwd - jp;               // eq. 29
-        const vd a = (c.cstep == 0) ? 1.0 - rho * s / (c.nlms_eps + s) : 1.0 - rho * s;  // D25 nlms | plain
-        vd coef = splat(0.0), ncv = splat(0.0);
-        for (int l = 0; l < W; ++l) {
-            const double n = closed_form_steps(e0[l], a[l], c.tol_c, c.nc_cap);
-            const double en = e0[l] * std::pow(a[l], n);
+        const V e0 = c.zeta * jn + rwd - jp;                // eq. 29
+        const V a = (c.cstep == 0) ? 1.0 - rho * s / (c.nlms_eps + s) : 1.0 - rho * s;  // D25 nlms | plain
+        V coef = splat<T>(0), ncv = splat<T>(0);
+        for (int l = 0; l < W<T>; ++l) {
+            const T n = closed_form_steps(e0[l], a[l], c.tol_c, c.nc_cap);
+            const T en = e0[l] * std::pow(a[l], n);
             ncv[l] = n;
-            coef[l] = s[l] > 0.0 ? (e0[l] - en) / s[l] : 0.0;   // w_n = w_0 + phi (e0 - e_n) / s
+            coef[l] = s[l] > 0 ? (e0[l] - en) / s[l] : T(0);   // w_n = w_0 + phi (e0 - e_n) / s
         }
         // a diverged lane's weights are frozen (issue 13): it learns nothing more
-        coef = (alive != 0.0) ? coef : splat(0.0);
+        coef = (alive != 0) ? coef : splat<T>(0);
         for (int64_t j = 0; j < Nc; ++j) w[j] += phi[j] * coef;
         n_c_out = ncv;
         e_c_out = e0;
     }
     // ---- actor loop (D24, D25, D26; fast.py _actor_loop): carries g2 = gamma / 2, per-ship stop
-    n_a_out = splat(0.0);
+    n_a_out = splat<T>(0);
     bool have_ea = false;
     if (learn && c.actor == 0 && c.na_cap > 0) {
         const bool exact = c.agrad == 0, nlms = c.astep == 1;
-        const double tol2 = 2.0 * c.tol_a, eps = c.nlms_eps;
-        const double cst = 0.5 * scale * (exact ? 0.5 : 1.0) * (nlms ? 1.0 : -rho);
-        vd* wh = sc.wh;
-        vd* zq_half = sc.zq_half;
-        vd* wcu_half = sc.wcu_half;
+        const T tol2 = T(2) * c.tol_a, eps = c.nlms_eps;
+        const T cst = (T)(0.5 * c.scale_d * (exact ? 0.5 : 1.0) * (nlms ? 1.0 : -rho_d));
+        V* wh = sc.wh;
+        V* zq_half = sc.zq_half;
+        V* wcu_half = sc.wcu_half;
         for (int64_t j = 0; j < Nc; ++j) {
             wh[j] = cst * w[j];
             zq_half[j] = 0.5 * zq[j];
-            for (int kk = 0; kk < 3; ++kk) wcu_half[kk * Nc + j] = (0.5 * scale) * Wcu[kk * Nc + j];
+            for (int kk = 0; kk < 3; ++kk) wcu_half[kk * Nc + j] = (T(0.5) * scale) * Wcu[kk * Nc + j];
         }
-        vd h_sq = splat(0.0);
+        V h_sq = splat<T>(0);
         for (int64_t n = 0; n < Na; ++n) h_sq += h_a[n] * h_a[n];
-        const vd hs = 0.5 * h_sq;                           // g2 moves by ||h||^2 d / 2
-        vd g2[3], total[3];
+        const V hs = 0.5 * h_sq;                            // g2 moves by ||h||^2 d / 2
+        V g2[3], total[3];
         for (int kk = 0; kk < 3; ++kk) {
-            vd g = splat(0.0);
+            V g = splat<T>(0);
             for (int64_t n = 0; n < Na; ++n) g += h_a[n] * Wa2[n * 3 + kk];
             g2[kk] = 0.5 * g;
-            total[kk] = splat(0.0);
+            total[kk] = splat<T>(0);
         }
-        vl active = alive != 0.0;                           // a diverged lane does not step (frozen)
-        vd nsteps = splat(0.0), e0 = splat(0.0);
+        I active = alive != 0;                              // a diverged lane does not step (frozen)
+        V nsteps = splat<T>(0), e0 = splat<T>(0);
         for (int64_t it = 0; it < c.na_cap; ++it) {
-            vd a[3];
+            V a[3];
             for (int kk = 0; kk < 3; ++kk) a[kk] = vtanh(g2[kk]);          // eq. 44
             for (int64_t j = 0; j < Nc; ++j)                                // eq. 32-33
                 th[j] = vtanh(fmadd(a[2], wcu_half[2 * Nc + j], fmadd(a[1], wcu_half[Nc + j],
                                                                      fmadd(a[0], wcu_half[j], zq_half[j]))));
-            vd J0 = splat(0.0), J1 = splat(0.0);                            // eq. 34, two partial sums
+            V J0 = splat<T>(0), J1 = splat<T>(0);                          // eq. 34, two partial sums
             int64_t j = 0;
             for (; j + 1 < Nc; j += 2) { J0 = fmadd(th[j], w[j], J0); J1 = fmadd(th[j + 1], w[j + 1], J1); }
             if (j < Nc) J0 = fmadd(th[j], w[j], J0);
-            const vd J = J0 + J1;
+            const V J = J0 + J1;
             if (it == 0) e0 = J;                            // e_a = J - O_d, O_d = 0 (eq. 45)
             active = active & (J * J > tol2);               // E_a = J^2 / 2 > T_a (D26)
             if (!any(active)) break;                        // every lane stopped: nothing changes
-            vd g[3] = {splat(0.0), splat(0.0), splat(0.0)};
+            V g[3] = {splat<T>(0), splat<T>(0), splat<T>(0)};
             for (int64_t jj = 0; jj < Nc; ++jj) {           // W_c2^T alpha (eq. 48), constants in wh
-                const vd t = fnmadd(th[jj] * th[jj], wh[jj], wh[jj]);
+                const V t = fnmadd(th[jj] * th[jj], wh[jj], wh[jj]);
                 for (int kk = 0; kk < 3; ++kk) g[kk] = fmadd(t, Wcu[kk * Nc + jj], g[kk]);
             }
             if (exact)                                      // D24 exact: sigma'(gamma) kept
                 for (int kk = 0; kk < 3; ++kk) g[kk] = g[kk] * (1.0 - a[kk] * a[kk]);
-            vd d[3];
+            V d[3];
             if (nlms) {                                     // D25: -rho J g / (eps + ||h||^2 ||g||^2)
-                const vd gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
-                const vd den = eps + h_sq * gg;
+                const V gg = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+                const V den = eps + h_sq * gg;
                 for (int kk = 0; kk < 3; ++kk) d[kk] = (-rho) * J * g[kk] / den;
             } else {                                        // D25 plain: -rho J g (rho in wh)
                 for (int kk = 0; kk < 3; ++kk) d[kk] = J * g[kk];
             }
             for (int kk = 0; kk < 3; ++kk) {
-                d[kk] = active ? d[kk] : splat(0.0);
+                d[kk] = active ? d[kk] : splat<T>(0);
                 g2[kk] = fmadd(hs, d[kk], g2[kk]);
                 total[kk] = total[kk] + d[kk];
             }
-            nsteps = nsteps + (active ? splat(1.0) : splat(0.0));
+            nsteps = nsteps + (active ? splat<T>(1) : splat<T>(0));
         }
         for (int64_t n = 0; n < Na; ++n)                     // dW_a2 = h_a total^T
             for (int kk = 0; kk < 3; ++kk) Wa2[n * 3 + kk] += h_a[n] * total[kk];
@@ -566,45 +676,46 @@ void learner_step(const Ctx& c, vd* S, Scratch& sc, int64_t k, const vd* q, cons
         policy(u);                                          // u_AC with the updated actor (D27)
     }
     critic_hidden(u, th);
-    vd J = splat(0.0);
+    V J = splat<T>(0);
     for (int64_t j = 0; j < Nc; ++j) J += th[j] * w[j];    // eq. 34
     J_out = J;
     if (!have_ea) e_a_out = J;
-    vd* cprev = S + c.o_cprev;                              // c(t) = [q(t); u_AC(t)] for the next step
+    V* cprev = S + c.o_cprev;                               // c(t) = [q(t); u_AC(t)] for the next step
     for (int i = 0; i < 12; ++i) cprev[i] = q[i];
     for (int kk = 0; kk < 3; ++kk) cprev[12 + kk] = u[kk];
 }
 
 // ship-row helpers for the inputs indexed by ship
-inline void load_gt(const Ctx& c, const Lanes& ln, int64_t k, vd* gt) {
-    const double* base = c.g_tilde + k * c.gt_sk;
-    for (int l = 0; l < W; ++l)
+template <typename T> inline void load_gt(const Ctx<T>& c, const Lanes<T>& ln, int64_t k, vec<T>* gt) {
+    const T* base = c.g_tilde + k * c.gt_sk;
+    for (int l = 0; l < W<T>; ++l)
         for (int j = 0; j < 3; ++j) gt[j][l] = base[ln.ship[l] * c.gt_sb + j];
 }
 
-void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
-    Lanes ln;
-    for (int l = 0; l < W; ++l) {
-        const int64_t b = blk * W + l;
+template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Scratch<T>& sc) {
+    typedef vec<T> V;
+    Lanes<T> ln;
+    for (int l = 0; l < W<T>; ++l) {
+        const int64_t b = blk * W<T> + l;
         ln.valid[l] = b < c.B;
         ln.ship[l] = std::min(b, c.B - 1);
     }
     if (c.k0 == 0) init_block(c, ln, S);
     const int64_t B = c.B;
-    vd* eta = S + c.o_eta;
-    vd* nu = S + c.o_nu;
-    vd* eta1 = S + c.o_eta1;
-    vd* eta2 = S + c.o_eta2;
-    vd* uprev = S + c.o_uprev;
-    vd* omp = S + c.o_omp;
-    vd& alive = S[c.o_alive];
-    vd& divs = S[c.o_div];
-    vd& reason = S[c.o_reason];
-    const vd nanv = splat(NaN);
+    V* eta = S + c.o_eta;
+    V* nu = S + c.o_nu;
+    V* eta1 = S + c.o_eta1;
+    V* eta2 = S + c.o_eta2;
+    V* uprev = S + c.o_uprev;
+    V* omp = S + c.o_omp;
+    V& alive = S[c.o_alive];
+    V& divs = S[c.o_div];
+    V& reason = S[c.o_reason];
+    const V nanv = splat(NaN<T>);
     int64_t k = c.k0;
     for (; k < c.k1; ++k) {
         bool any_alive = false;
-        for (int l = 0; l < W; ++l) any_alive |= alive[l] != 0.0;
+        for (int l = 0; l < W<T>; ++l) any_alive |= alive[l] != 0;
         if (!any_alive) break;
         const int64_t srow = c.state_pos[k], urow = c.step_pos[k];
         put3(c.eta_o, srow, B, ln, eta, alive);
@@ -612,35 +723,35 @@ void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
         // ---- TDC (eq. 17-18; D13-D16; controllers/tdc.py)
         if (k == 0)  // D14: missing past samples equal eta(0)
             for (int j = 0; j < 3; ++j) { eta1[j] = eta[j]; eta2[j] = eta[j]; }
-        const double* ed = c.eta_d + 3 * k;
-        const double* edd = c.eta_d_dot + 3 * k;
-        const double* eddd = c.eta_d_ddot + 3 * k;
-        vd eta_dot[3];
+        const T* ed = c.eta_d + 3 * k;
+        const T* edd = c.eta_d_dot + 3 * k;
+        const T* eddd = c.eta_d_ddot + 3 * k;
+        V eta_dot[3];
         if (c.velocity == 1) {   // D13 measured: eta_dot = R(psi) nu (the truth observer's nu)
-            vd cs = splat(0.0), sn = splat(0.0);
-            for (int l = 0; l < W; ++l) { cs[l] = std::cos(eta[2][l]); sn[l] = std::sin(eta[2][l]); }
+            V cs = splat<T>(0), sn = splat<T>(0);
+            for (int l = 0; l < W<T>; ++l) { cs[l] = std::cos(eta[2][l]); sn[l] = std::sin(eta[2][l]); }
             eta_dot[0] = cs * nu[0] - sn * nu[1]; eta_dot[1] = sn * nu[0] + cs * nu[1]; eta_dot[2] = nu[2];
         } else {                 // D13 difference: backward difference of eta
             for (int j = 0; j < 3; ++j) eta_dot[j] = (eta[j] - eta1[j]) / c.h;
         }
-        vd e[3], e_dot[3], u_tdc[3];
+        V e[3], e_dot[3], u_tdc[3];
         for (int j = 0; j < 3; ++j) e[j] = ed[j] - eta[j];            // eq. 5
-        for (int l = 0; l < W; ++l) e[2][l] = wrap(e[2][l]);          // D15
+        for (int l = 0; l < W<T>; ++l) e[2][l] = wrap(e[2][l]);       // D15
         for (int j = 0; j < 3; ++j) e_dot[j] = edd[j] - eta_dot[j];    // eq. 6
         metrics_state(c, S, k, e);
         for (int j = 0; j < 3; ++j) {
-            const vd edd_prev = (eta[j] - 2.0 * eta1[j] + eta2[j]) / (c.h * c.h);          // eq. 18
+            const V edd_prev = (eta[j] - 2.0 * eta1[j] + eta2[j]) / c.h2;                   // eq. 18
             u_tdc[j] = uprev[j] - c.mbar[j] * edd_prev
                        + c.mbar[j] * (eddd[j] + c.kd[j] * e_dot[j] + c.kp[j] * e[j]);       // eq. 17
         }
-        vd U[3];
+        V U[3];
         if (c.kind == 1) {
             // ---- AC-TDC: D18 q = [omega(t-h); omega(t)], omega = [e_x, e_x', e_y, e_y', e_psi, e_psi']
-            vd omega[6], q[12];
+            V omega[6], q[12];
             for (int j = 0; j < 3; ++j) { omega[2 * j] = e[j]; omega[2 * j + 1] = e_dot[j]; }
             if (k == 0) for (int i = 0; i < 6; ++i) omp[i] = omega[i];   // omega(-h) = omega(0)
             for (int i = 0; i < 6; ++i) { q[i] = omp[i]; q[6 + i] = omega[i]; }
-            vd u_ac[3], J, e_c, e_a, n_c, n_a;
+            V u_ac[3], J, e_c, e_a, n_c, n_a;
             learner_step(c, S, sc, k, q, omega, alive, u_ac, J, e_c, e_a, n_c, n_a);
             for (int j = 0; j < 3; ++j) U[j] = u_tdc[j] + c.gain[j] * u_ac[j];   // eq. 23, D17
             for (int i = 0; i < 6; ++i) omp[i] = omega[i];
@@ -650,8 +761,8 @@ void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
             put1(c.ea_o, urow, B, ln, e_a, alive);
             put1(c.nc_o, urow, B, ln, n_c, alive);
             put1(c.na_o, urow, B, ln, n_a, alive);
-            put1(c.rhoc_o, urow, B, ln, splat(c.rho[k]), alive);
-            put1(c.rhoa_o, urow, B, ln, splat(c.rho[k]), alive);
+            put1(c.rhoc_o, urow, B, ln, splat((T)c.rho[k]), alive);
+            put1(c.rhoa_o, urow, B, ln, splat((T)c.rho[k]), alive);
             put_weights(c, urow, ln, S, alive);
         } else {
             for (int j = 0; j < 3; ++j) U[j] = u_tdc[j];
@@ -664,13 +775,13 @@ void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
             eta1[j] = eta[j];
         }
         // ---- disturbance, evaluated once at t_k from nu_k and held (eq. 3, 4, 53; D6-D8)
-        vd gt[3] = {splat(0.0), splat(0.0), splat(0.0)}, G[3];
+        V gt[3] = {splat<T>(0), splat<T>(0), splat<T>(0)}, G[3];
         load_gt(c, ln, k, gt);
-        if (c.det_mask[k] && c.det_scale > 0.0) {
-            const double st = 0.01 * std::sin((double)k * c.h);
-            const vd uu = nu[0], vv = nu[1], rr = nu[2];
-            const vd det[3] = {0.1 * (vv * vv * vv) + 0.06 * uu + st, uu * rr + 0.1 * uu + st,
-                               0.4 * uu * rr + vv * vv + st};                 // eq. 53 (D7)
+        if (c.det_mask[k] && c.det_scale > 0) {
+            const T st = T(0.01) * std::sin((T)((double)k * c.h_d));   // t_k = k h, rounded to T
+            const V uu = nu[0], vv = nu[1], rr = nu[2];
+            const V det[3] = {T(0.1) * (vv * vv * vv) + T(0.06) * uu + st, uu * rr + T(0.1) * uu + st,
+                              T(0.4) * uu * rr + vv * vv + st};             // eq. 53 (D7)
             for (int j = 0; j < 3; ++j) G[j] = gt[j] + c.det_scale * det[j];
         } else {
             for (int j = 0; j < 3; ++j) G[j] = gt[j];
@@ -681,19 +792,19 @@ void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
         put3(c.gt_o, urow, B, ln, gt, alive);
         put3(c.utdc_o, urow, B, ln, u_tdc, alive);
         // ---- plant (D6) and divergence (issue 2): non-finite or beyond the bounds -> frozen
-        vd en[3] = {eta[0], eta[1], eta[2]}, nn[3] = {nu[0], nu[1], nu[2]};
+        V en[3] = {eta[0], eta[1], eta[2]}, nn[3] = {nu[0], nu[1], nu[2]};
         rk4(c, en, nn, U, G);
-        for (int l = 0; l < W; ++l) {
-            if (alive[l] == 0.0) continue;
+        for (int l = 0; l < W<T>; ++l) {
+            if (alive[l] == 0) continue;
             bool finite = true, big = false;
             for (int j = 0; j < 3; ++j) {
                 finite = finite && std::isfinite(en[j][l]) && std::isfinite(nn[j][l]);
                 big = big || std::fabs(en[j][l]) > c.pos_b || std::fabs(nn[j][l]) > c.vel_b;
             }
             if (!finite || big) {
-                alive[l] = 0.0;
-                divs[l] = (double)(k + 1);
-                reason[l] = finite ? 2.0 : 1.0;
+                alive[l] = 0;
+                divs[l] = (T)(k + 1);
+                reason[l] = finite ? T(2) : T(1);
                 for (int j = 0; j < 3; ++j) {   // the state that crossed, for the reason (issue 11)
                     S[c.o_dstate + j][l] = en[j][l];
                     S[c.o_dstate + 3 + j][l] = nn[j][l];
@@ -715,25 +826,25 @@ void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
         put3(c.utdc_o, urow, B, ln, eta, alive);
         if (c.kind == 1) {
             put3(c.uac_o, urow, B, ln, eta, alive);
-            for (double* o : {c.J_o, c.ec_o, c.ea_o, c.nc_o, c.na_o, c.rhoc_o, c.rhoa_o}) put1(o, urow, B, ln, nanv, alive);
+            for (T* o : {c.J_o, c.ec_o, c.ea_o, c.nc_o, c.na_o, c.rhoc_o, c.rhoa_o}) put1(o, urow, B, ln, nanv, alive);
             put_weights(c, urow, ln, S, alive);
         }
     }
-    if (c.k1 == c.T) {  // the final state t_T: recorded, and its D31 sample
-        const int64_t srow = c.state_pos[c.T];
+    if (c.k1 == c.steps) {  // the final state t_T: recorded, and its D31 sample
+        const int64_t srow = c.state_pos[c.steps];
         put3(c.eta_o, srow, B, ln, eta, alive);
         put3(c.nu_o, srow, B, ln, nu, alive);
-        vd e[3];
-        const double* ed = c.eta_d + 3 * c.T;
+        V e[3];
+        const T* ed = c.eta_d + 3 * c.steps;
         for (int j = 0; j < 3; ++j) e[j] = ed[j] - eta[j];
-        for (int l = 0; l < W; ++l) e[2][l] = wrap(e[2][l]);
-        metrics_state(c, S, c.T, e);
+        for (int l = 0; l < W<T>; ++l) e[2][l] = wrap(e[2][l]);
+        metrics_state(c, S, c.steps, e);
     }
-    for (int l = 0; l < W; ++l) {
+    for (int l = 0; l < W<T>; ++l) {
         if (!ln.valid[l]) continue;
         const int64_t b = ln.ship[l];
-        if (alive[l] != 0.0) put_final_weights(c, ln, S, l);
-        double* m = c.metrics + b * 2 * M_PER_WINDOW;
+        if (alive[l] != 0) put_final_weights(c, ln, S, l);
+        T* m = c.metrics + b * 2 * M_PER_WINDOW;
         for (int w = 0; w < 2; ++w) {
             for (int j = 0; j < 3; ++j) {
                 m[w * M_PER_WINDOW + M_SQ + j] = S[c.o_msq + 3 * w + j][l];
@@ -749,70 +860,66 @@ void run_block(const Ctx& c, int64_t blk, vd* S, Scratch& sc) {
     }
 }
 
-}  // namespace
-
-extern "C" {
-
-int fused_abi_version() { return 1; }
-int fused_block_width() { return W; }
-int64_t fused_int_params() { return I_COUNT; }
-int64_t fused_float_params() { return D_COUNT; }
-int64_t fused_pointers() { return P_COUNT; }
-
-// doubles of carried state per block (the caller allocates n_blocks times this for P_BLOB)
-int64_t fused_block_doubles(int64_t Na, int64_t Nc) {
-    Ctx c{};
+template <typename T> int64_t block_size(int64_t Na, int64_t Nc) {   // values of T per block
+    Ctx<T> c{};
     c.Na = Na; c.Nc = Nc;
     layout(c);
-    return c.n_vec * W;
+    return c.n_vec * W<T>;
 }
 
 // Run control steps [k0, k1) of an episode for every ship.  Returns 0, or a negative code:
 // -1 bad sizes, -2 out of memory.
-int fused_run(const int64_t* ip, const double* dp, void* const* pp) {
-    Ctx c{};
-    c.B = ip[I_B]; c.T = ip[I_T]; c.k0 = ip[I_K0]; c.k1 = ip[I_K1]; c.Na = ip[I_NA]; c.Nc = ip[I_NC];
+template <typename T> int run(const int64_t* ip, const double* dp, void* const* pp) {
+    Ctx<T> c{};
+    c.B = ip[I_B]; c.steps = ip[I_T]; c.k0 = ip[I_K0]; c.k1 = ip[I_K1]; c.Na = ip[I_NA]; c.Nc = ip[I_NC];
     c.kind = ip[I_KIND]; c.velocity = ip[I_VELOCITY]; c.tde = ip[I_TDE]; c.frame = ip[I_FRAME];
     c.actor = ip[I_ACTOR]; c.cstep = ip[I_CSTEP]; c.astep = ip[I_ASTEP]; c.agrad = ip[I_AGRAD];
     c.learning = ip[I_LEARNING]; c.substeps = ip[I_SUBSTEPS]; c.threads = ip[I_THREADS];
     c.nc_cap = ip[I_NC_CAP]; c.na_cap = ip[I_NA_CAP]; c.k_after = ip[I_K_AFTER]; c.n_wships = ip[I_N_WSHIPS];
     c.gt_sk = ip[I_GT_STRIDE_K]; c.gt_sb = ip[I_GT_STRIDE_B];
-    if (c.B < 1 || c.T < 1 || c.k0 < 0 || c.k1 > c.T || c.k0 > c.k1 || c.Na < 1 || c.Nc < 1 || c.substeps < 1)
+    // step counts are carried in T lanes (the divergence step, the inner steps): exact below 2^24 in float
+    const int64_t max_steps = sizeof(T) < sizeof(double) ? (int64_t)1 << 24 : (int64_t)1 << 53;
+    if (c.B < 1 || c.steps < 1 || c.k0 < 0 || c.k1 > c.steps || c.k0 > c.k1 || c.Na < 1 || c.Nc < 1
+        || c.substeps < 1 || c.steps >= max_steps || c.nc_cap >= max_steps || c.na_cap >= max_steps)
         return -1;
-    c.h = dp[D_H]; c.pos_b = dp[D_POS_BOUND]; c.vel_b = dp[D_VEL_BOUND];
+    c.h = (T)dp[D_H]; c.pos_b = (T)dp[D_POS_BOUND]; c.vel_b = (T)dp[D_VEL_BOUND];
     for (int j = 0; j < 3; ++j) {
-        c.mbar[j] = dp[D_MBAR + j]; c.kp[j] = dp[D_KP + j]; c.kd[j] = dp[D_KD + j]; c.gain[j] = dp[D_GAIN + j];
-        c.fixed_gain[j] = dp[D_FIXED_GAIN + j]; c.eta0[j] = dp[D_ETA0 + j]; c.nu0[j] = dp[D_NU0 + j];
+        c.mbar[j] = (T)dp[D_MBAR + j]; c.kp[j] = (T)dp[D_KP + j]; c.kd[j] = (T)dp[D_KD + j];
+        c.gain[j] = (T)dp[D_GAIN + j]; c.fixed_gain[j] = (T)dp[D_FIXED_GAIN + j];
+        c.eta0[j] = (T)dp[D_ETA0 + j]; c.nu0[j] = (T)dp[D_NU0 + j];
     }
-    for (int i = 0; i < 9; ++i) { c.M[i] = dp[D_M + i]; c.Minv[i] = dp[D_MINV + i]; }
-    for (int i = 0; i < 15; ++i) c.damp[i] = dp[D_DAMP + i];
-    c.scale = dp[D_SCALE]; c.nlms_eps = dp[D_NLMS_EPS]; c.tol_c = dp[D_TOL_C]; c.tol_a = dp[D_TOL_A];
-    c.zeta = dp[D_ZETA]; c.reward_w = dp[D_REWARD_W]; c.det_scale = dp[D_DET_SCALE];
-    c.eta_d = (const double*)pp[P_ETA_D]; c.eta_d_dot = (const double*)pp[P_ETA_D_DOT];
-    c.eta_d_ddot = (const double*)pp[P_ETA_D_DDOT]; c.g_tilde = (const double*)pp[P_G_TILDE];
+    for (int i = 0; i < 9; ++i) { c.M[i] = (T)dp[D_M + i]; c.Minv[i] = (T)dp[D_MINV + i]; }
+    for (int i = 0; i < 15; ++i) c.damp[i] = (T)dp[D_DAMP + i];
+    c.scale = (T)dp[D_SCALE]; c.nlms_eps = (T)dp[D_NLMS_EPS]; c.tol_c = (T)dp[D_TOL_C]; c.tol_a = (T)dp[D_TOL_A];
+    c.zeta = (T)dp[D_ZETA]; c.reward_w = (T)dp[D_REWARD_W]; c.det_scale = (T)dp[D_DET_SCALE];
+    const double h = dp[D_H], dt = h / (double)c.substeps;
+    c.h_d = h; c.scale_d = dp[D_SCALE];
+    c.h2 = (T)(h * h); c.dt = (T)dt; c.half_dt = (T)(0.5 * dt); c.sixth_dt = (T)(dt / 6.0);
+    c.eta_d = (const T*)pp[P_ETA_D]; c.eta_d_dot = (const T*)pp[P_ETA_D_DOT];
+    c.eta_d_ddot = (const T*)pp[P_ETA_D_DDOT]; c.g_tilde = (const T*)pp[P_G_TILDE];
     c.det_mask = (const uint8_t*)pp[P_DET_MASK]; c.rho = (const double*)pp[P_RHO];
     c.state_pos = (const int64_t*)pp[P_STATE_POS]; c.step_pos = (const int64_t*)pp[P_STEP_POS];
-    c.Wa1 = (const double*)pp[P_WA1]; c.Wa2 = (double*)pp[P_WA2]; c.Wc1 = (const double*)pp[P_WC1];
-    c.Wc2 = (double*)pp[P_WC2]; c.wslot = (const int64_t*)pp[P_WSLOT];
-    c.Wa_t = (double*)pp[P_WA_T]; c.Wc_t = (double*)pp[P_WC_T];
-    c.eta_o = (double*)pp[P_ETA]; c.nu_o = (double*)pp[P_NU]; c.U_o = (double*)pp[P_U];
-    c.gam_o = (double*)pp[P_GAMMA]; c.gt_o = (double*)pp[P_GAMMA_TILDE]; c.utdc_o = (double*)pp[P_U_TDC];
-    c.uac_o = (double*)pp[P_U_AC]; c.J_o = (double*)pp[P_J]; c.ec_o = (double*)pp[P_E_C];
-    c.ea_o = (double*)pp[P_E_A]; c.nc_o = (double*)pp[P_N_C]; c.na_o = (double*)pp[P_N_A];
-    c.rhoc_o = (double*)pp[P_RHO_C]; c.rhoa_o = (double*)pp[P_RHO_A]; c.metrics = (double*)pp[P_METRICS];
+    c.Wa1 = (const T*)pp[P_WA1]; c.Wa2 = (T*)pp[P_WA2]; c.Wc1 = (const T*)pp[P_WC1];
+    c.Wc2 = (T*)pp[P_WC2]; c.wslot = (const int64_t*)pp[P_WSLOT];
+    c.Wa_t = (T*)pp[P_WA_T]; c.Wc_t = (T*)pp[P_WC_T];
+    c.eta_o = (T*)pp[P_ETA]; c.nu_o = (T*)pp[P_NU]; c.U_o = (T*)pp[P_U];
+    c.gam_o = (T*)pp[P_GAMMA]; c.gt_o = (T*)pp[P_GAMMA_TILDE]; c.utdc_o = (T*)pp[P_U_TDC];
+    c.uac_o = (T*)pp[P_U_AC]; c.J_o = (T*)pp[P_J]; c.ec_o = (T*)pp[P_E_C];
+    c.ea_o = (T*)pp[P_E_A]; c.nc_o = (T*)pp[P_N_C]; c.na_o = (T*)pp[P_N_A];
+    c.rhoc_o = (T*)pp[P_RHO_C]; c.rhoa_o = (T*)pp[P_RHO_A]; c.metrics = (T*)pp[P_METRICS];
     c.div_o = (int64_t*)pp[P_DIV_STEP]; c.reason_o = (int64_t*)pp[P_REASON];
-    c.divstate_o = (double*)pp[P_DIV_STATE]; c.blob = (double*)pp[P_BLOB];
+    c.divstate_o = (T*)pp[P_DIV_STATE]; c.blob = (T*)pp[P_BLOB];
     layout(c);
-    const int64_t n_blocks = (c.B + W - 1) / W;
-    const int64_t stride = c.n_vec * W;
+    const int64_t n_blocks = (c.B + W<T> - 1) / W<T>;
+    const int64_t stride = c.n_vec * W<T>;
     int status = 0;
 #ifdef _OPENMP
     const int nt = c.threads > 0 ? (int)c.threads : omp_get_max_threads();
 #pragma omp parallel num_threads(nt)
 #endif
     {
-        Scratch sc;
-        vd* S = (vd*)std::aligned_alloc(64, (size_t)(c.n_vec * (int64_t)sizeof(vd)));
+        Scratch<T> sc;
+        vec<T>* S = (vec<T>*)std::aligned_alloc(64, (size_t)(c.n_vec * (int64_t)sizeof(vec<T>)));
         const bool ok = S != nullptr && sc.alloc(c.Na, c.Nc);
         if (!ok) {
 #ifdef _OPENMP
@@ -825,10 +932,10 @@ int fused_run(const int64_t* ip, const double* dp, void* const* pp) {
 #endif
         for (int64_t blk = 0; blk < n_blocks; ++blk) {
             if (!ok) continue;
-            double* src = c.blob + blk * stride;
-            std::memcpy((void*)S, src, (size_t)stride * sizeof(double));
+            T* src = c.blob + blk * stride;
+            std::memcpy((void*)S, src, (size_t)stride * sizeof(T));
             run_block(c, blk, S, sc);
-            std::memcpy(src, (const void*)S, (size_t)stride * sizeof(double));
+            std::memcpy(src, (const void*)S, (size_t)stride * sizeof(T));
         }
         std::free(S);
     }
@@ -836,21 +943,48 @@ int fused_run(const int64_t* ip, const double* dp, void* const* pp) {
 }
 
 // vtanh over an array (tests: its accuracy against std::tanh; bench: its cost per element)
-void fused_tanh(int64_t n, const double* x, double* y) {
+template <typename T> void tanh_array(int64_t n, const T* x, T* y) {
+    typedef vec<T> V;
     int64_t i = 0;
-    for (; i + W <= n; i += W) {
-        vd v;
+    for (; i + W<T> <= n; i += W<T>) {
+        V v;
         std::memcpy(&v, x + i, sizeof v);
         v = vtanh(v);
         std::memcpy(y + i, &v, sizeof v);
     }
     if (i < n) {
-        vd v = splat(0.0);
+        V v = splat<T>(0);
         for (int64_t j = i; j < n; ++j) v[j - i] = x[j];
         v = vtanh(v);
         for (int64_t j = i; j < n; ++j) y[j] = v[j - i];
     }
 }
+
+}  // namespace
+
+extern "C" {
+
+// 2: the float instantiation (the _f32 entry points), blob sizes in values of the scalar type
+int fused_abi_version() { return 2; }
+// the parameter counts, shared by both instantiations
+int64_t fused_int_params() { return I_COUNT; }
+int64_t fused_float_params() { return D_COUNT; }
+int64_t fused_pointers() { return P_COUNT; }
+
+// ships per block, and values of carried state per block (the caller allocates n_blocks times
+// this for P_BLOB, in the scalar type): double, then float
+int fused_block_width() { return W<double>; }
+int64_t fused_block_doubles(int64_t Na, int64_t Nc) { return block_size<double>(Na, Nc); }
+int fused_block_width_f32() { return W<float>; }
+int64_t fused_block_floats(int64_t Na, int64_t Nc) { return block_size<float>(Na, Nc); }
+
+// Run control steps [k0, k1) of an episode for every ship, in double or in float (the arrays of
+// PParam in that type).  Returns 0, or a negative code: -1 bad sizes, -2 out of memory.
+int fused_run(const int64_t* ip, const double* dp, void* const* pp) { return run<double>(ip, dp, pp); }
+int fused_run_f32(const int64_t* ip, const double* dp, void* const* pp) { return run<float>(ip, dp, pp); }
+
+void fused_tanh(int64_t n, const double* x, double* y) { tanh_array(n, x, y); }
+void fused_tanh_f32(int64_t n, const float* x, float* y) { tanh_array(n, x, y); }
 
 // The machine's multiply-add rate (bench: the physical estimate): 8 independent chains of
 // W-lane a = a * m + b, `iters` times; returns a sum so that nothing is optimised away.
@@ -862,7 +996,7 @@ double fused_muladd_loop(int64_t iters) {
         for (int i = 0; i < 8; ++i) acc[i] = acc[i] * m + b;
     double s = 0.0;
     for (int i = 0; i < 8; ++i)
-        for (int l = 0; l < W; ++l) s += acc[i][l];
+        for (int l = 0; l < W<double>; ++l) s += acc[i][l];
     return s;
 }
 
