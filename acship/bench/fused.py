@@ -3,7 +3,9 @@
     python -m acship.bench.fused [--budget 20] [--quick] [--out bench_fused.json]
 
 Case 1 (research/configs/case1_{actdc,tdc}.toml), 30 s episodes (1500 control steps), float64:
-AC-TDC at B = 1, 8, 64, 1024 and TDC at B = 1024; B = 1024 on 1 and 2 threads.  In one process,
+AC-TDC at B = 1, 8, 64, 1024 and TDC at B = 1024; B = 1024 on 1 and 2 threads; and AC-TDC at
+B = 1024 in float32 (the kernel's float instantiation, against the eager float32 fast path), on 1
+and 2 threads.  In one process,
 so that every row sees the same machine: a warm-up run first (library load, lazy imports), then
 each configuration: the fused run three times (the fastest is shown), the others once.  The
 eager fast path (``simulate``, implementation ``fast``) and the NumPy port
@@ -131,23 +133,26 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
     meta["load_avg_before"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     t_quantile(0.975, 3)                                           # lazy imports off the clock
     run_fused(bench_config("actdc", 2, duration=0.1), lib=lib)    # warm-up
+    run_fused(bench_config("actdc", 2, "float32", duration=0.1), lib=lib)
     torch.set_num_threads(1)
     Simulation(bench_config("actdc", 2, duration=0.04, implementation="fast")).run()
 
     numpy_row = _numpy_port_time(budget, duration)
     rows = []
     print(HEADER, flush=True)
-    plan = [("actdc", B, 1) for B in batches]
+    f64 = "float64"
+    plan = [("actdc", B, 1, f64) for B in batches]
     big = max(batches)
-    plan += [("actdc", big, 2), ("tdc", big, 1), ("tdc", big, 2)]
-    for kind, B, threads in plan:
-        cfg = bench_config(kind, B, duration=duration, implementation="fast")
+    plan += [("actdc", big, 2, f64), ("tdc", big, 1, f64), ("tdc", big, 2, f64),
+             ("actdc", big, 1, "float32"), ("actdc", big, 2, "float32")]
+    for kind, B, threads, dtype in plan:
+        cfg = bench_config(kind, B, dtype, duration=duration, implementation="fast")
         f = _fused_time(cfg, threads, lib)
         e = _eager_time(cfg, threads, budget)
-        row = {"controller": kind, "batch": B, "threads": threads, "fused_s": f["episode_s"],
+        row = {"controller": kind, "batch": B, "threads": threads, "dtype": dtype, "fused_s": f["episode_s"],
                "fused_slowest_s": f["slowest_s"],
                "eager_fast_s": e["episode_s"], "eager_complete": e["complete"],
-               "numpy_port_s": B * numpy_row["episode_s"] if kind == "actdc" else None,
+               "numpy_port_s": B * numpy_row["episode_s"] if kind == "actdc" else None,   # float64
                "numpy_complete": numpy_row["complete"]}
         row["fused_vs_eager"] = row["eager_fast_s"] / row["fused_s"]
         row["fused_vs_numpy"] = None if row["numpy_port_s"] is None else row["numpy_port_s"] / row["fused_s"]
@@ -170,7 +175,7 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
     return report
 
 
-HEADER = (f"{'controller':<10} {'B':>5} {'thr':>3} {'fused s':>9} {'(slowest)':>9} {'eager fast s':>13} "
+HEADER = (f"{'controller':<10} {'B':>5} {'thr':>3} {'dtype':>7} {'fused s':>9} {'(slowest)':>9} {'eager fast s':>13} "
           f"{'NumPy port s':>13} {'x eager':>8} {'x NumPy':>8}")
 
 
@@ -178,15 +183,17 @@ def _fmt(r: dict) -> str:
     e = ("" if r["eager_complete"] else "~") + f"{r['eager_fast_s']:.2f}"
     n = "-" if r["numpy_port_s"] is None else ("" if r["numpy_complete"] else "~") + f"{r['numpy_port_s']:.1f}"
     xn = "-" if r["fused_vs_numpy"] is None else f"{r['fused_vs_numpy']:.0f}"
-    return (f"{r['controller']:<10} {r['batch']:>5} {r['threads']:>3} {r['fused_s']:>9.3f} "
+    dt = r.get("dtype", "float64")   # reports written before the float32 rows have none
+    return (f"{r['controller']:<10} {r['batch']:>5} {r['threads']:>3} {dt:>7} {r['fused_s']:>9.3f} "
             f"{r['fused_slowest_s']:>9.3f} {e:>13} {n:>13} {r['fused_vs_eager']:>8.0f} {xn:>8}")
 
 
 def _summary(rep: dict) -> str:
     p, b, m = rep["physical"], rep["build"], rep["meta"]
     lines = ["", "summary:", HEADER] + [_fmt(r) for r in rep["rows"]]
-    lines.append(f"  case 1, {rep['duration_s']:g} s episodes, float64; fused: fastest and slowest of 3 runs; "
-                 f"~: stopped after {rep['budget_s']} s and extrapolated; NumPy port: B x its time for one ship")
+    lines.append(f"  case 1, {rep['duration_s']:g} s episodes; fused: fastest and slowest of 3 runs; "
+                 f"~: stopped after {rep['budget_s']} s and extrapolated; NumPy port (float64): B x its time for "
+                 "one ship")
     lines.append(f"  torch.tanh, 1e7 float64, 1 thread: {p['torch_tanh_ns_per_element']:.2f} ns/element; the kernel's "
                  f"vector tanh (in cache): {p['kernel_tanh_ns_per_element']:.2f} ns/element on |x| < 2, "
                  f"{p['kernel_tanh_small_ns_per_element']:.2f} on |x| < 0.6")
