@@ -24,7 +24,7 @@ from float64 by as much as the kernel does (docs/PERFORMANCE.md has the table):
 
     eta, nu, gamma           1e-4   [1.7e-5]        U, u_tdc        1e-2   [2.4e-3]
     u_ac                     3e-4   [5.7e-5]        J, e_c, e_a     2e-3   [2.9e-4]
-    weights (over time, final)  4e-3   [7.6e-4]     D31 metrics     2e-4 relative [2.8e-5; rmse 1.3e-5]
+    weights (over time, final)  4e-3   [6.9e-4]     D31 metrics     2e-4 relative [2.8e-5; rmse 1.3e-5]
     critic / actor step counts: differ at <= 10% of the ship-steps  [3.1%; the actor's never]
 
 and, against the eager float32 runner, what both take from the same float32 set-up exactly: the

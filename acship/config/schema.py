@@ -98,8 +98,9 @@ class LearnerConfig:
     lr_floor: float = opt(0.005, "Lowest learning rate.", "D28", lo=0.0)
     implementation: str = opt("auto", "'auto' takes the fastest registered implementation that supports the "
                               "rule and the run: 'fused' (whole episodes in one compiled C++ kernel, for TDC too; "
-                              "CPU, float64, no sensors/estimator/TensorBoard), else 'fast' (the closed-form "
-                              "path), else 'generic' (torch.optim + autograd hooks, every rule).", "issue 7, 13",
+                              "CPU, float64 or float32, no sensors/estimator/TensorBoard), else 'fast' (the "
+                              "closed-form path), else 'generic' (torch.optim + autograd hooks, every rule).",
+                              "issue 7, 13",
                               registry="learner_implementation", also=("auto",))
     early_exit: str = opt("auto", "End an inner loop once every ship has stopped: 'auto' on CPU only "
                           "(a free check there; on CUDA it would sync), 'never' runs the full budget.",

@@ -4,7 +4,8 @@
   cache folder and loads it with ctypes; None and one warning where it cannot (callers then run
   the eager fast path).
 - :mod:`acship.fused.episode`: :func:`fused_supported`, :func:`run_fused` (a
-  :class:`acship.runs.result.RunResult` equal to the eager runner's to 1e-10) and
+  :class:`acship.runs.result.RunResult` equal to the eager runner's to 1e-10 in float64; in
+  float32, the kernel's float instantiation, to the tolerances of tests/test_fused_f32.py) and
   :func:`fused_engine` (what ``acship.runs.runner.simulate`` asks: the kernel, or None for eager).
 - :mod:`acship.bench.fused`: fused against the eager fast path and the NumPy port, in one process.
 """

@@ -868,7 +868,8 @@ template <typename T> int64_t block_size(int64_t Na, int64_t Nc) {   // values o
 }
 
 // Run control steps [k0, k1) of an episode for every ship.  Returns 0, or a negative code:
-// -1 bad sizes, -2 out of memory.
+// -1 bad sizes (also a float run of 2^24 steps or more: float lanes hold the step counts),
+// -2 out of memory.
 template <typename T> int run(const int64_t* ip, const double* dp, void* const* pp) {
     Ctx<T> c{};
     c.B = ip[I_B]; c.steps = ip[I_T]; c.k0 = ip[I_K0]; c.k1 = ip[I_K1]; c.Na = ip[I_NA]; c.Nc = ip[I_NC];
