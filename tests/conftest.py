@@ -67,3 +67,14 @@ def expected_implementation(cfg) -> str:
     if lc.implementation in ("fast", "fused") or (lc.implementation == "auto" and fast_path_supported(lc)[0]):
         return "fast"
     return "generic"
+
+
+@pytest.fixture(scope="module")
+def lib():
+    """The loaded fused kernel (acship.fused), or a skip where it cannot be built here."""
+    from acship.fused.build import build
+
+    lib = build()
+    if lib is None:
+        pytest.skip("the fused kernel cannot be built here (see the warning)")
+    return lib

@@ -50,14 +50,6 @@ TOL = 1e-10
 WEIGHT_KEYS = ("W_a1", "W_a2", "W_c1", "W_c2")
 
 
-@pytest.fixture(scope="module")
-def lib():
-    lib = build()
-    if lib is None:
-        pytest.skip("the fused kernel cannot be built here (see the warning)")
-    return lib
-
-
 def config(case: int, kind: str = "actdc", *sets: str, batch: int = 5, duration: float = 30.0,
            impl: str = "generic"):
     extra = [f'controller.learner.implementation="{impl}"'] if kind == "actdc" else []

@@ -45,7 +45,6 @@ import pytest
 from acship.config import load_config
 from acship.errors import ConfigError
 from acship.fused import fused_supported, run_fused
-from acship.fused.build import build
 from acship.runs.runner import Simulation
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
@@ -61,14 +60,6 @@ STEP_COUNTS_DIFFER_AT_MOST = 0.10   # share of ship-steps where the D26 step cou
 #: float64 run to float32 (measured 5.9e-6 .. 9.0e-6)
 REALLY_FLOAT32 = 1e-6
 SAME_SETUP = ("gamma_tilde", "eta_d", "rho_c", "rho_a")    # exactly the eager float32 runner's
-
-
-@pytest.fixture(scope="module")
-def lib():
-    lib = build()
-    if lib is None:
-        pytest.skip("the fused kernel cannot be built here (see the warning)")
-    return lib
 
 
 def config(case: int, kind: str, dtype: str, batch: int):

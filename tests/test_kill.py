@@ -33,7 +33,8 @@ ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("P
        "MPLBACKEND": "Agg"}
 CASE1 = preset_path("case1_tdc")
 ACTDC = str(preset_path("case1_actdc"))
-# four cells of about half a second each (20 s of TDC, 2 ships)
+# four cells of about half a second each (20 s of TDC, 2 ships) on the eager runner: in the fused
+# kernel a cell takes milliseconds and the sweep would end before any signal reaches it
 SWEEP = f"""name = "kill"
 base = "{CASE1}"
 ships = 2
@@ -43,6 +44,7 @@ metrics = ["rmse_x_all", "effort_all"]
 "sim.duration" = 20.0
 "disturbance.stochastic_windows" = [[0.0, 20.0]]
 "disturbance.stochastic_delta" = [[0.3, 0.3, 0.3]]
+"controller.learner.implementation" = "fast"
 [grid]
 "controller.kp" = [1.0, 2.0, 3.0, 4.0]
 """
@@ -215,7 +217,8 @@ def test_serial_sweep_sigkill_resumes(sweep_ref, tmp_path):
 # --------------------------------------------------------------------------
 
 TRAIN = ["train", ACTDC, "--episodes", "3", "--batch", "2", "--set", "sim.duration=0.6", "--set",
-         "log.tensorboard=true", "--no-progress"]
+         "log.tensorboard=true", "--no-progress",
+         "--set", "controller.learner.implementation=fast"]   # eager: the kernel ends before a signal
 
 
 def test_train_sigkill_then_resume_ends_where_an_uninterrupted_run_ends(tmp_path):
@@ -260,7 +263,7 @@ def test_train_sigint_exits_130_without_traceback_or_partial_events(tmp_path):
 def test_simulate_interrupted_leaves_no_partial_events_and_leftovers_count_as_a_run(tmp_path):
     out = tmp_path / "run"
     args = ["simulate", ACTDC, "--out", str(out), "--set", "log.tensorboard=true", "--set", "sim.duration=30",
-            "--no-progress"]
+            "--no-progress", "--set", "controller.learner.implementation=fast"]   # eager: events while it runs
     proc = start(*args)
     wait_for(lambda: bool(list(out.glob(".tensorboard.*.tmp/events.out.tfevents.*"))), proc)
     proc.send_signal(signal.SIGINT)

@@ -127,3 +127,18 @@ def test_train_and_evaluate_on_the_fused_kernel_equal_the_eager_runner(tmp_path,
                         if zb[k].dtype.kind == "f":
                             np.testing.assert_allclose(za[k], zb[k], rtol=0, atol=1e-9, err_msg=f"{name}:{k}")
     assert calls.count(False) == 2 and calls.count(True) == 8   # 2 x 3 train episodes + 2 learning evaluations
+
+
+def test_train_resume_on_the_fused_kernel_equals_the_uninterrupted_run(tmp_path):
+    """2 episodes, then --resume to 3, equals 3 in one go, bit for bit, on the kernel's path (the
+    controller's state goes back into the kernel from the checkpoint)."""
+    run = [CFG, "--set", "sim.duration=1", "--batch", "2", "--no-progress"]
+    assert main(["train", *run, "--episodes", "3", "--out", str(tmp_path / "ref")]) == 0
+    assert main(["train", *run, "--episodes", "2", "--out", str(tmp_path / "out")]) == 0
+    assert main(["train", *run, "--episodes", "3", "--out", str(tmp_path / "out"), "--resume"]) == 0
+    a = torch.load(tmp_path / "out" / "checkpoints" / "final.pt", weights_only=True)
+    b = torch.load(tmp_path / "ref" / "checkpoints" / "final.pt", weights_only=True)
+    assert a["k_global"] == b["k_global"] == 150 and a["episode"] == b["episode"] == 2
+    for k in b["weights"]:
+        assert torch.equal(a["weights"][k], b["weights"][k]), k
+    assert _episodes(tmp_path / "out") == _episodes(tmp_path / "ref")
