@@ -31,7 +31,8 @@ def test_learning_configs_share_one_rl_table_with_the_zoo_values():
                                             "learning_rate", "clip_range", "use_sde", "sde_sample_freq")} == \
         {"n_envs": 4, "n_steps": 1024, "gamma": 0.9, "gae_lambda": 0.95, "n_epochs": 10,
          "learning_rate": 1e-3, "clip_range": 0.2, "use_sde": True, "sde_sample_freq": 4}
-    assert rl.tables["sac"]["learning_rate"] == 1e-3 and rl.tables["sac"]["n_timesteps"] == 20000
+    assert rl.tables["sac"]["learning_rate"] == 1e-3   # zoo; n_envs 8, n_timesteps 4e4: the study's deviation
+    assert rl.tables["sac"]["n_envs"] == 8 and rl.tables["sac"]["n_timesteps"] == 40000
     assert rl.tables["sac"]["batch_size"] == 256 and rl.tables["sac"]["ent_coef"] == "auto"   # SB3 defaults
 
 

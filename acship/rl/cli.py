@@ -8,6 +8,7 @@ gymnasium or stable-baselines3.  Bad input exits 2 with one line on stderr namin
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from ..config import ConfigError
 
@@ -58,5 +59,7 @@ def cmd_rl(args) -> int:
           f"{s['episodes']} episode(s) finished, {s['wall_time_s']:.1f} s -> {s['out']}")
     if s["episodes"]:
         print(f"  last episodes: RMSE position {s['last_rmse_pos']:.4g} m")
-    print(f"  evaluate: acship simulate {s['out']}/policy.toml --out {s['out']}/eval")
+    for pol in s["policies"]:                       # policy.toml, or policy_part<i>.toml of a mixed run
+        tail = Path(pol).stem[len("policy"):]
+        print(f"  evaluate: acship simulate {pol} --out {s['out']}/eval{tail}")
     return 0

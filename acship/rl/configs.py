@@ -89,6 +89,79 @@ def saved_rl_table(checkpoint: Path, run_config: str | None = None) -> dict:
                 data = tomllib.loads(c.read_text())
             except tomllib.TOMLDecodeError as exc:
                 raise ConfigError(f"{c}: not valid TOML ({exc})") from None
-            if isinstance(data.get("rl"), dict):
-                return data["rl"]
+            rl = data.get("rl")
+            if isinstance(rl, dict) and is_mixed(rl):      # a mixed run: the parts share one [rl] table
+                first = c.parent / rl["mix"][0] if rl["mix"] else None
+                if first is not None and first.is_file():
+                    part = tomllib.loads(first.read_text()).get("rl")
+                    if isinstance(part, dict):
+                        return part
+            elif isinstance(rl, dict):
+                return rl
     return {}
+
+
+# --------------------------------------------------------------------------- mixed-case training
+MIX_TOP_KEYS = ("name", "description", "seed", "rl")
+
+
+def is_mixed(raw_rl: dict) -> bool:
+    return isinstance(raw_rl, dict) and "mix" in raw_rl
+
+
+def load_mixed_config(path, overrides: list[str] | None = None,
+                      seed: int | None = None) -> tuple[dict, list[tuple[Path, RunConfig, dict]]]:
+    """A mixed learning config: ``[rl] mix = ["a.toml", "b.toml", ...]`` (docs/RL.md, "Mixed cases").
+
+    Returns (the mixed file's own table: name, seed, mix as absolute paths; [(part file, run config,
+    raw `[rl]` table)] in the order of ``mix``).  Each part is a learning config of its own (a
+    run config plus an `[rl]` table), loaded as :func:`load_learning_config` loads one, with the
+    same ``--set`` overrides and seed (``seed``, else the mixed file's, else the part's own).
+    The mixed file itself holds only name, description, seed and ``[rl] mix``; checking that the
+    parts agree on their `[rl]` tables is the caller's (:func:`acship.rl.train.train`), once the
+    CLI's --algo / --mode / --steps / --envs are applied.
+    """
+    path = Path(path)
+    raw = load_raw(path)
+    for key in raw:
+        if key not in MIX_TOP_KEYS:
+            raise ConfigError(f"{path}: a mixed learning config ([rl] mix) holds only "
+                              f"{', '.join(MIX_TOP_KEYS)}; found '{key}' (put run-config keys in the parts)")
+    rl = raw.get("rl", {})
+    extra = [k for k in rl if k != "mix"]
+    if extra:
+        raise ConfigError(f"unknown key 'rl.{extra[0]}' in a mixed learning config: its [rl] table holds only "
+                          "mix (every other rl key comes from the parts, which must agree)")
+    mix = rl["mix"]
+    if not isinstance(mix, list) or len(mix) < 2 or not all(isinstance(m, str) and m for m in mix):
+        raise ConfigError(f"rl.mix: expected a list of two or more learning-config files, got {mix!r}")
+    if seed is None and raw.get("seed") is not None:
+        seed = raw["seed"]
+    parts = []
+    for i, entry in enumerate(mix):
+        file = (path.parent / entry).resolve()
+        if not file.is_file():
+            raise ConfigError(f"rl.mix[{i}]: {entry!r} is not a file (paths are relative to {path.name})")
+        part_raw = load_raw(file)
+        if is_mixed(part_raw.get("rl", {})):
+            raise ConfigError(f"rl.mix[{i}]: {entry!r} is itself a mixed config; mixes do not nest")
+        cfg, part_rl = load_learning_config(file, overrides, seed=seed)
+        parts.append((file, cfg, part_rl))
+    own = {"name": raw.get("name", path.stem), "seed": seed if seed is not None else parts[0][1].seed,
+           "mix": [str(p[0]) for p in parts]}
+    if "description" in raw:
+        own["description"] = raw["description"]
+    return own, parts
+
+
+def first_difference(a, b, prefix: str = "") -> str | None:
+    """The first dotted key at which two nested tables differ, with both values; None if equal."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                return f"{prefix}{k}: set in one part only"
+            d = first_difference(a[k], b[k], f"{prefix}{k}.")
+            if d is not None:
+                return d
+        return None
+    return None if a == b else f"{prefix.rstrip('.')}: {a!r} against {b!r}"

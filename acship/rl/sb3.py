@@ -5,6 +5,7 @@ in ``SAME_STEP`` autoreset (SB3's convention: a finished ship's ``terminal_obser
 ``TimeLimit.truncated`` go in its info, the returned observation is already the next
 episode's): all ships in one batched call, no subprocesses, no DummyVecEnv loop.  SB3's seeding
 (``seed(s)``: env i gets s + i) is the environment's own rule (docs/RL.md).
+:class:`MixedShipsVecEnv` puts several such envs (one per case) side by side as one VecEnv.
 """
 
 from __future__ import annotations
@@ -77,6 +78,76 @@ class ShipsVecEnv(VecEnv):
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
         result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False for _ in self._get_indices(indices)]
+
+
+class MixedShipsVecEnv(VecEnv):
+    """One SB3 VecEnv over several :class:`ShipsVecEnv` parts side by side (mixed-case training).
+
+    Part p's ships are the indices [start_p, start_p + n_p) of the mixed env, in the order given
+    (so with two parts of n/2 ships: ships 0..n/2-1 on the first, the rest on the second).  Each
+    part is its own batched env (its own run config: case, TDC gains), stepped in one call; no
+    subprocesses.  Seeding follows SB3's rule over the whole env: ``seed(s)`` gives mixed ship j the
+    seed s + j, so mixed ship j equals ship j - start_p of part p's env seeded s + start_p, or ship j
+    of a single-case env of the same size seeded s.  The parts must have the same observation and
+    action spaces (one policy).
+    """
+
+    def __init__(self, parts: list[ShipsVecEnv]):
+        if len(parts) < 2:
+            raise ValueError("MixedShipsVecEnv needs two or more parts")
+        first = parts[0]
+        for p in parts[1:]:
+            if p.observation_space != first.observation_space or p.action_space != first.action_space:
+                raise ValueError("MixedShipsVecEnv: the parts' observation or action spaces differ")
+        self.parts = list(parts)
+        self.bounds = np.cumsum([0] + [p.num_envs for p in parts])
+        self.render_mode = None
+        super().__init__(int(self.bounds[-1]), first.observation_space, first.action_space)
+        self._actions = None
+
+    def _slices(self):
+        return [slice(int(a), int(b)) for a, b in zip(self.bounds[:-1], self.bounds[1:])]
+
+    def reset(self):
+        obs = []
+        for p, sl in zip(self.parts, self._slices()):
+            p._seeds, p._options = list(self._seeds[sl]), list(self._options[sl])
+            obs.append(p.reset())
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return np.concatenate(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        obs, rew, dones, infos = [], [], [], []
+        for p, sl in zip(self.parts, self._slices()):
+            o, r, d, i = p.step(self._actions[sl])
+            obs.append(o), rew.append(r), dones.append(d), infos.extend(i)
+        return np.concatenate(obs), np.concatenate(rew), np.concatenate(dones), infos
+
+    def close(self) -> None:
+        for p in self.parts:
+            p.close()
+
+    def _owner(self, i: int) -> ShipsVecEnv:
+        return self.parts[int(np.searchsorted(self.bounds, i, side="right")) - 1]
+
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self._owner(i).venv, attr_name) for i in self._get_indices(indices)]
+
+    def set_attr(self, attr_name, value, indices=None) -> None:
+        for p in self.parts:
+            p.set_attr(attr_name, value)
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        return [getattr(self._owner(i).venv, method_name)(*method_args, **method_kwargs)
+                for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
         return [False for _ in self._get_indices(indices)]

@@ -9,6 +9,10 @@ OUT/
   policy.toml           a run config with controller.kind = "policy" on model_final.zip:
                         ``acship simulate OUT/policy.toml --out EVAL`` evaluates the policy
 
+A mixed run (CONFIG with ``[rl] mix = [...]``, docs/RL.md) writes config.toml as a mixed learning
+config naming config_part<i>.toml (each part's resolved learning config) and one
+policy_part<i>.toml per part (the policy under that part's case and TDC gains) instead of policy.toml.
+
 Everything is checked, and the environment and model built, before OUT is touched, so bad
 input writes nothing.
 """
@@ -29,12 +33,12 @@ import torch
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.vec_env import VecMonitor
 
-from ..config import ConfigError, config_to_dict, config_to_toml
+from ..config import ConfigError, config_to_dict, config_to_toml, load_raw
 from ..runs.atomic import atomic_write_text
 from ..runs.folders import prepare_out, run_meta
-from .configs import load_learning_config
-from .options import parse_rl
-from .sb3 import TRACKING_TAGS, ShipsVecEnv, TqdmCallback, TrackingCallback, build_model, load_model
+from .configs import first_difference, is_mixed, load_learning_config, load_mixed_config
+from .options import parse_rl, split_rl_table
+from .sb3 import TRACKING_TAGS, MixedShipsVecEnv, ShipsVecEnv, TqdmCallback, TrackingCallback, build_model, load_model
 
 CSV_FIELDS = ("timesteps", "ship", *TRACKING_TAGS)
 
@@ -48,18 +52,51 @@ def saved_config_text(cfg, rl, meta: dict) -> str:
     return tomli_w.dumps({"meta": meta, **config_to_dict(cfg), "rl": rl.to_dict()})
 
 
+def _load(config, overrides, seed, algo, mode, steps, envs):
+    """(name, [(label, run config)], checked RLSettings, mixed-file table or None) of CONFIG."""
+    try:
+        raw_rl = split_rl_table(load_raw(config))[1]
+    except ConfigError:
+        raw_rl = {}          # load_learning_config below reports the problem with its own words
+    if not is_mixed(raw_rl):
+        cfg, rl_raw = load_learning_config(config, list(overrides), seed=seed)
+        return cfg.name, [("", cfg)], parse_rl(rl_raw, algo, mode, steps, envs), None
+    own, parts = load_mixed_config(config, list(overrides), seed=seed)
+    settings = [parse_rl(rl_raw, algo, mode, steps, envs) for _, _, rl_raw in parts]
+    for (file, _, _), rl in zip(parts[1:], settings[1:]):
+        diff = first_difference(settings[0].to_dict(), rl.to_dict(), "rl.")
+        if diff is not None:
+            raise ConfigError(f"rl.mix: the parts' [rl] tables differ ({Path(own['mix'][0]).name} against "
+                              f"{file.name}: {diff}); one policy needs one observation, action and algorithm")
+    rl = settings[0]
+    n, k = rl.hyper["n_envs"], len(parts)
+    if n % k:
+        raise ConfigError(f"rl.{rl.algo}.n_envs: {n} ships do not split evenly over the {k} parts of rl.mix "
+                          f"(give a multiple of {k}, e.g. --envs {k * max(1, n // k)})")
+    return own["name"], [(f"part{i + 1}", cfg) for i, (_, cfg, _) in enumerate(parts)], rl, own
+
+
 def train(config, out, algo: str | None = None, mode: str | None = None, steps: int | None = None,
           envs: int | None = None, seed: int | None = None, resume: str | None = None,
           overrides=(), force: bool = False, progress: bool = True) -> dict:
-    """Train and write OUT (module docstring); returns a summary dict."""
-    cfg, rl_raw = load_learning_config(config, list(overrides), seed=seed)
-    rl = parse_rl(rl_raw, algo, mode, steps, envs)
+    """Train and write OUT (module docstring); returns a summary dict.
+
+    CONFIG is a learning config, or a mixed one (``[rl] mix = [...]``, docs/RL.md): then the
+    ships are split evenly over its parts, each part its own run config (case, TDC gains), and
+    one policy is trained on all of them through one :class:`MixedShipsVecEnv`."""
+    name, parts, rl, mixed = _load(config, overrides, seed, algo, mode, steps, envs)
     if resume is not None and not Path(resume).is_file():
         raise ConfigError(f"--resume: {str(resume)!r} does not exist")
+    cfg = parts[0][1]                    # the model's seed and threads: the first part's
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
     n_envs, total = rl.hyper["n_envs"], rl.hyper["n_timesteps"]
-    env = VecMonitor(ShipsVecEnv.make(n_envs, config=cfg, **rl.env.to_dict()))
+    if mixed is None:
+        vec = ShipsVecEnv.make(n_envs, config=cfg, **rl.env.to_dict())
+    else:
+        vec = MixedShipsVecEnv([ShipsVecEnv.make(n_envs // len(parts), config=c, **rl.env.to_dict())
+                                for _, c in parts])
+    env = VecMonitor(vec)
     out = Path(out)
     tb = str(out / "tensorboard")
     if resume is None:
@@ -78,13 +115,23 @@ def train(config, out, algo: str | None = None, mode: str | None = None, steps: 
     meta = run_meta(cfg, {"algo": rl.algo, "mode": rl.env.mode, "n_envs": n_envs, "steps": total,
                           "resume": str(resume or ""), "stable_baselines3_version": stable_baselines3.__version__,
                           "gymnasium_version": gymnasium.__version__})
-    text = saved_config_text(cfg, rl, meta)
+    if mixed is None:
+        text = saved_config_text(cfg, rl, meta)
+    else:   # config.toml names the parts; each part's resolved learning config sits beside it
+        meta["mix"] = [f"{label}: {Path(f).name}, ships {i * (n_envs // len(parts))}.."
+                       f"{(i + 1) * (n_envs // len(parts)) - 1}" for i, ((label, _), f) in
+                       enumerate(zip(parts, mixed["mix"]))]
+        for label, c in parts:
+            atomic_write_text(out / f"config_{label}.toml", saved_config_text(c, rl, meta))
+        head = {k: mixed[k] for k in ("name", "description") if k in mixed}
+        text = tomli_w.dumps({"meta": meta, **head, "seed": cfg.seed,
+                              "rl": {"mix": [f"config_{label}.toml" for label, _ in parts]}})
     atomic_write_text(out / "config.toml", text)
     tracking = TrackingCallback(text)
     callbacks = CallbackList([
         CheckpointCallback(save_freq=max(1, rl.checkpoint_every // n_envs), save_path=str(out / "checkpoints"),
                            name_prefix="rl_model", save_replay_buffer=rl.save_replay_buffer and rl.algo == "sac"),
-        tracking, TqdmCallback(progress, desc=f"{cfg.name} {rl.algo}")])
+        tracking, TqdmCallback(progress, desc=f"{name} {rl.algo}")])
     t0 = time.perf_counter()
     try:
         model.learn(total_timesteps=total, callback=callbacks, tb_log_name=rl.algo.upper(),
@@ -96,10 +143,14 @@ def train(config, out, algo: str | None = None, mode: str | None = None, steps: 
     model.save(str(tmp))
     os.replace(tmp, out / "model_final.zip")
     _write_episodes(out / "episodes.csv", tracking.rows)
-    _write_policy_config(out, cfg, meta)
+    policies = []
+    for label, c in parts:
+        fname = "policy.toml" if mixed is None else f"policy_{label}.toml"
+        _write_policy_config(out, c, meta, fname)
+        policies.append(str(out / fname))
     last = tracking.rows[-n_envs:] if tracking.rows else []
     return {"algo": rl.algo, "mode": rl.env.mode, "n_envs": n_envs, "timesteps": int(model.num_timesteps),
-            "episodes": len(tracking.rows), "wall_time_s": wall, "out": str(out),
+            "episodes": len(tracking.rows), "wall_time_s": wall, "out": str(out), "policies": policies,
             "last_rmse_pos": (sum(r["rmse_pos"] for r in last) / len(last)) if last else float("nan")}
 
 
@@ -111,11 +162,11 @@ def _write_episodes(path: Path, rows: list[dict]) -> None:
     atomic_write_text(path, buf.getvalue())
 
 
-def _write_policy_config(out: Path, cfg, meta: dict) -> None:
+def _write_policy_config(out: Path, cfg, meta: dict, fname: str = "policy.toml") -> None:
     pcfg = copy.deepcopy(cfg)
     pcfg.name = f"{cfg.name}_policy"
     pcfg.controller.kind = "policy"
     pcfg.controller.params = {"checkpoint": str((out / "model_final.zip").resolve())}
-    atomic_write_text(out / "policy.toml", "# acship simulate this file to run the trained policy "
+    atomic_write_text(out / fname, "# acship simulate this file to run the trained policy "
                       "(docs/RL.md); the [rl] options come from config.toml beside the checkpoint\n"
                       + config_to_toml(pcfg, meta))

@@ -4,7 +4,8 @@ Reads OUT/a_case{1,2}/results.csv (the sweeps of a_tdc_grid_case{1,2}.toml on th
 keeps the cells whose mean effort (h sum ||U||^2, D31) is no more than the paper TDC's
 (Kp = Kd = 2, Mbar = the preset's, D12) and none of whose ships diverged, and takes the one with
 the lowest mean position RMSE after 5 s (D31).  Writes research/learning/best_tdc_case{1,2}.toml
-(base = the case's TDC preset plus the chosen kp, kd, mbar) and results/a/grid_case{1,2}.csv
+(base = the case's TDC preset plus the chosen kp, kd, mbar), research/learning/rl_best_case{1,2}.toml
+(the learning config rl_case{1,2}.toml with the same gains, for study 4c) and results/a/grid_case{1,2}.csv
 (the Pareto front of error against effort, and the choice).
 
     python research/learning/tune_tdc.py /tmp/learning
@@ -56,6 +57,13 @@ def main(root):
             f"# (paper: rmse_pos_after {paper['rmse_pos_after']:.4g} m, effort {paper['effort_all']:.5g};"
             f" chosen: {best['rmse_pos_after']:.4g} m, {best['effort_all']:.5g}).\n"
             f'base = "../configs/case{case}_tdc.toml"\nname = "best_tdc_case{case}"\n\n[controller]\n'
+            f"kp = [{best['kp']}, {best['kp']}, {best['kp']}]\nkd = [{best['kd']}, {best['kd']}, {best['kd']}]\n"
+            f"mbar = {mbar}   # {best['f']} x the preset's (D12)\n")
+        (HERE / f"rl_best_case{case}.toml").write_text(
+            f"# Study 4c: the learning config of case {case} (rl_case{case}.toml) with the best TDC of study 4a\n"
+            f"# (best_tdc_case{case}.toml), written by tune_tdc.py; the residual policies 'on the best TDC'\n"
+            f"# train on it (c_train_rl.sh; rl_mixed_best.toml mixes both cases' files).\n"
+            f'base = "rl_case{case}.toml"\nname = "rl_best_case{case}"\n\n[controller]\n'
             f"kp = [{best['kp']}, {best['kp']}, {best['kp']}]\nkd = [{best['kd']}, {best['kd']}, {best['kd']}]\n"
             f"mbar = {mbar}   # {best['f']} x the preset's (D12)\n")
         print(f"case{case}: paper {paper['rmse_pos_after']:.4g} m / {paper['effort_all']:.5g}; best kp {best['kp']} "
