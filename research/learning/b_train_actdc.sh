@@ -1,18 +1,19 @@
 #!/usr/bin/env bash
 # Study 4b (issue 14): the paper's AC-TDC trained over 20 episodes (acship train: each episode a
 # fresh run of 32 ships with its own noise stream, weights and the D28 schedule carried over),
-# training seed 0, under D16 own/applied x D17 inverse/mbar; evaluated by evaluate.py b.
-# Committed size: 20 full 30 s episodes of 32 ships per config (376-495 s each on this shared 2-core
-# CPU): case 2 (own, inverse) = the paper, case 2 (applied, mbar) = the setting that gives the actor
-# most authority, case 1 (own, inverse).  CUT for the time box: case 2 (own, mbar), (applied, inverse)
-# and the other case 1 configs; add them with CONFIGS="... 2:own:mbar 2:applied:inverse 1:applied:mbar".  Bigger machine / Ray: all four configs on both cases, EPISODES=50, one config
-# per core (the runs are independent: `xargs -P` over CONFIGS, or one Ray task each).
+# training seed 0, under D16 own/applied x D17 inverse/mbar on both cases; evaluated by evaluate.py b.
+# COMMITTED SIZE: all eight configs (case 1, 2 x D16 own, applied x D17 inverse, mbar), 20 full 30 s
+# episodes of 32 ships each (times: research/learning/README.md, Commands).  Bigger machine / Ray:
+# EPISODES=50 and training seeds 0-4 (SEED=...), one config per core (the runs are independent:
+# `xargs -P` over CONFIGS, or one Ray task each).
 #   bash research/learning/b_train_actdc.sh /tmp/learning/b
 set -euo pipefail
 OUT=${1:-/tmp/learning/b}
 EPISODES=${EPISODES:-20}
 DURATION=${DURATION:-30}
-CONFIGS=${CONFIGS:-"2:own:inverse 2:applied:mbar 1:own:inverse"}
+ALL=""
+for c in 1 2; do for t in own applied; do for g in inverse mbar; do ALL="$ALL $c:$t:$g"; done; done; done
+CONFIGS=${CONFIGS:-$ALL}
 PY=${PY:-python}
 cd "$(dirname "$0")/../.."
 mkdir -p "$OUT"

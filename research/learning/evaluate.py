@@ -8,7 +8,7 @@ of runs is a paired comparison.  Conditions: case1, case2, and each case shifted
 eq. 53 part x 2, M x 1.2 via plant.inertia_scale, D1/D7/D8).
 
     python research/learning/evaluate.py tdc b rl d --out /tmp/learning/eval \
-        [--b /tmp/learning/b] [--rl /tmp/learning/rl]
+        [--b /tmp/learning/b] [--rl /tmp/learning/rl] [--d-cases 2 1]
 
 Writes OUT/<condition>/<controller>/{config.toml, metrics.json} (and times.csv); a run whose
 metrics.json exists is kept (rerun-safe).  analyse.py reads these folders.
@@ -65,8 +65,8 @@ def group_tdc(out, args):
 
 
 def group_b(out, args):
-    """AC-TDC after acship train: frozen (both conditions of its case), then still learning, then
-    the same config from its initial weights (one online episode, the paper's setting)."""
+    """AC-TDC after acship train, on its case nominal and shifted: frozen (first, cheapest), then still
+    learning, then the same config from its initial weights (one online episode, the paper's setting)."""
     trained = sorted(p for p in Path(args.b).glob("case*_*_*") if (p / "checkpoints/final.pt").exists())
     jobs = []
     for p in trained:
@@ -75,16 +75,19 @@ def group_b(out, args):
         sets = [f"controller.tde_recursion={tde}", f"controller.learner.gain={gain}"]
         cfgf = ROOT / f"research/configs/case{c}_actdc.toml"
         ck = p / "checkpoints/final.pt"
-        jobs += [(0, f"actdc-{tde}-{gain}-trained-frozen", f"case{c}", cfgf, sets, ck, True),
-                 (0, f"actdc-{tde}-{gain}-trained-frozen", f"case{c}-shifted", cfgf, sets, ck, True),
-                 (1, f"actdc-{tde}-{gain}-trained-learning", f"case{c}", cfgf, sets, ck, False),
-                 (2, f"actdc-{tde}-{gain}-fresh", f"case{c}", cfgf, sets, None, False)]
+        for cond in (f"case{c}", f"case{c}-shifted"):
+            jobs += [(0, f"actdc-{tde}-{gain}-trained-frozen", cond, cfgf, sets, ck, True),
+                     (1, f"actdc-{tde}-{gain}-trained-learning", cond, cfgf, sets, ck, False),
+                     (2, f"actdc-{tde}-{gain}-fresh", cond, cfgf, sets, None, False)]
     for _, name, cond, cfgf, sets, ck, frozen in sorted(jobs, key=lambda j: j[0]):
         run(out, name, cond, cfgf, sets, checkpoint=ck, frozen=frozen)
 
 
 def group_rl(out, args):
-    runs = sorted(p for p in Path(args.rl).glob("*_case*_s*") if (p / "model_final.zip").exists())
+    """Every policy (<algo>_<paper|best|direct>_<case1|case2|mixed>_s<seed>) on every condition, its
+    residual on that condition's case's TDC (paper, or the best of 4a for that case; a mixed-trained
+    policy therefore runs on each case's own gains, as it was trained)."""
+    runs = sorted(p for p in Path(args.rl).glob("*_*_*_s*") if (p / "model_final.zip").exists())
     for cond, (case, _) in CONDITIONS.items():
         for p in runs:
             algo, tdc, _, _ = p.name.split("_")
@@ -101,8 +104,8 @@ def group_d(out, args):
     for c in args.d_cases:
         run(out, "actdc-applied-mbar-tracking-fresh", f"case{c}", ROOT / f"research/configs/case{c}_actdc.toml",
             sets, plugins=[PLUGIN])
-        if c == 1:  # its pair on case 1 (group b trains case 2 only at the committed size)
-            run(out, "actdc-applied-mbar-fresh", "case1", ROOT / "research/configs/case1_actdc.toml", sets[:2])
+        # its pair (group b runs it too, when case c's applied/mbar config was trained)
+        run(out, "actdc-applied-mbar-fresh", f"case{c}", ROOT / f"research/configs/case{c}_actdc.toml", sets[:2])
 
 
 def main(argv=None):
@@ -111,7 +114,7 @@ def main(argv=None):
     ap.add_argument("--out", default="/tmp/learning/eval")
     ap.add_argument("--b", default="/tmp/learning/b")
     ap.add_argument("--rl", default="/tmp/learning/rl")
-    ap.add_argument("--d-cases", type=int, nargs="+", default=[2])
+    ap.add_argument("--d-cases", type=int, nargs="+", default=[2, 1])
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Study 4 (issue 14), end to end at the committed sizes: 4a grids -> best TDC -> 4b AC-TDC training and
-# 4c RL training (side by side, one core each) -> held-out evaluation (4a-4d) -> tables and figures.
+# Study 4 (issue 14), end to end at the committed sizes: 4a grids -> best TDC -> 4c RL training (two
+# streams side by side, PPO and SAC, one core each) -> 4b AC-TDC training -> held-out evaluation
+# (4a-4d) -> tables and figures.  Run folders under OUT; finished runs are kept (rerun-safe).
 #   PY=.venv/bin/python bash research/learning/run_all.sh /tmp/learning
-# Measured on the shared 2-core dev CPU (load average 3-5): see research/learning/README.md, Compute.
+# Measured on the shared 2-core dev CPU (other jobs beside it): research/learning/README.md, Commands.
 set -euo pipefail
 OUT=${1:-/tmp/learning}
 PY=${PY:-python}
@@ -13,8 +14,10 @@ for c in 1 2; do
   $PY -m acship sweep research/learning/a_tdc_grid_case$c.toml --out "$OUT/a_case$c" --resume ${SWEEP_FLAGS:-}
 done
 $PY research/learning/tune_tdc.py "$OUT"
-bash research/learning/b_train_actdc.sh "$OUT/b" > "$OUT/b.log" 2>&1 &
-bash research/learning/c_train_rl.sh "$OUT/rl" > "$OUT/rl.log" 2>&1
+runs() { for t in best paper direct; do for c in 1 2 mixed; do printf '%s ' "$1:$t:$c"; done; done; }
+RUNS="$(runs ppo)" bash research/learning/c_train_rl.sh "$OUT/rl" > "$OUT/rl_ppo.log" 2>&1 &
+RUNS="$(runs sac)" bash research/learning/c_train_rl.sh "$OUT/rl" > "$OUT/rl_sac.log" 2>&1
 wait
+bash research/learning/b_train_actdc.sh "$OUT/b" > "$OUT/b.log" 2>&1
 $PY research/learning/evaluate.py tdc rl b d --d-cases 2 1 --out "$OUT/eval" --b "$OUT/b" --rl "$OUT/rl"
 $PY research/learning/analyse.py --eval "$OUT/eval" --b "$OUT/b" --rl "$OUT/rl"
