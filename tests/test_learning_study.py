@@ -67,7 +67,7 @@ def test_drivers_cover_the_full_matrix_at_the_committed_sizes():
     assert "--batch 32 --seed 0" in b
     run_all = (LEARN / "run_all.sh").read_text()
     for part in ("a_tdc_grid_case$c.toml", "tune_tdc.py", "b_train_actdc.sh", "c_train_rl.sh",
-                 "evaluate.py tdc rl b d", "analyse.py"):
+                 "evaluate.py rl", "evaluate.py tdc b d", "analyse.py"):
         assert part in run_all, part
     for case in (1, 2):
         sac = _toml(f"rl_case{case}.toml")["rl"]["sac"]

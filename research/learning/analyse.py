@@ -58,7 +58,10 @@ def ci(s, n=4):
 
 
 def rel(d, base):
-    return f"{100 * d['mean'] / base:+.0f}%" if np.isfinite(d["mean"]) and base else ""
+    if not (np.isfinite(d["mean"]) and base):
+        return ""
+    pct = 100 * d["mean"] / base
+    return f"{pct:+.{2 if abs(pct) < 1 else 1 if abs(pct) < 10 else 0}f}%"
 
 
 def verdict(d):
@@ -197,18 +200,23 @@ def verdict_md(runs, names):
         lines.append(f"| {n} | " + " | ".join(cells) + f" | **{both}** |")
         scores.append((worst, n))
     winners = [n for _, n in scores if beats(runs, n)["case1"] == beats(runs, n)["case2"] == "yes"]
-    lines += ["", f"Learners that beat the best TDC on both cases at no more effort: "
-              f"{', '.join(winners) if winners else 'none'}."]
-    finite = sorted(x for x in scores if np.isfinite(x[0]))
-    if finite:
-        w, n = finite[0]
+
+    def intervals(n):
         parts = []
         for cond in ("case1", "case2"):
             e, u = rel_cell(runs, n, cond), rel_cell(runs, n, cond, "effort_all")
             parts.append(f"{cond} position RMSE {ci(e[0])} m ({rel(e[0], e[1])}), effort {ci(u[0])} N^2 s "
                          f"({rel(u[0], u[1])})")
-        lines.append(f"Closest contender (smallest worse-case relative position-RMSE difference): **{n}**: "
-                     + "; ".join(parts) + ".")
+        return "; ".join(parts)
+
+    lines += ["", f"Learners that beat the best TDC on both cases at no more effort: "
+              f"{', '.join(winners) if winners else 'none'}."]
+    for n in winners:
+        lines.append(f"- **{n}**: {intervals(n)}.")
+    finite = sorted(x for x in scores if np.isfinite(x[0]) and x[1] not in winners)
+    if finite:
+        lines.append(f"Closest contender that does not (smallest worse-case relative position-RMSE difference): "
+                     f"**{finite[0][1]}**: {intervals(finite[0][1])}.")
     return "\n".join(lines) + "\n"
 
 

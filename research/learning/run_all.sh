@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Study 4 (issue 14), end to end at the committed sizes: 4a grids -> best TDC -> 4c RL training (two
-# streams side by side, PPO and SAC, one core each) -> 4b AC-TDC training -> held-out evaluation
-# (4a-4d) -> tables and figures.  Run folders under OUT; finished runs are kept (rerun-safe).
+# streams side by side, PPO and SAC, one core each) -> 4b AC-TDC training (fused kernel: seconds a
+# config) -> held-out evaluation (two processes) -> seeds 1, 2 of the closest 4c contenders and their
+# evaluation -> tables, figures and the README's generated blocks.  Run folders under OUT; finished
+# runs are kept (rerun-safe).  About 80 minutes on the shared 2-core CPU (README, Commands).
 #   PY=.venv/bin/python bash research/learning/run_all.sh /tmp/learning
 # Measured on the shared 2-core dev CPU (other jobs beside it): research/learning/README.md, Commands.
 set -euo pipefail
@@ -19,5 +21,14 @@ RUNS="$(runs ppo)" bash research/learning/c_train_rl.sh "$OUT/rl" > "$OUT/rl_ppo
 RUNS="$(runs sac)" bash research/learning/c_train_rl.sh "$OUT/rl" > "$OUT/rl_sac.log" 2>&1
 wait
 bash research/learning/b_train_actdc.sh "$OUT/b" > "$OUT/b.log" 2>&1
-$PY research/learning/evaluate.py tdc rl b d --d-cases 2 1 --out "$OUT/eval" --b "$OUT/b" --rl "$OUT/rl"
+EV=(--out "$OUT/eval" --b "$OUT/b" --rl "$OUT/rl")
+$PY research/learning/evaluate.py rl "${EV[@]}" > "$OUT/eval_rl.log" 2>&1 &
+$PY research/learning/evaluate.py tdc b d --d-cases 2 1 "${EV[@]}" > "$OUT/eval_tdc_b_d.log" 2>&1
+wait
+# training seeds 1, 2 for the closest contenders of seed 0 (chosen from its held-out tables: the residuals
+# on the best TDC that came within 3% of it on both cases), then their evaluation
+SEEDS="1 2" RUNS="sac:best:2 sac:best:mixed" bash research/learning/c_train_rl.sh "$OUT/rl" >> "$OUT/rl_sac.log" 2>&1 &
+SEEDS="1 2" RUNS="ppo:best:mixed" bash research/learning/c_train_rl.sh "$OUT/rl" >> "$OUT/rl_ppo.log" 2>&1
+wait
+$PY research/learning/evaluate.py rl "${EV[@]}" >> "$OUT/eval_rl.log" 2>&1
 $PY research/learning/analyse.py --eval "$OUT/eval" --b "$OUT/b" --rl "$OUT/rl"
