@@ -1,15 +1,18 @@
 """Study 4 (issue 14): every paired table and figure of research/learning/README.md, from the run folders.
 
     python research/learning/analyse.py [--eval /tmp/learning/eval] [--b /tmp/learning/b] [--rl /tmp/learning/rl]
+                                        [--readme research/learning/README.md]
 
 Reads the held-out runs of evaluate.py (OUT/<condition>/<controller>/metrics.json: per-ship D31 metrics
 of 32 ships, seed 1000, episode 10000), the grids' picks (results/a/grid_case*.csv, tune_tdc.py), the
 training logs (`acship train` episodes.json and times.txt; `acship rl train` episodes.csv and times.txt)
-and writes results/heldout.csv (every controller, condition, metric: mean and 95% interval, and the
+and writes results/verdict.md (who beats the best TDC on both cases at no more effort, and the closest
+contender), results/heldout.csv (every controller, condition, metric: mean and 95% interval, and the
 paired difference against tdc-best and tdc-paper), results/tables.md (the Markdown tables of the
 write-up), results/compute.csv and the figures results/fig_*.png.  Paired differences: per ship b,
 d_b = controller_b - baseline_b, mean and 95% Student-t interval (acship.studies.tables.paired_difference,
-D31); ships that diverged in either run are left out of the pair.
+D31); ships that diverged in either run are left out of the pair.  The README's tables are the blocks
+between its <!-- begin: KEY --> / <!-- end: KEY --> markers, rewritten here on every run (--readme '' skips).
 """
 
 from __future__ import annotations
