@@ -25,10 +25,12 @@ EV=(--out "$OUT/eval" --b "$OUT/b" --rl "$OUT/rl")
 $PY research/learning/evaluate.py rl "${EV[@]}" > "$OUT/eval_rl.log" 2>&1 &
 $PY research/learning/evaluate.py tdc b d --d-cases 2 1 "${EV[@]}" > "$OUT/eval_tdc_b_d.log" 2>&1
 wait
-# training seeds 1, 2 for the closest contenders of seed 0 (chosen from its held-out tables: the residuals
-# on the best TDC that came within 3% of it on both cases), then their evaluation
-SEEDS="1 2" RUNS="sac:best:2 sac:best:mixed" bash research/learning/c_train_rl.sh "$OUT/rl" >> "$OUT/rl_sac.log" 2>&1 &
-SEEDS="1 2" RUNS="ppo:best:mixed" bash research/learning/c_train_rl.sh "$OUT/rl" >> "$OUT/rl_ppo.log" 2>&1
+# training seeds 1, 2 for the closest contenders of seed 0: every residual on the best TDC (the only runs
+# within 16% of it on both cases; the others are 86% or more behind), then their evaluation
+SEEDS="1 2" RUNS="$(for c in 1 2 mixed; do printf 'sac:best:%s ' $c; done)" \
+  bash research/learning/c_train_rl.sh "$OUT/rl" >> "$OUT/rl_sac.log" 2>&1 &
+SEEDS="1 2" RUNS="$(for c in 1 2 mixed; do printf 'ppo:best:%s ' $c; done)" \
+  bash research/learning/c_train_rl.sh "$OUT/rl" >> "$OUT/rl_ppo.log" 2>&1
 wait
 $PY research/learning/evaluate.py rl "${EV[@]}" >> "$OUT/eval_rl.log" 2>&1
 $PY research/learning/analyse.py --eval "$OUT/eval" --b "$OUT/b" --rl "$OUT/rl"
