@@ -54,6 +54,9 @@ def start(*args, code: str | None = None) -> subprocess.Popen:
     """``acship ARGS`` (or ``python -c CODE``) in its own session, so that a signal to its
     process group reaches it and its workers, not pytest."""
     code = code or "import sys; from acship.cli import main; sys.exit(main(sys.argv[1:]))"
+    # SIGINT as at a terminal: a shell that starts pytest in the background (`cmd &` without job
+    # control) ignores SIGINT, and an ignored signal is inherited by every child
+    code = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler)\n" + code
     cmd = [sys.executable, "-c", code, *args]
     return subprocess.Popen(cmd, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
