@@ -227,10 +227,11 @@ def _run_fused(spec: dict) -> dict:
     build_s = time.perf_counter() - t0
     if lib is None:
         raise RuntimeError("the fused kernel cannot be built here (see the warning)")
-    cfg = bench_config(spec["controller"], spec["batch"], "float64", "cpu", spec["duration"], "fused",
+    dtype = spec.get("dtype", "float64")
+    cfg = bench_config(spec["controller"], spec["batch"], dtype, "cpu", spec["duration"], "fused",
                        spec.get("record_every"))
     threads = int(spec.get("fused_threads") or spec.get("threads") or 1)
-    run_fused(bench_config(spec["controller"], spec["batch"], "float64", "cpu", 2 * cfg.sim.dt, "fused"), lib=lib,
+    run_fused(bench_config(spec["controller"], spec["batch"], dtype, "cpu", 2 * cfg.sim.dt, "fused"), lib=lib,
               threads=threads)
     rss0 = _rss_mib()
     t1 = time.perf_counter()
@@ -241,7 +242,7 @@ def _run_fused(spec: dict) -> dict:
     nc = float(np.nanmean(a["n_critic_steps"])) if "n_critic_steps" in a else None
     na = float(np.nanmean(a["n_actor_steps"])) if "n_actor_steps" in a else None
     return {"kind": "run", "controller": spec["controller"], "implementation": "fused", "device": "cpu",
-            "dtype": "float64", "batch": B, "duration_s": cfg.sim.duration, "steps": T, "steps_run": T,
+            "dtype": dtype, "batch": B, "duration_s": cfg.sim.duration, "steps": T, "steps_run": T,
             "complete": True, "wall_s": wall, "episode_s": wall, "step_ms": 1e3 * wall / T,
             "ship_steps_per_s": B * T / wall, "peak_rss_mib": _peak_rss_mib(), "rss_before_mib": rss0,
             "mean_critic_steps": nc, "mean_actor_steps": na, "threads": threads,

@@ -72,15 +72,16 @@ def _specs(args) -> list[dict]:
                 for b in dev_batches:
                     specs.append(dict(controller=ctrl, batch=b, dtype=dt, device=dev, duration=duration,
                                       budget=budget))
-        if dev == "cpu" and "float64" in dtypes:  # issue 13: the fused kernel beside the eager paths
-            for ctrl in ("tdc", "actdc"):
-                for b in dev_batches:
-                    specs.append(dict(controller=ctrl, implementation="fused", batch=b, dtype="float64",
-                                      device=dev, duration=duration, budget=budget, label="fused kernel"))
-            if not quick:  # 1 -> 2 threads at the biggest batch (OpenMP over ships)
-                specs.append(dict(controller="actdc", implementation="fused", batch=max(dev_batches),
-                                  dtype="float64", device=dev, duration=duration, budget=budget,
-                                  label="fused kernel, 2 threads", fused_threads=2))
+        if dev == "cpu":  # issue 13: the fused kernel beside the eager paths, in each dtype asked for
+            for dt in dtypes:
+                for ctrl in ("tdc", "actdc"):
+                    for b in dev_batches:
+                        specs.append(dict(controller=ctrl, implementation="fused", batch=b, dtype=dt,
+                                          device=dev, duration=duration, budget=budget, label="fused kernel"))
+                if not quick:  # 1 -> 2 threads at the biggest batch (OpenMP over ships)
+                    specs.append(dict(controller="actdc", implementation="fused", batch=max(dev_batches),
+                                      dtype=dt, device=dev, duration=duration, budget=budget,
+                                      label="fused kernel, 2 threads", fused_threads=2))
         specs.append(dict(controller="actdc", implementation="generic", batch=generic_b, dtype="float64",
                           device=dev, duration=duration, budget=budget, label="generic autograd path"))
         if not quick:  # what recording costs: with and without, alternated in one process
