@@ -215,3 +215,37 @@ def test_episode_logger(tmp_path):
     assert series(acc, "episode/rmse_x_all") == {0: 0.5, 1: 0.25}
     assert series(acc, "episode/n_diverged") == {0: 2.0, 1: 0.0}
     assert series(acc, "episode/per_ship") == {0: 2.0, 1: 5.0}  # mean of the finite values
+
+
+def test_close_writer_finishes_the_close_before_a_ctrl_c_is_raised():
+    """A Ctrl-C during close() (tensorboard's flush and thread join) is held until the close has
+    finished, then raised: the sweep's interrupt path removes the temporary event folder next,
+    and a half-closed writer's thread would then write into a removed folder (a traceback)."""
+    import os
+    import signal
+    import time
+
+    import pytest
+
+    from acship.runs.tblog import close_writer
+
+    class Writer:
+        finished = False
+
+        def close(self):
+            os.kill(os.getpid(), signal.SIGINT)   # Ctrl-C in the middle of the close
+            time.sleep(0.05)
+            for _ in range(1000):                 # bytecode for the interpreter to run a handler on
+                pass
+            self.finished = True
+
+    before = signal.getsignal(signal.SIGINT)
+    w = Writer()
+    with pytest.raises(KeyboardInterrupt):
+        close_writer(w)
+    assert w.finished
+    assert signal.getsignal(signal.SIGINT) is before   # restored
+    w2 = Writer.__new__(Writer)
+    w2.close = lambda: setattr(w2, "finished", True)
+    close_writer(w2)                              # no signal: no KeyboardInterrupt
+    assert w2.finished

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +81,25 @@ class _ScalarRow:
             slot.simple_value = v
         if self._values:
             writer._get_file_writer().add_summary(self.summary, step)
+
+
+def close_writer(writer) -> None:
+    """``writer.close()`` (flush, then join tensorboard's writer thread) with a Ctrl-C that arrives
+    meanwhile held back until it has finished, then raised: an interrupted close would leave the
+    thread writing into a temporary folder the caller is about to remove (a traceback from that
+    thread).  Outside the main thread a plain close."""
+    got = []
+    try:
+        old = signal.signal(signal.SIGINT, lambda *_: got.append(1))
+    except ValueError:  # not the main thread: signals are not ours to hold
+        writer.close()
+        return
+    try:
+        writer.close()
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if got:
+        raise KeyboardInterrupt
 
 
 def _open_writer(logdir: Path):
@@ -231,7 +251,7 @@ class RunLogger:
 
     def close(self) -> None:
         if not self._closed:
-            self.writer.close()
+            close_writer(self.writer)
             self._closed = True
 
     def final(self, result) -> None:
@@ -249,7 +269,7 @@ class RunLogger:
             _write_scalars(writer, list(metrics), list(metrics.values()), step)
         finally:
             if writer is not self.writer:
-                writer.close()
+                close_writer(writer)
             else:
                 writer.flush()
 
@@ -291,7 +311,7 @@ class EpisodeLogger:
 
     def close(self) -> None:
         if not self._closed:
-            self.writer.close()
+            close_writer(self.writer)
             self._closed = True
 
 
@@ -337,5 +357,5 @@ def log_recorded(logdir: str | Path, cfg, arrays: dict, scalars: dict | None = N
                 row.write(writer, values[i].tolist(), int(k))
                 n += 1
     finally:
-        writer.close()
+        close_writer(writer)
     return n

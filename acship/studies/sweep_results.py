@@ -260,6 +260,8 @@ class SweepWriter:
         from torch.utils.tensorboard import SummaryWriter
         from torch.utils.tensorboard.summary import hparams
 
+        from ..runs.tblog import close_writer
+
         root = self.out / "tensorboard"
         final = root / c.cell_id
         if final.exists():
@@ -281,7 +283,7 @@ class SweepWriter:
                 w.file_writer.add_summary(s)
             for k, v in metric.items():
                 w.add_scalar(k, v, 0)
-            w.close()
+            close_writer(w)
             if result is not None:
                 from ..control.base import CONTROLLERS
                 from ..runs.tblog import log_recorded
@@ -292,7 +294,7 @@ class SweepWriter:
         except BaseException:
             if w is not None:  # stop its writer thread first: it would write into the removed folder
                 with contextlib.suppress(BaseException):
-                    w.close()
+                    close_writer(w)
             shutil.rmtree(tmp, ignore_errors=True)
             raise
 
