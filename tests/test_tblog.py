@@ -239,13 +239,39 @@ def test_close_writer_finishes_the_close_before_a_ctrl_c_is_raised():
                 pass
             self.finished = True
 
-    before = signal.getsignal(signal.SIGINT)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)   # as at a terminal, whoever started pytest
     w = Writer()
     with pytest.raises(KeyboardInterrupt):
         close_writer(w)
     assert w.finished
-    assert signal.getsignal(signal.SIGINT) is before   # restored
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # restored
+    signal.signal(signal.SIGINT, before)
     w2 = Writer.__new__(Writer)
     w2.close = lambda: setattr(w2, "finished", True)
     close_writer(w2)                              # no signal: no KeyboardInterrupt
     assert w2.finished
+
+
+def test_sigint_deferred_holds_a_ctrl_c_to_the_end_of_the_block_and_nests():
+    import os
+    import signal
+
+    import pytest
+
+    from acship.runs.atomic import sigint_deferred
+
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)   # as at a terminal
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with sigint_deferred():
+            with sigint_deferred():               # nested: joins the outer block
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(1000):
+                    pass
+                done.append("inner")
+            for _ in range(1000):
+                pass
+            done.append("outer")                  # still runs: the interrupt waits for the block
+    assert done == ["inner", "outer"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    signal.signal(signal.SIGINT, before)

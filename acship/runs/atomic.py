@@ -17,6 +17,7 @@ import contextlib
 import json
 import os
 import shutil
+import signal
 import tempfile
 from pathlib import Path
 
@@ -155,6 +156,39 @@ def clear_run(folder: str | Path) -> None:
 def has_no_files(folder: str | Path) -> bool:
     """True if ``folder`` (a folder) has no file anywhere below it."""
     return not any(p.is_file() or p.is_symlink() for p in Path(folder).rglob("*"))
+
+
+_DEFERRING = []   # a held-back SIGINT per active sigint_deferred block (nested blocks join the outer one)
+
+
+@contextlib.contextmanager
+def sigint_deferred():
+    """Hold a Ctrl-C (SIGINT) that arrives inside the block until the block has finished, then
+    raise it (KeyboardInterrupt): for short writes that start threads (tensorboard's event writer)
+    and must not be left half-done while the caller's interrupt path removes their folder.  A
+    nested block joins the outer one.  Outside the main thread, or where SIGINT is ignored, the
+    block runs as it is."""
+    if _DEFERRING:
+        yield
+        return
+    got = []
+    try:
+        old = signal.getsignal(signal.SIGINT)
+        if old is signal.SIG_IGN:
+            yield
+            return
+        signal.signal(signal.SIGINT, lambda *_: got.append(1))
+    except ValueError:  # not the main thread: signals are not ours to hold
+        yield
+        return
+    _DEFERRING.append(got)
+    try:
+        yield
+    finally:
+        _DEFERRING.pop()
+        signal.signal(signal.SIGINT, old)
+    if got:
+        raise KeyboardInterrupt
 
 
 @contextlib.contextmanager

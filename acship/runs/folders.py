@@ -28,6 +28,7 @@ from .atomic import (
     holds_run,
     move_into_place,
     removed_if_left_empty,
+    sigint_deferred,
     temp_dir,
 )
 from .lean import FORMAT_VERSION, pack
@@ -141,14 +142,15 @@ def _run_fused_to_folder(cfg, out: Path, progress: bool):
 
         scalars = CONTROLLERS.get(cfg.controller.kind).tensorboard_scalars
         tb_tmp = temp_dir(out, "tensorboard")   # moved into place when whole, as the eager path does
-        try:
-            log = RunLogger(tb_tmp, cfg, scalars=scalars)   # the config text, then closed
-            log.close()
-            log_recorded(tb_tmp, cfg, result.arrays, scalars)
-            log.final(result)
-            move_into_place(tb_tmp, out / "tensorboard")
-        except BaseException:
-            shutil.rmtree(tb_tmp, ignore_errors=True)
-            raise
+        with sigint_deferred():   # a replay of the finished run: a Ctrl-C waits for it, no writer thread outlives it
+            try:
+                log = RunLogger(tb_tmp, cfg, scalars=scalars)   # the config text, then closed
+                log.close()
+                log_recorded(tb_tmp, cfg, result.arrays, scalars)
+                log.final(result)
+                move_into_place(tb_tmp, out / "tensorboard")
+            except BaseException:
+                shutil.rmtree(tb_tmp, ignore_errors=True)
+                raise
     write_run(out, result)
     return result

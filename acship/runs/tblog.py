@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import signal
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +41,7 @@ import torch
 
 from ..config.load import config_to_toml
 from ..errors import ConfigError
+from .atomic import sigint_deferred
 
 AXES = ("x", "y", "psi")
 # info keys holding a (B, 3) vector, logged under control/<key>_<axis>
@@ -85,21 +85,11 @@ class _ScalarRow:
 
 def close_writer(writer) -> None:
     """``writer.close()`` (flush, then join tensorboard's writer thread) with a Ctrl-C that arrives
-    meanwhile held back until it has finished, then raised: an interrupted close would leave the
-    thread writing into a temporary folder the caller is about to remove (a traceback from that
-    thread).  Outside the main thread a plain close."""
-    got = []
-    try:
-        old = signal.signal(signal.SIGINT, lambda *_: got.append(1))
-    except ValueError:  # not the main thread: signals are not ours to hold
+    meanwhile held back until it has finished (:func:`acship.runs.atomic.sigint_deferred`): an
+    interrupted close would leave the thread writing into a temporary folder the caller is about
+    to remove (a traceback from that thread)."""
+    with sigint_deferred():
         writer.close()
-        return
-    try:
-        writer.close()
-    finally:
-        signal.signal(signal.SIGINT, old)
-    if got:
-        raise KeyboardInterrupt
 
 
 def _open_writer(logdir: Path):
@@ -349,13 +339,14 @@ def log_recorded(logdir: str | Path, cfg, arrays: dict, scalars: dict | None = N
             columns.append(np.asarray(w, dtype=np.float64).reshape(len(steps), -1))
     values = np.concatenate(columns, axis=1)
     row = _ScalarRow(scalar_tags(per_ns, weights))
-    writer = _open_writer(Path(logdir))
     n = 0
-    try:
-        for i, k in enumerate(steps):
-            if int(k) % cfg.log.every == 0:
-                row.write(writer, values[i].tolist(), int(k))
-                n += 1
-    finally:
-        close_writer(writer)
+    with sigint_deferred():   # a finished run's replay: short, and never left with its thread running
+        writer = _open_writer(Path(logdir))
+        try:
+            for i, k in enumerate(steps):
+                if int(k) % cfg.log.every == 0:
+                    row.write(writer, values[i].tolist(), int(k))
+                    n += 1
+        finally:
+            close_writer(writer)
     return n

@@ -260,6 +260,7 @@ class SweepWriter:
         from torch.utils.tensorboard import SummaryWriter
         from torch.utils.tensorboard.summary import hparams
 
+        from ..runs.atomic import sigint_deferred
         from ..runs.tblog import close_writer
 
         root = self.out / "tensorboard"
@@ -275,28 +276,29 @@ class SweepWriter:
         metric = {f"sweep/{m}": float(s["mean"]) for m, s in rec["summary"].items()
                   if s is not None and math.isfinite(s["mean"])}
         metric["sweep/diverged"] = float(rec["diverged"])
-        w = None
-        try:
-            w = SummaryWriter(log_dir=str(tmp))
-            exp, ssi, sei = hparams(hp, metric)
-            for s in (exp, ssi, sei):
-                w.file_writer.add_summary(s)
-            for k, v in metric.items():
-                w.add_scalar(k, v, 0)
-            close_writer(w)
-            if result is not None:
-                from ..control.base import CONTROLLERS
-                from ..runs.tblog import log_recorded
+        with sigint_deferred():   # a Ctrl-C waits for the cell's events (about a second): no thread is left writing
+            w = None
+            try:
+                w = SummaryWriter(log_dir=str(tmp))
+                exp, ssi, sei = hparams(hp, metric)
+                for s in (exp, ssi, sei):
+                    w.file_writer.add_summary(s)
+                for k, v in metric.items():
+                    w.add_scalar(k, v, 0)
+                close_writer(w)
+                if result is not None:
+                    from ..control.base import CONTROLLERS
+                    from ..runs.tblog import log_recorded
 
-                scalars = CONTROLLERS.get(result.config.controller.kind).tensorboard_scalars
-                log_recorded(tmp, result.config, result.arrays, scalars)
-            os.replace(tmp, final)
-        except BaseException:
-            if w is not None:  # stop its writer thread first: it would write into the removed folder
-                with contextlib.suppress(BaseException):
-                    close_writer(w)
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+                    scalars = CONTROLLERS.get(result.config.controller.kind).tensorboard_scalars
+                    log_recorded(tmp, result.config, result.arrays, scalars)
+                os.replace(tmp, final)
+            except BaseException:
+                if w is not None:  # stop its writer thread first: it would write into the removed folder
+                    with contextlib.suppress(BaseException):
+                        close_writer(w)
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
 
     def baseline_of(self, c: Cell, rec: dict) -> tuple[Cell, dict] | None:
         """The one finished cell that matches ``baseline.match`` and agrees with ``c`` on
