@@ -14,8 +14,6 @@ import zlib
 import numpy as np
 import torch
 
-STREAMS = ("disturbance", "sensors", "actor", "critic", "dropout")
-
 
 def ship_seed(seed: int, stream: str, ship: int, episode: int = 0) -> int:
     key = (zlib.crc32(stream.encode()), int(episode), int(ship))

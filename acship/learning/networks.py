@@ -18,11 +18,6 @@ def sigma(z: torch.Tensor) -> torch.Tensor:
     return torch.tanh(0.5 * z)
 
 
-def sigma_prime_from_value(s: torch.Tensor) -> torch.Tensor:
-    """sigma'(z) = (1 - sigma(z)^2) / 2 (D19)."""
-    return 0.5 * (1.0 - s * s)
-
-
 def sigma_identity_backward(z: torch.Tensor) -> torch.Tensor:
     """sigma(z) in the forward pass, the identity in the backward pass.
 

@@ -1,7 +1,8 @@
-"""``acship rl ...`` (issue 14).  Thin: parse, call :func:`acship.rl.train.train`, print.
+"""``acship rl ...``.  Thin: parse, call :func:`acship.rl.train.train`, print.
 
-Light at import (argparse only): ``acship --help`` builds this parser without importing torch,
-gymnasium or stable-baselines3.  Bad input exits 2 with one line on stderr naming the field
+Light at import: building this parser needs only argparse and acship.config; the training code
+(acship.rl.train, with stable-baselines3) is imported only when ``acship rl train`` runs.  Bad
+input exits 2 with one line on stderr naming the field
 (acship.cli.main prints the ConfigError), and writes nothing.
 """
 

@@ -18,10 +18,6 @@ def presets_dir() -> Path:
     return Path(__file__).resolve().parents[2] / "research" / "configs"
 
 
-def learning_dir() -> Path:
-    return Path(__file__).resolve().parents[2] / "research" / "learning"
-
-
 def resolve_config(case: str | None = None, config=None) -> tuple[RunConfig, dict]:
     """(run config, raw `[rl]` table) from the environments' ``case`` / ``config`` arguments.
 

@@ -55,7 +55,6 @@ QUICK_DURATION: float | None = 12.0
 #: overrides every run gets: TensorBoard events, so that `tensorboard --logdir OUT` overlays TDC and AC-TDC
 #: under the same tags (issue 4, item 5; issue 12, item 3).
 RUN_OVERRIDES = ("log.tensorboard=true",)
-ACTDC_OVERRIDES = RUN_OVERRIDES  # the name before TDC runs logged too
 
 
 def preset_path(case: str, ctrl: str) -> Path:
