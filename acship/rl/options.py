@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field, fields
 
 from ..config import ConfigError
+from ..config.docs import decision_refs
 
 
 @dataclass(frozen=True)
@@ -379,8 +380,8 @@ def keys_markdown() -> str:
                 doc += " One of: " + ", ".join(f"`{c}`" for c in k.choices) + "."
             if k.lo is not None or k.hi is not None:
                 doc += f" Range {_range_text(k)}."
-            if k.decision:
-                doc += f" ({k.decision})"
+            if decision_refs(k.decision):
+                doc += f" ({decision_refs(k.decision)})"
             doc = doc.replace("|", "\\|")          # a literal | inside a markdown table cell
             lines.append(f"| `{prefix}.{name}` | `{k.default!r}` | {doc} |")
 
