@@ -68,6 +68,7 @@ class Registry:
                               + ", ".join(repr(k) for k in self._items)) from None
 
     def names(self) -> tuple[str, ...]:
+        """Every registered name, built-in and user, in registration order."""
         return tuple(self._items)
 
     def builtin_names(self) -> tuple[str, ...]:
@@ -87,6 +88,7 @@ class Registry:
         return self.get(name)
 
     def items(self):
+        """(name, registered class) pairs, in registration order."""
         return self._items.items()
 
     def __repr__(self) -> str:

@@ -226,4 +226,5 @@ class RunConfig:
 
     @property
     def steps(self) -> int:
+        """Control steps of an episode, T = round(sim.duration / sim.dt) (D10)."""
         return int(round(self.sim.duration / self.sim.dt))

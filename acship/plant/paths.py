@@ -37,6 +37,7 @@ class Path(ABC):
 
     @classmethod
     def from_params(cls, params: dict) -> "Path":
+        """The path from its ``path.params`` table; an unknown key or a non-finite value is a ConfigError naming it."""
         names = [f.name for f in dataclasses.fields(cls)]
         for k, v in params.items():
             if k not in names:
@@ -47,6 +48,7 @@ class Path(ABC):
         return cls(**{k: float(v) for k, v in params.items()})
 
     def heading(self, t):
+        """(psi_d, psi_d_dot, psi_d_ddot), each (N,), at times t: (N,): psi0 + psi_rate t (D10)."""
         z = torch.zeros_like(t)
         return self.psi0 + self.psi_rate * t, self.psi_rate + z, z
 

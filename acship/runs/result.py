@@ -18,6 +18,7 @@ class RunResult:
     extra: dict = field(default_factory=dict)      # controller extras (weights, ...)
 
     def metrics_json(self) -> dict:
+        """The run's part of metrics.json: per-ship and aggregate metrics, divergences, counts, wall time."""
         return {"per_ship": self.per_ship, "aggregate": self.aggregate,
                 "diverged": self.diverged, "n_ships": self.config.batch,
                 "n_diverged": len(self.diverged), "wall_time_s": self.wall_time}

@@ -45,14 +45,17 @@ class RunData:
 
     @property
     def h(self) -> float:
+        """The control sample time h = sim.dt (s)."""
         return self.cfg.sim.dt
 
     @property
     def t_state(self) -> np.ndarray:
+        """Times of the kept state samples, (S,) in s."""
         return np.asarray(self.arrays["t"], dtype=np.float64)
 
     @property
     def t_step(self) -> np.ndarray:
+        """Times of the kept input samples, (S_u,) in s."""
         return np.asarray(self.arrays["input_step_index"], dtype=np.float64) * self.h
 
     @property
@@ -62,6 +65,7 @@ class RunData:
 
     @property
     def batch(self) -> int:
+        """Ships in the run (B)."""
         return int(self.cfg.batch)
 
     def tracking_error(self) -> np.ndarray:
@@ -71,6 +75,7 @@ class RunData:
         return e
 
     def has(self, *names) -> bool:
+        """Whether the run recorded every one of the arrays ``names``."""
         return all(n in self.arrays for n in names)
 
 
