@@ -97,12 +97,25 @@ def _replay(name, kind):
     return ours, data[:, cols], data
 
 
-@pytest.mark.parametrize("name", ["otter_autopilot", "otter_steps"])
-def test_otter_1000_steps_match_pvs(name):
-    ours, theirs, data = _replay(name, "otter")
+def test_otter_1000_steps_match_pvs():
+    ours, theirs, data = _replay("otter_steps", "otter")
     assert data.shape == (1001, 16)
     assert np.ptp(data[:, 5]) > 0.5 and np.ptp(data[:, 6]) > 1.0   # it turns and speeds up: not a still ship
     assert rel_err(ours, theirs) < TOL
+
+
+def test_otter_each_step_of_the_autopilot_run_matches_pvs():
+    """PVS's heading-autopilot run, one step from each of its 1000 states with its commands.  Replayed open loop,
+    a closed loop's commands let round-off grow (measured: 1e-15 at step 760 to 6e-13 at step 1000, the Otter at
+    2.5 m/s amplifying it with no feedback); the closed loop with acship's own autopilot, which damps it, is
+    checked over the 1000 steps in tests/test_guidance.py."""
+    data, h = FIX["otter_autopilot_data"], float(FIX["otter_autopilot_h"])
+    V_c, beta_c = FIX["otter_autopilot_current"]
+    v = build_vessel("otter")
+    eta, nu, u_cmd, u = (t(data[:-1, a:b]) for a, b in ((0, 6), (6, 12), (12, 14), (14, 16)))
+    nu_c = current_in_body(eta[:, 5], t(V_c).expand(1000), t(beta_c).expand(1000))
+    eta1, nu1, u1 = step_actuated(v, eta, nu, u, u_cmd, h, nu_c)         # 1000 ships, one batched step
+    assert rel_err(torch.cat((eta1, nu1, u1), -1), data[1:, [*range(12), 14, 15]]) < TOL
 
 
 def test_otter_keeps_heave_roll_pitch_as_pvs():

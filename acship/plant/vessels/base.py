@@ -134,6 +134,11 @@ class Vessel(ABC):
                    nu_c: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(eta_dot, nu_dot): (B, dof) each, for body force ``tau``: (B, dof) and current ``nu_c``: (B, 3) or None."""
 
+    def accelerations(self, eta: torch.Tensor, nu: torch.Tensor, tau: torch.Tensor,
+                      nu_c: torch.Tensor | None = None) -> torch.Tensor:
+        """nu_dot: (B, dof) alone (a vessel may compute it without the kinematics)."""
+        return self.derivative(eta, nu, tau, nu_c)[1]
+
     @property
     def actuators(self):
         """The vessel's own actuator model, or None for a vessel driven by the generalised force."""
@@ -152,8 +157,7 @@ class Vessel(ABC):
         - 'rk4': classical Runge-Kutta on (eta, nu)."""
         if self.integrator == "rk4":
             return rk4(self.derivative, eta, nu, tau, h, nu_c)
-        _, nu_dot = self.derivative(eta, nu, tau, nu_c)
-        nu1 = nu + h * nu_dot
+        nu1 = nu + h * self.accelerations(eta, nu, tau, nu_c)
         return eta + h * self.kinematics(eta, nu1), nu1
 
     def horizontal(self, eta: torch.Tensor, nu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -210,8 +214,7 @@ def step_actuated(vessel: Vessel, eta, nu, u, u_cmd, h: float, nu_c=None):
     eta, nu: (B, dof); u, u_cmd: (B, m).  Returns (eta, nu, u) at k + 1."""
     act = vessel.actuators
     s = act.saturate(u)
-    _, nu_dot = vessel.derivative(eta, nu, act.force(s), nu_c)
-    nu1 = nu + h * nu_dot
+    nu1 = nu + h * vessel.accelerations(eta, nu, act.force(s), nu_c)
     u1 = s + h * act.rate(s, u_cmd)
     return eta + h * vessel.kinematics(eta, nu1), nu1, u1
 

@@ -52,23 +52,6 @@ def euler_kinematics(eta: torch.Tensor, nu: torch.Tensor) -> torch.Tensor:
     return torch.cat((p_dot, a_dot), -1)
 
 
-def m2c(M: torch.Tensor, nu: torch.Tensor) -> torch.Tensor:
-    """C(nu): (B, 6, 6) from a constant mass matrix M: (6, 6), Fossen 2021, Ch. 3 and 6 (Kirchhoff's form, the
-    same expression as PVS's ``gnc.m2c``):
-
-        C = [[0, -S(M11 nu1 + M12 nu2)], [-S(M11 nu1 + M12 nu2), -S(M21 nu1 + M22 nu2)]]
-
-    with M replaced by its symmetric part, as the textbook's property of M requires."""
-    M = 0.5 * (M + M.T)
-    a = nu @ M.T                      # (B, 6): [M11 nu1 + M12 nu2, M21 nu1 + M22 nu2]
-    S1, S2 = smtrx(a[:, 0:3]), smtrx(a[:, 3:6])
-    C = torch.zeros(nu.shape[0], 6, 6, dtype=nu.dtype, device=nu.device)
-    C[:, 0:3, 3:6] = -S1
-    C[:, 3:6, 0:3] = -S1
-    C[:, 3:6, 3:6] = -S2
-    return C
-
-
 def current_in_body(psi: torch.Tensor, speed: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
     """nu_c: (B, 3), body components (u_c, v_c, 0) of a current of ``speed`` (m/s) towards ``direction``
     beta_c (rad, from north) in NED: u_c = V_c cos(beta_c - psi), v_c = V_c sin(beta_c - psi) (Fossen 2021, Ch. 10)."""

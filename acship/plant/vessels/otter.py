@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from .base import Actuation, ActuatorModel, Vessel, param, register_vessel
-from .kinematics import current_acceleration, euler_kinematics, hmtrx, m2c, rzyx, smtrx
+from .kinematics import current_acceleration, euler_kinematics, hmtrx, smtrx
 
 #: Hoerner's 2-D cross-flow drag coefficient C_D against B/(2T) (Hoerner 1965, digitised as in MSS's Hoerner.m
 #: and PVS's gnc.Hoerner); linear interpolation between the points.
@@ -135,7 +135,8 @@ class Otter(Vessel):
         kw = dict(dtype=dtype, device=self.device)
         self._M, self.Minv = M.to(**kw), torch.linalg.inv(M).to(**kw)
         self.MA, self.G, self.D = MA.to(**kw), G.to(**kw), D.to(**kw)
-        self.H_rg, self.Ig, self.S_rp = H_rg.to(**kw), Ig.to(**kw), S_rp.to(**kw)
+        self.H_rg, self.Ig = H_rg.to(**kw), Ig.to(**kw)
+        self.rg, self.rp, self.d_diag = rg.to(**kw), rp.to(**kw), torch.diagonal(D).to(**kw)
         self.strips = torch.tensor(xs, **kw)
         self.payload_weight = mp * g
         self._act = OtterPropellers(p, dtype, self.device)
@@ -156,40 +157,45 @@ class Otter(Vessel):
 
     def derivative(self, eta, nu, tau, nu_c=None):
         """(eta_dot, nu_dot): (B, 6) each; ``tau``: (B, 6) or (B, 3) as (X, Y, N); ``nu_c``: (B, 3) or None."""
+        return euler_kinematics(eta, nu), self.accelerations(eta, nu, tau, nu_c)
+
+    def accelerations(self, eta, nu, tau, nu_c=None):
+        """nu_dot: (B, 6), the kinetics alone (what the integrator needs before the kinematics)."""
         if tau.shape[-1] == 3:
             tau = self.embed_force(tau)
-        r = nu[:, 5]
         if nu_c is None:
             nu_r, nu_c_dot = nu, 0.0
         else:
             z = torch.zeros_like(nu[:, 2:6])                    # the current has no w, p, q, r component
             nu_r = nu - torch.cat((nu_c[:, 0:2], z), -1)
-            nu_c_dot = torch.cat((current_acceleration(nu_c, r)[:, 0:2], z), -1)
-        # C_RB in the CG, moved to the CO (Fossen 2021, Ch. 3), and C_A (Ch. 6), both times nu_r
-        B = nu.shape[0]
-        w = nu[:, 3:6]
-        CRB_CG = torch.zeros(B, 6, 6, dtype=nu.dtype, device=nu.device)
-        CRB_CG[:, 0:3, 0:3] = self.m_total * smtrx(w)
-        CRB_CG[:, 3:6, 3:6] = -smtrx(w @ self.Ig.T)
-        C = self.H_rg.T @ CRB_CG @ self.H_rg + m2c(self.MA, nu_r)
-        # payload weight in BODY and its moment about the CO
-        R = rzyx(eta[:, 3], eta[:, 4], eta[:, 5])
-        f_p = self.payload_weight * R[:, 2, :]                 # R^T (0, 0, m_p g)
-        g0 = torch.cat((f_p, f_p @ self.S_rp.T), -1)
-        damp = -(nu_r @ self.D.T)
+            nu_c_dot = torch.cat((current_acceleration(nu_c, nu[:, 5])[:, 0:2], z), -1)
+        v1, w = nu_r[:, 0:3], nu[:, 3:6]                        # w_r = w: the current does not rotate
+        cross = torch.linalg.cross
+        # C_RB(nu) nu_r = H^T C_RB,CG H nu_r with C_RB,CG = diag(m S(w), -S(I_g w)) (Fossen 2021, Ch. 3):
+        # H nu_r = (v1 + w x r_g, w), H^T (a, b) = (a, r_g x a + b)
+        a = self.m_total * cross(w, v1 + cross(w, self.rg.expand_as(w)))
+        b = -cross(w @ self.Ig.T, w)
+        # C_A(nu_r) nu_r = (nu2 x A1, nu1 x A1 + nu2 x A2), A = M_A nu_r (Kirchhoff, Fossen 2021, Ch. 6)
+        A = nu_r @ self.MA.T
+        A1, A2 = A[:, 0:3], A[:, 3:6]
+        Cnu = torch.cat((a + cross(w, A1), cross(self.rg.expand_as(a), a) + b + cross(v1, A1) + cross(w, A2)), -1)
+        # payload weight in BODY, R(Theta)^T (0, 0, m_p g), and its moment r_p x f about the CO
+        phi, theta = eta[:, 3], eta[:, 4]
+        cth = torch.cos(theta)
+        f_p = self.payload_weight * torch.stack((-torch.sin(theta), cth * torch.sin(phi), cth * torch.cos(phi)), -1)
+        g0 = torch.cat((f_p, cross(self.rp.expand_as(f_p), f_p)), -1)
+        # linear damping plus quadratic yaw damping
         rr = nu_r[:, 5]
-        n_yaw = damp[:, 5] - self.params.yaw_quadratic * self.D[5, 5] * rr.abs() * rr
-        damp = torch.cat((damp[:, 0:5], n_yaw[:, None]), -1)
+        damp = -nu_r * self.d_diag
+        n_yaw = damp[:, 5] - self.params.yaw_quadratic * self.d_diag[5] * rr.abs() * rr
         # cross-flow drag (Fossen 2021, Ch. 6, strip theory with Hoerner's C_D)
         vx = nu_r[:, 1:2] + self.strips * rr[:, None]          # (B, 21)
         ucf = vx.abs() * vx
         Yh = -self.cf_gain * ucf.sum(-1)
         Nh = -self.cf_gain * (self.strips * ucf).sum(-1)
-        zz = torch.zeros_like(Yh)
-        cross = torch.stack((zz, Yh, zz, zz, zz, Nh), -1)
-        total = tau + damp + cross - (C @ nu_r[..., None])[..., 0] - eta @ self.G.T + g0
-        nu_dot = nu_c_dot + total @ self.Minv.T
-        return euler_kinematics(eta, nu), nu_dot
+        damp = torch.cat((damp[:, 0:1], damp[:, 1:2] + Yh[:, None], damp[:, 2:5], (n_yaw + Nh)[:, None]), -1)
+        total = tau + damp - Cnu - eta @ self.G.T + g0
+        return nu_c_dot + total @ self.Minv.T
 
 
 class OtterPropellers(ActuatorModel):
