@@ -7,6 +7,7 @@
 - :mod:`paths`: registered reference paths with analytic derivatives (D10).
 """
 
+from . import guidance, vessels  # noqa: F401  (registers the vessels and the guidance parts)
 from .cybership2 import CyberShip2, ShipParams, derivative, rk4_step
 from .disturbance import Disturbance
 from .frames import FRAMES, DisturbanceFrame
