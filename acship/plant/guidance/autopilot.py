@@ -1,7 +1,7 @@
 """Heading autopilot and surge-speed controller for underactuated vessels.
 
 ``pid-pole-placement``: PVS's Otter heading autopilot (``otter.headingAutopilot`` with
-``control.PIDpolePlacement`` and ``guidance.refModel3``; Fossen 2021, Ch. 15-16 on PID pole placement and
+``control.PIDpolePlacement`` and ``guidance.refModel3``; Fossen 2021, Ch. 15 on PID pole placement and
 Ch. 12 on reference models).  For the yaw model m r_dot + d r = N with m = 41.4 kg m^2, d = m / T:
 
     N = -K_p e - K_d e_r - K_i z,   e = psi - psi_d,  e_r = r - r_d,  z[k+1] = z[k] + h e,
@@ -16,7 +16,7 @@ the reference model psi_d + ssa(psi_ref - psi_d), so that a guidance law's headi
 the ship turn the long way; ``wrap = false`` is PVS's literal law (for an unwrapped psi_ref).
 
 ``surge-pi``: X = X_0 + d_u u_d + K_p (u_d - u) + K_i int (u_d - u): feed-forward of the linear surge damping
-plus PI on the speed error (Fossen 2021, Ch. 16); X_0 alone is PVS's constant pilot surge force.
+plus PI on the speed error (Fossen 2021, Ch. 15); X_0 alone is PVS's constant pilot surge force.
 """
 
 from __future__ import annotations
