@@ -40,6 +40,10 @@ class Part(ABC):
     def reset(self, batch: int) -> None:
         """Start an episode of ``batch`` ships (zero the part's states)."""
 
+    def start(self, psi: torch.Tensor) -> None:
+        """Told the ships' initial headings psi: (B,) after ``reset`` (a part with a reference model starts it
+        there); the default does nothing."""
+
 
 class GuidanceLaw(Part):
     """Waypoints -> desired heading."""

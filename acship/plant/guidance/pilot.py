@@ -5,8 +5,7 @@ Each step k, for B ships at once:
     psi_d = guidance(path, x, y);  N = autopilot(psi, r, psi_d);  X = speed(u);
     u_cmd = vessel.actuators.allocate((X, 0, N));  (eta, nu, u) <- step_actuated(vessel, ..., u_cmd, h, nu_c)
 
-This is the vessel-level loop the example and tests use; a controller of the run's closed loop is given the
-same parts.
+This is the vessel-level loop of the example and the tests; a closed loop elsewhere calls the same parts.
 """
 
 from __future__ import annotations

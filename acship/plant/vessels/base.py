@@ -242,14 +242,12 @@ def build_vessel(kind: str, params: dict | None = None, dtype: torch.dtype = tor
     return VESSELS.get(kind)(params, dtype=dtype, device=device)
 
 
-#: controllers that need an independent force in surge, sway and yaw (their law inverts M in 3 DOF)
-FULL_ACTUATION_CONTROLLERS = ("tdc", "actdc")
-
-
 def require_full_actuation(vessel: Vessel | str, controller_name: str) -> None:
-    """Raise a one-line ConfigError when ``controller_name`` needs full actuation and ``vessel`` lacks it.
+    """Raise a one-line ConfigError when ``vessel`` (a Vessel or its kind) is not fully actuated.
 
-    The message names ``vessel.kind``, what the vessel can actuate and which vessels are allowed."""
+    Called for a controller that needs an independent force in surge, sway and yaw (the paper's TDC and AC-TDC,
+    whose law inverts M in 3 DOF); the message names ``vessel.kind``, what the vessel can actuate, the
+    controller and the vessels allowed for it."""
     cls = VESSELS.get(vessel) if isinstance(vessel, str) else type(vessel)
     act = cls.actuation if isinstance(vessel, str) else vessel.actuation
     if act.fully_actuated:
