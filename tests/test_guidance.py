@@ -187,3 +187,27 @@ def test_bad_guidance_input_is_one_line(make, expect):
     with pytest.raises(ConfigError) as e:
         make()
     assert str(e.value).startswith(expect) and "\n" not in str(e.value)
+
+
+def test_otter_follows_the_example_waypoint_path():
+    """examples/otter_waypoints.py's parts on a shorter path (two legs, one 90 deg turn), one ship 5 m off.
+    At the switch the ship is inside the circle of acceptance around the corner, so its cross-track error on
+    the new leg starts at |y_e| <= R (the corner is the new leg's start); 20 s into that leg it is below 0.5 m."""
+    import importlib.util
+    import tomllib
+
+    ex = Path(__file__).resolve().parents[1] / "examples"
+    spec = importlib.util.spec_from_file_location("otter_waypoints", ex / "otter_waypoints.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cfg = tomllib.loads((ex / "otter_waypoints.toml").read_text())
+    cfg["ships"]["start"] = [[0.0, -5.0, 0.0]]
+    cfg["guidance"]["waypoints"] = [[0.0, 0.0], [50.0, 0.0], [50.0, 40.0]]
+    cfg["sim"]["duration"] = 70.0
+    out = mod.run(cfg)
+    y, leg = out["y_e"][:, 0], out["leg"][:, 0]
+    R, h = cfg["guidance"]["radius"], cfg["sim"]["h"]
+    k = int((leg == 1).nonzero()[0])
+    assert bool(out["done"][0]) and k * h < 40.0
+    assert abs(float(y[k])) <= R
+    assert float(y[k + int(20 / h):].abs().max()) < 0.5
