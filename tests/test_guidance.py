@@ -61,12 +61,12 @@ def test_otter_heading_autopilot_closed_loop_matches_pvs(wrap):
     assert abs(data[-1, 5] - 100 * math.pi / 180) < 0.05       # PVS's run reaches its heading: a real check
 
 
-def _kinematic_run(law, path, U, V_y, h, steps, rk4=False):
-    """x' = U cos psi_d, y' = U sin psi_d + V_y with psi_d the law's (B ships); returns (T+1, B) y and the law."""
+def _kinematic_run(law, path, y0, U, V_y, h, steps, rk4=False):
+    """x' = U cos psi_d, y' = U sin psi_d + V_y with psi_d the law's, from (0, y0) (B ships); returns (T+1, B) y."""
     B = U.shape[0]
     law.reset(B)
     xy = torch.zeros(B, 2, dtype=F64)
-    xy[:, 1] = path_y0 = getattr(path, "y0")
+    xy[:, 1] = y0
     ys = [xy[:, 1].clone()]
 
     def f(p):
@@ -84,7 +84,6 @@ def _kinematic_run(law, path, U, V_y, h, steps, rk4=False):
             psi, _ = law.heading(path, xy, h)   # the law's own Euler step of its integral state
             xy = xy + h * torch.stack((U * torch.cos(psi), U * torch.sin(psi) + V_y), -1)
         ys.append(xy[:, 1].clone())
-    del path_y0
     return torch.stack(ys)
 
 
@@ -92,18 +91,18 @@ def test_los_cross_track_error_follows_the_closed_form():
     U = t([1.0, 2.0, 1.5])
     Delta = 8.0
     path = WaypointPath([[0.0, 0.0], [1.0e4, 0.0]], 3, 5.0)
-    path.y0 = t([30.0, 5.0, 0.5])                         # far (linear decay), near, very near (exponential)
+    y0 = t([30.0, 5.0, 0.5])                              # far (linear decay), near, very near (exponential)
     law = GUIDANCE.get("los")({"lookahead": Delta})
     h, steps = 0.02, 1000
-    y = _kinematic_run(law, path, U, 0.0, h, steps, rk4=True)
+    y = _kinematic_run(law, path, y0, U, 0.0, h, steps, rk4=True)
 
     def F(yy):
         return math.sqrt(Delta ** 2 + yy ** 2) - Delta * math.asinh(Delta / yy)
 
     for b in range(3):
         for k in (250, 500, 1000):
-            target = F(float(path.y0[b])) - float(U[b]) * k * h
-            exact = brentq(lambda yy: F(yy) - target, 1e-12, float(path.y0[b]))
+            target = F(float(y0[b])) - float(U[b]) * k * h
+            exact = brentq(lambda yy: F(yy) - target, 1e-12, float(y0[b]))
             assert abs(float(y[k, b]) - exact) < 1e-9 * max(1.0, exact)
     assert bool((y[1:] < y[:-1]).all()) and bool((y > 0).all())   # |y_e| decreases monotonically, no overshoot
 
@@ -112,13 +111,11 @@ def test_los_keeps_the_hand_derived_offset_and_ilos_removes_it():
     U, V_y, Delta = t([1.5]), 0.3, 10.0
     y_ss = Delta * (V_y / 1.5) / math.sqrt(1 - (V_y / 1.5) ** 2)
     path = WaypointPath([[0.0, 0.0], [1.0e4, 0.0]], 1, 5.0)
-    path.y0 = t([0.0])
-    y = _kinematic_run(GUIDANCE.get("los")({"lookahead": Delta}), path, U, V_y, 0.1, 3000)
+    y = _kinematic_run(GUIDANCE.get("los")({"lookahead": Delta}), path, 0.0, U, V_y, 0.1, 3000)
     assert abs(float(y[-1, 0]) - y_ss) < 1e-9 and y_ss > 2.0
     ilos = GUIDANCE.get("ilos")({"lookahead": Delta, "kappa": 0.5})
     path = WaypointPath([[0.0, 0.0], [1.0e4, 0.0]], 1, 5.0)
-    path.y0 = t([0.0])
-    y = _kinematic_run(ilos, path, U, V_y, 0.1, 6000)
+    y = _kinematic_run(ilos, path, 0.0, U, V_y, 0.1, 6000)
     assert abs(float(y[-1, 0])) < 1e-6
     assert abs(0.5 * float(ilos.y_int[0]) - y_ss) < 1e-5
 

@@ -135,7 +135,7 @@ class Otter(Vessel):
         kw = dict(dtype=dtype, device=self.device)
         self._M, self.Minv = M.to(**kw), torch.linalg.inv(M).to(**kw)
         self.MA, self.G, self.D = MA.to(**kw), G.to(**kw), D.to(**kw)
-        self.H_rg, self.Ig = H_rg.to(**kw), Ig.to(**kw)
+        self.Ig = Ig.to(**kw)
         self.rg, self.rp, self.d_diag = rg.to(**kw), rp.to(**kw), torch.diagonal(D).to(**kw)
         self.strips = torch.tensor(xs, **kw)
         self.payload_weight = mp * g
