@@ -211,3 +211,31 @@ def test_bad_vessel_input_is_one_line(kind, params, expect):
     with pytest.raises(ConfigError) as e:
         build_vessel(kind, params)
     assert str(e.value).startswith(expect) and "\n" not in str(e.value)
+
+
+def test_float32_run_is_the_float64_run_to_single_precision():
+    """One dtype per run: the model built in float32 keeps every constant and state in float32."""
+    data, h = FIX["otter_steps_data"], float(FIX["otter_steps_h"])
+    out = {}
+    for dt in (torch.float32, torch.float64):
+        v = build_vessel("otter", dtype=dt)
+        eta, nu = torch.zeros(1, 6, dtype=dt), torch.zeros(1, 6, dtype=dt)
+        u = torch.zeros(1, 2, dtype=dt)
+        for k in range(250):
+            eta, nu, u = step_actuated(v, eta, nu, u, torch.as_tensor(data[k:k + 1, 12:14], dtype=dt), h)
+        assert eta.dtype == nu.dtype == u.dtype == dt
+        out[dt] = torch.cat((eta, nu), -1).double()
+    assert torch.allclose(out[torch.float32], out[torch.float64], rtol=1e-4, atol=1e-4)
+    assert float(out[torch.float64][0, 0]) > 1.0                # it moved
+
+
+def test_zero_current_is_no_current():
+    g = torch.Generator().manual_seed(9)
+    for kind in ("otter", "supply", "cybership2"):
+        v = build_vessel(kind)
+        eta = torch.randn(4, v.dof, generator=g, dtype=torch.float64) * 0.1
+        nu = torch.randn(4, v.dof, generator=g, dtype=torch.float64)
+        tau = torch.randn(4, v.dof, generator=g, dtype=torch.float64) * 10
+        a = v.derivative(eta, nu, tau)
+        b = v.derivative(eta, nu, tau, torch.zeros(4, 3, dtype=torch.float64))
+        assert torch.equal(a[0], b[0]) and torch.allclose(a[1], b[1], rtol=0, atol=1e-15)
