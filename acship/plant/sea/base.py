@@ -1,0 +1,149 @@
+"""The sea: environment models (an ``abc.ABC`` and the registry ``sea.kind``), and their shared helpers.
+
+The engine calls, per episode and per control step::
+
+    sea.reset(B, T, h, seed, episode, dtype, device)   # draws every random number of the episode
+    tau_env = sea.force(k, eta, nu)                    # (B, 3) body-frame force [N, N, N m], held over step k
+    nu_c = sea.current(k, eta)                         # (B, 3) body-frame current velocity [m/s, m/s, 0]
+
+Random numbers come from per-ship streams (:mod:`acship.seeding`, stream ``"sea-<kind>"``) drawn at
+``reset`` for the whole episode, so ship i of a batch of B sees exactly what ship i alone sees and
+two controllers given the same seed meet the same sea, ship by ship (as the paper's Wiener
+disturbance, D8).
+
+Current enters the plant through the relative velocity nu_r = nu - nu_c (Fossen 2021, *Handbook
+of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., Sec. 10.3, Property 10.1: an
+irrotational current, constant in NED, and a rigid-body model parametrised independently of the
+linear velocity): the plant then reads
+
+    M nu_r_dot + C(nu_r) nu_r + D(nu_r) nu_r = tau + tau_env,    eta_dot = R(psi) nu_r + [V_c^n; 0]
+
+that is, with CyberShip II's lumped M and C (D1, D2): C(nu) nu and D(nu) nu are both evaluated at
+nu_r (rigid-body and added-mass Coriolis together, as D2 lumps them, and all of D3's damping);
+the kinematics use the total velocity nu = nu_r + nu_c; and, for a current constant in NED, nu_c
+rotates with the ship, nu_c_dot = [r v_c, -r u_c, 0] (:func:`current_body_rate`).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import torch
+
+from ...config.fields import opt
+from ...errors import ConfigError
+from ...registry import Registry
+from ..actuators.params import parse_params
+
+
+class SeaModel(ABC):
+    """Base class: ``reset`` once per episode, then ``force`` and ``current`` once per control step."""
+
+    kind = "base"
+    Params: type | None = None
+
+    #: name -> per-ship trailing shape of each recorded (T, B, *shape) array
+    record_fields: dict[str, tuple] = {}
+
+    def __init__(self, params=None, stream: str | None = None):
+        self.params = self.parse(params)
+        self.stream = stream or f"sea-{self.kind}"
+
+    @classmethod
+    def parse(cls, data, key: str = "sea.params"):
+        """``data`` as ``cls.Params``, checked key by key (one-line ConfigError naming the key)."""
+        if cls.Params is None:
+            if data:
+                raise ConfigError(f"unknown key '{key}.{next(iter(data))}' for sea model {cls.kind!r}, "
+                                  "which takes no parameters")
+            return None
+        return parse_params(cls.Params, data, key, f"sea model {cls.kind!r}")
+
+    @abstractmethod
+    def reset(self, batch: int, steps: int, h: float, seed: int, episode: int, dtype, device) -> None:
+        """Draw the episode's sea for ``batch`` ships over ``steps`` control steps of ``h`` s."""
+
+    def force(self, k: int, eta: torch.Tensor, nu: torch.Tensor) -> torch.Tensor:
+        """tau_env: (B, 3) body-frame environmental force held over step k (default none)."""
+        return torch.zeros_like(nu)
+
+    def current(self, k: int, eta: torch.Tensor) -> torch.Tensor:
+        """nu_c: (B, 3) body-frame current velocity at step k (default none)."""
+        return torch.zeros_like(eta)
+
+
+SEA_MODELS = Registry("sea", "sea.kind", SeaModel)
+
+
+def build_sea(kind: str, params: dict | None = None, key: str = "sea.params") -> SeaModel:
+    """The registered sea model ``kind`` with its ``params``."""
+    cls = SEA_MODELS.get(kind)
+    return cls(cls.parse(params, key))
+
+
+def ned_to_body_current(psi: torch.Tensor, speed: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
+    """nu_c: (B, 3) = R(psi)^T [V_c cos beta_c, V_c sin beta_c, 0] = [V_c cos(beta_c - psi), V_c sin(beta_c - psi), 0]
+    (Fossen 2021 Sec. 10.3): speed V_c (m/s) and direction beta_c (rad, the NED direction the water
+    flows towards), each (B,)."""
+    a = direction - psi
+    return torch.stack([speed * torch.cos(a), speed * torch.sin(a), torch.zeros_like(a)], -1)
+
+
+def current_body_rate(nu_c: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+    """nu_c_dot: (B, 3) = [r v_c, -r u_c, 0] for a current constant in NED seen from a ship turning at r (B,)."""
+    return torch.stack([r * nu_c[:, 1], -r * nu_c[:, 0], torch.zeros_like(r)], -1)
+
+
+def relative_velocity(nu: torch.Tensor, nu_c: torch.Tensor) -> torch.Tensor:
+    """nu_r = nu - nu_c: (B, 3), the velocity C and D take (Fossen 2021 Sec. 10.3)."""
+    return nu - nu_c
+
+
+@dataclass(frozen=True)
+class FroudeScale:
+    """Froude scaling between a full-scale ship and its model (same fluid density; Fossen 2021 Sec. 10.1
+    uses the same similarity): scale factor lam = L_full / L_model; lengths scale as lam, times and
+    speeds as sqrt(lam), forces as lam^3 (rho_full / rho_model) and moments as lam^4 (rho ratio)."""
+
+    lam: float = opt(1.0, "Scale factor L_full / L_model.", lo=0.0, lo_open=True)
+    rho_ratio: float = opt(1.0, "rho_full / rho_model (1: the same water).", lo=0.0, lo_open=True)
+
+    @classmethod
+    def from_lengths(cls, L_full: float, L_model: float) -> "FroudeScale":
+        """lam = L_full / L_model (both > 0)."""
+        if not (L_full > 0 and L_model > 0):
+            raise ConfigError(f"froude scaling: lengths must be > 0, got L_full = {L_full!r}, L_model = {L_model!r}")
+        return cls(L_full / L_model)
+
+    def length(self, x: float) -> float:
+        """A full-scale length (m, e.g. Hs) at model scale."""
+        return x / self.lam
+
+    def time(self, t: float) -> float:
+        """A full-scale time (s, e.g. Tp) at model scale."""
+        return t / math.sqrt(self.lam)
+
+    def speed(self, v: float) -> float:
+        """A full-scale speed (m/s: wind, current) at model scale."""
+        return v / math.sqrt(self.lam)
+
+    def force(self, f: float) -> float:
+        """A full-scale force (N) at model scale."""
+        return f / (self.lam ** 3 * self.rho_ratio)
+
+    def moment(self, m: float) -> float:
+        """A full-scale moment (N m) at model scale."""
+        return m / (self.lam ** 4 * self.rho_ratio)
+
+
+def ou_step_coefficients(mu: float, sigma: float, h: float) -> tuple[float, float]:
+    """(a, s): x_{k+1} = a x_k + s n_k, n_k ~ N(0, 1), the exact discretisation of the first-order
+    Gauss-Markov process x_dot = -mu x + w, w white with intensity sigma^2 (Fossen 2021 Sec. 10.3,
+    eq. for V_c; the exact step is the Ornstein-Uhlenbeck transition): a = exp(-mu h),
+    s = sigma sqrt((1 - a^2) / (2 mu)); mu = 0 is a Wiener process, s = sigma sqrt(h)."""
+    if mu == 0:
+        return 1.0, sigma * math.sqrt(h)
+    a = math.exp(-mu * h)
+    return a, sigma * math.sqrt((1.0 - a * a) / (2.0 * mu))
