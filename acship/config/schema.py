@@ -132,6 +132,9 @@ class SensorConfig:
     sigma_psi_deg: float = opt(1.0, "Heading noise std (deg).", "D30", lo=0.0)
     rate_divisor: int = opt(1, "A new measurement every rate_divisor control steps (held between).",
                             "issue 5", lo=1)
+    delay: float = opt(0.0, "Measurement delay in s, rounded to whole control steps d = floor(delay / dt + 1/2): the "
+                       "sample of step k - d is reported at step k (the first d steps report the first sample).",
+                       "D30", lo=0.0)
     dropout: float = opt(0.0, "Probability that a measurement is lost (the last one is held; the EKF "
                          "skips its update). The sample at t = 0 is never lost.", "issue 5", lo=0.0, hi=1.0)
     heading_wrap: bool = opt(True, "The compass reports psi wrapped to [-pi, pi) (recorded so in z); "

@@ -28,7 +28,7 @@ from ..plant.gnc import wrap_angle
 from .base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel
 from .ekf import BACKENDS
 from .model import DiscreteShipModel
-from .sensors import Sensors, sensor_sigma
+from .sensors import Sensors, delay_steps, sensor_sigma
 from .validate import check_estimation_config
 
 
@@ -143,7 +143,8 @@ class GaussianSensors(SensorModel):
     @classmethod
     def build(cls, cfg, sigma, device, streams=None):
         s = cfg.sensors
-        return Sensors(sigma, cfg.steps, s.rate_divisor, s.dropout, s.heading_wrap, cfg.seed, device, streams)
+        return Sensors(sigma, cfg.steps, s.rate_divisor, s.dropout, s.heading_wrap, cfg.seed, device, streams,
+                       delay_steps(s.delay, cfg.sim.dt))
 
 
 @ESTIMATORS.register("none")
