@@ -198,3 +198,21 @@ def test_cybership2_ship_i_of_b():
     b.reset(1, D, "cpu")
     outs1 = [b.apply(k, tau[2:3], nu[2:3], 0.02)[0] for k in range(3)]
     assert all(torch.equal(x[2:3], y) for x, y in zip(outs, outs1))
+
+
+def test_replay_open_loop():
+    """A recorded demand replayed: ideal never saturates; limits with max 1 N on surge saturates exactly where
+    |tau_x| = |cos psi U_x + sin psi U_y| > 1 (psi = 0 here: where |U_x| > 1)."""
+    from acship.plant.actuators.offline import replay
+    T, B = 6, 2
+    U = torch.zeros(T, B, 3, dtype=D)
+    U[:, 0, 0] = t([0.5, 1.5, -2.0, 0.9, 1.0, 3.0])
+    eta, nu = torch.zeros(T + 1, B, 3, dtype=D), torch.zeros(T + 1, B, 3, dtype=D)
+    assert not replay(build_actuator("ideal"), U, eta, nu, 0.02)["saturated"].any()
+    out = replay(build_actuator("limits", {"max": [1.0, 1e9, 1e9]}), U, eta, nu, 0.02)
+    assert out["saturated"][:, 0].tolist() == [False, True, True, False, False, True]
+    assert not out["saturated"][:, 1].any()
+    # with psi = 90 deg the inertial x input is body sway: tau = R^T U = [0, -U_x, 0]
+    eta[:, 0, 2] = math.pi / 2
+    out = replay(build_actuator("ideal"), U, eta, nu, 0.02)
+    assert torch.allclose(out["tau_applied"][:, 0, 1], -U[:, 0, 0], atol=1e-15, rtol=0)

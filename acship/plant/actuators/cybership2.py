@@ -178,7 +178,7 @@ def max_forces(p, u: float = 0.0) -> dict:
     T3 = float(bow_thrust(p, torch.tensor(p.n3_max, dtype=torch.float64)))
     dmax = math.radians(p.delta_max_deg)
     ur = float(rudder_inflow(p, torch.tensor(Tp, dtype=torch.float64), ut))
-    Lmax = _lift_peak(p, ur >= 0, dmax)[1] * abs(ur) * ur
+    Lmax = _lift_peak(p, ur >= 0, dmax)[1] * ur * ur          # the magnitude, either sign of u_rud
     (y1, y2), xr = p.propeller_y, p.rudder_x
     yaw_diff = abs(y1) * Tp + abs(y2) * abs(Tm)
     # rudders lift in the slipstream (only of a forward-running propeller) at x < 0, bow thruster at x > 0
