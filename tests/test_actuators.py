@@ -216,3 +216,19 @@ def test_replay_open_loop():
     eta[:, 0, 2] = math.pi / 2
     out = replay(build_actuator("ideal"), U, eta, nu, 0.02)
     assert torch.allclose(out["tau_applied"][:, 0, 1], -U[:, 0, 0], atol=1e-15, rtol=0)
+
+
+def test_gradients_are_finite():
+    """The batched path is differentiable: d tau_applied / d tau_demand finite (no 0 * inf from a branch
+    not taken, e.g. sqrt at a zero thrust), for the limits and the cybership2 (pinv) models."""
+    for kind, params in (("limits", {"max": [1.0, 1.0, 1.0], "time_constant": [0.2, 0.0, 0.1]}),
+                         ("cybership2", {"delta_rate_deg": 1000.0})):
+        a = build_actuator(kind, params)
+        a.reset(3, D, "cpu")
+        tau = t([[0.0, 0.0, 0.0], [2.0, 0.3, -0.1], [-1.0, -0.2, 0.05]]).requires_grad_(True)
+        nu = t([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [-0.2, 0.1, 0.0]])
+        out = a.apply(0, tau, nu, 0.02)[0]
+        out = out + a.apply(1, tau, nu, 0.02)[0]
+        out.sum().backward()
+        assert torch.isfinite(tau.grad).all(), kind
+        assert tau.grad.abs().sum() > 0, kind

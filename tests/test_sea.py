@@ -216,3 +216,14 @@ def test_ship_i_of_b_invariance():
 def test_bad_input(kind, params, msg):
     with pytest.raises(ConfigError, match=msg):
         build_sea(kind, params)
+
+
+def test_wind_force_gradient_finite_in_calm():
+    """Zero relative wind gives zero force and a finite gradient (atan2 at the origin is guarded)."""
+    nu = torch.zeros(2, 3, dtype=D, requires_grad=True)
+    V = torch.tensor([0.0, 1.0], dtype=D)
+    tau = wind_force(nu, torch.zeros(2, dtype=D), V, torch.zeros(2, dtype=D), rho_a=1.226, A_Fw=0.029, A_Lw=0.1255,
+                     L_oa=1.255, cx=0.7, cy=0.825, cn=0.125)
+    assert tau[0].abs().max() == 0
+    tau.sum().backward()
+    assert torch.isfinite(nu.grad).all()

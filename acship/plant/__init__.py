@@ -4,9 +4,12 @@
 - :mod:`frames`: how Gamma enters the plant (D5), a registry;
 - :mod:`cybership2`: parameters, eq. 1 and its RK4 step, batched over ships;
 - :mod:`disturbance`: Gamma = Gamma_bar + Gamma_tilde per ship, seeded (D7-D9);
-- :mod:`paths`: registered reference paths with analytic derivatives (D10).
+- :mod:`paths`: registered reference paths with analytic derivatives (D10);
+- :mod:`actuators`: actuator models and thrust allocation (docs/ACTUATORS.md), a registry;
+- :mod:`sea`: current, wind, waves and the paper's disturbance as sea models (docs/SEA.md), a registry.
 """
 
+from . import actuators, sea  # noqa: F401  (their registries: actuators.kind, sea.kind)
 from .cybership2 import CyberShip2, ShipParams, derivative, rk4_step
 from .disturbance import Disturbance
 from .frames import FRAMES, DisturbanceFrame

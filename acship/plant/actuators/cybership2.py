@@ -99,6 +99,13 @@ def configuration_matrix(p: CyberShip2ActuatorParams, dtype=torch.float64, devic
                          [-y1, -y2, p.bow_x, xr1, xr2]], dtype=dtype, device=device)
 
 
+def safe_sqrt(x: torch.Tensor) -> torch.Tensor:
+    """sqrt(max(x, 0)) with a finite gradient everywhere (0 where x <= 0), so that autograd through a
+    torch.where branch not taken gives 0, not 0 * inf = NaN."""
+    pos = x > 0
+    return torch.where(pos, torch.sqrt(torch.where(pos, x, torch.ones_like(x))), torch.zeros_like(x))
+
+
 def propeller_thrust(p, n: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     """T(n, u) of a main propeller (Skjetne et al. 2004): n, u broadcastable, rev/s and m/s."""
     an = n.abs()
@@ -112,8 +119,8 @@ def propeller_thrust(p, n: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
 def propeller_speed(p, T: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     """n with propeller_thrust(n, u) = T (the branch root; T = 0 -> n = 0), rev/s."""
     bp, bm = p.T_nu_p * u, p.T_nu_m * u
-    n_pos = (bp + torch.sqrt(torch.clamp_min(bp * bp + 4.0 * p.T_nn_p * T, 0.0))) / (2.0 * p.T_nn_p)
-    n_neg = (bm - torch.sqrt(torch.clamp_min(bm * bm - 4.0 * p.T_nn_m * T, 0.0))) / (2.0 * p.T_nn_m)
+    n_pos = (bp + safe_sqrt(bp * bp + 4.0 * p.T_nn_p * T)) / (2.0 * p.T_nn_p)
+    n_neg = (bm - safe_sqrt(bm * bm - 4.0 * p.T_nn_m * T)) / (2.0 * p.T_nn_m)
     return torch.where(T > 0, n_pos, torch.where(T < 0, n_neg, torch.zeros_like(T)))
 
 
@@ -124,13 +131,13 @@ def bow_thrust(p, n3: torch.Tensor) -> torch.Tensor:
 
 def bow_speed(p, T3: torch.Tensor) -> torch.Tensor:
     """n3 with bow_thrust(n3) = T3."""
-    return torch.sign(T3) * torch.sqrt(T3.abs() / p.T_n3n3)
+    return torch.sign(T3) * safe_sqrt(T3.abs() / p.T_n3n3)
 
 
 def rudder_inflow(p, T: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     """u_rud: the flow speed at a rudder behind a propeller of thrust T (momentum theory)."""
     c = 8.0 / (math.pi * p.rho * p.d_prop ** 2)
-    slip = u + p.k_u * (torch.sqrt(torch.clamp_min(c * T + u * u, 0.0)) - u)
+    slip = u + p.k_u * (safe_sqrt(c * T + u * u) - u)
     return torch.where(u >= 0, slip, u)
 
 
@@ -160,7 +167,7 @@ def rudder_angle(p, L: torch.Tensor, u_rud: torch.Tensor, delta_max: float) -> t
         Ld, Ldd = (p.L_d_p, p.L_dd_p) if positive else (p.L_d_m, p.L_dd_m)
         d_star, g_star = _lift_peak(p, positive, delta_max)
         ga = torch.clamp_max(g.abs(), g_star)
-        d = (Ld - torch.sqrt(torch.clamp_min(Ld * Ld - 4.0 * Ldd * ga, 0.0))) / (2.0 * Ldd)
+        d = (Ld - safe_sqrt(Ld * Ld - 4.0 * Ldd * ga)) / (2.0 * Ldd)
         out.append(torch.sign(g) * torch.clamp_max(d, d_star))
     return torch.where(u_rud >= 0, out[0], out[1])
 
@@ -209,6 +216,7 @@ class CyberShip2Actuators(Actuator):
         self.n = torch.zeros(batch, 3, dtype=dtype, device=device)
         self.delta = torch.zeros(batch, 2, dtype=dtype, device=device)
         self.dmax = math.radians(p.delta_max_deg)
+        self.n_lim = torch.tensor([p.n_max, p.n_max, p.n3_max], dtype=dtype, device=device)
 
     def box(self, u: torch.Tensor):
         """(lo, hi): (B, 5) bounds on f at surge speed u (B,) and the current shaft speeds."""
@@ -234,7 +242,7 @@ class CyberShip2Actuators(Actuator):
             f = torch.minimum(torch.maximum(tau_demand @ self.pinv_T, lo), hi)
         u1 = u[:, None]
         n_cmd = torch.cat([propeller_speed(p, f[:, 0:2], u1), bow_speed(p, f[:, 2:3])], -1)
-        n_lim = torch.tensor([p.n_max, p.n_max, p.n3_max], dtype=f.dtype, device=f.device)
+        n_lim = self.n_lim
         dn = n_cmd - self.n
         if p.n_rate_max != NO_LIMIT:
             dn = torch.clamp(dn, -p.n_rate_max * h, p.n_rate_max * h)

@@ -63,15 +63,23 @@ class Limits(Actuator):
         self._T = [float(t) for t in p.time_constant]
         self.r = torch.zeros(batch, 3, dtype=dtype, device=device)
         self.x = torch.zeros(batch, 3, dtype=dtype, device=device)
+        self._h = None
+
+    def _coefficients(self, h: float, like: torch.Tensor):
+        """(a, g): (3,) each, exp(-h / T) and (T / h)(1 - a), made once per step length (no per-step copies)."""
+        if self._h != h:
+            a = [math.exp(-h / T) if T > 0 else 0.0 for T in self._T]
+            g = [(T / h) * (1.0 - ai) if T > 0 else 0.0 for T, ai in zip(self._T, a)]
+            self._a = torch.tensor(a, dtype=like.dtype, device=like.device)
+            self._g = torch.tensor(g, dtype=like.dtype, device=like.device)
+            self._h = h
+        return self._a, self._g
 
     def apply(self, k, tau_demand, nu, h):
         c = torch.minimum(torch.maximum(tau_demand, -self._max), self._max)
         step = self._rate * h
         r = self.r + torch.minimum(torch.maximum(c - self.r, -step), step)
-        a = [math.exp(-h / T) if T > 0 else 0.0 for T in self._T]
-        g = [(T / h) * (1.0 - ai) if T > 0 else 0.0 for T, ai in zip(self._T, a)]
-        a_t = torch.tensor(a, dtype=r.dtype, device=r.device)
-        g_t = torch.tensor(g, dtype=r.dtype, device=r.device)
+        a_t, g_t = self._coefficients(h, r)
         dx = self.x - r
         applied = r + dx * g_t
         self.x = r + dx * a_t

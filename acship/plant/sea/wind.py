@@ -56,8 +56,12 @@ def wind_force(nu: torch.Tensor, psi: torch.Tensor, V_w: torch.Tensor, beta_w: t
     """tau_wind: (B, 3) for nu: (B, 3), psi, V_w, beta_w: (B,) (module docstring)."""
     u_rw = nu[:, 0] - V_w * torch.cos(beta_w - psi)
     v_rw = nu[:, 1] - V_w * torch.sin(beta_w - psi)
-    q = 0.5 * rho_a * (u_rw * u_rw + v_rw * v_rw)
-    CX, CY, CN = wind_coefficients(-torch.atan2(v_rw, u_rw), cx, cy, cn)
+    V2 = u_rw * u_rw + v_rw * v_rw
+    q = 0.5 * rho_a * V2
+    calm = V2 == 0                       # no relative wind: no force (and a finite gradient of atan2)
+    gamma = -torch.atan2(torch.where(calm, torch.zeros_like(v_rw), v_rw),
+                         torch.where(calm, torch.ones_like(u_rw), u_rw))
+    CX, CY, CN = wind_coefficients(gamma, cx, cy, cn)
     return torch.stack([q * CX * A_Fw, q * CY * A_Lw, q * CN * A_Lw * L_oa], -1)
 
 
