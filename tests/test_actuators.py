@@ -78,6 +78,12 @@ def test_limits_lag_impulse_is_exact():
     Tn = n * h
     exact = Tn - 0.5 * (1 - math.exp(-Tn / 0.5))       # int_0^Tn (1 - e^{-t/T}) dt
     assert total == pytest.approx(exact, abs=1e-13)
+    # the lag alone is not saturation; a rate limit that cuts the demand is (2 N/s * 0.02 s = 0.04 N < 1 N)
+    assert not a.apply(n, t([[1.0, 1.0, 1.0]]), torch.zeros(1, 3, dtype=D), h)[1]["saturated"].any()
+    r = build_actuator("limits", {"rate_max": [2.0, 1e9, 1e9]})
+    r.reset(1, D, "cpu")
+    assert r.apply(0, t([[1.0, 0.0, 0.0]]), torch.zeros(1, 3, dtype=D), h)[1]["saturated"].tolist() == [True]
+    assert r.apply(1, t([[0.05, 0.0, 0.0]]), torch.zeros(1, 3, dtype=D), h)[1]["saturated"].tolist() == [False]
 
 
 @pytest.mark.parametrize("params,msg", [

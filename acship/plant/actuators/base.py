@@ -25,6 +25,7 @@ from abc import ABC, abstractmethod
 
 import torch
 
+from ...errors import ConfigError
 from ...registry import Registry
 from .params import parse_params
 
@@ -48,7 +49,6 @@ class Actuator(ABC):
         """``data`` (a dict, or an instance of ``Params``) as ``cls.Params``, checked key by key."""
         if cls.Params is None:
             if data:
-                from ...errors import ConfigError
                 raise ConfigError(f"unknown key '{key}.{next(iter(data))}' for actuator {cls.kind!r}, "
                                   "which takes no parameters")
             return None

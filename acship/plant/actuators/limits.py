@@ -14,7 +14,8 @@ Workman, *Digital Control of Dynamic Systems*, 3rd ed., Sec. 4.3.3): with a = ex
 
 so the held force the plant integrates carries the lag's exact impulse over the step (D6 holds
 every input over a step).  T_i = 0 is no lag (a = 0, tau_applied = r_k); leaving ``max`` or
-``rate_max`` out is no limit on that axis.
+``rate_max`` out is no limit on that axis.  A ship is flagged ``saturated`` at step k when the bound
+or the rate limit cut its demand on some axis (the lag alone does not: it delivers the demand late).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 import torch
 
 from ...config.fields import opt
-from .base import ACTUATORS, Actuator, demand_met
+from .base import ACTUATORS, Actuator
 from .params import NO_LIMIT, check_limits
 
 
@@ -39,9 +40,6 @@ class LimitsParams:
                          length=3, lo=0.0, lo_open=True)
     time_constant: list = opt([0.0] * 3, "First-order lag time constant T per axis (s); 0: no lag.", length=3,
                               lo=0.0)
-    rtol: float = opt(1e-9, "A ship is flagged saturated when |applied - demand| > atol + rtol |demand| "
-                      "on an axis.", lo=0.0)
-    atol: float = opt(1e-9, "See rtol (N, N m).", lo=0.0)
 
     def check(self, key: str) -> None:
         check_limits(key, "max", self.max)
@@ -78,11 +76,14 @@ class Limits(Actuator):
     def apply(self, k, tau_demand, nu, h):
         c = torch.minimum(torch.maximum(tau_demand, -self._max), self._max)
         step = self._rate * h
-        r = self.r + torch.minimum(torch.maximum(c - self.r, -step), step)
+        dc = c - self.r
+        r = self.r + torch.minimum(torch.maximum(dc, -step), step)
+        # saturated: a bound or the rate limit cut the demand on some axis (the lag alone does not count:
+        # it delivers the demand, late; anti-windup is about what the actuator cannot deliver at all)
+        sat = ((tau_demand.abs() > self._max) | (dc.abs() > step)).any(-1)
         a_t, g_t = self._coefficients(h, r)
         dx = self.x - r
         applied = r + dx * g_t
         self.x = r + dx * a_t
         self.r = r
-        sat = ~demand_met(tau_demand, applied, self.params.rtol, self.params.atol)
         return applied, {"saturated": sat, "tau_lag": self.x}
