@@ -17,16 +17,18 @@ Hydrodynamics and Motion Control*, 2nd ed., Sec. 11.2):
 
       min 1/2 f^T P f + q^T f,   P = 2 (W + B_c^T Q B_c),  q = -2 B_c^T Q tau,   lo <= f <= hi,
 
-  solved ship by ship by OSQP (Stellato et al., "OSQP: an operator splitting solver for quadratic
-  programs", Math. Prog. Comp. 12, 2020; the optional ``qp`` extra) without warm start (so ship i's
-  answer does not depend on the other ships), then polished here as OSQP's own polish does
-  (Sec. 4 of that paper): the active set guessed from the ADMM solution, the equality-constrained
-  KKT system on it solved exactly, kept when primal and dual feasible (OSQP's built-in polish
-  prints to stdout, so it is off).
+  solved by OSQP (Stellato et al., "OSQP: an operator splitting solver for quadratic programs",
+  Math. Prog. Comp. 12, 2020; the optional ``qp`` extra) for all ships at once (the ships' QPs side
+  by side, block-diagonal), without warm start, then polished here as OSQP's own polish does
+  (Sec. 4 of that paper) ship by ship in one batched solve: the active set read off the ADMM
+  solution, the equality-constrained KKT system on it solved exactly, kept when primal and dual
+  feasible, so each ship's answer is exact to round-off and does not depend on the other ships
+  (OSQP's built-in polish prints to stdout, so it is off).
 
 A demand the box cannot meet is not an error: the QP still has its (slack-absorbing) minimiser and
-the ship is flagged ``saturated`` (|B_c f - tau| above tolerance on some axis).  The QP loop runs on
-the host (one solve per ship and step); the unconstrained solution is batched torch on any device.
+the ship is flagged ``saturated`` (|B_c f - tau| above tolerance on some axis).  The QP runs on the
+host (one OSQP call per step for the whole batch); the unconstrained solution is batched torch on any
+device.
 """
 
 from __future__ import annotations
@@ -73,62 +75,79 @@ def _osqp():
 
 
 class BoxQP:
-    """The constrained allocation of the module docstring for a fixed B_c, W, Q (OSQP, per ship)."""
+    """The constrained allocation of the module docstring for a fixed B_c, W, Q.
 
-    def __init__(self, Bc, W, Q, eps: float = 1e-10, max_iter: int = 20000):
-        osqp, sp = _osqp()
+    All ships of a step are one OSQP problem (block-diagonal P, identity constraints: the ships are
+    independent, so this is the per-ship QPs side by side, solved in one call, no loop over ships);
+    the polish on each ship's active set is one batched linear solve."""
+
+    def __init__(self, Bc, W, Q, eps: float = 1e-9, max_iter: int = 20000):
+        self._osqp, self._sp = _osqp()
         self.Bc = np.asarray(torch.as_tensor(Bc).detach().cpu(), dtype=np.float64)
         self.W = np.asarray(torch.as_tensor(W).detach().cpu(), dtype=np.float64).reshape(-1)
         self.Q = np.asarray(torch.as_tensor(Q).detach().cpu(), dtype=np.float64).reshape(-1)
-        r = self.Bc.shape[1]
-        P, _ = qp_matrices(np.zeros((1, 3)), self.Bc, self.W, self.Q)
-        self.P = P
-        self._prob = osqp.OSQP()
-        big = 1e30
-        self._prob.setup(sp.csc_matrix(np.triu(P)), np.zeros(r), sp.csc_matrix(np.eye(r)),
-                         -big * np.ones(r), big * np.ones(r), verbose=False, eps_abs=eps, eps_rel=eps,
-                         polishing=False, warm_starting=False, max_iter=max_iter)
+        self.P, _ = qp_matrices(np.zeros((1, 3)), self.Bc, self.W, self.Q)
+        self.eps, self.max_iter = eps, max_iter
+        self._probs: dict[int, object] = {}
+
+    def _problem(self, n: int):
+        """The OSQP problem of n ships (set up once per batch size: its factorisation is reused)."""
+        prob = self._probs.get(n)
+        if prob is None:
+            sp, r = self._sp, self.P.shape[0]
+            prob = self._osqp.OSQP()
+            big = 1e30 * np.ones(n * r)
+            prob.setup(sp.kron(sp.identity(n), sp.csc_matrix(np.triu(self.P)), format="csc"), np.zeros(n * r),
+                       sp.identity(n * r, format="csc"), -big, big, verbose=False, eps_abs=self.eps,
+                       eps_rel=self.eps, polishing=False, warm_starting=False, max_iter=self.max_iter)
+            self._probs[n] = prob
+        return prob
 
     def solve(self, tau: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor):
         """(f: (B, r), y: (B, r) box duals, solved: (B,) bool), as tensors of tau's dtype and device.
 
         tau: (B, 3); lo, hi: (B, r) with lo <= hi.  y_i > 0 where f_i = hi_i, y_i < 0 where f_i = lo_i
-        (OSQP's sign convention): the KKT conditions read P f + q + y = 0."""
+        (OSQP's sign convention): the KKT conditions read P f + q + y = 0.  ``solved``: OSQP reached its
+        tolerance and the ship's polished solution is primal and dual feasible (exact to round-off)."""
         t = tau.detach().cpu().double().numpy()
         lo_n, hi_n = lo.detach().cpu().double().numpy(), hi.detach().cpu().double().numpy()
         _, q = qp_matrices(t, self.Bc, self.W, self.Q)
         n, r = t.shape[0], self.Bc.shape[1]
-        f, y, ok = np.zeros((n, r)), np.zeros((n, r)), np.zeros(n, dtype=bool)
-        for b in range(n):
-            self._prob.update(q=q[b], l=lo_n[b], u=hi_n[b])
-            res = self._prob.solve(raise_error=False)
-            f[b], y[b] = polish(self.P, q[b], lo_n[b], hi_n[b], res.x, res.y)
-            ok[b] = res.info.status_val in (1, 2)      # solved, or solved to lower accuracy
+        prob = self._problem(n)
+        prob.update(q=q.reshape(-1), l=lo_n.reshape(-1), u=hi_n.reshape(-1))
+        res = prob.solve(raise_error=False)
+        x, y = np.asarray(res.x, dtype=np.float64).reshape(n, r), np.asarray(res.y, dtype=np.float64).reshape(n, r)
+        f, yp, ok = polish(self.P, q, lo_n, hi_n, x, y)
+        ok &= res.info.status_val in (1, 2)             # solved, or solved to lower accuracy
         as_t = dict(dtype=tau.dtype, device=tau.device)
-        return torch.as_tensor(f, **as_t), torch.as_tensor(y, **as_t), torch.as_tensor(ok, device=tau.device)
+        return torch.as_tensor(f, **as_t), torch.as_tensor(yp, **as_t), torch.as_tensor(ok, device=tau.device)
 
 
 def polish(P, q, lo, hi, x, y, tol: float = 1e-7):
-    """(x, y) refined on the active set of the ADMM solution (x, y): x_i = lo_i or hi_i where the bound
-    holds within tol or its dual says so, the rest from the equality-constrained KKT system
-    P_FF x_F = -(q_F + P_FA x_A); y = -(P x + q) on the active set.  The unrefined (x, y) is returned
-    when the refined one is not primal and dual feasible."""
+    """(x, y, polished) refined on each ship's active set of the ADMM solution (x, y), all (B, r):
+    x_i = lo_i or hi_i where the bound holds within tol or its dual says so, the rest from the
+    equality-constrained KKT system P_FF x_F = -(q_F + P_FA x_A) (one batched solve: active rows
+    become x_i = bound_i); y = -(P x + q) on the active set.  A ship whose refined solution is not
+    primal and dual feasible keeps its ADMM (x, y) and ``polished`` False."""
     scale = 1.0 + np.abs(hi - lo)
-    at_lo = (x - lo <= tol * scale) | (y < -tol)
-    at_hi = (hi - x <= tol * scale) | (y > tol)
-    at_lo &= ~at_hi | (np.abs(x - lo) < np.abs(x - hi))
-    at_hi &= ~at_lo
+    near_lo = (x - lo <= tol * scale) | (y < -tol)
+    near_hi = (hi - x <= tol * scale) | (y > tol)
+    at_lo = near_lo & (~near_hi | (np.abs(x - lo) < np.abs(x - hi)))
+    at_hi = near_hi & ~at_lo
     act = at_lo | at_hi
-    xp = np.where(at_lo, lo, np.where(at_hi, hi, 0.0))
+    bound = np.where(at_lo, lo, np.where(at_hi, hi, 0.0))
     free = ~act
-    if free.any():
-        rhs = -(q[free] + P[np.ix_(free, act)] @ xp[act])
-        xp[free] = np.linalg.solve(P[np.ix_(free, free)], rhs)
-    g = P @ xp + q
+    r = P.shape[0]
+    M = np.where(free[:, :, None] & free[:, None, :], P, 0.0) + np.where(act[:, :, None], np.eye(r), 0.0)
+    rhs = np.where(free, -(q + bound @ P.T), bound)      # bound is 0 on free rows, so bound @ P.T = P_FA x_A
+    xp = np.linalg.solve(M, rhs[..., None])[..., 0]
+    g = xp @ P.T + q
     yp = np.where(act, -g, 0.0)
-    feasible = (xp >= lo - 1e-12 * scale).all() and (xp <= hi + 1e-12 * scale).all()
-    dual_ok = (yp[at_hi] >= -1e-12).all() and (yp[at_lo] <= 1e-12).all()
-    return (np.clip(xp, lo, hi), yp) if feasible and dual_ok else (x, y)
+    feasible = ((xp >= lo - 1e-12 * scale) & (xp <= hi + 1e-12 * scale)).all(-1)
+    dual_ok = (np.where(at_hi, yp >= -1e-12, True) & np.where(at_lo, yp <= 1e-12, True)).all(-1)
+    good = feasible & dual_ok
+    xp = np.clip(xp, lo, hi)
+    return np.where(good[:, None], xp, x), np.where(good[:, None], yp, y), good
 
 
 def allocate_box_qp(tau, Bc, lo, hi, W=None, Q=None):
