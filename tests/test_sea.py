@@ -227,3 +227,14 @@ def test_wind_force_gradient_finite_in_calm():
     assert tau[0].abs().max() == 0
     tau.sum().backward()
     assert torch.isfinite(nu.grad).all()
+
+
+def test_record_fields():
+    """Each model's record(k) gives exactly its record_fields, (B, *shape) each."""
+    sea = _composite()
+    sea.reset(2, 10, 0.02, 0, 0, D, "cpu")
+    rec = sea.record(3)
+    assert set(rec) == set(sea.record_fields)
+    for name, shape in sea.record_fields.items():
+        assert tuple(rec[name].shape) == (2,) + tuple(shape), name
+    assert build_sea("paper").record(0) == {}

@@ -5,6 +5,7 @@ The engine calls, per episode and per control step::
     sea.reset(B, T, h, seed, episode, dtype, device)   # draws every random number of the episode
     tau_env = sea.force(k, eta, nu)                    # (B, 3) body-frame force [N, N, N m], held over step k
     nu_c = sea.current(k, eta)                         # (B, 3) body-frame current velocity [m/s, m/s, 0]
+    fields = sea.record(k)                             # {name: (B, ...)} for name in sea.record_fields
 
 Random numbers come from per-ship streams (:mod:`acship.seeding`, stream ``"sea-<kind>"``) drawn at
 ``reset`` for the whole episode, so ship i of a batch of B sees exactly what ship i alone sees and
@@ -72,6 +73,10 @@ class SeaModel(ABC):
     def current(self, k: int, eta: torch.Tensor) -> torch.Tensor:
         """nu_c: (B, 3) body-frame current velocity at step k (default none)."""
         return torch.zeros_like(eta)
+
+    def record(self, k: int) -> dict:
+        """{name: (B, *shape)} for each of ``record_fields`` at step k (default none)."""
+        return {}
 
 
 SEA_MODELS = Registry("sea", "sea.kind", SeaModel)

@@ -72,5 +72,5 @@ class Composite(SeaModel):
         """Every part's recorded fields at step k."""
         out = {}
         for m in self.models:
-            out.update(m.record(k) if hasattr(m, "record") else {})
+            out.update(m.record(k))
         return out
