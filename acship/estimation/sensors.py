@@ -103,7 +103,7 @@ def delay_steps(delay: float, dt: float) -> int:
 
 @register_check("sensor_delay")
 def _check_delay(cfg) -> None:
-    """A delay that rounds to no step is a silent no-op: refused (issue 11's rule)."""
+    """A delay that rounds to no step would be a silent no-op: refused (nothing a user types may be one)."""
     s = cfg.sensors
     d = getattr(s, "delay", 0.0)
     if d > 0 and delay_steps(d, cfg.sim.dt) == 0:
