@@ -1,12 +1,27 @@
-"""Compile the fused kernel (csrc/fused.cpp) at first use and load it with ctypes (issue 13).
+"""Compile the fused kernel (csrc/fused.cpp) at first use and load it with ctypes.
 
 The shared library is cached under ``$ACSHIP_CACHE/fused/<key>/`` (default
 ``~/.cache/acship/fused/<key>/``), where the key hashes the source, the
-compiler flags, the compiler's version and, because the build uses
-``-march=native``, the CPU's model and instruction-set flags: a cache shared
-between machines never hands one CPU another's instructions.  A build
-compiles to a temporary name in that folder and renames it into place, so two
-processes building at once both end up loading a whole file.
+compiler flags, the compiler's version, the ABI version (acship/fused/abi.py)
+and, because the build uses ``-march=native``, the CPU's model and
+instruction-set flags: a cache shared between machines never hands one CPU
+another's instructions.  A build compiles to a temporary name in that folder
+and renames it into place, so two processes building at once both end up
+loading a whole file.  Beside the library, ``fused.so.json`` records its size
+and SHA-256 (written atomically before the library is renamed into place); a
+cached library is loaded only when it matches its record, and is rebuilt, with
+one :class:`FusedCacheWarning` line, when it does not (a truncated or damaged
+file would crash the process inside the dynamic loader).  The loaded library's
+argument lists are checked against acship/fused/abi.py (:func:`acship.fused.abi.check`).
+
+The compiler runs in its own process group under a small watchdog that ends the
+group when the acship process ends, however it ends (Ctrl-C, SIGTERM, SIGKILL),
+so no ``g++``/``cc1plus`` outlives a run; temporaries a killed build left
+behind (``.fused.*.so.tmp``) are removed by the next build once they are an
+hour old.  Where the cache folder cannot be written, one warning names it and
+``ACSHIP_CACHE``, and the library is kept in a per-user folder under the system
+temporary directory instead (``acship-<uid>/``), so later runs load it rather
+than compile again.
 
 :func:`build` returns the loaded library, or None with one warning line
 (:class:`FusedUnavailableWarning`) naming why: no compiler, a failed build,
@@ -19,15 +34,22 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
+import json
 import os
 import platform
 import shutil
+import signal
+import stat
 import subprocess
+import sys
 import tempfile
 import threading
 import time
 import warnings
 from pathlib import Path
+
+from .abi import ABI_VERSION, AbiMismatch
+from .abi import check as check_abi
 
 SOURCE = Path(__file__).resolve().parent / "csrc" / "fused.cpp"
 #: flags of every build.  -ffp-contract=off: no multiply-add is fused in one place and not
@@ -36,8 +58,9 @@ SOURCE = Path(__file__).resolve().parent / "csrc" / "fused.cpp"
 BASE_FLAGS = ("-O3", "-std=c++17", "-ffp-contract=off", "-fno-math-errno", "-fopenmp", "-shared", "-fPIC")
 #: tried first; the build falls back to BASE_FLAGS alone where the compiler refuses it
 NATIVE_FLAGS = ("-march=native",)
-ABI_VERSION = 2   # 2: the float32 instantiation (fused_run_f32, ...)
 LIB_NAME = "fused.so"
+RECORD_NAME = LIB_NAME + ".json"   #: size and SHA-256 of the library beside it
+STALE_SECONDS = 3600               #: a build temporary older than this is a killed build's leftover
 
 _lock = threading.Lock()
 _loaded: dict[str, ctypes.CDLL] = {}   # library path -> loaded library
@@ -45,6 +68,10 @@ _loaded: dict[str, ctypes.CDLL] = {}   # library path -> loaded library
 
 class FusedUnavailableWarning(RuntimeWarning):
     """The fused kernel cannot be used in this process; the eager path runs instead."""
+
+
+class FusedCacheWarning(RuntimeWarning):
+    """The kernel cache held a damaged library (rebuilt) or cannot be written (kept elsewhere)."""
 
 
 def cache_root() -> Path:
@@ -105,22 +132,135 @@ def _warn(why: str) -> None:
     warnings.warn(f"acship.fused: {why}; the eager fast path runs instead", FusedUnavailableWarning, stacklevel=3)
 
 
+def _warn_cache(text: str) -> None:
+    warnings.warn(f"acship.fused: {text}", FusedCacheWarning, stacklevel=3)
+
+
+# ------------------------------------------------------------------ the library's record (size, SHA-256)
+def _digest(path: Path) -> tuple[int, str]:
+    h = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+            size += len(chunk)
+    return size, h.hexdigest()
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=".fused.", suffix=".json.tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_record(lib_path: Path, record_path: Path | None = None) -> None:
+    """Record ``lib_path``'s size and SHA-256 in ``fused.so.json`` beside it, atomically."""
+    size, sha = _digest(lib_path)
+    _write_atomic(record_path or lib_path.with_name(RECORD_NAME), json.dumps({"size": size, "sha256": sha}) + "\n")
+
+
+def verify(lib_path: Path) -> str | None:
+    """None when ``lib_path`` matches its record, else what is wrong (for the warning line)."""
+    try:
+        record = json.loads(lib_path.with_name(RECORD_NAME).read_text())
+        want_size, want_sha = int(record["size"]), str(record["sha256"])
+    except FileNotFoundError:
+        return f"has no record ({RECORD_NAME})"
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"has an unreadable record ({RECORD_NAME})"
+    try:
+        size = lib_path.stat().st_size
+        if size != want_size:
+            return f"is {size} bytes where its record says {want_size}"
+        if _digest(lib_path)[1] != want_sha:
+            return "does not match its record's SHA-256"
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror or exc})"
+    return None
+
+
+# ------------------------------------------------------------------ the compiler, in its own process group
+#: runs the compiler (argv[1:]) in this process's new session and kills the whole group as soon as
+#: stdin reaches EOF, i.e. when the acship process holding the pipe's other end has ended
+_WATCHDOG = (
+    "import os, signal, subprocess, sys, threading\n"
+    "p = subprocess.Popen(sys.argv[1:], stdin=subprocess.DEVNULL)\n"
+    "def watch():\n"
+    "    while os.read(0, 4096):\n"
+    "        pass\n"
+    "    os.killpg(0, signal.SIGKILL)\n"
+    "threading.Thread(target=watch, daemon=True).start()\n"
+    "os._exit(p.wait() & 255)\n"
+)
+
+
+def run_compiler(cmd: list[str], timeout: float = 600) -> tuple[int, str]:
+    """Run ``cmd``; (exit status, stderr).  On POSIX the compiler and its children (cc1plus, as, ld)
+    run in their own process group, which is killed when this call ends by an exception (Ctrl-C,
+    timeout) and, through the watchdog's pipe, when this process dies (SIGTERM, SIGKILL)."""
+    if os.name != "posix":
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        return p.returncode, p.stderr
+    with tempfile.TemporaryFile(mode="w+") as err:
+        p = subprocess.Popen([sys.executable, "-I", "-S", "-c", _WATCHDOG, *cmd], stdin=subprocess.PIPE,
+                             stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
+        try:
+            rc = p.wait(timeout=timeout)
+        finally:
+            if p.poll() is None:          # interrupted or timed out: end the whole group now
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except OSError:
+                    pass
+                p.wait()
+            p.stdin.close()
+        err.seek(0)
+        return rc, err.read()
+
+
+def sweep_stale(root: Path, max_age: float = STALE_SECONDS) -> list[Path]:
+    """Remove build temporaries (``.fused.*.tmp``) older than ``max_age`` seconds in ``root``'s key
+    folders (``root`` is a cache's ``fused/`` folder): the leftovers of builds that were killed."""
+    removed = []
+    now = time.time()
+    for tmp in root.glob("*/.fused.*.tmp"):
+        try:
+            if now - tmp.stat().st_mtime > max_age:
+                tmp.unlink()
+                removed.append(tmp)
+        except OSError:
+            pass
+    return removed
+
+
 def compile_library(out_dir: Path, cxx: str, flags: tuple[str, ...]) -> tuple[Path | None, str, float]:
-    """Compile into ``out_dir/fused.so`` atomically.  Returns (path or None, compiler message, seconds)."""
+    """Compile into ``out_dir/fused.so`` atomically, with its record.  Returns (path or None, compiler
+    message, seconds); raises OSError when ``out_dir`` cannot be written."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    sweep_stale(out_dir.parent)
     final = out_dir / LIB_NAME
     fd, tmp = tempfile.mkstemp(prefix=".fused.", suffix=".so.tmp", dir=out_dir)
     os.close(fd)
     t0 = time.perf_counter()
     try:
-        p = subprocess.run([cxx, *flags, "-o", tmp, str(SOURCE)], capture_output=True, text=True, timeout=600)
+        rc, err = run_compiler([cxx, *flags, f"-DACSHIP_ABI_VERSION={ABI_VERSION}", "-o", tmp, str(SOURCE)])
         seconds = time.perf_counter() - t0
-        if p.returncode != 0:
-            msg = (p.stderr.strip().splitlines() or [f"exit status {p.returncode}"])[-1]
+        if rc != 0:
+            msg = (err.strip().splitlines() or [f"exit status {rc}"])[-1]
             return None, msg, seconds
+        write_record(Path(tmp), out_dir / RECORD_NAME)   # the record first: a library in place always has one
         os.replace(tmp, final)
         return final, "", seconds
-    except (OSError, subprocess.SubprocessError) as exc:
+    except subprocess.SubprocessError as exc:
+        return None, str(exc), time.perf_counter() - t0
+    except OSError as exc:
+        if not out_dir.is_dir() or not os.access(out_dir, os.W_OK):
+            raise
         return None, str(exc), time.perf_counter() - t0
     finally:
         if os.path.exists(tmp):
@@ -129,8 +269,7 @@ def compile_library(out_dir: Path, cxx: str, flags: tuple[str, ...]) -> tuple[Pa
 
 def _load(path: Path) -> ctypes.CDLL:
     lib = ctypes.CDLL(str(path))
-    if lib.fused_abi_version() != ABI_VERSION:
-        raise OSError(f"{path}: ABI version {lib.fused_abi_version()}, expected {ABI_VERSION}")
+    check_abi(lib, str(path))                  # AbiMismatch (an OSError) names the first entry that differs
     i64, vp = ctypes.c_int64, ctypes.c_void_p
     for suffix in ("", "_f32"):                 # the float64 and the float32 instantiation
         run = getattr(lib, "fused_run" + suffix)
@@ -143,12 +282,38 @@ def _load(path: Path) -> ctypes.CDLL:
     for name in ("fused_block_doubles", "fused_block_floats"):
         getattr(lib, name).argtypes = [i64, i64]
         getattr(lib, name).restype = i64
-    for name in ("fused_int_params", "fused_float_params", "fused_pointers"):
-        getattr(lib, name).restype = i64
     for name in ("fused_fma_loop", "fused_muladd_loop"):
         getattr(lib, name).argtypes = [i64]
         getattr(lib, name).restype = ctypes.c_double
     return lib
+
+
+def fallback_root() -> Path:
+    """The per-user cache used where $ACSHIP_CACHE cannot be written: ``<tmp>/acship-<uid>``, created
+    private; OSError when it exists but is not this user's private folder."""
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    root = Path(tempfile.gettempdir()) / f"acship-{uid}"
+    root.mkdir(mode=0o700, exist_ok=True)
+    st = root.lstat()
+    if not stat.S_ISDIR(st.st_mode) or (hasattr(os, "getuid") and st.st_uid != uid) or st.st_mode & 0o022:
+        raise PermissionError(f"{root} is not a private folder of this user")
+    return root
+
+
+def _obtain(folder: Path, cxx: str, flags: tuple[str, ...]) -> tuple[Path | None, bool, float, str]:
+    """(library path or None, compiled now, seconds, compiler message): the verified cached library in
+    ``folder``, else a fresh build there (OSError when ``folder`` cannot be written)."""
+    path = folder / LIB_NAME
+    if path.is_file():
+        why = verify(path)
+        if why is None:
+            return path, False, 0.0, ""
+        _warn_cache(f"the cached kernel {path} {why}; rebuilding it")
+    built, msg, seconds = compile_library(folder, cxx, flags)
+    return built, True, seconds, msg
+
+
+_unwritable_warned = False
 
 
 def build() -> ctypes.CDLL | None:
@@ -157,6 +322,7 @@ def build() -> ctypes.CDLL | None:
     The library object carries ``acship_build_info``: its path, key, flags, compiler, whether this
     call compiled it and how long that took.
     """
+    global _unwritable_warned
     why = _why_disabled()
     if why:
         _warn(why)
@@ -174,29 +340,44 @@ def build() -> ctypes.CDLL | None:
         for flags in (BASE_FLAGS + NATIVE_FLAGS, BASE_FLAGS):
             key = build_key(cxx, flags, version)
             folder = cache_root() / "fused" / key
-            path, compiled, seconds = folder / LIB_NAME, False, 0.0
-            if str(path) in _loaded:
-                return _loaded[str(path)]
-            if not path.is_file():
+            if str(folder / LIB_NAME) in _loaded:
+                return _loaded[str(folder / LIB_NAME)]
+            scratch = None
+            try:
+                path, compiled, seconds, msg = _obtain(folder, cxx, flags)
+            except OSError as exc:      # the cache cannot be written: the per-user fallback, else a scratch folder
                 try:
-                    built, msg, seconds = compile_library(folder, cxx, flags)
-                except OSError as exc:  # the cache folder cannot be written: build in a temporary one
-                    built, msg, seconds = compile_library(Path(tempfile.mkdtemp(prefix="acship-fused-")), cxx, flags)
-                    if built is None:
-                        msg = f"{msg} (and {folder}: {exc})"
-                if built is None:
+                    other = fallback_root() / "fused" / key
+                except OSError:
+                    scratch = tempfile.TemporaryDirectory(prefix="acship-fused-")
+                    other = Path(scratch.name)
+                if not _unwritable_warned:
+                    _unwritable_warned = True
+                    _warn_cache(f"the kernel cache {cache_root()} cannot be written ({exc.strerror or exc}); "
+                                f"the kernel is kept in {other} instead (set ACSHIP_CACHE to a writable folder)")
+                try:
+                    path, compiled, seconds, msg = _obtain(other, cxx, flags)
+                except OSError as exc2:
+                    path, compiled, seconds, msg = None, False, 0.0, f"{other}: {exc2}"
+            try:
+                if path is None:
                     errors.append(f"{' '.join(flags)}: {msg}")
                     continue
-                path, compiled = built, True
-            try:
-                lib = _load(path)
-            except (OSError, AttributeError) as exc:
-                errors.append(f"loading {path}: {exc}")
-                continue
+                try:
+                    lib = _load(path)
+                except AbiMismatch as exc:
+                    _warn(f"the kernel library does not match its table: {exc}")
+                    return None
+                except (OSError, AttributeError) as exc:
+                    errors.append(f"loading {path}: {exc}")
+                    continue
+            finally:
+                if scratch is not None:   # loaded libraries stay mapped; nothing is left in the temp dir
+                    scratch.cleanup()
             lib.acship_build_info = {"path": str(path), "key": key, "flags": list(flags), "compiler": cxx,
                                      "compiler_version": version, "compiled_now": compiled,
                                      "compile_seconds": seconds}
-            _loaded[str(folder / LIB_NAME)] = lib   # also when it was built in a temporary folder
+            _loaded[str(folder / LIB_NAME)] = lib   # also when it was kept in a fallback folder
             return lib
         _warn("the C++ build failed (" + "; ".join(errors) + ")")
         return None

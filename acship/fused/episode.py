@@ -5,21 +5,16 @@ prepares (the reference path, the held stochastic Gamma_tilde of every step
 from each ship's own stream (D8), the initial weights from each ship's own
 streams (D21)), hands them to ``fused_run`` (csrc/fused.cpp), which runs the
 control steps for every ship (TDC eq. 17-18, the AC-TDC learner of
-acship/learner/fast.py, eq. 53 and the RK4 plant), and assembles a
+acship/learning/fast.py, eq. 53 and the RK4 plant), and assembles a
 :class:`acship.runner.RunResult` with the same arrays, per-ship metrics (D31),
 aggregate, diverged list and extras as ``simulate(cfg)``.
 
-Where the fused run differs from the runner, by design:
-
-- A diverged ship is frozen from its divergence step on, its learner too: its
-  ``weights_final`` are the weights it had when it diverged and its rows of
-  ``W_a2_t`` / ``W_c2_t`` are NaN from that step on, like every other per-step
-  array.  The runner keeps the controller of a diverged ship acting (and
-  learning) on its frozen state, and stops every ship once all have diverged,
-  so its weights of a diverged ship depend on the other ships; every recorded
-  state, input and statistic is the same either way (NaN after divergence).
-- ``extra["k_global"]``: the D28 counter after the episode (T more when
-  learning), to hand to the next episode (``acship train``).
+Divergence is handled as the runner handles it: a diverged ship is frozen
+from its divergence step on, its learner too (nothing of it learns on), so its
+``weights_final`` are the weights it had when it diverged and its rows of
+``W_a2_t`` / ``W_c2_t`` are NaN from that step on, like every other per-step
+array.  ``extra["k_global"]`` is the D28 counter after the episode (T more
+when learning), to hand to the next episode (``acship train``).
 
 float64 or float32 (``cfg.dtype``: the kernel's double or float instantiation, ``fused_run`` or
 ``fused_run_f32``), on the CPU only; :func:`fused_supported` says what else it needs.  A float32
@@ -53,24 +48,14 @@ from ..plant.paths import build_path
 from ..runs.divergence import divergence_lines, divergence_reason
 from ..runs.metrics import AXES, aggregate
 from ..runs.result import RunResult
+from .abi import FLOAT_PARAMS, INT_PARAMS, POINTERS, AbiMismatch  # the kernel's argument lists, described once
+from .abi import check as check_abi
 from .build import FusedUnavailableWarning, build
 
 #: the D5 frames the kernel knows, in the order of its frame codes (csrc/fused.cpp)
 DISTURBANCE_FRAMES = ("paper-eq1", "inertial-force", "body-force")
 LOG = get_logger("acship.fused")
 
-# The kernel's parameter arrays, in the order of csrc/fused.cpp's IParam, DParam and PParam.
-INT_PARAMS = ("B", "T", "k0", "k1", "Na", "Nc", "kind", "velocity", "tde", "frame", "actor", "critic_step",
-              "actor_step", "actor_gradient", "learning", "substeps", "threads", "n_c", "n_a", "k_after",
-              "n_weight_ships", "g_tilde_stride_k", "g_tilde_stride_b")
-FLOAT_PARAMS = (("h", 1), ("position_bound", 1), ("velocity_bound", 1), ("mbar", 3), ("kp", 3), ("kd", 3),
-                ("gain", 3), ("fixed_gain", 3), ("M", 9), ("Minv", 9), ("damping", 15), ("action_scale", 1),
-                ("nlms_eps", 1), ("tol_c", 1), ("tol_a", 1), ("zeta", 1), ("reward_weight", 1),
-                ("deterministic_scale", 1), ("eta0", 3), ("nu0", 3))
-POINTERS = ("eta_d", "eta_d_dot", "eta_d_ddot", "g_tilde", "det_mask", "rho", "state_pos", "step_pos",
-            "W_a1", "W_a2", "W_c1", "W_c2", "wslot", "W_a_t", "W_c_t", "eta", "nu", "U", "gamma",
-            "gamma_tilde", "u_tdc", "u_ac", "J", "e_c", "e_a", "n_critic_steps", "n_actor_steps", "rho_c",
-            "rho_a", "metrics", "diverged_step", "reason", "div_state", "blob")
 METRIC_NAMES = ("rmse", "iae", "max_abs")   # the order of MetricsAccumulator.result
 PER_WINDOW = 11                              # csrc: M_SQ 0..2, M_IAE 3..5, M_MAX 6..8, M_EFFORT 9, M_TV 10
 KINDS = {"tdc": 0, "actdc": 1}
@@ -108,10 +93,11 @@ def fused_supported(cfg) -> tuple[bool, str]:
 
 
 def _check_abi(lib) -> None:
-    got = (lib.fused_int_params(), lib.fused_float_params(), lib.fused_pointers())
-    want = (len(INT_PARAMS), sum(n for _, n in FLOAT_PARAMS), len(POINTERS))
-    if got != want:
-        raise FusedUnavailable(f"the kernel's parameter counts {got} differ from episode.py's {want}")
+    """The library's argument lists are abi.py's (build() checks its own; a caller's ``lib`` here)."""
+    try:
+        check_abi(lib, getattr(lib, "acship_build_info", {}).get("path", "the kernel library"))
+    except AbiMismatch as exc:
+        raise FusedUnavailable(f"run_fused: {exc}") from None
 
 
 def _positions(T: int, every: int):

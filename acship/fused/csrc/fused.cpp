@@ -1,5 +1,5 @@
-// The fused control step of acship (issue 13): TDC (eq. 17-18) or AC-TDC (eq. 23) with the
-// closed-form HDP learner of acship/learner/fast.py, the zero-order-held disturbance (eq. 3, 4,
+// The fused control step of acship: TDC (eq. 17-18) or AC-TDC (eq. 23) with the
+// closed-form HDP learner of acship/learning/fast.py, the zero-order-held disturbance (eq. 3, 4,
 // 53; D5-D8) and the RK4 plant (eq. 1, D1-D6), for B ships and a chunk [k0, k1) of control
 // steps in one call.
 //
@@ -75,41 +75,43 @@ typedef ivec<float> vi;
 template <typename T> constexpr T NaN = std::numeric_limits<T>::quiet_NaN();
 
 // ------------------------------------------------------------------ parameters (ABI)
-// Integer parameters, in this order (episode.py: INT_PARAMS).
-enum IParam {
-    I_B, I_T, I_K0, I_K1, I_NA, I_NC, I_KIND, I_VELOCITY, I_TDE, I_FRAME, I_ACTOR, I_CSTEP,
-    I_ASTEP, I_AGRAD, I_LEARNING, I_SUBSTEPS, I_THREADS, I_NC_CAP, I_NA_CAP, I_K_AFTER,
-    I_N_WSHIPS, I_GT_STRIDE_K, I_GT_STRIDE_B, I_COUNT
-};
-// Float parameters (float64 for either T), in this order (episode.py: FLOAT_PARAMS); [n] marks
-// an n-vector.
-enum DParam {
-    D_H, D_POS_BOUND, D_VEL_BOUND, D_MBAR, D_KP = D_MBAR + 3, D_KD = D_KP + 3, D_GAIN = D_KD + 3,
-    D_FIXED_GAIN = D_GAIN + 3, D_M = D_FIXED_GAIN + 3, D_MINV = D_M + 9, D_DAMP = D_MINV + 9,
-    D_SCALE = D_DAMP + 15, D_NLMS_EPS, D_TOL_C, D_TOL_A, D_ZETA, D_REWARD_W, D_DET_SCALE,
-    D_ETA0, D_NU0 = D_ETA0 + 3, D_COUNT = D_NU0 + 3
-};
-// Pointers, in this order (episode.py: POINTERS).  T: the instantiation's scalar type.
-enum PParam {
-    P_ETA_D, P_ETA_D_DOT, P_ETA_D_DDOT,      // (T+1, 3) T: reference (D10)
-    P_G_TILDE,                               // (T, B, 3) T: held stochastic Gamma_tilde_k (D8), strides
-                                             // I_GT_STRIDE_K, I_GT_STRIDE_B (elements; the last is 1)
-    P_DET_MASK,                              // (T,) uint8: eq. 53 window at step k (D8)
-    P_RHO,                                   // (T,) float64: learning rate at step k (D28, k_global carried)
-    P_STATE_POS, P_STEP_POS,                 // (T+1,), (T,) int64: output row or -1 (record.every)
-    P_WA1, P_WA2, P_WC1, P_WC2,              // (B,12,Na) (B,Na,3) (B,15,Nc) (B,Nc) T: read at k0 = 0;
-                                             // W_a2, W_c2 get the final (or frozen) weights
-    P_WSLOT,                                 // (B,) int64: slot among the recorded ships or -1
-    P_WA_T, P_WC_T,                          // (Tu, S, Na, 3), (Tu, S, Nc) T: output weights over time
-    P_ETA, P_NU,                             // (Ts, B, 3) T: states
-    P_U, P_GAMMA, P_GAMMA_TILDE, P_U_TDC, P_U_AC,  // (Tu, B, 3) T
-    P_J, P_E_C, P_E_A, P_N_C, P_N_A, P_RHO_C, P_RHO_A,  // (Tu, B) T
-    P_METRICS,                               // (B, 22) T: D31 sums, see M_* below
-    P_DIV_STEP, P_REASON,                    // (B,) int64
-    P_DIV_STATE,                             // (B, 6) T: [eta, nu] that crossed (the reason names it)
-    P_BLOB,                                  // (n_blocks * block_size) T: the carried state
-    P_COUNT
-};
+// The three argument arrays of fused_run, each listed once here as an X-macro (enum constant,
+// name): the enums below and fused_abi_names() come from these lists, and acship/fused/abi.py,
+// which describes every entry (meaning, shape, dtype), is checked against fused_abi_names() name
+// by name when the library is loaded.  ACSHIP_ABI_VERSION is defined by the build from abi.py.
+#ifndef ACSHIP_ABI_VERSION
+#error "ACSHIP_ABI_VERSION is set by acship/fused/build.py from acship/fused/abi.py (-DACSHIP_ABI_VERSION=n)"
+#endif
+// Integer parameters (int64).
+#define ACSHIP_IPARAMS(X) \
+    X(I_B, B) X(I_T, T) X(I_K0, k0) X(I_K1, k1) X(I_NA, Na) X(I_NC, Nc) X(I_KIND, kind) \
+    X(I_VELOCITY, velocity) X(I_TDE, tde) X(I_FRAME, frame) X(I_ACTOR, actor) X(I_CSTEP, critic_step) \
+    X(I_ASTEP, actor_step) X(I_AGRAD, actor_gradient) X(I_LEARNING, learning) X(I_SUBSTEPS, substeps) \
+    X(I_THREADS, threads) X(I_NC_CAP, n_c) X(I_NA_CAP, n_a) X(I_K_AFTER, k_after) \
+    X(I_N_WSHIPS, n_weight_ships) X(I_GT_STRIDE_K, g_tilde_stride_k) X(I_GT_STRIDE_B, g_tilde_stride_b)
+// Float parameters (float64 for either T): (enum constant, name, values); an n-vector takes n slots.
+#define ACSHIP_DPARAMS(X) \
+    X(D_H, h, 1) X(D_POS_BOUND, position_bound, 1) X(D_VEL_BOUND, velocity_bound, 1) X(D_MBAR, mbar, 3) \
+    X(D_KP, kp, 3) X(D_KD, kd, 3) X(D_GAIN, gain, 3) X(D_FIXED_GAIN, fixed_gain, 3) X(D_M, M, 9) \
+    X(D_MINV, Minv, 9) X(D_DAMP, damping, 15) X(D_SCALE, action_scale, 1) X(D_NLMS_EPS, nlms_eps, 1) \
+    X(D_TOL_C, tol_c, 1) X(D_TOL_A, tol_a, 1) X(D_ZETA, zeta, 1) X(D_REWARD_W, reward_weight, 1) \
+    X(D_DET_SCALE, deterministic_scale, 1) X(D_ETA0, eta0, 3) X(D_NU0, nu0, 3)
+// Pointers (shapes and dtypes: abi.py POINTER_TABLE).  W_a2 and W_c2 are read at k0 = 0 and get the
+// final (or frozen) weights; every output entry of a valid ship is written (see the top).
+#define ACSHIP_PPARAMS(X) \
+    X(P_ETA_D, eta_d) X(P_ETA_D_DOT, eta_d_dot) X(P_ETA_D_DDOT, eta_d_ddot) X(P_G_TILDE, g_tilde) \
+    X(P_DET_MASK, det_mask) X(P_RHO, rho) X(P_STATE_POS, state_pos) X(P_STEP_POS, step_pos) \
+    X(P_WA1, W_a1) X(P_WA2, W_a2) X(P_WC1, W_c1) X(P_WC2, W_c2) X(P_WSLOT, wslot) X(P_WA_T, W_a_t) \
+    X(P_WC_T, W_c_t) X(P_ETA, eta) X(P_NU, nu) X(P_U, U) X(P_GAMMA, gamma) X(P_GAMMA_TILDE, gamma_tilde) \
+    X(P_U_TDC, u_tdc) X(P_U_AC, u_ac) X(P_J, J) X(P_E_C, e_c) X(P_E_A, e_a) X(P_N_C, n_critic_steps) \
+    X(P_N_A, n_actor_steps) X(P_RHO_C, rho_c) X(P_RHO_A, rho_a) X(P_METRICS, metrics) \
+    X(P_DIV_STEP, diverged_step) X(P_REASON, reason) X(P_DIV_STATE, div_state) X(P_BLOB, blob)
+
+#define ACSHIP_ENUM2(e, name) e,
+#define ACSHIP_ENUM3(e, name, n) e, e##_LAST_ = e + (n) - 1,
+enum IParam { ACSHIP_IPARAMS(ACSHIP_ENUM2) I_COUNT };
+enum DParam { ACSHIP_DPARAMS(ACSHIP_ENUM3) D_COUNT };
+enum PParam { ACSHIP_PPARAMS(ACSHIP_ENUM2) P_COUNT };
 
 // D31 sums per ship in P_METRICS: window w (0: all samples, 1: t >= t_after) at w * 11 +
 enum { M_SQ = 0, M_IAE = 3, M_MAX = 6, M_EFFORT = 9, M_TV = 10, M_PER_WINDOW = 11 };
@@ -379,29 +381,21 @@ template <typename T> inline void rk4(const Ctx<T>& c, vec<T>* eta, vec<T>* nu, 
 }
 
 // ------------------------------------------------------------------ learner pieces
-// D26 closed form of the critic loop (learner/fast.py closed_form_steps, replicated step by step,
-// its correction loop included): the first n with (e0 a^n)^2 / 2 <= tol, at most cap.
-template <typename T> T closed_form_steps(T e0, T a, T tol, int64_t cap_i) {
-    const T one = 1, zero = 0;
-    const T cap = (T)cap_i;
-    const T thr = std::sqrt(T(2) * tol);
-    const T ae = std::fabs(e0), aa = std::fabs(a);
-    const bool need = T(0.5) * e0 * e0 > tol;
-    const bool conv = (aa < one) && need;
-    const T safe_aa = (conv && aa > zero) ? aa : T(0.5);
-    const T safe_ae = conv ? ae : one;
-    T est = std::ceil(std::log(thr / safe_ae) / std::log(safe_aa));
-    if (aa == zero) est = one;
-    if (std::isnan(est)) est = cap;
-    else if (std::isinf(est)) est = est > zero ? cap : one;
-    est = std::min(std::max(est, one), cap);
-    T n = conv ? est : (need ? cap : zero);
-    for (int it = 0; it < 2; ++it) {  // step back if e_{n-1} met the tolerance; on if e_n has not
-        const T prev = e0 * std::pow(a, std::max(n - one, zero));
-        if (conv && n > one && T(0.5) * prev * prev <= tol) n -= one;
-        const T cur = e0 * std::pow(a, n);
-        if (conv && n < cap && T(0.5) * cur * cur > tol) n += one;
+// D26 critic loop count (learning/fast.py closed_form_steps): the errors e_i = e_(i-1) a are
+// formed one multiply at a time, as that function's cumprod forms them, and the count is the
+// first n with e_n^2 / 2 <= tol, at most cap; en gets e_n.  Per lane, so a ship's count does not
+// depend on its neighbours; the loop ends when every lane has stopped.
+template <typename T> inline vec<T> closed_form_steps(vec<T> e0, vec<T> a, T tol, int64_t cap, vec<T>& en) {
+    typedef vec<T> V;
+    typedef ivec<T> I;
+    V e = e0, n = splat<T>(0);
+    I active = !(T(0.5) * e * e <= tol);                // NaN: never met, runs to the cap
+    for (int64_t i = 0; i < cap && any(active); ++i) {
+        e = active ? e * a : e;
+        n = active ? n + T(1) : n;
+        active = active & !(T(0.5) * e * e <= tol);
     }
+    en = e;
     return n;
 }
 
@@ -592,13 +586,11 @@ void learner_step(const Ctx<T>& c, vec<T>* S, Scratch<T>& sc, int64_t k, const v
         for (int64_t j = 0; j < Nc; ++j) { jn += th[j] * w[j]; jp += phi[j] * w[j]; s += phi[j] * phi[j]; }
         const V e0 = c.zeta * jn + rwd - jp;                // eq. 29
         const V a = (c.cstep == 0) ? 1.0 - rho * s / (c.nlms_eps + s) : 1.0 - rho * s;  // D25 nlms | plain
-        V coef = splat<T>(0), ncv = splat<T>(0);
-        for (int l = 0; l < W<T>; ++l) {
-            const T n = closed_form_steps(e0[l], a[l], c.tol_c, c.nc_cap);
-            const T en = e0[l] * std::pow(a[l], n);
-            ncv[l] = n;
-            coef[l] = s[l] > 0 ? (e0[l] - en) / s[l] : T(0);   // w_n = w_0 + phi (e0 - e_n) / s
-        }
+        V en;
+        const V ncv = closed_form_steps(e0, a, c.tol_c, c.nc_cap, en);
+        V coef = splat<T>(0);
+        for (int l = 0; l < W<T>; ++l)
+            coef[l] = s[l] > 0 ? (e0[l] - en[l]) / s[l] : T(0);   // w_n = w_0 + phi (e0 - e_n) / s
         // a diverged lane's weights are frozen (issue 13): it learns nothing more
         coef = (alive != 0) ? coef : splat<T>(0);
         for (int64_t j = 0; j < Nc; ++j) w[j] += phi[j] * coef;
@@ -692,6 +684,74 @@ template <typename T> inline void load_gt(const Ctx<T>& c, const Lanes<T>& ln, i
         for (int j = 0; j < 3; ++j) gt[j][l] = base[ln.ship[l] * c.gt_sb + j];
 }
 
+// TDC at control step k (eq. 5-6, 17-18; D13-D15; control/tdc.py TDCController.tdc): the
+// tracking errors e, e_dot and u_TDC from eta(t), nu(t), the histories eta(t-h), eta(t-2h), u_prev
+// and the reference at t_k (ed, edd, eddd: eta_d, eta_d_dot, eta_d_ddot, 3 values each).
+template <typename T>
+inline void tdc_law(const Ctx<T>& c, bool first, const vec<T>* eta, const vec<T>* nu, vec<T>* eta1, vec<T>* eta2,
+                    const vec<T>* uprev, const T* ed, const T* edd, const T* eddd, vec<T>* e, vec<T>* e_dot,
+                    vec<T>* u_tdc) {
+    typedef vec<T> V;
+    if (first)  // D14: missing past samples equal eta(0)
+        for (int j = 0; j < 3; ++j) { eta1[j] = eta[j]; eta2[j] = eta[j]; }
+    V eta_dot[3];
+    if (c.velocity == 1) {   // D13 measured: eta_dot = R(psi) nu (the truth observer's nu)
+        V cs = splat<T>(0), sn = splat<T>(0);
+        for (int l = 0; l < W<T>; ++l) { cs[l] = std::cos(eta[2][l]); sn[l] = std::sin(eta[2][l]); }
+        eta_dot[0] = cs * nu[0] - sn * nu[1]; eta_dot[1] = sn * nu[0] + cs * nu[1]; eta_dot[2] = nu[2];
+    } else {                 // D13 difference: backward difference of eta
+        for (int j = 0; j < 3; ++j) eta_dot[j] = (eta[j] - eta1[j]) / c.h;
+    }
+    for (int j = 0; j < 3; ++j) e[j] = ed[j] - eta[j];            // eq. 5
+    for (int l = 0; l < W<T>; ++l) e[2][l] = wrap(e[2][l]);       // D15
+    for (int j = 0; j < 3; ++j) e_dot[j] = edd[j] - eta_dot[j];    // eq. 6
+    for (int j = 0; j < 3; ++j) {
+        const V edd_prev = (eta[j] - 2.0 * eta1[j] + eta2[j]) / c.h2;                   // eq. 18
+        u_tdc[j] = uprev[j] - c.mbar[j] * edd_prev
+                   + c.mbar[j] * (eddd[j] + c.kd[j] * e_dot[j] + c.kp[j] * e[j]);       // eq. 17
+    }
+}
+
+// D16 (TDCController.commit): the TDE recursion remembers the controller's own u_TDC or the
+// applied U; the position histories advance.
+template <typename T>
+inline void tdc_commit(const Ctx<T>& c, const vec<T>* eta, const vec<T>* u_tdc, const vec<T>* U, vec<T>* uprev,
+                       vec<T>* eta1, vec<T>* eta2) {
+    const bool own = c.tde == 0 || c.kind == 0;
+    for (int j = 0; j < 3; ++j) {
+        uprev[j] = own ? u_tdc[j] : U[j];
+        eta2[j] = eta1[j];
+        eta1[j] = eta[j];
+    }
+}
+
+// The held Gamma_k = Gamma_tilde_k + deterministic_scale Gamma_bar(nu_k, t_k) inside an eq. 53
+// window, else Gamma_tilde_k (eq. 3, 4, 53; D7, D8; plant/disturbance.py Disturbance.__call__).
+template <typename T>
+inline void held_gamma(const Ctx<T>& c, int64_t k, const vec<T>* nu, const vec<T>* gt, vec<T>* G) {
+    typedef vec<T> V;
+    if (c.det_mask[k] && c.det_scale > 0) {
+        const T st = T(0.01) * std::sin((T)((double)k * c.h_d));   // t_k = k h, rounded to T
+        const V uu = nu[0], vv = nu[1], rr = nu[2];
+        const V det[3] = {T(0.1) * (vv * vv * vv) + T(0.06) * uu + st, uu * rr + T(0.1) * uu + st,
+                          T(0.4) * uu * rr + vv * vv + st};             // eq. 53 (D7)
+        for (int j = 0; j < 3; ++j) G[j] = gt[j] + c.det_scale * det[j];
+    } else {
+        for (int j = 0; j < 3; ++j) G[j] = gt[j];
+    }
+}
+
+// Divergence of lane l after a plant step (the runner's test): 1 when a component of [eta, nu] is
+// not finite, 2 when one is beyond sim.position_bound (eta) or sim.velocity_bound (nu), else 0.
+template <typename T> inline int divergence(const Ctx<T>& c, const vec<T>* en, const vec<T>* nn, int l) {
+    bool finite = true, big = false;
+    for (int j = 0; j < 3; ++j) {
+        finite = finite && std::isfinite(en[j][l]) && std::isfinite(nn[j][l]);
+        big = big || std::fabs(en[j][l]) > c.pos_b || std::fabs(nn[j][l]) > c.vel_b;
+    }
+    return !finite ? 1 : (big ? 2 : 0);
+}
+
 template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Scratch<T>& sc) {
     typedef vec<T> V;
     Lanes<T> ln;
@@ -720,30 +780,11 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
         const int64_t srow = c.state_pos[k], urow = c.step_pos[k];
         put3(c.eta_o, srow, B, ln, eta, alive);
         put3(c.nu_o, srow, B, ln, nu, alive);
-        // ---- TDC (eq. 17-18; D13-D16; controllers/tdc.py)
-        if (k == 0)  // D14: missing past samples equal eta(0)
-            for (int j = 0; j < 3; ++j) { eta1[j] = eta[j]; eta2[j] = eta[j]; }
-        const T* ed = c.eta_d + 3 * k;
-        const T* edd = c.eta_d_dot + 3 * k;
-        const T* eddd = c.eta_d_ddot + 3 * k;
-        V eta_dot[3];
-        if (c.velocity == 1) {   // D13 measured: eta_dot = R(psi) nu (the truth observer's nu)
-            V cs = splat<T>(0), sn = splat<T>(0);
-            for (int l = 0; l < W<T>; ++l) { cs[l] = std::cos(eta[2][l]); sn[l] = std::sin(eta[2][l]); }
-            eta_dot[0] = cs * nu[0] - sn * nu[1]; eta_dot[1] = sn * nu[0] + cs * nu[1]; eta_dot[2] = nu[2];
-        } else {                 // D13 difference: backward difference of eta
-            for (int j = 0; j < 3; ++j) eta_dot[j] = (eta[j] - eta1[j]) / c.h;
-        }
+        // ---- TDC (eq. 17-18; D13-D16; control/tdc.py)
         V e[3], e_dot[3], u_tdc[3];
-        for (int j = 0; j < 3; ++j) e[j] = ed[j] - eta[j];            // eq. 5
-        for (int l = 0; l < W<T>; ++l) e[2][l] = wrap(e[2][l]);       // D15
-        for (int j = 0; j < 3; ++j) e_dot[j] = edd[j] - eta_dot[j];    // eq. 6
+        tdc_law(c, k == 0, eta, nu, eta1, eta2, uprev, c.eta_d + 3 * k, c.eta_d_dot + 3 * k,
+                c.eta_d_ddot + 3 * k, e, e_dot, u_tdc);
         metrics_state(c, S, k, e);
-        for (int j = 0; j < 3; ++j) {
-            const V edd_prev = (eta[j] - 2.0 * eta1[j] + eta2[j]) / c.h2;                   // eq. 18
-            u_tdc[j] = uprev[j] - c.mbar[j] * edd_prev
-                       + c.mbar[j] * (eddd[j] + c.kd[j] * e_dot[j] + c.kp[j] * e[j]);       // eq. 17
-        }
         V U[3];
         if (c.kind == 1) {
             // ---- AC-TDC: D18 q = [omega(t-h); omega(t)], omega = [e_x, e_x', e_y, e_y', e_psi, e_psi']
@@ -767,25 +808,11 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
         } else {
             for (int j = 0; j < 3; ++j) U[j] = u_tdc[j];
         }
-        // D16: the TDE recursion remembers the controller's own u_TDC or the applied U
-        const bool own = c.tde == 0 || c.kind == 0;
-        for (int j = 0; j < 3; ++j) {
-            uprev[j] = own ? u_tdc[j] : U[j];
-            eta2[j] = eta1[j];
-            eta1[j] = eta[j];
-        }
+        tdc_commit(c, eta, u_tdc, U, uprev, eta1, eta2);
         // ---- disturbance, evaluated once at t_k from nu_k and held (eq. 3, 4, 53; D6-D8)
         V gt[3] = {splat<T>(0), splat<T>(0), splat<T>(0)}, G[3];
         load_gt(c, ln, k, gt);
-        if (c.det_mask[k] && c.det_scale > 0) {
-            const T st = T(0.01) * std::sin((T)((double)k * c.h_d));   // t_k = k h, rounded to T
-            const V uu = nu[0], vv = nu[1], rr = nu[2];
-            const V det[3] = {T(0.1) * (vv * vv * vv) + T(0.06) * uu + st, uu * rr + T(0.1) * uu + st,
-                              T(0.4) * uu * rr + vv * vv + st};             // eq. 53 (D7)
-            for (int j = 0; j < 3; ++j) G[j] = gt[j] + c.det_scale * det[j];
-        } else {
-            for (int j = 0; j < 3; ++j) G[j] = gt[j];
-        }
+        held_gamma(c, k, nu, gt, G);
         metrics_input(c, S, k, U);
         put3(c.U_o, urow, B, ln, U, alive);
         put3(c.gam_o, urow, B, ln, G, alive);
@@ -796,15 +823,11 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
         rk4(c, en, nn, U, G);
         for (int l = 0; l < W<T>; ++l) {
             if (alive[l] == 0) continue;
-            bool finite = true, big = false;
-            for (int j = 0; j < 3; ++j) {
-                finite = finite && std::isfinite(en[j][l]) && std::isfinite(nn[j][l]);
-                big = big || std::fabs(en[j][l]) > c.pos_b || std::fabs(nn[j][l]) > c.vel_b;
-            }
-            if (!finite || big) {
+            const int why = divergence(c, en, nn, l);
+            if (why != 0) {
                 alive[l] = 0;
                 divs[l] = (T)(k + 1);
-                reason[l] = finite ? T(2) : T(1);
+                reason[l] = (T)why;
                 for (int j = 0; j < 3; ++j) {   // the state that crossed, for the reason (issue 11)
                     S[c.o_dstate + j][l] = en[j][l];
                     S[c.o_dstate + 3 + j][l] = nn[j][l];
@@ -867,22 +890,14 @@ template <typename T> int64_t block_size(int64_t Na, int64_t Nc) {   // values o
     return c.n_vec * W<T>;
 }
 
-// Run control steps [k0, k1) of an episode for every ship.  Returns 0, or a negative code:
-// -1 bad sizes (also a float run of 2^24 steps or more: float lanes hold the step counts),
-// -2 out of memory.
-template <typename T> int run(const int64_t* ip, const double* dp, void* const* pp) {
-    Ctx<T> c{};
+// The integer and float parameters (IParam, DParam) into the context; T values rounded once.
+template <typename T> void unpack_params(Ctx<T>& c, const int64_t* ip, const double* dp) {
     c.B = ip[I_B]; c.steps = ip[I_T]; c.k0 = ip[I_K0]; c.k1 = ip[I_K1]; c.Na = ip[I_NA]; c.Nc = ip[I_NC];
     c.kind = ip[I_KIND]; c.velocity = ip[I_VELOCITY]; c.tde = ip[I_TDE]; c.frame = ip[I_FRAME];
     c.actor = ip[I_ACTOR]; c.cstep = ip[I_CSTEP]; c.astep = ip[I_ASTEP]; c.agrad = ip[I_AGRAD];
     c.learning = ip[I_LEARNING]; c.substeps = ip[I_SUBSTEPS]; c.threads = ip[I_THREADS];
     c.nc_cap = ip[I_NC_CAP]; c.na_cap = ip[I_NA_CAP]; c.k_after = ip[I_K_AFTER]; c.n_wships = ip[I_N_WSHIPS];
     c.gt_sk = ip[I_GT_STRIDE_K]; c.gt_sb = ip[I_GT_STRIDE_B];
-    // step counts are carried in T lanes (the divergence step, the inner steps): exact below 2^24 in float
-    const int64_t max_steps = sizeof(T) < sizeof(double) ? (int64_t)1 << 24 : (int64_t)1 << 53;
-    if (c.B < 1 || c.steps < 1 || c.k0 < 0 || c.k1 > c.steps || c.k0 > c.k1 || c.Na < 1 || c.Nc < 1
-        || c.substeps < 1 || c.steps >= max_steps || c.nc_cap >= max_steps || c.na_cap >= max_steps)
-        return -1;
     c.h = (T)dp[D_H]; c.pos_b = (T)dp[D_POS_BOUND]; c.vel_b = (T)dp[D_VEL_BOUND];
     for (int j = 0; j < 3; ++j) {
         c.mbar[j] = (T)dp[D_MBAR + j]; c.kp[j] = (T)dp[D_KP + j]; c.kd[j] = (T)dp[D_KD + j];
@@ -896,6 +911,19 @@ template <typename T> int run(const int64_t* ip, const double* dp, void* const* 
     const double h = dp[D_H], dt = h / (double)c.substeps;
     c.h_d = h; c.scale_d = dp[D_SCALE];
     c.h2 = (T)(h * h); c.dt = (T)dt; c.half_dt = (T)(0.5 * dt); c.sixth_dt = (T)(dt / 6.0);
+}
+
+// Run control steps [k0, k1) of an episode for every ship.  Returns 0, or a negative code:
+// -1 bad sizes (also a float run of 2^24 steps or more: float lanes hold the step counts),
+// -2 out of memory.
+template <typename T> int run(const int64_t* ip, const double* dp, void* const* pp) {
+    Ctx<T> c{};
+    unpack_params(c, ip, dp);
+    // step counts are carried in T lanes (the divergence step, the inner steps): exact below 2^24 in float
+    const int64_t max_steps = sizeof(T) < sizeof(double) ? (int64_t)1 << 24 : (int64_t)1 << 53;
+    if (c.B < 1 || c.steps < 1 || c.k0 < 0 || c.k1 > c.steps || c.k0 > c.k1 || c.Na < 1 || c.Nc < 1
+        || c.substeps < 1 || c.steps >= max_steps || c.nc_cap >= max_steps || c.na_cap >= max_steps)
+        return -1;
     c.eta_d = (const T*)pp[P_ETA_D]; c.eta_d_dot = (const T*)pp[P_ETA_D_DOT];
     c.eta_d_ddot = (const T*)pp[P_ETA_D_DDOT]; c.g_tilde = (const T*)pp[P_G_TILDE];
     c.det_mask = (const uint8_t*)pp[P_DET_MASK]; c.rho = (const double*)pp[P_RHO];
@@ -965,12 +993,20 @@ template <typename T> void tanh_array(int64_t n, const T* x, T* y) {
 
 extern "C" {
 
-// 2: the float instantiation (the _f32 entry points), blob sizes in values of the scalar type
-int fused_abi_version() { return 2; }
-// the parameter counts, shared by both instantiations
-int64_t fused_int_params() { return I_COUNT; }
-int64_t fused_float_params() { return D_COUNT; }
-int64_t fused_pointers() { return P_COUNT; }
+// The ABI version the build defined (acship/fused/abi.py ABI_VERSION), and the names of the three
+// argument lists in order, comma-separated (which: 0 IParam, 1 DParam as name:values, 2 PParam),
+// which the loader compares with abi.py name by name.
+int fused_abi_version() { return ACSHIP_ABI_VERSION; }
+#define ACSHIP_NAME2(e, name) #name ","
+#define ACSHIP_NAME3(e, name, n) #name ":" #n ","
+const char* fused_abi_names(int which) {
+    switch (which) {
+        case 0: return ACSHIP_IPARAMS(ACSHIP_NAME2);
+        case 1: return ACSHIP_DPARAMS(ACSHIP_NAME3);
+        case 2: return ACSHIP_PPARAMS(ACSHIP_NAME2);
+        default: return "";
+    }
+}
 
 // ships per block, and values of carried state per block (the caller allocates n_blocks times
 // this for P_BLOB, in the scalar type): double, then float
@@ -1011,6 +1047,164 @@ double fused_fma_loop(int64_t iters) {
     double s = 0.0;
     for (int i = 0; i < 64; ++i) s += acc[i];
     return s;
+}
+
+}  // extern "C"
+
+// ------------------------------------------------------------------ golden vectors (tests)
+// The kernel's pieces one at a time, in double, for n samples given as arrays (sample i in lane
+// i mod W of its block; a block's spare lanes repeat the last sample and are not written), with
+// the parameters of fused_run (ip, dp): tests/test_fused_golden.py compares each with the Python
+// function it mirrors at random inputs.
+namespace {
+typedef vec<double> GV;
+inline void g_load(const double* x, int64_t n, int64_t i0, int dim, GV* out) {
+    for (int l = 0; l < W<double>; ++l) {
+        const int64_t i = std::min(i0 + l, n - 1);
+        for (int j = 0; j < dim; ++j) out[j][l] = x[i * dim + j];
+    }
+}
+inline void g_store(double* x, int64_t n, int64_t i0, int dim, const GV* v) {
+    for (int l = 0; l < W<double> && i0 + l < n; ++l)
+        for (int j = 0; j < dim; ++j) x[(i0 + l) * dim + j] = v[j][l];
+}
+inline Ctx<double> g_ctx(const int64_t* ip, const double* dp) {
+    Ctx<double> c{};
+    unpack_params(c, ip, dp);
+    return c;
+}
+}  // namespace
+
+extern "C" {
+
+// (eta_dot, nu_dot) of the plant (eq. 1, D1-D5): eta, nu, U, G, eta_dot, nu_dot (n, 3)
+void fused_golden_derivative(const int64_t* ip, const double* dp, int64_t n, const double* eta, const double* nu,
+                             const double* U, const double* G, double* eta_dot, double* nu_dot) {
+    const Ctx<double> c = g_ctx(ip, dp);
+    for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+        GV e[3], v[3], u[3], g[3], ke[3], kn[3];
+        g_load(eta, n, i0, 3, e); g_load(nu, n, i0, 3, v); g_load(U, n, i0, 3, u); g_load(G, n, i0, 3, g);
+        derivative(c, e, v, u, g, ke, kn);
+        g_store(eta_dot, n, i0, 3, ke); g_store(nu_dot, n, i0, 3, kn);
+    }
+}
+
+// one control step of the plant, U and G held (D6): eta, nu in (n, 3) -> eta_out, nu_out
+void fused_golden_rk4(const int64_t* ip, const double* dp, int64_t n, const double* eta, const double* nu,
+                      const double* U, const double* G, double* eta_out, double* nu_out) {
+    const Ctx<double> c = g_ctx(ip, dp);
+    for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+        GV e[3], v[3], u[3], g[3];
+        g_load(eta, n, i0, 3, e); g_load(nu, n, i0, 3, v); g_load(U, n, i0, 3, u); g_load(G, n, i0, 3, g);
+        rk4(c, e, v, u, g);
+        g_store(eta_out, n, i0, 3, e); g_store(nu_out, n, i0, 3, v);
+    }
+}
+
+// TDC at one step and its D16 commit with the applied U: ref = [eta_d, eta_d_dot, eta_d_ddot] (9);
+// eta1, eta2, uprev (n, 3) are the histories in and the advanced histories out; e, e_dot, u_tdc out
+void fused_golden_tdc(const int64_t* ip, const double* dp, int64_t n, int64_t first, const double* eta,
+                      const double* nu, double* eta1, double* eta2, double* uprev, const double* ref, const double* U,
+                      double* e, double* e_dot, double* u_tdc) {
+    const Ctx<double> c = g_ctx(ip, dp);
+    for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+        GV x[3], v[3], x1[3], x2[3], up[3], u[3], er[3], ed[3], ut[3];
+        g_load(eta, n, i0, 3, x); g_load(nu, n, i0, 3, v); g_load(eta1, n, i0, 3, x1);
+        g_load(eta2, n, i0, 3, x2); g_load(uprev, n, i0, 3, up); g_load(U, n, i0, 3, u);
+        tdc_law(c, first != 0, x, v, x1, x2, up, ref, ref + 3, ref + 6, er, ed, ut);
+        tdc_commit(c, x, ut, u, up, x1, x2);
+        g_store(e, n, i0, 3, er); g_store(e_dot, n, i0, 3, ed); g_store(u_tdc, n, i0, 3, ut);
+        g_store(eta1, n, i0, 3, x1); g_store(eta2, n, i0, 3, x2); g_store(uprev, n, i0, 3, up);
+    }
+}
+
+// the held Gamma_k at step k (eq. 53 when in_window): nu, gt (Gamma_tilde_k) in (n, 3) -> G
+void fused_golden_gamma(const int64_t* ip, const double* dp, int64_t n, int64_t k, int64_t in_window,
+                        const double* nu, const double* gt, double* G) {
+    Ctx<double> c = g_ctx(ip, dp);
+    uint8_t* mask = (uint8_t*)std::calloc((size_t)(k + 1), 1);
+    if (!mask) return;
+    mask[k] = in_window != 0;
+    c.det_mask = mask;
+    for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+        GV v[3], g[3], out[3];
+        g_load(nu, n, i0, 3, v); g_load(gt, n, i0, 3, g);
+        held_gamma(c, k, v, g, out);
+        g_store(G, n, i0, 3, out);
+    }
+    std::free(mask);
+}
+
+// the divergence test on the state after a plant step: eta, nu (n, 3) -> code (n,) 0, 1 or 2
+void fused_golden_divergence(const int64_t* ip, const double* dp, int64_t n, const double* eta, const double* nu,
+                             int64_t* code) {
+    const Ctx<double> c = g_ctx(ip, dp);
+    for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+        GV e[3], v[3];
+        g_load(eta, n, i0, 3, e); g_load(nu, n, i0, 3, v);
+        for (int l = 0; l < W<double> && i0 + l < n; ++l) code[i0 + l] = divergence(c, e, v, l);
+    }
+}
+
+// the D26 critic loop count and e_n: e0, a (n,) -> steps, en (n,)
+void fused_golden_critic_steps(int64_t n, const double* e0, const double* a, double tol, int64_t cap, double* steps,
+                               double* en) {
+    for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+        GV x[1], y[1], out[1], e[1];
+        g_load(e0, n, i0, 1, x); g_load(a, n, i0, 1, y);
+        out[0] = closed_form_steps(x[0], y[0], tol, cap, e[0]);
+        g_store(steps, n, i0, 1, out); g_store(en, n, i0, 1, e);
+    }
+}
+
+// One AC step of the learner (critic loop, actor loop, u_AC; learning/fast.py FastHDPLearner.step)
+// at control step k (k = 0: no stored c(t-h), no critic step) with learning rate rho: q (n, 12),
+// alive (n,) uint8; W_a1 (n, 12, Na), W_c1 (n, 15, Nc) in; W_a2 (n, Na, 3), W_c2 (n, Nc) and
+// c_prev (n, 15) in and out; u_ac (n, 3) out; stats (n, 5) out: J, e_c, e_a, n_critic, n_actor.
+// Returns 0, or -2 out of memory.
+int fused_golden_learner(const int64_t* ip, const double* dp, int64_t n, int64_t k, double rho, const double* q,
+                         const uint8_t* alive_in, const double* Wa1, double* Wa2, const double* Wc1, double* Wc2,
+                         double* cprev, double* u_ac, double* stats) {
+    Ctx<double> c = g_ctx(ip, dp);
+    layout(c);
+    const int64_t Na = c.Na, Nc = c.Nc;
+    double* rhos = (double*)std::malloc((size_t)(k + 1) * sizeof(double));
+    const size_t bytes = ((size_t)c.n_vec * sizeof(GV) + 63) / 64 * 64;
+    GV* S = (GV*)std::aligned_alloc(64, bytes);
+    Scratch<double> sc;
+    const bool ok = rhos && S && sc.alloc(Na, Nc);
+    if (ok) {
+        for (int64_t i = 0; i <= k; ++i) rhos[i] = rho;
+        c.rho = rhos;
+        for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+            for (int64_t i = 0; i < c.n_vec; ++i) S[i] = splat(0.0);
+            GV qq[12], alive = splat(0.0);
+            g_load(q, n, i0, 12, qq);
+            for (int l = 0; l < W<double>; ++l) {
+                const int64_t b = std::min(i0 + l, n - 1);
+                alive[l] = alive_in[b] ? 1.0 : 0.0;
+                for (int64_t i = 0; i < 12 * Na; ++i) S[c.o_wa1 + i][l] = Wa1[b * 12 * Na + i];
+                for (int64_t i = 0; i < Na * 3; ++i) S[c.o_wa2 + i][l] = Wa2[b * Na * 3 + i];
+                for (int64_t i = 0; i < 15 * Nc; ++i) S[c.o_wc1 + i][l] = Wc1[b * 15 * Nc + i];
+                for (int64_t i = 0; i < Nc; ++i) S[c.o_wc2 + i][l] = Wc2[b * Nc + i];
+                for (int i = 0; i < 15; ++i) S[c.o_cprev + i][l] = cprev[b * 15 + i];
+            }
+            GV u[3], J, ec, ea, nc, na;
+            learner_step(c, S, sc, k, qq, qq + 6, alive, u, J, ec, ea, nc, na);
+            g_store(u_ac, n, i0, 3, u);
+            const GV st[5] = {J, ec, ea, nc, na};
+            for (int l = 0; l < W<double> && i0 + l < n; ++l) {
+                const int64_t b = i0 + l;
+                for (int j = 0; j < 5; ++j) stats[b * 5 + j] = st[j][l];
+                for (int64_t i = 0; i < Na * 3; ++i) Wa2[b * Na * 3 + i] = S[c.o_wa2 + i][l];
+                for (int64_t i = 0; i < Nc; ++i) Wc2[b * Nc + i] = S[c.o_wc2 + i][l];
+                for (int i = 0; i < 15; ++i) cprev[b * 15 + i] = S[c.o_cprev + i][l];
+            }
+        }
+    }
+    std::free(S);
+    std::free(rhos);
+    return ok ? 0 : -2;
 }
 
 }  // extern "C"
