@@ -69,12 +69,35 @@ def expected_implementation(cfg) -> str:
     return "generic"
 
 
+#: set (to anything but "" or "0") where the kernel must be tested: .ci/run sets it, so that a machine
+#: that cannot build the kernel fails its kernel tests instead of skipping them
+REQUIRE_KERNEL = "ACSHIP_REQUIRE_KERNEL"
+
+
+def kernel_required() -> bool:
+    """Whether ACSHIP_REQUIRE_KERNEL asks for the kernel (a missing one is then a failure)."""
+    return os.environ.get(REQUIRE_KERNEL, "") not in ("", "0")
+
+
+def kernel_unavailable(why: str):
+    """A kernel test cannot run here: a skip, or a failure where ACSHIP_REQUIRE_KERNEL is set."""
+    if kernel_required():
+        pytest.fail(f"{REQUIRE_KERNEL} is set and {why}", pytrace=False)
+    pytest.skip(why)
+
+
 @pytest.fixture(scope="module")
 def lib():
-    """The loaded fused kernel (acship.fused), or a skip where it cannot be built here."""
+    """The loaded fused kernel (acship.fused); where it cannot be built here, a skip, or a failure
+    under ACSHIP_REQUIRE_KERNEL."""
+    import warnings
+
     from acship.fused.build import build
 
-    lib = build()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        lib = build()
     if lib is None:
-        pytest.skip("the fused kernel cannot be built here (see the warning)")
+        kernel_unavailable("the fused kernel cannot be built here: "
+                           + ("; ".join(str(w.message) for w in caught) or "see the warning"))
     return lib

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import kernel_unavailable
 
 from acship.config import load_config
 from acship.control import build_controller
@@ -396,7 +397,7 @@ def test_build_compiles_once_into_the_cache(monkeypatch, tmp_path):
     monkeypatch.setenv("ACSHIP_CACHE", str(tmp_path))
     lib = build()
     if lib is None:
-        pytest.skip("no kernel here")
+        kernel_unavailable("the fused kernel cannot be built here")
     info = lib.acship_build_info
     assert info["compiled_now"] and Path(info["path"]).is_file()
     assert Path(info["path"]).parent.parent == tmp_path / "fused" and not list(tmp_path.rglob("*.tmp"))

@@ -9,9 +9,7 @@ CODE = """
 import sys
 import acship
 from acship.fused.build import build
-if build() is None:
-    print("NO-KERNEL")
-    raise SystemExit(0)
+assert build() is not None, "the kernel did not build"
 cfg = acship.load_config("research/configs/case2_actdc.toml", ["sim.duration=0.2"], batch=2)
 res = acship.simulate(cfg)
 assert res.extra.get("learner_implementation") == "fused", res.extra
@@ -20,9 +18,9 @@ print("HEAVY", heavy)
 """
 
 
-def test_a_kernel_run_imports_no_dynamo_and_no_scipy():
+def test_a_kernel_run_imports_no_dynamo_and_no_scipy(lib):
+    """Needs the kernel (the ``lib`` fixture: built in this process's cache, which the child shares):
+    without one the eager path runs, which builds optimizers."""
     out = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    if "NO-KERNEL" in out.stdout:   # no compiler here: the eager path runs, which builds optimizers
-        return
     assert "HEAVY []" in out.stdout, out.stdout + out.stderr

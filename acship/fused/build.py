@@ -199,13 +199,30 @@ _WATCHDOG = (
 )
 
 
+def _terminated(signum, frame):
+    raise SystemExit(128 + signum)     # unwinds the build's clean-up (its temporary), then exits as SIGTERM
+
+
 def run_compiler(cmd: list[str], timeout: float = 600) -> tuple[int, str]:
     """Run ``cmd``; (exit status, stderr).  On POSIX the compiler and its children (cc1plus, as, ld)
     run in their own process group, which is killed when this call ends by an exception (Ctrl-C,
-    timeout) and, through the watchdog's pipe, when this process dies (SIGTERM, SIGKILL)."""
+    timeout) and, through the watchdog's pipe, when this process dies (SIGKILL).  A SIGTERM that
+    would end the process unhandled (the default action) is turned into ``SystemExit(143)`` while the
+    compiler runs, so that the clean-up runs too."""
     if os.name != "posix":
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
         return p.returncode, p.stderr
+    previous = None
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        return _run_watched(cmd, timeout)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run_watched(cmd: list[str], timeout: float) -> tuple[int, str]:
     with tempfile.TemporaryFile(mode="w+") as err:
         p = subprocess.Popen([sys.executable, "-I", "-S", "-c", _WATCHDOG, *cmd], stdin=subprocess.PIPE,
                              stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
