@@ -205,8 +205,8 @@ def test_stale_build_temporaries_are_swept_by_the_next_build(tmp_path):
     other = root / "old" / "notes.tmp"                                   # not a build temporary: kept
     other.write_text("x")
     os.utime(other, (two_hours_ago, two_hours_ago))
-    path, msg, _ = fb.compile_library(root / "new", "false", ())       # a build that fails at once
-    assert path is None and msg
+    path, compiled, _, msg = fb._obtain(root / "new", "false", ())     # a build that fails at once
+    assert path is None and compiled and msg
     assert not stale.exists() and fresh.exists() and other.exists()
     assert not list((root / "new").iterdir())                            # its own temporary removed
 

@@ -3,6 +3,8 @@
 - :mod:`acship.fused.build`: ``build()`` compiles ``csrc/fused.cpp`` with g++ at first use into a
   cache folder and loads it with ctypes; None and one warning where it cannot (callers then run
   the eager fast path).
+- :mod:`acship.fused.abi`: the kernel's argument lists and ABI version, described once and checked
+  against the library at load (docs/KERNEL_ABI.md).
 - :mod:`acship.fused.episode`: :func:`fused_supported`, :func:`run_fused` (a
   :class:`acship.runs.result.RunResult` equal to the eager runner's to 1e-10 in float64; in
   float32, the kernel's float instantiation, to the tolerances of tests/test_fused_f32.py) and

@@ -152,6 +152,7 @@ def _write_atomic(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
+        os.chmod(tmp, 0o644)           # readable where the cache is shared, as the library is
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -259,7 +260,6 @@ def compile_library(out_dir: Path, cxx: str, flags: tuple[str, ...]) -> tuple[Pa
     """Compile into ``out_dir/fused.so`` atomically, with its record.  Returns (path or None, compiler
     message, seconds); raises OSError when ``out_dir`` cannot be written."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    sweep_stale(out_dir.parent)
     final = out_dir / LIB_NAME
     fd, tmp = tempfile.mkstemp(prefix=".fused.", suffix=".so.tmp", dir=out_dir)
     os.close(fd)
@@ -326,6 +326,8 @@ def _obtain(folder: Path, cxx: str, flags: tuple[str, ...]) -> tuple[Path | None
         if why is None:
             return path, False, 0.0, ""
         _warn_cache(f"the cached kernel {path} {why}; rebuilding it")
+    if folder.parent.is_dir():
+        sweep_stale(folder.parent)      # the cache's fused/ folder: killed builds' leftovers
     built, msg, seconds = compile_library(folder, cxx, flags)
     return built, True, seconds, msg
 
