@@ -240,6 +240,7 @@ def test_learner_step(lib, options, k):
     a1, c1 = np.ascontiguousarray(Wa1.detach().numpy()), np.ascontiguousarray(Wc1.detach().numpy())
     a2, c2 = Wa2.detach().numpy().copy(), Wc2.detach().numpy()[:, :, 0].copy()
     cp = c_prev.copy()
+    a2_init, c2_init = a2.copy(), c2.copy()
     u_ac, stats = np.empty((N, 3)), np.empty((N, 5))
     Na, Nc = a1.shape[2], c1.shape[2]
     ip, dp = arrays(Na=Na, Nc=Nc, kind=1, actor=("network", "fixed-pd").index(lc.actor),
@@ -259,9 +260,11 @@ def test_learner_step(lib, options, k):
         close(stats[alive, j], info[name].numpy()[alive])
     close(cp[alive], learner.c_prev.numpy()[alive])   # c(t) = [q; u_AC] for the next step
     assert (info["n_actor_steps"].numpy()[alive] > 0).any() == (lc.actor == "network")
-    if k > 0:
+    assert np.array_equal(a2[~alive], a2_init[~alive]) and np.array_equal(c2[~alive], c2_init[~alive])
+    assert (a2[alive] != a2_init[alive]).any() == (lc.actor == "network")     # the actor loop moved W_a2
+    if k > 0:                                                                  # the critic loop moved W_c2
         assert (info["n_critic_steps"].numpy()[alive] > 0).all()
-        assert not np.array_equal(c2[alive], c_prev[alive, :Nc])
+        assert (c2[alive] != c2_init[alive]).any(-1).all()
 
 
 def test_divergence_test(lib):
