@@ -27,42 +27,74 @@
 //   while the ship is alive, NaN from its divergence step on (the runner's convention), so the
 //   caller may hand in uninitialised arrays.
 //
-// Ships never interact, so the parallel loop (OpenMP) is over blocks, whole chunks at a time.
+// Ships never interact, so the parallel loop is over blocks, whole chunks at a time: OpenMP
+// threads, or std::thread where the compiler has no OpenMP (docs/KERNEL.md).
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <thread>
+#include <vector>
 #ifdef _OPENMP
 #include <omp.h>
 #endif
+
+// The vector path, chosen at build time (build.py passes -DACSHIP_ISA=n with the matching -m flags;
+// docs/KERNEL.md): 3 AVX-512 (8 double / 16 float lanes, explicit AVX-512F instructions), 2 AVX2 +
+// FMA (4 / 8 lanes, explicit AVX2 and FMA instructions), 1 portable (GCC / Clang vector extensions,
+// 4 / 8 lanes, any target: NEON on ARM64).  Every path runs the same maths: the same operations in
+// the same order, a * b + c fused in one rounding (fmadd below) in the same places, so two paths
+// differ only in the quotient of the tanh (a refined reciprocal on AVX-512 and AVX2, a division
+// on the portable path), each within an ulp of n / d.  Without ACSHIP_ISA, the best the target has.
+#ifndef ACSHIP_ISA
 #if defined(__AVX512F__)
-#include <immintrin.h>
-#define ACSHIP_AVX512 1
+#define ACSHIP_ISA 3
+#elif defined(__AVX2__) && defined(__FMA__)
+#define ACSHIP_ISA 2
 #else
-#define ACSHIP_AVX512 0
+#define ACSHIP_ISA 1
+#endif
+#endif
+#if ACSHIP_ISA == 3 && !defined(__AVX512F__)
+#error "ACSHIP_ISA=3 (avx512) needs a target with AVX-512F (-mavx512f or -march=native)"
+#elif ACSHIP_ISA == 2 && !(defined(__AVX2__) && defined(__FMA__))
+#error "ACSHIP_ISA=2 (avx2) needs a target with AVX2 and FMA (-mavx2 -mfma or -march=native)"
+#elif ACSHIP_ISA < 1 || ACSHIP_ISA > 3
+#error "ACSHIP_ISA must be 1 (portable), 2 (avx2) or 3 (avx512)"
+#endif
+#define ACSHIP_AVX512 (ACSHIP_ISA == 3)
+#define ACSHIP_AVX2 (ACSHIP_ISA == 2)
+#if ACSHIP_AVX512 || ACSHIP_AVX2
+#include <immintrin.h>
 #endif
 
 // GCC's flow analysis reads a lane-by-lane fill of a vector (v[l] = ...) as a use before set
+#ifndef __clang__
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 
 namespace {
 
-// lanes per block: one AVX-512 register of the scalar type, 8 doubles or 16 floats (two AVX2,
-// four SSE2).  16 doubles (two registers per vector, more independent work per loop step)
-// measured 4x slower here: GCC spills the halves.
+// Lanes per block: one register of the path's width, 8 doubles or 16 floats on AVX-512 (two AVX2,
+// four SSE2), 4 doubles or 8 floats on AVX2 and on the portable path (two NEON registers on
+// ARM64).  A lane computes the same numbers whatever the width: W only groups ships.  16 doubles
+// on AVX-512 (two registers per vector, more independent work per loop step) measured 4x slower:
+// GCC spills the halves.
+constexpr int VECTOR_BYTES = ACSHIP_AVX512 ? 64 : 32;
 template <typename T> struct Simd;
 template <> struct Simd<double> {
-    static constexpr int W = 8;
-    typedef double V __attribute__((vector_size(W * sizeof(double))));
-    typedef int64_t I __attribute__((vector_size(W * sizeof(int64_t))));   // lane masks, bits
+    static constexpr int W = VECTOR_BYTES / sizeof(double);
+    typedef double V __attribute__((vector_size(VECTOR_BYTES)));
+    typedef int64_t I __attribute__((vector_size(VECTOR_BYTES)));   // lane masks, bits
 };
 template <> struct Simd<float> {
-    static constexpr int W = 16;
-    typedef float V __attribute__((vector_size(W * sizeof(float))));
-    typedef int32_t I __attribute__((vector_size(W * sizeof(int32_t))));
+    static constexpr int W = VECTOR_BYTES / sizeof(float);
+    typedef float V __attribute__((vector_size(VECTOR_BYTES)));
+    typedef int32_t I __attribute__((vector_size(VECTOR_BYTES)));
 };
 template <typename T> constexpr int W = Simd<T>::W;
 template <typename T> using vec = typename Simd<T>::V;
@@ -124,61 +156,78 @@ template <typename M> inline bool any(M m) {
     return r;
 }
 
-// a * b + c and c - a * b in one rounding where the target has AVX-512 (explicit instructions:
-// contraction is off everywhere else, and every lane runs the same instruction either way)
-inline vd fmadd(vd a, vd b, vd c) {
+// a * b + c and c - a * b in one rounding on every path: explicit instructions on AVX-512 and
+// AVX2 (contraction is off, so the compiler fuses nothing on its own), a lane-wise fma on the
+// portable path (one vector multiply-add where the target has one: NEON, FMA3; a correctly rounded
+// library call where it has none).  Every lane runs the same operation either way.
 #if ACSHIP_AVX512
-    return (vd)_mm512_fmadd_pd((__m512d)a, (__m512d)b, (__m512d)c);
+inline vd fmadd(vd a, vd b, vd c) { return (vd)_mm512_fmadd_pd((__m512d)a, (__m512d)b, (__m512d)c); }
+inline vd fnmadd(vd a, vd b, vd c) { return (vd)_mm512_fnmadd_pd((__m512d)a, (__m512d)b, (__m512d)c); }
+inline vf fmadd(vf a, vf b, vf c) { return (vf)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c); }
+inline vf fnmadd(vf a, vf b, vf c) { return (vf)_mm512_fnmadd_ps((__m512)a, (__m512)b, (__m512)c); }
+#elif ACSHIP_AVX2
+inline vd fmadd(vd a, vd b, vd c) { return (vd)_mm256_fmadd_pd((__m256d)a, (__m256d)b, (__m256d)c); }
+inline vd fnmadd(vd a, vd b, vd c) { return (vd)_mm256_fnmadd_pd((__m256d)a, (__m256d)b, (__m256d)c); }
+inline vf fmadd(vf a, vf b, vf c) { return (vf)_mm256_fmadd_ps((__m256)a, (__m256)b, (__m256)c); }
+inline vf fnmadd(vf a, vf b, vf c) { return (vf)_mm256_fnmadd_ps((__m256)a, (__m256)b, (__m256)c); }
 #else
-    return a * b + c;
-#endif
+template <typename V> inline V fmadd(V a, V b, V c) {
+    V r;
+    for (int l = 0; l < (int)(sizeof(V) / sizeof(a[0])); ++l) r[l] = std::fma(a[l], b[l], c[l]);   // fmaf for float lanes
+    return r;
 }
-inline vd fnmadd(vd a, vd b, vd c) {
-#if ACSHIP_AVX512
-    return (vd)_mm512_fnmadd_pd((__m512d)a, (__m512d)b, (__m512d)c);
-#else
-    return c - a * b;
-#endif
+template <typename V> inline V fnmadd(V a, V b, V c) {
+    V r;
+    for (int l = 0; l < (int)(sizeof(V) / sizeof(a[0])); ++l) r[l] = std::fma(-a[l], b[l], c[l]);
+    return r;
 }
-inline vf fmadd(vf a, vf b, vf c) {
-#if ACSHIP_AVX512
-    return (vf)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c);
-#else
-    return a * b + c;
 #endif
-}
-inline vf fnmadd(vf a, vf b, vf c) {
-#if ACSHIP_AVX512
-    return (vf)_mm512_fnmadd_ps((__m512)a, (__m512)b, (__m512)c);
-#else
-    return c - a * b;
-#endif
-}
 
-// n / d for the tanh below.  With AVX-512: a 14-bit reciprocal, two Newton steps (one for
-// float: 28 bits) and one residual correction (within an ulp of the quotient), which keeps the
-// divider, the bottleneck of a division per tanh, free.  d is never 0, subnormal or infinite there.
+// n / d for the tanh below, d never 0, subnormal or infinite there (it lies in [4.8e3, 1e20]).
+// AVX-512: a 14-bit reciprocal, two Newton steps (one for float: 28 bits) and one residual
+// correction (within an ulp of the quotient), which keeps the divider, the bottleneck of a
+// division per tanh, free.  AVX2: the 12-bit float reciprocal of d rounded to float (d is within
+// float range), three Newton steps (two for float), and the same correction.  Portable: the
+// divided reciprocal 1 / d, one Newton step and the same correction.  Newton's steps converge to
+// the same reciprocal from any of these starts, so the three paths give the same quotient (tested
+// over whole episodes, tests/test_fused_paths.py).
 inline vd tanh_div(vd n, vd d) {
-#if ACSHIP_AVX512
+#if ACSHIP_AVX512 || ACSHIP_AVX2
     const vd one = splat(1.0);
+#if ACSHIP_AVX512
     vd y = (vd)_mm512_rcp14_pd((__m512d)d);
+#else
+    vd y = (vd)_mm256_cvtps_pd(_mm_rcp_ps(_mm256_cvtpd_ps((__m256d)d)));
+    y = fmadd(y, fnmadd(d, y, one), y);
+#endif
     y = fmadd(y, fnmadd(d, y, one), y);
     y = fmadd(y, fnmadd(d, y, one), y);
     const vd q = n * y;
     return fmadd(fnmadd(d, q, n), y, q);
 #else
-    return n / d;
+    vd y = 1.0 / d;                       // the reciprocal the Newton steps above converge to
+    y = fmadd(y, fnmadd(d, y, splat(1.0)), y);
+    const vd q = n * y;
+    return fmadd(fnmadd(d, q, n), y, q);
 #endif
 }
 inline vf tanh_div(vf n, vf d) {
-#if ACSHIP_AVX512
+#if ACSHIP_AVX512 || ACSHIP_AVX2
     const vf one = splat(1.0f);
+#if ACSHIP_AVX512
     vf y = (vf)_mm512_rcp14_ps((__m512)d);
+#else
+    vf y = (vf)_mm256_rcp_ps((__m256)d);
+    y = fmadd(y, fnmadd(d, y, one), y);
+#endif
     y = fmadd(y, fnmadd(d, y, one), y);
     const vf q = n * y;
     return fmadd(fnmadd(d, q, n), y, q);
 #else
-    return n / d;
+    vf y = 1.0f / d;
+    y = fmadd(y, fnmadd(d, y, splat(1.0f)), y);
+    const vf q = n * y;
+    return fmadd(fnmadd(d, q, n), y, q);
 #endif
 }
 
@@ -867,6 +916,19 @@ template <typename T> int64_t block_size(int64_t Na, int64_t Nc) {   // values o
     return c.n_vec * W<T>;
 }
 
+// threads when the caller asks for 0: OpenMP's default (OMP_NUM_THREADS, else the CPUs); without
+// OpenMP, OMP_NUM_THREADS too, else the hardware's thread count
+inline int64_t default_threads() {
+#ifdef _OPENMP
+    return omp_get_max_threads();
+#else
+    const char* env = std::getenv("OMP_NUM_THREADS");
+    const long n = env ? std::strtol(env, nullptr, 10) : 0;
+    if (n > 0) return n;
+    return std::max<int64_t>(1, (int64_t)std::thread::hardware_concurrency());
+#endif
+}
+
 // Run control steps [k0, k1) of an episode for every ship.  Returns 0, or a negative code:
 // -1 bad sizes (also a float run of 2^24 steps or more: float lanes hold the step counts),
 // -2 out of memory.
@@ -913,25 +975,15 @@ template <typename T> int run(const int64_t* ip, const double* dp, void* const* 
     layout(c);
     const int64_t n_blocks = (c.B + W<T> - 1) / W<T>;
     const int64_t stride = c.n_vec * W<T>;
-    int status = 0;
-#ifdef _OPENMP
-    const int nt = c.threads > 0 ? (int)c.threads : omp_get_max_threads();
-#pragma omp parallel num_threads(nt)
-#endif
-    {
+    // one worker: its own aligned state buffer and scratch, then blocks from next_block() until
+    // it returns n_blocks or more; every block runs whole chunks in one thread
+    std::atomic<int> status{0};
+    auto worker = [&](auto next_block) {
         Scratch<T> sc;
         vec<T>* S = (vec<T>*)std::aligned_alloc(64, (size_t)(c.n_vec * (int64_t)sizeof(vec<T>)));
         const bool ok = S != nullptr && sc.alloc(c.Na, c.Nc);
-        if (!ok) {
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-            status = -2;
-        }
-#ifdef _OPENMP
-#pragma omp for schedule(dynamic, 1)
-#endif
-        for (int64_t blk = 0; blk < n_blocks; ++blk) {
+        if (!ok) status.store(-2);
+        for (int64_t blk = next_block(); blk < n_blocks; blk = next_block()) {
             if (!ok) continue;
             T* src = c.blob + blk * stride;
             std::memcpy((void*)S, src, (size_t)stride * sizeof(T));
@@ -939,8 +991,29 @@ template <typename T> int run(const int64_t* ip, const double* dp, void* const* 
             std::memcpy(src, (const void*)S, (size_t)stride * sizeof(T));
         }
         std::free(S);
+    };
+    const int nt = (int)std::max<int64_t>(1, std::min<int64_t>(c.threads > 0 ? c.threads : default_threads(),
+                                                                n_blocks));
+    std::atomic<int64_t> counter{0};   // blocks handed out one at a time, as schedule(dynamic, 1)
+    auto next = [&counter]() { return counter.fetch_add(1); };
+#ifdef _OPENMP
+#pragma omp parallel num_threads(nt)
+    worker(next);
+#else
+    // no OpenMP: std::thread over the blocks (the calling thread is one of the nt); a thread that
+    // cannot be started leaves its share to the others
+    std::vector<std::thread> pool;
+    for (int i = 1; i < nt; ++i) {
+        try {
+            pool.emplace_back([&]() { worker(next); });
+        } catch (...) {
+            break;
+        }
     }
-    return status;
+    worker(next);
+    for (auto& th : pool) th.join();
+#endif
+    return status.load();
 }
 
 // vtanh over an array (tests: its accuracy against std::tanh; bench: its cost per element)
@@ -986,6 +1059,19 @@ int fused_run_f32(const int64_t* ip, const double* dp, void* const* pp) { return
 
 void fused_tanh(int64_t n, const double* x, double* y) { tanh_array(n, x, y); }
 void fused_tanh_f32(int64_t n, const float* x, float* y) { tanh_array(n, x, y); }
+
+// What this build runs (bench, build.py): its vector path ("avx512", "avx2" or "portable", see
+// ACSHIP_ISA), whether its threads are OpenMP's (1) or std::thread's (0), and the thread count
+// that threads = 0 gives.
+const char* fused_isa() { return ACSHIP_AVX512 ? "avx512" : ACSHIP_AVX2 ? "avx2" : "portable"; }
+int fused_openmp() {
+#ifdef _OPENMP
+    return 1;
+#else
+    return 0;
+#endif
+}
+int64_t fused_default_threads() { return default_threads(); }
 
 // The machine's multiply-add rate (bench: the physical estimate): 8 independent chains of
 // W-lane a = a * m + b, `iters` times; returns a sum so that nothing is optimised away.
