@@ -150,10 +150,26 @@ enum { M_SQ = 0, M_IAE = 3, M_MAX = 6, M_EFFORT = 9, M_TV = 10, M_PER_WINDOW = 1
 template <typename T> inline vec<T> splat(T x) { return vec<T>{} + x; }
 inline vd vabs(vd x) { return (vd)((vl)x & (vl{} + 0x7fffffffffffffffLL)); }
 inline vf vabs(vf x) { return (vf)((vi)x & (vi{} + 0x7fffffff)); }
+// bit l set where lane l of the mask m is set (movemask on AVX2: the lane-by-lane loop would go
+// through general registers there)
+#if ACSHIP_AVX2
+inline unsigned lane_bits(vl m) { return (unsigned)_mm256_movemask_pd((__m256d)m); }
+inline unsigned lane_bits(vi m) { return (unsigned)_mm256_movemask_ps((__m256)m); }
+#else
+template <typename M> inline unsigned lane_bits(M m) {
+    unsigned r = 0;
+    for (int l = 0; l < (int)(sizeof(M) / sizeof(m[0])); ++l) r |= (unsigned)(m[l] != 0) << l;
+    return r;
+}
+#endif
 template <typename M> inline bool any(M m) {
+#if ACSHIP_AVX2
+    return lane_bits(m) != 0;
+#else
     bool r = false;
     for (int l = 0; l < (int)(sizeof(M) / sizeof(m[0])); ++l) r |= m[l] != 0;
     return r;
+#endif
 }
 
 // a * b + c and c - a * b in one rounding on every path: explicit instructions on AVX-512 and
@@ -249,14 +265,19 @@ inline vd tanh_small(vd x, vd& den) {   // x + x s P(s) / Q(s) as (num, den)
 inline vd tanh_large(vd z, vl sign, vd& den) {  // sign (e - 1) / (e + 1), e = exp(2z), as (num, den)
     vd t = z + z;
     t = (t > 44.0) ? splat(44.0) : t;                              // exp(44) -> tanh = 1 exactly
-    const vd nd = fmadd(t, splat(1.4426950408889634073599), splat(6755399441055744.0)) - 6755399441055744.0;
+    const vd biased = fmadd(t, splat(1.4426950408889634073599), splat(6755399441055744.0));   // 1.5 2^52 + n
+    const vd nd = biased - 6755399441055744.0;
     const vd r = fnmadd(nd, splat(1.42860682030941723212E-6), fnmadd(nd, splat(6.93145751953125E-1), t));
     const vd rr = r * r;
     const vd p = r * fmadd(fmadd(splat(1.26177193074810590878E-4), rr, splat(3.02994407707441961300E-2)), rr,
                            splat(9.99999999999999999910E-1));
     const vd q = fmadd(fmadd(fmadd(splat(3.00198505138664455042E-6), rr, splat(2.52448340349684104192E-3)), rr,
                              splat(2.27265548208155028766E-1)), rr, splat(2.00000000000000000009E0));
+#if ACSHIP_AVX512
     const vl ni = __builtin_convertvector(nd, vl);
+#else   // no double -> int64 conversion below AVX-512: n from the bits (the ulp of 1.5 2^52 is 1)
+    const vl ni = (vl)biased - (vl)splat(6755399441055744.0);
+#endif
     const vd A = (vd)((ni + 1023) << 52) * (q + p), Bq = q - p;
     den = A + Bq;
     return (vd)((vl)(A - Bq) | sign);
@@ -265,8 +286,13 @@ inline vd vtanh(vd x) {
     const vl sign = (vl)x & (vl{} + (int64_t)0x8000000000000000ULL);
     const vd z = (vd)((vl)x ^ sign);
     const vl small = z < 0.625;
+#if ACSHIP_AVX2
+    const unsigned bits = lane_bits(small);
+    const bool any_small = bits != 0, all_small = bits == (1u << W<double>) - 1;
+#else
     bool any_small = false, all_small = true;
     for (int l = 0; l < W<double>; ++l) { any_small |= small[l] != 0; all_small &= small[l] != 0; }
+#endif
     vd num, den;
     // a branch only skips work: each lane takes its own branch's value whichever are computed
     if (all_small) {
@@ -312,8 +338,13 @@ inline vf vtanh(vf x) {
     const vi sign = (vi)x & (vi{} + (int32_t)0x80000000u);
     const vf z = (vf)((vi)x ^ sign);
     const vi small = z < 0.625f;
+#if ACSHIP_AVX2
+    const unsigned bits = lane_bits(small);
+    const bool any_small = bits != 0, all_small = bits == (1u << W<float>) - 1;
+#else
     bool any_small = false, all_small = true;
     for (int l = 0; l < W<float>; ++l) { any_small |= small[l] != 0; all_small &= small[l] != 0; }
+#endif
     // a branch only skips work: each lane takes its own branch's value whichever are computed
     if (all_small) return tanh_small(x);
     vf den;
