@@ -11,7 +11,9 @@ each configuration: the fused run three times (the fastest is shown), the others
 eager fast path (``simulate``, implementation ``fast``) and the NumPy port
 (:func:`acship.bench.numpy_port_episode`, one ship at a time) are stopped after ``budget``
 seconds and their episode time extrapolated from the control steps run (marked ``~``); the
-port's time for B ships is B times its time per ship.
+port's time for B ships is B times its time per ship.  Every row names the kernel that ran (its
+vector path, compiler and version, OpenMP or std::thread; docs/KERNEL.md), its thread count and
+the CPU model.
 
 The physical estimate: torch.tanh on 1e7 float64 numbers (per element, one thread), the kernel's
 own vector tanh (in cache), the machine's multiply-add rate (the kernel's FMA loop), and the tanh
@@ -31,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..fused.build import BASE_FLAGS, NATIVE_FLAGS, build, compile_library, compiler
+from ..fused.build import build, build_summary, compile_library, compiler
 from ..fused.episode import run_fused
 from ..runs.metrics import t_quantile
 from ..runs.runner import Simulation
@@ -98,7 +100,7 @@ def physical_estimate(lib) -> dict:
     fma_gflops = 64 * 2 * iters / (time.perf_counter() - t0) / 1e9
     t0 = time.perf_counter()
     lib.fused_muladd_loop(iters)
-    muladd_gflops = 8 * 8 * 2 * iters / (time.perf_counter() - t0) / 1e9
+    muladd_gflops = 8 * lib.fused_block_width() * 2 * iters / (time.perf_counter() - t0) / 1e9   # 8 chains
     return {"torch_tanh_ns_per_element": torch_tanh_ns, "kernel_tanh_ns_per_element": kernel_tanh_ns,
             "kernel_tanh_small_ns_per_element": kernel_ns["small"],
             "fma_gflops": fma_gflops, "muladd_gflops": muladd_gflops}
@@ -113,12 +115,13 @@ def tanh_per_ship_step(cfg) -> int:
     return Na + 3 + Nc + Nc + lc.n_a * (3 + Nc) + 3 + Nc
 
 
-def build_time() -> dict:
+def build_time(lib) -> dict:
+    """One compile of the kernel with the flags ``lib`` was built with, and a load from the cache."""
     cxx = compiler()
     if cxx is None:
         return {"compile_s": None}
     with tempfile.TemporaryDirectory() as d:
-        path, msg, seconds = compile_library(Path(d), cxx, BASE_FLAGS + NATIVE_FLAGS)
+        path, msg, seconds = compile_library(Path(d), cxx, tuple(lib.acship_build_info["flags"]))
     t0 = time.perf_counter()
     build()
     return {"compile_s": seconds, "compile_ok": path is not None, "load_from_cache_s": time.perf_counter() - t0,
@@ -130,6 +133,8 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
     if lib is None:
         raise SystemExit("bench_fused: the fused kernel cannot be built here (see the warning)")
     meta = machine_info()
+    meta["kernel"] = build_summary(lib)
+    meta["build_flags"] = lib.acship_build_info["flags"]
     meta["load_avg_before"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     t_quantile(0.975, 3)                                           # lazy imports off the clock
     run_fused(bench_config("actdc", 2, duration=0.1), lib=lib)    # warm-up
@@ -154,6 +159,7 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
                "eager_fast_s": e["episode_s"], "eager_complete": e["complete"],
                "numpy_port_s": B * numpy_row["episode_s"] if kind == "actdc" else None,   # float64
                "numpy_complete": numpy_row["complete"]}
+        row["kernel"], row["cpu"] = meta["kernel"], meta["cpu"]   # the fused column's path, compiler, CPU
         row["fused_vs_eager"] = row["eager_fast_s"] / row["fused_s"]
         row["fused_vs_numpy"] = None if row["numpy_port_s"] is None else row["numpy_port_s"] / row["fused_s"]
         rows.append(row)
@@ -165,7 +171,7 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
     phys["steps"] = cfg.steps
     phys["actdc_b1024_tanh_bound_s"] = n_tanh * phys["kernel_tanh_ns_per_element"] * 1e-9
     phys["actdc_b1024_tanh_bound_torch_s"] = n_tanh * phys["torch_tanh_ns_per_element"] * 1e-9
-    bt = build_time()
+    bt = build_time(lib)
     meta["load_avg_after"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     report = {"meta": meta, "numpy_port_per_ship": numpy_row, "rows": rows, "physical": phys, "build": bt,
               "budget_s": budget, "duration_s": duration}
@@ -176,7 +182,7 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
 
 
 HEADER = (f"{'controller':<10} {'B':>5} {'thr':>3} {'dtype':>7} {'fused s':>9} {'(slowest)':>9} {'eager fast s':>13} "
-          f"{'NumPy port s':>13} {'x eager':>8} {'x NumPy':>8}")
+          f"{'NumPy port s':>13} {'x eager':>8} {'x NumPy':>8}  {'kernel (path, compiler, threads)':<32} cpu")
 
 
 def _fmt(r: dict) -> str:
@@ -185,7 +191,8 @@ def _fmt(r: dict) -> str:
     xn = "-" if r["fused_vs_numpy"] is None else f"{r['fused_vs_numpy']:.0f}"
     dt = r.get("dtype", "float64")   # reports written before the float32 rows have none
     return (f"{r['controller']:<10} {r['batch']:>5} {r['threads']:>3} {dt:>7} {r['fused_s']:>9.3f} "
-            f"{r['fused_slowest_s']:>9.3f} {e:>13} {n:>13} {r['fused_vs_eager']:>8.0f} {xn:>8}")
+            f"{r['fused_slowest_s']:>9.3f} {e:>13} {n:>13} {r['fused_vs_eager']:>8.0f} {xn:>8}  "
+            f"{r.get('kernel', '-'):<32} {r.get('cpu', '-')}")
 
 
 def _summary(rep: dict) -> str:
@@ -195,15 +202,15 @@ def _summary(rep: dict) -> str:
                  f"~: stopped after {rep['budget_s']} s and extrapolated; NumPy port (float64): B x its time for "
                  "one ship")
     lines.append(f"  torch.tanh, 1e7 float64, 1 thread: {p['torch_tanh_ns_per_element']:.2f} ns/element; the kernel's "
-                 f"vector tanh (in cache): {p['kernel_tanh_ns_per_element']:.2f} ns/element on |x| < 2, "
-                 f"{p['kernel_tanh_small_ns_per_element']:.2f} on |x| < 0.6")
+                 f"vector tanh ({m.get('kernel', '-')}, in cache): {p['kernel_tanh_ns_per_element']:.2f} ns/element "
+                 f"on |x| < 2, {p['kernel_tanh_small_ns_per_element']:.2f} on |x| < 0.6")
     lines.append(f"  FMA loop: {p['fma_gflops']:.1f} GFLOP/s; multiply-add without fusion: "
                  f"{p['muladd_gflops']:.1f} GFLOP/s (one thread)")
     lines.append(f"  AC-TDC: {p['tanh_per_ship_step']} tanh per ship-step; B = 1024, {p['steps']} steps: "
                  f"{p['actdc_b1024_tanh_bound_s']:.2f} s of kernel tanh alone "
                  f"({p['actdc_b1024_tanh_bound_torch_s']:.2f} s at torch.tanh's rate), one thread")
     if b.get("compile_s") is not None:
-        lines.append(f"  build: {b['compile_s']:.2f} s to compile (g++ -O3 -march=native), "
+        lines.append(f"  build: {b['compile_s']:.2f} s to compile ({' '.join(m.get('build_flags') or [])}), "
                      f"{1e3 * b['load_from_cache_s']:.1f} ms to load from the cache")
     la, lb = m.get("load_avg_before"), m.get("load_avg_after")
     if la and lb:

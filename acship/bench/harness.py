@@ -219,7 +219,7 @@ def _run_fused(spec: dict) -> dict:
     first, a short warm-up run, then the timed episode on ``fused_threads`` OpenMP threads."""
     import numpy as np
 
-    from ..fused.build import build
+    from ..fused.build import build, build_summary
     from ..fused.episode import run_fused
 
     t0 = time.perf_counter()
@@ -247,7 +247,8 @@ def _run_fused(spec: dict) -> dict:
             "ship_steps_per_s": B * T / wall, "peak_rss_mib": _peak_rss_mib(), "rss_before_mib": rss0,
             "mean_critic_steps": nc, "mean_actor_steps": na, "threads": threads,
             "record_every": cfg.record.every, "label": spec.get("label", ""), "build_s": build_s,
-            "compiled_now": bool(getattr(lib, "acship_build_info", {}).get("compiled_now", False))}
+            "compiled_now": bool(getattr(lib, "acship_build_info", {}).get("compiled_now", False)),
+            "kernel": build_summary(lib)}
 
 
 def run_one(spec: dict) -> dict:

@@ -5,7 +5,8 @@ from __future__ import annotations
 from .harness import FUSED_SPEEDUP_TARGETS, SPEEDUP_TARGET, TARGETS
 
 HEADER = (f"{'controller':<10} {'path':<8} {'device':<6} {'dtype':<8} {'B':>6} {'rec':>4} {'episode s':>10} "
-          f"{'ship-steps/s':>13} {'x NumPy':>8} {'peak MiB':>9} {'critic':>7} {'actor':>6} {'load':>5}")
+          f"{'ship-steps/s':>13} {'x NumPy':>8} {'peak MiB':>9} {'critic':>7} {'actor':>6} {'load':>5} {'thr':>3}  "
+          f"{'kernel (path, compiler, threads)':<32} cpu")
 
 
 def _fmt(row: dict, numpy_rate: float | None) -> str:
@@ -26,7 +27,8 @@ def _fmt(row: dict, numpy_rate: float | None) -> str:
     return (f"{row['controller']:<10} {row['implementation'][:8]:<8} {row['device']:<6} {row['dtype']:<8} "
             f"{b:>6} {rec:>4} {mark}{row['episode_s']:>9.2f} {speed:>13.4g} {ratio:>8} {mem:>9.0f} "
             f"{steps(row['mean_critic_steps']):>7} {steps(row['mean_actor_steps']):>6} "
-            f"{'' if load is None else f'{load:.1f}':>5}")
+            f"{'' if load is None else f'{load:.1f}':>5} {row.get('threads') or '-':>3}  "
+            f"{row.get('kernel', '-'):<32} {row.get('cpu', '-')}")
 
 
 def _select(rows, key, record_every=1):

@@ -62,6 +62,7 @@ def cmd_bench(args) -> int:
         for spec in order:
             bar.set_postfix_str(spec_name(spec))  # which configuration runs (each one up to its budget)
             row = _run_subprocess(spec)
+            row.setdefault("cpu", meta["cpu"])        # every row names the machine it ran on
             bar.update(1)
             if row.get("kind") == "recording_share":
                 shares.append(row)
@@ -126,10 +127,8 @@ def _fused_lines(rows: list[dict], quick: bool) -> None:
     if big is not None and (big, 1) in ac and (big, 2) in ac:
         t1, t2 = ac[(big, 1)]["episode_s"], ac[(big, 2)]["episode_s"]
         print(f"  fused, AC-TDC B = {big}: 1 thread {t1:.2f} s, 2 threads {t2:.2f} s ({t1 / t2:.2f}x)")
-    if quick:
-        return
     from ..bench.fused import physical_estimate, tanh_per_ship_step
-    from ..fused.build import build
+    from ..fused.build import build, build_summary
 
     lib = build()
     if lib is None:
@@ -138,7 +137,10 @@ def _fused_lines(rows: list[dict], quick: bool) -> None:
     n_tanh = tanh_per_ship_step(bench_config("actdc", 1))
     print(f"  physical estimate: {n_tanh} tanh per AC-TDC ship-step (Table 2 budgets, csrc/fused.cpp); this "
           f"machine, one thread: torch.tanh {phys['torch_tanh_ns_per_element']:.2f} ns, the kernel's vector tanh "
-          f"{phys['kernel_tanh_ns_per_element']:.2f} ns per element, FMA {phys['fma_gflops']:.1f} GFLOP/s")
+          f"({build_summary(lib)}) {phys['kernel_tanh_ns_per_element']:.2f} ns per element, "
+          f"FMA {phys['fma_gflops']:.1f} GFLOP/s")
+    if quick:   # the tanh rates above are measured as in a full run; --quick's episodes floor nothing
+        return
     for (B, thr), r in sorted(ac.items()):
         if thr != 1:
             continue
