@@ -36,7 +36,7 @@ import warnings
 from pathlib import Path
 
 from ..logs import get_logger
-from .flags import build_flags, compiler_tag, cpu_signature, openmp_support, requested_isa
+from .flags import build_flags, compiler_tag, cpu_signature, openmp_choice, requested_isa
 
 SOURCE = Path(__file__).resolve().parent / "csrc" / "fused.cpp"
 ABI_VERSION = 2   # 2: the float32 instantiation (fused_run_f32, ...)
@@ -190,7 +190,7 @@ def build() -> ctypes.CDLL | None:
                                      "compiler_version": version, "compiled_now": compiled,
                                      "compile_seconds": seconds, "isa": lib.fused_isa().decode(),
                                      "openmp": openmp, "default_threads": int(lib.fused_default_threads())}
-            if not openmp and not _said_no_openmp:
+            if not openmp:                          # once: the library is loaded once per process
                 _say_no_openmp(cxx, version)
             _loaded[str(folder / LIB_NAME)] = lib   # also when it was built in a temporary folder
             return lib
@@ -198,16 +198,11 @@ def build() -> ctypes.CDLL | None:
         return None
 
 
-_said_no_openmp = False
-
-
 def _say_no_openmp(cxx: str, version: str) -> None:
     """The one line a process logs when its kernel has no OpenMP (docs/KERNEL.md)."""
-    global _said_no_openmp
-    _said_no_openmp = True
-    why = openmp_support(cxx, version, cache_root() / "fused")[1]
-    LOG.warning(f"acship.fused: {Path(cxx).name} has no OpenMP (-fopenmp: {why or 'not used'}); the kernel runs "
-                "its ship blocks on std::thread")
+    why = openmp_choice(cxx, version, cache_root() / "fused")[1]
+    LOG.warning(f"acship.fused: built without OpenMP ({Path(cxx).name}: {why or 'not used'}); the kernel runs its "
+                "ship blocks on std::thread")
 
 
 def build_summary(lib) -> str:

@@ -5,7 +5,8 @@
   ``avx512``, ``avx2`` or ``portable``.  A path this CPU cannot run is a ConfigError naming the
   setting, the CPU and its instruction sets; a word outside these names them.
 - Threads: ``-fopenmp`` where a probe program builds and runs with it (the answer kept in the
-  cache, one file per compiler), else ``-pthread`` and the kernel's std::thread pool.
+  cache, one file per compiler), else ``-pthread`` and the kernel's std::thread pool;
+  ``$ACSHIP_FUSED_OPENMP=0`` asks for the pool.
 - What this CPU runs: /proc/cpuinfo's flags (sysctl on macOS; the compiler's ``-march=native``
   macros where neither lists them); ``$ACSHIP_FUSED_CPU_FLAGS`` stands for them (a test hook).
 """
@@ -46,6 +47,8 @@ ISA_TARGETS = {
 }
 #: the CPU flags each path needs (/proc/cpuinfo names)
 ISA_NEEDS = {"avx512": ("avx512f",), "avx2": ("avx2", "fma"), "portable": ()}
+#: 0: build without OpenMP (the std::thread pool) whatever the compiler has
+OPENMP_ENV = "ACSHIP_FUSED_OPENMP"
 #: a test hook: these instruction-set flags (space separated) stand for the CPU's
 CPU_FLAGS_ENV = "ACSHIP_FUSED_CPU_FLAGS"
 
@@ -188,10 +191,22 @@ def openmp_support(cxx: str, version: str, cache_dir: Path) -> tuple[bool, str]:
     return ok, why
 
 
+def openmp_choice(cxx: str, version: str, cache_dir: Path) -> tuple[bool, str]:
+    """(use OpenMP, why not): ``$ACSHIP_FUSED_OPENMP=0`` builds the std::thread pool whatever the
+    compiler has; unset, ``auto`` or ``1``: OpenMP where :func:`openmp_support` finds it."""
+    want = os.environ.get(OPENMP_ENV, "").strip().lower()
+    if want not in ("", "auto", "1", "0"):
+        raise ConfigError(f"{OPENMP_ENV}: {want!r} is not allowed; use 0 (std::thread) or auto (OpenMP where the "
+                          "compiler has it)")
+    if want == "0":
+        return False, f"{OPENMP_ENV}=0"
+    return openmp_support(cxx, version, cache_dir)
+
+
 def build_flags(cxx: str, version: str, cache_dir: Path) -> list[tuple[str, tuple[str, ...]]]:
     """(path, flags) of each build to try, in turn: :func:`resolve_isa`'s paths, each with its
-    target flag sets, OpenMP's flags where the compiler has it."""
-    omp, _ = openmp_support(cxx, version, cache_dir)
+    target flag sets, OpenMP's flags where :func:`openmp_choice` says so."""
+    omp, _ = openmp_choice(cxx, version, cache_dir)
     threads = OPENMP_FLAGS if omp else NO_OPENMP_FLAGS
     return [(isa, BASE_FLAGS + threads + target + (f"-DACSHIP_ISA={ISA_CODES[isa]}",))
             for isa in resolve_isa(cxx) for target in ISA_TARGETS[isa]]
