@@ -21,6 +21,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from ..errors import ConfigError
@@ -153,17 +154,21 @@ def cpu_signature() -> str:
     return f"{platform.machine()}|{model}|{' '.join(sorted(flags or []))}"
 
 
+#: seconds a cached "no OpenMP" answer holds
+OPENMP_NO_TTL_S = 600
 OPENMP_PROBE = "#include <omp.h>\nint main() { return omp_get_max_threads() > 0 ? 0 : 1; }\n"
 
 
 def openmp_support(cxx: str, version: str, cache_dir: Path) -> tuple[bool, str]:
     """(True, "") where ``cxx -fopenmp`` builds a program that runs, else (False, why).  The answer
-    is kept in the cache (one file per compiler and version), so a process pays the probe once."""
+    is kept in the cache (one file per compiler and version) so that processes do not pay the probe
+    again: a yes for good, a no for :data:`OPENMP_NO_TTL_S` (OpenMP may be installed meanwhile)."""
     key = hashlib.sha256(repr((cxx, version, OPENMP_PROBE)).encode()).hexdigest()[:16]
     memo = cache_dir / f"openmp-{key}.txt"
     try:
         text = memo.read_text()
-        if text[:1] in ("0", "1"):
+        fresh = text[:1] == "1" or time.time() - memo.stat().st_mtime < OPENMP_NO_TTL_S
+        if text[:1] in ("0", "1") and fresh:
             return text[:1] == "1", text[2:].strip()
     except OSError:
         pass
