@@ -203,7 +203,8 @@ template <typename V> inline V fnmadd(V a, V b, V c) {
 // AVX-512: a 14-bit reciprocal, two Newton steps (one for float: 28 bits) and one residual
 // correction (within an ulp of the quotient), which keeps the divider, the bottleneck of a
 // division per tanh, free.  AVX2: the 12-bit float reciprocal of d rounded to float (d is within
-// float range), three Newton steps (two for float), and the same correction.  Portable: the
+// float range), a third-order step (36 bits) and a Newton step (two Newton steps for float), and
+// the same correction.  Portable: the
 // divided reciprocal 1 / d, one Newton step and the same correction.  Newton's steps converge to
 // the same reciprocal from any of these starts, so the three paths give the same quotient (tested
 // over whole episodes, tests/test_fused_paths.py).
@@ -212,11 +213,12 @@ inline vd tanh_div(vd n, vd d) {
     const vd one = splat(1.0);
 #if ACSHIP_AVX512
     vd y = (vd)_mm512_rcp14_pd((__m512d)d);
+    y = fmadd(y, fnmadd(d, y, one), y);
 #else
     vd y = (vd)_mm256_cvtps_pd(_mm_rcp_ps(_mm256_cvtpd_ps((__m256d)d)));
-    y = fmadd(y, fnmadd(d, y, one), y);
+    const vd e = fnmadd(d, y, one);
+    y = fmadd(y, fmadd(e, e, e), y);      // a third-order step: 12 -> 36 bits
 #endif
-    y = fmadd(y, fnmadd(d, y, one), y);
     y = fmadd(y, fnmadd(d, y, one), y);
     const vd q = n * y;
     return fmadd(fnmadd(d, q, n), y, q);
