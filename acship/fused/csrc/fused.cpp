@@ -47,9 +47,10 @@
 // docs/KERNEL.md): 3 AVX-512 (8 double / 16 float lanes, explicit AVX-512F instructions), 2 AVX2 +
 // FMA (4 / 8 lanes, explicit AVX2 and FMA instructions), 1 portable (GCC / Clang vector extensions,
 // 4 / 8 lanes, any target: NEON on ARM64).  Every path runs the same maths: the same operations in
-// the same order, a * b + c fused in one rounding (fmadd below) in the same places, so two paths
-// differ only in the quotient of the tanh (a refined reciprocal on AVX-512 and AVX2, a division
-// on the portable path), each within an ulp of n / d.  Without ACSHIP_ISA, the best the target has.
+// the same order, a * b + c fused in one rounding (fmadd below) in the same places; only the
+// first reciprocal of the tanh's quotient differs (tanh_div), and the Newton steps that follow
+// converge to the same one, so a ship's numbers are the same on every path (tested to 1e-12 in
+// float64 over whole episodes).  Without ACSHIP_ISA, the best the target has.
 #ifndef ACSHIP_ISA
 #if defined(__AVX512F__)
 #define ACSHIP_ISA 3
@@ -76,6 +77,9 @@
 #ifndef __clang__
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #endif
+// the vector types' calling convention differs with the target's registers: these functions are
+// all internal, so nothing crosses a boundary compiled for another target
+#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace {
 
@@ -189,7 +193,7 @@ inline vf fnmadd(vf a, vf b, vf c) { return (vf)_mm256_fnmadd_ps((__m256)a, (__m
 #else
 template <typename V> inline V fmadd(V a, V b, V c) {
     V r;
-    for (int l = 0; l < (int)(sizeof(V) / sizeof(a[0])); ++l) r[l] = std::fma(a[l], b[l], c[l]);   // fmaf for float lanes
+    for (int l = 0; l < (int)(sizeof(V) / sizeof(a[0])); ++l) r[l] = std::fma(a[l], b[l], c[l]);   // fmaf: float
     return r;
 }
 template <typename V> inline V fnmadd(V a, V b, V c) {
