@@ -16,8 +16,9 @@ vector path, compiler and version, OpenMP or std::thread; docs/KERNEL.md), its t
 the CPU model.
 
 The physical estimate: torch.tanh on 1e7 float64 numbers (per element, one thread), the kernel's
-own vector tanh (in cache), the machine's multiply-add rate (the kernel's FMA loop), and the tanh
-count of an AC-TDC control step, which bound the fused episode from below.  And the build: one
+own vector tanh (in cache; each the best of several trials), the machine's multiply-add rate
+(the kernel's FMA loop), and the tanh count of an AC-TDC control step, which bound the fused
+episode from below.  And the build: one
 compile of csrc/fused.cpp into a temporary folder, and a load from the cache.
 """
 
@@ -75,24 +76,40 @@ def _numpy_port_time(budget: float | None, duration: float) -> dict:
 
 
 def physical_estimate(lib) -> dict:
-    """tanh and multiply-add rates of this machine, one thread."""
+    """tanh and multiply-add rates of this machine, one thread.  Each tanh rate is the best of
+    several timed trials (torch.tanh: 5 passes over 1e7 float64; the kernel's ``fused_tanh``: 40
+    trials of 50 calls over 8192 values in cache), so that a trial another process interrupted
+    on a shared machine does not count."""
     torch.set_num_threads(1)
     x = torch.rand(10 ** 7, dtype=torch.float64) * 4.0 - 2.0
     y = torch.empty_like(x)
     torch.tanh(x, out=y)                                   # first touch of y
-    t0 = time.perf_counter()
-    for _ in range(3):
+    passes = []
+    for _ in range(5):
+        t0 = time.perf_counter()
         torch.tanh(x, out=y)
-    torch_tanh_ns = (time.perf_counter() - t0) / 3 / x.numel() * 1e9
-    reps = 2000
+        passes.append(time.perf_counter() - t0)
+    torch_tanh_ns = min(passes) / x.numel() * 1e9
     kernel_ns = {}
     for label, lo in (("mixed", 2.0), ("small", 0.6)):   # |x| < 2 (both branches), |x| < 0.6 (one)
         xs = np.random.default_rng(0).uniform(-lo, lo, 8192)
         ys = np.empty_like(xs)
-        t0 = time.perf_counter()
-        for _ in range(reps):
-            lib.fused_tanh(xs.size, xs.ctypes.data, ys.ctypes.data)
-        kernel_ns[label] = (time.perf_counter() - t0) / reps / xs.size * 1e9
+        trials = []
+        for _ in range(40):
+            t0 = time.perf_counter()
+            for _ in range(50):
+                lib.fused_tanh(xs.size, xs.ctypes.data, ys.ctypes.data)
+            trials.append(time.perf_counter() - t0)
+        kernel_ns[label] = min(trials) / 50 / xs.size * 1e9
+        if label == "mixed":                                # torch.tanh on the same values, the same way
+            xt, yt = torch.from_numpy(xs), torch.empty(xs.size, dtype=torch.float64)
+            trials = []
+            for _ in range(40):
+                t0 = time.perf_counter()
+                for _ in range(50):
+                    torch.tanh(xt, out=yt)
+                trials.append(time.perf_counter() - t0)
+            torch_cache_ns = min(trials) / 50 / xs.size * 1e9
     kernel_tanh_ns = kernel_ns["mixed"]
     iters = 2 * 10 ** 7
     t0 = time.perf_counter()
@@ -101,7 +118,8 @@ def physical_estimate(lib) -> dict:
     t0 = time.perf_counter()
     lib.fused_muladd_loop(iters)
     muladd_gflops = 8 * lib.fused_block_width() * 2 * iters / (time.perf_counter() - t0) / 1e9   # 8 chains
-    return {"torch_tanh_ns_per_element": torch_tanh_ns, "kernel_tanh_ns_per_element": kernel_tanh_ns,
+    return {"torch_tanh_ns_per_element": torch_tanh_ns, "torch_tanh_cache_ns_per_element": torch_cache_ns,
+            "kernel_tanh_ns_per_element": kernel_tanh_ns,
             "kernel_tanh_small_ns_per_element": kernel_ns["small"],
             "fma_gflops": fma_gflops, "muladd_gflops": muladd_gflops}
 
@@ -201,9 +219,11 @@ def _summary(rep: dict) -> str:
     lines.append(f"  case 1, {rep['duration_s']:g} s episodes; fused: fastest and slowest of 3 runs; "
                  f"~: stopped after {rep['budget_s']} s and extrapolated; NumPy port (float64): B x its time for "
                  "one ship")
-    lines.append(f"  torch.tanh, 1e7 float64, 1 thread: {p['torch_tanh_ns_per_element']:.2f} ns/element; the kernel's "
-                 f"vector tanh ({m.get('kernel', '-')}, in cache): {p['kernel_tanh_ns_per_element']:.2f} ns/element "
-                 f"on |x| < 2, {p['kernel_tanh_small_ns_per_element']:.2f} on |x| < 0.6")
+    torch_cache = p.get("torch_tanh_cache_ns_per_element", float("nan"))
+    lines.append(f"  tanh, 1 thread, ns/element: the kernel's vector tanh ({m.get('kernel', '-')}, 8192 float64 in "
+                 f"cache) {p['kernel_tanh_ns_per_element']:.2f} on |x| < 2, "
+                 f"{p['kernel_tanh_small_ns_per_element']:.2f} on |x| < 0.6; torch.tanh on the same values "
+                 f"{torch_cache:.2f}, on 1e7 float64 {p['torch_tanh_ns_per_element']:.2f}")
     lines.append(f"  FMA loop: {p['fma_gflops']:.1f} GFLOP/s; multiply-add without fusion: "
                  f"{p['muladd_gflops']:.1f} GFLOP/s (one thread)")
     lines.append(f"  AC-TDC: {p['tanh_per_ship_step']} tanh per ship-step; B = 1024, {p['steps']} steps: "

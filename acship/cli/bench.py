@@ -136,8 +136,9 @@ def _fused_lines(rows: list[dict], quick: bool) -> None:
     phys = physical_estimate(lib)
     n_tanh = tanh_per_ship_step(bench_config("actdc", 1))
     print(f"  physical estimate: {n_tanh} tanh per AC-TDC ship-step (Table 2 budgets, csrc/fused.cpp); this "
-          f"machine, one thread: torch.tanh {phys['torch_tanh_ns_per_element']:.2f} ns, the kernel's vector tanh "
-          f"({build_summary(lib)}) {phys['kernel_tanh_ns_per_element']:.2f} ns per element, "
+          f"machine, one thread: the kernel's vector tanh ({build_summary(lib)}) "
+          f"{phys['kernel_tanh_ns_per_element']:.2f} ns per element, torch.tanh on the same values "
+          f"{phys['torch_tanh_cache_ns_per_element']:.2f} ns (on 1e7: {phys['torch_tanh_ns_per_element']:.2f} ns), "
           f"FMA {phys['fma_gflops']:.1f} GFLOP/s")
     if quick:   # the tanh rates above are measured as in a full run; --quick's episodes floor nothing
         return
