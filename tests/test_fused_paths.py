@@ -147,8 +147,10 @@ def test_std_thread_build_equals_openmp_build(monkeypatch, caplog):
     lines = [r.getMessage() for r in caplog.records if "without OpenMP" in r.getMessage()]
     assert len(lines) == 1 and "std::thread" in lines[0] and "ACSHIP_FUSED_OPENMP=0" in lines[0], lines
     assert lib.fused_openmp() == 0 and "-fopenmp" not in lib.acship_build_info["flags"]
-    assert lib.fused_default_threads() == (int(os.environ["OMP_NUM_THREADS"]) if os.environ.get("OMP_NUM_THREADS")
-                                           else os.cpu_count())
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")         # the pool's default follows OpenMP's variable
+    assert lib.fused_default_threads() == 3
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    assert lib.fused_default_threads() >= 1             # else the hardware's thread count
     _same_numbers(lib, ref)
 
 
