@@ -11,11 +11,14 @@ each configuration: the fused run three times (the fastest is shown), the others
 eager fast path (``simulate``, implementation ``fast``) and the NumPy port
 (:func:`acship.bench.numpy_port_episode`, one ship at a time) are stopped after ``budget``
 seconds and their episode time extrapolated from the control steps run (marked ``~``); the
-port's time for B ships is B times its time per ship.
+port's time for B ships is B times its time per ship.  Every row names the kernel that ran (its
+vector path, compiler and version, OpenMP or std::thread; docs/KERNEL.md), its thread count and
+the CPU model.
 
 The physical estimate: torch.tanh on 1e7 float64 numbers (per element, one thread), the kernel's
-own vector tanh (in cache), the machine's multiply-add rate (the kernel's FMA loop), and the tanh
-count of an AC-TDC control step, which bound the fused episode from below.  And the build: one
+own vector tanh (in cache; each the best of several trials), the machine's multiply-add rate
+(the kernel's FMA loop), and the tanh count of an AC-TDC control step, which bound the fused
+episode from below.  And the build: one
 compile of csrc/fused.cpp into a temporary folder, and a load from the cache.
 """
 
@@ -31,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..fused.build import BASE_FLAGS, NATIVE_FLAGS, build, compile_library, compiler
+from ..fused.build import build, build_summary, compile_library, compiler
 from ..fused.episode import run_fused
 from ..runs.metrics import t_quantile
 from ..runs.runner import Simulation
@@ -73,24 +76,40 @@ def _numpy_port_time(budget: float | None, duration: float) -> dict:
 
 
 def physical_estimate(lib) -> dict:
-    """tanh and multiply-add rates of this machine, one thread."""
+    """tanh and multiply-add rates of this machine, one thread.  Each tanh rate is the best of
+    several timed trials (torch.tanh: 5 passes over 1e7 float64; the kernel's ``fused_tanh``: 40
+    trials of 50 calls over 8192 values in cache), so that a trial another process interrupted
+    on a shared machine does not count."""
     torch.set_num_threads(1)
     x = torch.rand(10 ** 7, dtype=torch.float64) * 4.0 - 2.0
     y = torch.empty_like(x)
     torch.tanh(x, out=y)                                   # first touch of y
-    t0 = time.perf_counter()
-    for _ in range(3):
+    passes = []
+    for _ in range(5):
+        t0 = time.perf_counter()
         torch.tanh(x, out=y)
-    torch_tanh_ns = (time.perf_counter() - t0) / 3 / x.numel() * 1e9
-    reps = 2000
+        passes.append(time.perf_counter() - t0)
+    torch_tanh_ns = min(passes) / x.numel() * 1e9
     kernel_ns = {}
     for label, lo in (("mixed", 2.0), ("small", 0.6)):   # |x| < 2 (both branches), |x| < 0.6 (one)
         xs = np.random.default_rng(0).uniform(-lo, lo, 8192)
         ys = np.empty_like(xs)
-        t0 = time.perf_counter()
-        for _ in range(reps):
-            lib.fused_tanh(xs.size, xs.ctypes.data, ys.ctypes.data)
-        kernel_ns[label] = (time.perf_counter() - t0) / reps / xs.size * 1e9
+        trials = []
+        for _ in range(40):
+            t0 = time.perf_counter()
+            for _ in range(50):
+                lib.fused_tanh(xs.size, xs.ctypes.data, ys.ctypes.data)
+            trials.append(time.perf_counter() - t0)
+        kernel_ns[label] = min(trials) / 50 / xs.size * 1e9
+        if label == "mixed":                                # torch.tanh on the same values, the same way
+            xt, yt = torch.from_numpy(xs), torch.empty(xs.size, dtype=torch.float64)
+            trials = []
+            for _ in range(40):
+                t0 = time.perf_counter()
+                for _ in range(50):
+                    torch.tanh(xt, out=yt)
+                trials.append(time.perf_counter() - t0)
+            torch_cache_ns = min(trials) / 50 / xs.size * 1e9
     kernel_tanh_ns = kernel_ns["mixed"]
     iters = 2 * 10 ** 7
     t0 = time.perf_counter()
@@ -98,8 +117,9 @@ def physical_estimate(lib) -> dict:
     fma_gflops = 64 * 2 * iters / (time.perf_counter() - t0) / 1e9
     t0 = time.perf_counter()
     lib.fused_muladd_loop(iters)
-    muladd_gflops = 8 * 8 * 2 * iters / (time.perf_counter() - t0) / 1e9
-    return {"torch_tanh_ns_per_element": torch_tanh_ns, "kernel_tanh_ns_per_element": kernel_tanh_ns,
+    muladd_gflops = 8 * lib.fused_block_width() * 2 * iters / (time.perf_counter() - t0) / 1e9   # 8 chains
+    return {"torch_tanh_ns_per_element": torch_tanh_ns, "torch_tanh_cache_ns_per_element": torch_cache_ns,
+            "kernel_tanh_ns_per_element": kernel_tanh_ns,
             "kernel_tanh_small_ns_per_element": kernel_ns["small"],
             "fma_gflops": fma_gflops, "muladd_gflops": muladd_gflops}
 
@@ -113,12 +133,13 @@ def tanh_per_ship_step(cfg) -> int:
     return Na + 3 + Nc + Nc + lc.n_a * (3 + Nc) + 3 + Nc
 
 
-def build_time() -> dict:
+def build_time(lib) -> dict:
+    """One compile of the kernel with the flags ``lib`` was built with, and a load from the cache."""
     cxx = compiler()
     if cxx is None:
         return {"compile_s": None}
     with tempfile.TemporaryDirectory() as d:
-        path, msg, seconds = compile_library(Path(d), cxx, BASE_FLAGS + NATIVE_FLAGS)
+        path, msg, seconds = compile_library(Path(d), cxx, tuple(lib.acship_build_info["flags"]))
     t0 = time.perf_counter()
     build()
     return {"compile_s": seconds, "compile_ok": path is not None, "load_from_cache_s": time.perf_counter() - t0,
@@ -130,6 +151,8 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
     if lib is None:
         raise SystemExit("bench_fused: the fused kernel cannot be built here (see the warning)")
     meta = machine_info()
+    meta["kernel"] = build_summary(lib)
+    meta["build_flags"] = lib.acship_build_info["flags"]
     meta["load_avg_before"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     t_quantile(0.975, 3)                                           # lazy imports off the clock
     run_fused(bench_config("actdc", 2, duration=0.1), lib=lib)    # warm-up
@@ -154,6 +177,7 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
                "eager_fast_s": e["episode_s"], "eager_complete": e["complete"],
                "numpy_port_s": B * numpy_row["episode_s"] if kind == "actdc" else None,   # float64
                "numpy_complete": numpy_row["complete"]}
+        row["kernel"], row["cpu"] = meta["kernel"], meta["cpu"]   # the fused column's path, compiler, CPU
         row["fused_vs_eager"] = row["eager_fast_s"] / row["fused_s"]
         row["fused_vs_numpy"] = None if row["numpy_port_s"] is None else row["numpy_port_s"] / row["fused_s"]
         rows.append(row)
@@ -165,7 +189,7 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
     phys["steps"] = cfg.steps
     phys["actdc_b1024_tanh_bound_s"] = n_tanh * phys["kernel_tanh_ns_per_element"] * 1e-9
     phys["actdc_b1024_tanh_bound_torch_s"] = n_tanh * phys["torch_tanh_ns_per_element"] * 1e-9
-    bt = build_time()
+    bt = build_time(lib)
     meta["load_avg_after"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     report = {"meta": meta, "numpy_port_per_ship": numpy_row, "rows": rows, "physical": phys, "build": bt,
               "budget_s": budget, "duration_s": duration}
@@ -176,7 +200,7 @@ def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION
 
 
 HEADER = (f"{'controller':<10} {'B':>5} {'thr':>3} {'dtype':>7} {'fused s':>9} {'(slowest)':>9} {'eager fast s':>13} "
-          f"{'NumPy port s':>13} {'x eager':>8} {'x NumPy':>8}")
+          f"{'NumPy port s':>13} {'x eager':>8} {'x NumPy':>8}  {'kernel (path, compiler, threads)':<32} cpu")
 
 
 def _fmt(r: dict) -> str:
@@ -185,7 +209,8 @@ def _fmt(r: dict) -> str:
     xn = "-" if r["fused_vs_numpy"] is None else f"{r['fused_vs_numpy']:.0f}"
     dt = r.get("dtype", "float64")   # reports written before the float32 rows have none
     return (f"{r['controller']:<10} {r['batch']:>5} {r['threads']:>3} {dt:>7} {r['fused_s']:>9.3f} "
-            f"{r['fused_slowest_s']:>9.3f} {e:>13} {n:>13} {r['fused_vs_eager']:>8.0f} {xn:>8}")
+            f"{r['fused_slowest_s']:>9.3f} {e:>13} {n:>13} {r['fused_vs_eager']:>8.0f} {xn:>8}  "
+            f"{r.get('kernel', '-'):<32} {r.get('cpu', '-')}")
 
 
 def _summary(rep: dict) -> str:
@@ -194,16 +219,18 @@ def _summary(rep: dict) -> str:
     lines.append(f"  case 1, {rep['duration_s']:g} s episodes; fused: fastest and slowest of 3 runs; "
                  f"~: stopped after {rep['budget_s']} s and extrapolated; NumPy port (float64): B x its time for "
                  "one ship")
-    lines.append(f"  torch.tanh, 1e7 float64, 1 thread: {p['torch_tanh_ns_per_element']:.2f} ns/element; the kernel's "
-                 f"vector tanh (in cache): {p['kernel_tanh_ns_per_element']:.2f} ns/element on |x| < 2, "
-                 f"{p['kernel_tanh_small_ns_per_element']:.2f} on |x| < 0.6")
+    torch_cache = p.get("torch_tanh_cache_ns_per_element", float("nan"))
+    lines.append(f"  tanh, 1 thread, ns/element: the kernel's vector tanh ({m.get('kernel', '-')}, 8192 float64 in "
+                 f"cache) {p['kernel_tanh_ns_per_element']:.2f} on |x| < 2, "
+                 f"{p['kernel_tanh_small_ns_per_element']:.2f} on |x| < 0.6; torch.tanh on the same values "
+                 f"{torch_cache:.2f}, on 1e7 float64 {p['torch_tanh_ns_per_element']:.2f}")
     lines.append(f"  FMA loop: {p['fma_gflops']:.1f} GFLOP/s; multiply-add without fusion: "
                  f"{p['muladd_gflops']:.1f} GFLOP/s (one thread)")
     lines.append(f"  AC-TDC: {p['tanh_per_ship_step']} tanh per ship-step; B = 1024, {p['steps']} steps: "
                  f"{p['actdc_b1024_tanh_bound_s']:.2f} s of kernel tanh alone "
                  f"({p['actdc_b1024_tanh_bound_torch_s']:.2f} s at torch.tanh's rate), one thread")
     if b.get("compile_s") is not None:
-        lines.append(f"  build: {b['compile_s']:.2f} s to compile (g++ -O3 -march=native), "
+        lines.append(f"  build: {b['compile_s']:.2f} s to compile ({' '.join(m.get('build_flags') or [])}), "
                      f"{1e3 * b['load_from_cache_s']:.1f} ms to load from the cache")
     la, lb = m.get("load_avg_before"), m.get("load_avg_after")
     if la and lb:

@@ -23,6 +23,13 @@ hour old.  Where the cache folder cannot be written, one warning names it and
 temporary directory instead (``acship-<uid>/``), so later runs load it rather
 than compile again.
 
+The flags (acship/fused/flags.py, docs/KERNEL.md): the vector path ``ACSHIP_FUSED_ISA`` (``native``, the
+default: the best this CPU runs; or ``avx512``, ``avx2``, ``portable``), passed to the source
+as ``-DACSHIP_ISA``; a path the CPU cannot run is a :class:`acship.errors.ConfigError` naming
+the setting and the CPU's instruction sets.  ``-fopenmp`` where a probe program builds and runs
+with it (the answer is cached per compiler), else the kernel's std::thread pool, said in one
+log line.  ``$CXX`` (else g++) compiles.
+
 :func:`build` returns the loaded library, or None with one warning line
 (:class:`FusedUnavailableWarning`) naming why: no compiler, a failed build,
 ``ACSHIP_FUSED_DISABLE=1`` or ``ACSHIP_FUSED_FORCE_FAIL=1`` (the test hook
@@ -36,7 +43,6 @@ import functools
 import hashlib
 import json
 import os
-import platform
 import shutil
 import signal
 import stat
@@ -48,22 +54,19 @@ import time
 import warnings
 from pathlib import Path
 
+from ..logs import get_logger
 from .abi import ABI_VERSION, AbiMismatch
 from .abi import check as check_abi
+from .flags import build_flags, compiler_tag, cpu_signature, openmp_choice, requested_isa
 
 SOURCE = Path(__file__).resolve().parent / "csrc" / "fused.cpp"
-#: flags of every build.  -ffp-contract=off: no multiply-add is fused in one place and not
-#: another, so every lane (ship) runs exactly the same arithmetic; -fno-math-errno lets sqrt
-#: be an instruction (results unchanged).
-BASE_FLAGS = ("-O3", "-std=c++17", "-ffp-contract=off", "-fno-math-errno", "-fopenmp", "-shared", "-fPIC")
-#: tried first; the build falls back to BASE_FLAGS alone where the compiler refuses it
-NATIVE_FLAGS = ("-march=native",)
 LIB_NAME = "fused.so"
 RECORD_NAME = LIB_NAME + ".json"   #: size and SHA-256 of the library beside it
 STALE_SECONDS = 3600               #: a build temporary older than this is a killed build's leftover
 
 _lock = threading.Lock()
 _loaded: dict[str, ctypes.CDLL] = {}   # library path -> loaded library
+LOG = get_logger("acship.fused")
 
 
 class FusedUnavailableWarning(RuntimeWarning):
@@ -93,29 +96,11 @@ def compiler_version(cxx: str) -> str:
     return (out.strip().splitlines() or ["unknown"])[0]
 
 
-@functools.lru_cache(maxsize=None)
-def cpu_signature() -> str:
-    """Model name and instruction-set flags (what -march=native compiles for)."""
-    model, flags = "", ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if not model and line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                elif not flags and line.startswith(("flags", "Features")):
-                    flags = " ".join(sorted(line.split(":", 1)[1].split()))
-                if model and flags:
-                    break
-    except OSError:
-        pass
-    return f"{platform.machine()}|{model or platform.processor()}|{flags}"
-
-
 def build_key(cxx: str, flags: tuple[str, ...], version: str) -> str:
     h = hashlib.sha256()
     h.update(SOURCE.read_bytes())
     h.update(repr((flags, version, ABI_VERSION)).encode())
-    if any(f.startswith("-march=native") for f in flags):
+    if any(f.endswith("=native") for f in flags):
         h.update(cpu_signature().encode())
     return h.hexdigest()[:20]
 
@@ -299,6 +284,9 @@ def _load(path: Path) -> ctypes.CDLL:
     for name in ("fused_block_doubles", "fused_block_floats"):
         getattr(lib, name).argtypes = [i64, i64]
         getattr(lib, name).restype = i64
+    lib.fused_isa.restype = ctypes.c_char_p
+    lib.fused_openmp.restype = ctypes.c_int
+    lib.fused_default_threads.restype = i64
     for name in ("fused_fma_loop", "fused_muladd_loop"):
         getattr(lib, name).argtypes = [i64]
         getattr(lib, name).restype = ctypes.c_double
@@ -338,14 +326,16 @@ _unwritable_warned = False
 def build() -> ctypes.CDLL | None:
     """The loaded kernel library, compiled on first use; None (and one warning) if it cannot be had.
 
-    The library object carries ``acship_build_info``: its path, key, flags, compiler, whether this
-    call compiled it and how long that took.
+    The library object carries ``acship_build_info``: its path, key, flags, compiler, vector path,
+    whether its threads are OpenMP's, whether this call compiled it and how long that took.  A
+    vector path (``$ACSHIP_FUSED_ISA``) this CPU cannot run raises ConfigError.
     """
     global _unwritable_warned
     why = _why_disabled()
     if why:
         _warn(why)
         return None
+    requested_isa()                     # a bad ACSHIP_FUSED_ISA is bad input, with or without a compiler
     if not SOURCE.is_file():
         _warn(f"the kernel source {SOURCE} is missing from this installation")
         return None
@@ -354,9 +344,10 @@ def build() -> ctypes.CDLL | None:
         _warn(f"no C++ compiler ({os.environ.get('CXX') or 'g++'} is not on the PATH)")
         return None
     version = compiler_version(cxx)
+    candidates = build_flags(cxx, version, cache_root() / "fused")          # ConfigError: a path this CPU cannot run
     with _lock:
         errors = []
-        for flags in (BASE_FLAGS + NATIVE_FLAGS, BASE_FLAGS):
+        for isa, flags in candidates:
             key = build_key(cxx, flags, version)
             folder = cache_root() / "fused" / key
             if str(folder / LIB_NAME) in _loaded:
@@ -393,10 +384,30 @@ def build() -> ctypes.CDLL | None:
             finally:
                 if scratch is not None:   # loaded libraries stay mapped; nothing is left in the temp dir
                     scratch.cleanup()
+            openmp = bool(lib.fused_openmp())
             lib.acship_build_info = {"path": str(path), "key": key, "flags": list(flags), "compiler": cxx,
                                      "compiler_version": version, "compiled_now": compiled,
-                                     "compile_seconds": seconds}
+                                     "compile_seconds": seconds, "isa": lib.fused_isa().decode(),
+                                     "openmp": openmp, "default_threads": int(lib.fused_default_threads())}
+            if not openmp:                          # once: the library is loaded once per process
+                _say_no_openmp(cxx, version)
             _loaded[str(folder / LIB_NAME)] = lib   # also when it was kept in a fallback folder
             return lib
         _warn("the C++ build failed (" + "; ".join(errors) + ")")
         return None
+
+
+def _say_no_openmp(cxx: str, version: str) -> None:
+    """The one line a process logs when its kernel has no OpenMP (docs/KERNEL.md)."""
+    why = openmp_choice(cxx, version, cache_root() / "fused")[1]
+    LOG.warning(f"acship.fused: built without OpenMP ({Path(cxx).name}: {why or 'not used'}); the kernel runs its "
+                "ship blocks on std::thread")
+
+
+def build_summary(lib) -> str:
+    """'avx2 g++ 12.2.0 OpenMP': the vector path, compiler and threading of ``lib`` (None: '-')."""
+    info = getattr(lib, "acship_build_info", None) or {}
+    if not info:
+        return "-"
+    threads = "OpenMP" if info.get("openmp") else "std::thread"
+    return f"{info['isa']} {compiler_tag(info['compiler'], info['compiler_version'])} {threads}"

@@ -27,42 +27,78 @@
 //   while the ship is alive, NaN from its divergence step on (the runner's convention), so the
 //   caller may hand in uninitialised arrays.
 //
-// Ships never interact, so the parallel loop (OpenMP) is over blocks, whole chunks at a time.
+// Ships never interact, so the parallel loop is over blocks, whole chunks at a time: OpenMP
+// threads, or std::thread where the compiler has no OpenMP (docs/KERNEL.md).
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <thread>
+#include <vector>
 #ifdef _OPENMP
 #include <omp.h>
 #endif
+
+// The vector path, chosen at build time (build.py passes -DACSHIP_ISA=n with the matching -m flags;
+// docs/KERNEL.md): 3 AVX-512 (8 double / 16 float lanes, explicit AVX-512F instructions), 2 AVX2 +
+// FMA (4 / 8 lanes, explicit AVX2 and FMA instructions), 1 portable (GCC / Clang vector extensions,
+// 4 / 8 lanes, any target: NEON on ARM64).  Every path runs the same maths: the same operations in
+// the same order, a * b + c fused in one rounding (fmadd below) in the same places; only the
+// first reciprocal of the tanh's quotient differs (tanh_div), and the Newton steps that follow
+// converge to the same one, so a ship's numbers are the same on every path (tested to 1e-12 in
+// float64 over whole episodes).  Without ACSHIP_ISA, the best the target has.
+#ifndef ACSHIP_ISA
 #if defined(__AVX512F__)
-#include <immintrin.h>
-#define ACSHIP_AVX512 1
+#define ACSHIP_ISA 3
+#elif defined(__AVX2__) && defined(__FMA__)
+#define ACSHIP_ISA 2
 #else
-#define ACSHIP_AVX512 0
+#define ACSHIP_ISA 1
+#endif
+#endif
+#if ACSHIP_ISA == 3 && !defined(__AVX512F__)
+#error "ACSHIP_ISA=3 (avx512) needs a target with AVX-512F (-mavx512f or -march=native)"
+#elif ACSHIP_ISA == 2 && !(defined(__AVX2__) && defined(__FMA__))
+#error "ACSHIP_ISA=2 (avx2) needs a target with AVX2 and FMA (-mavx2 -mfma or -march=native)"
+#elif ACSHIP_ISA < 1 || ACSHIP_ISA > 3
+#error "ACSHIP_ISA must be 1 (portable), 2 (avx2) or 3 (avx512)"
+#endif
+#define ACSHIP_AVX512 (ACSHIP_ISA == 3)
+#define ACSHIP_AVX2 (ACSHIP_ISA == 2)
+#if ACSHIP_AVX512 || ACSHIP_AVX2
+#include <immintrin.h>
 #endif
 
 // GCC's flow analysis reads a lane-by-lane fill of a vector (v[l] = ...) as a use before set
+#ifndef __clang__
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+// the vector types' calling convention differs with the target's registers: these functions are
+// all internal, so nothing crosses a boundary compiled for another target
+#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace {
 
-// lanes per block: one AVX-512 register of the scalar type, 8 doubles or 16 floats (two AVX2,
-// four SSE2).  16 doubles (two registers per vector, more independent work per loop step)
-// measured 4x slower here: GCC spills the halves.
+// Lanes per block: one register of the path's width, 8 doubles or 16 floats on AVX-512 (two AVX2,
+// four SSE2), 4 doubles or 8 floats on AVX2 and on the portable path (two NEON registers on
+// ARM64).  A lane computes the same numbers whatever the width: W only groups ships.  16 doubles
+// on AVX-512 (two registers per vector, more independent work per loop step) measured 4x slower:
+// GCC spills the halves.
+constexpr int VECTOR_BYTES = ACSHIP_AVX512 ? 64 : 32;
 template <typename T> struct Simd;
 template <> struct Simd<double> {
-    static constexpr int W = 8;
-    typedef double V __attribute__((vector_size(W * sizeof(double))));
-    typedef int64_t I __attribute__((vector_size(W * sizeof(int64_t))));   // lane masks, bits
+    static constexpr int W = VECTOR_BYTES / sizeof(double);
+    typedef double V __attribute__((vector_size(VECTOR_BYTES)));
+    typedef int64_t I __attribute__((vector_size(VECTOR_BYTES)));   // lane masks, bits
 };
 template <> struct Simd<float> {
-    static constexpr int W = 16;
-    typedef float V __attribute__((vector_size(W * sizeof(float))));
-    typedef int32_t I __attribute__((vector_size(W * sizeof(int32_t))));
+    static constexpr int W = VECTOR_BYTES / sizeof(float);
+    typedef float V __attribute__((vector_size(VECTOR_BYTES)));
+    typedef int32_t I __attribute__((vector_size(VECTOR_BYTES)));
 };
 template <typename T> constexpr int W = Simd<T>::W;
 template <typename T> using vec = typename Simd<T>::V;
@@ -120,67 +156,102 @@ enum { M_SQ = 0, M_IAE = 3, M_MAX = 6, M_EFFORT = 9, M_TV = 10, M_PER_WINDOW = 1
 template <typename T> inline vec<T> splat(T x) { return vec<T>{} + x; }
 inline vd vabs(vd x) { return (vd)((vl)x & (vl{} + 0x7fffffffffffffffLL)); }
 inline vf vabs(vf x) { return (vf)((vi)x & (vi{} + 0x7fffffff)); }
+// bit l set where lane l of the mask m is set (movemask on AVX2: the lane-by-lane loop would go
+// through general registers there)
+#if ACSHIP_AVX2
+inline unsigned lane_bits(vl m) { return (unsigned)_mm256_movemask_pd((__m256d)m); }
+inline unsigned lane_bits(vi m) { return (unsigned)_mm256_movemask_ps((__m256)m); }
+#else
+template <typename M> inline unsigned lane_bits(M m) {
+    unsigned r = 0;
+    for (int l = 0; l < (int)(sizeof(M) / sizeof(m[0])); ++l) r |= (unsigned)(m[l] != 0) << l;
+    return r;
+}
+#endif
 template <typename M> inline bool any(M m) {
+#if ACSHIP_AVX2
+    return lane_bits(m) != 0;
+#else
     bool r = false;
     for (int l = 0; l < (int)(sizeof(M) / sizeof(m[0])); ++l) r |= m[l] != 0;
     return r;
-}
-
-// a * b + c and c - a * b in one rounding where the target has AVX-512 (explicit instructions:
-// contraction is off everywhere else, and every lane runs the same instruction either way)
-inline vd fmadd(vd a, vd b, vd c) {
-#if ACSHIP_AVX512
-    return (vd)_mm512_fmadd_pd((__m512d)a, (__m512d)b, (__m512d)c);
-#else
-    return a * b + c;
-#endif
-}
-inline vd fnmadd(vd a, vd b, vd c) {
-#if ACSHIP_AVX512
-    return (vd)_mm512_fnmadd_pd((__m512d)a, (__m512d)b, (__m512d)c);
-#else
-    return c - a * b;
-#endif
-}
-inline vf fmadd(vf a, vf b, vf c) {
-#if ACSHIP_AVX512
-    return (vf)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c);
-#else
-    return a * b + c;
-#endif
-}
-inline vf fnmadd(vf a, vf b, vf c) {
-#if ACSHIP_AVX512
-    return (vf)_mm512_fnmadd_ps((__m512)a, (__m512)b, (__m512)c);
-#else
-    return c - a * b;
 #endif
 }
 
-// n / d for the tanh below.  With AVX-512: a 14-bit reciprocal, two Newton steps (one for
-// float: 28 bits) and one residual correction (within an ulp of the quotient), which keeps the
-// divider, the bottleneck of a division per tanh, free.  d is never 0, subnormal or infinite there.
+// a * b + c and c - a * b in one rounding on every path: explicit instructions on AVX-512 and
+// AVX2 (contraction is off, so the compiler fuses nothing on its own), a lane-wise fma on the
+// portable path (one vector multiply-add where the target has one: NEON, FMA3; a correctly rounded
+// library call where it has none).  Every lane runs the same operation either way.
+#if ACSHIP_AVX512
+inline vd fmadd(vd a, vd b, vd c) { return (vd)_mm512_fmadd_pd((__m512d)a, (__m512d)b, (__m512d)c); }
+inline vd fnmadd(vd a, vd b, vd c) { return (vd)_mm512_fnmadd_pd((__m512d)a, (__m512d)b, (__m512d)c); }
+inline vf fmadd(vf a, vf b, vf c) { return (vf)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c); }
+inline vf fnmadd(vf a, vf b, vf c) { return (vf)_mm512_fnmadd_ps((__m512)a, (__m512)b, (__m512)c); }
+#elif ACSHIP_AVX2
+inline vd fmadd(vd a, vd b, vd c) { return (vd)_mm256_fmadd_pd((__m256d)a, (__m256d)b, (__m256d)c); }
+inline vd fnmadd(vd a, vd b, vd c) { return (vd)_mm256_fnmadd_pd((__m256d)a, (__m256d)b, (__m256d)c); }
+inline vf fmadd(vf a, vf b, vf c) { return (vf)_mm256_fmadd_ps((__m256)a, (__m256)b, (__m256)c); }
+inline vf fnmadd(vf a, vf b, vf c) { return (vf)_mm256_fnmadd_ps((__m256)a, (__m256)b, (__m256)c); }
+#else
+template <typename V> inline V fmadd(V a, V b, V c) {
+    V r;
+    for (int l = 0; l < (int)(sizeof(V) / sizeof(a[0])); ++l) r[l] = std::fma(a[l], b[l], c[l]);   // fmaf: float
+    return r;
+}
+template <typename V> inline V fnmadd(V a, V b, V c) {
+    V r;
+    for (int l = 0; l < (int)(sizeof(V) / sizeof(a[0])); ++l) r[l] = std::fma(-a[l], b[l], c[l]);
+    return r;
+}
+#endif
+
+// n / d for the tanh below, d never 0, subnormal or infinite there (it lies in [4.8e3, 1e20]).
+// AVX-512: a 14-bit reciprocal, two Newton steps (one for float: 28 bits) and one residual
+// correction (within an ulp of the quotient), which keeps the divider, the bottleneck of a
+// division per tanh, free.  AVX2: the 12-bit float reciprocal of d rounded to float (d is within
+// float range), a third-order step (36 bits) and a Newton step (two Newton steps for float), and
+// the same correction.  Portable: the
+// divided reciprocal 1 / d, one Newton step and the same correction.  Newton's steps converge to
+// the same reciprocal from any of these starts, so the three paths give the same quotient (tested
+// over whole episodes, tests/test_fused_paths.py).
 inline vd tanh_div(vd n, vd d) {
-#if ACSHIP_AVX512
+#if ACSHIP_AVX512 || ACSHIP_AVX2
     const vd one = splat(1.0);
+#if ACSHIP_AVX512
     vd y = (vd)_mm512_rcp14_pd((__m512d)d);
     y = fmadd(y, fnmadd(d, y, one), y);
+#else
+    vd y = (vd)_mm256_cvtps_pd(_mm_rcp_ps(_mm256_cvtpd_ps((__m256d)d)));
+    const vd e = fnmadd(d, y, one);
+    y = fmadd(y, fmadd(e, e, e), y);      // a third-order step: 12 -> 36 bits
+#endif
     y = fmadd(y, fnmadd(d, y, one), y);
     const vd q = n * y;
     return fmadd(fnmadd(d, q, n), y, q);
 #else
-    return n / d;
+    vd y = 1.0 / d;                       // the reciprocal the Newton steps above converge to
+    y = fmadd(y, fnmadd(d, y, splat(1.0)), y);
+    const vd q = n * y;
+    return fmadd(fnmadd(d, q, n), y, q);
 #endif
 }
 inline vf tanh_div(vf n, vf d) {
-#if ACSHIP_AVX512
+#if ACSHIP_AVX512 || ACSHIP_AVX2
     const vf one = splat(1.0f);
+#if ACSHIP_AVX512
     vf y = (vf)_mm512_rcp14_ps((__m512)d);
+#else
+    vf y = (vf)_mm256_rcp_ps((__m256)d);
+    y = fmadd(y, fnmadd(d, y, one), y);
+#endif
     y = fmadd(y, fnmadd(d, y, one), y);
     const vf q = n * y;
     return fmadd(fnmadd(d, q, n), y, q);
 #else
-    return n / d;
+    vf y = 1.0f / d;
+    y = fmadd(y, fnmadd(d, y, splat(1.0f)), y);
+    const vf q = n * y;
+    return fmadd(fnmadd(d, q, n), y, q);
 #endif
 }
 
@@ -202,14 +273,19 @@ inline vd tanh_small(vd x, vd& den) {   // x + x s P(s) / Q(s) as (num, den)
 inline vd tanh_large(vd z, vl sign, vd& den) {  // sign (e - 1) / (e + 1), e = exp(2z), as (num, den)
     vd t = z + z;
     t = (t > 44.0) ? splat(44.0) : t;                              // exp(44) -> tanh = 1 exactly
-    const vd nd = fmadd(t, splat(1.4426950408889634073599), splat(6755399441055744.0)) - 6755399441055744.0;
+    const vd biased = fmadd(t, splat(1.4426950408889634073599), splat(6755399441055744.0));   // 1.5 2^52 + n
+    const vd nd = biased - 6755399441055744.0;
     const vd r = fnmadd(nd, splat(1.42860682030941723212E-6), fnmadd(nd, splat(6.93145751953125E-1), t));
     const vd rr = r * r;
     const vd p = r * fmadd(fmadd(splat(1.26177193074810590878E-4), rr, splat(3.02994407707441961300E-2)), rr,
                            splat(9.99999999999999999910E-1));
     const vd q = fmadd(fmadd(fmadd(splat(3.00198505138664455042E-6), rr, splat(2.52448340349684104192E-3)), rr,
                              splat(2.27265548208155028766E-1)), rr, splat(2.00000000000000000009E0));
+#if ACSHIP_AVX512
     const vl ni = __builtin_convertvector(nd, vl);
+#else   // no double -> int64 conversion below AVX-512: n from the bits (the ulp of 1.5 2^52 is 1)
+    const vl ni = (vl)biased - (vl)splat(6755399441055744.0);
+#endif
     const vd A = (vd)((ni + 1023) << 52) * (q + p), Bq = q - p;
     den = A + Bq;
     return (vd)((vl)(A - Bq) | sign);
@@ -218,8 +294,13 @@ inline vd vtanh(vd x) {
     const vl sign = (vl)x & (vl{} + (int64_t)0x8000000000000000ULL);
     const vd z = (vd)((vl)x ^ sign);
     const vl small = z < 0.625;
+#if ACSHIP_AVX2
+    const unsigned bits = lane_bits(small);
+    const bool any_small = bits != 0, all_small = bits == (1u << W<double>) - 1;
+#else
     bool any_small = false, all_small = true;
     for (int l = 0; l < W<double>; ++l) { any_small |= small[l] != 0; all_small &= small[l] != 0; }
+#endif
     vd num, den;
     // a branch only skips work: each lane takes its own branch's value whichever are computed
     if (all_small) {
@@ -265,8 +346,13 @@ inline vf vtanh(vf x) {
     const vi sign = (vi)x & (vi{} + (int32_t)0x80000000u);
     const vf z = (vf)((vi)x ^ sign);
     const vi small = z < 0.625f;
+#if ACSHIP_AVX2
+    const unsigned bits = lane_bits(small);
+    const bool any_small = bits != 0, all_small = bits == (1u << W<float>) - 1;
+#else
     bool any_small = false, all_small = true;
     for (int l = 0; l < W<float>; ++l) { any_small |= small[l] != 0; all_small &= small[l] != 0; }
+#endif
     // a branch only skips work: each lane takes its own branch's value whichever are computed
     if (all_small) return tanh_small(x);
     vf den;
@@ -890,6 +976,19 @@ template <typename T> int64_t block_size(int64_t Na, int64_t Nc) {   // values o
     return c.n_vec * W<T>;
 }
 
+// threads when the caller asks for 0: OpenMP's default (OMP_NUM_THREADS, else the CPUs); without
+// OpenMP, OMP_NUM_THREADS too, else the hardware's thread count
+inline int64_t default_threads() {
+#ifdef _OPENMP
+    return omp_get_max_threads();
+#else
+    const char* env = std::getenv("OMP_NUM_THREADS");
+    const long n = env ? std::strtol(env, nullptr, 10) : 0;
+    if (n > 0) return n;
+    return std::max<int64_t>(1, (int64_t)std::thread::hardware_concurrency());
+#endif
+}
+
 // The integer and float parameters (IParam, DParam) into the context; T values rounded once.
 template <typename T> void unpack_params(Ctx<T>& c, const int64_t* ip, const double* dp) {
     c.B = ip[I_B]; c.steps = ip[I_T]; c.k0 = ip[I_K0]; c.k1 = ip[I_K1]; c.Na = ip[I_NA]; c.Nc = ip[I_NC];
@@ -941,25 +1040,15 @@ template <typename T> int run(const int64_t* ip, const double* dp, void* const* 
     layout(c);
     const int64_t n_blocks = (c.B + W<T> - 1) / W<T>;
     const int64_t stride = c.n_vec * W<T>;
-    int status = 0;
-#ifdef _OPENMP
-    const int nt = c.threads > 0 ? (int)c.threads : omp_get_max_threads();
-#pragma omp parallel num_threads(nt)
-#endif
-    {
+    // one worker: its own aligned state buffer and scratch, then blocks from next_block() until
+    // it returns n_blocks or more; every block runs whole chunks in one thread
+    std::atomic<int> status{0};
+    auto worker = [&](auto next_block) {
         Scratch<T> sc;
         vec<T>* S = (vec<T>*)std::aligned_alloc(64, (size_t)(c.n_vec * (int64_t)sizeof(vec<T>)));
         const bool ok = S != nullptr && sc.alloc(c.Na, c.Nc);
-        if (!ok) {
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-            status = -2;
-        }
-#ifdef _OPENMP
-#pragma omp for schedule(dynamic, 1)
-#endif
-        for (int64_t blk = 0; blk < n_blocks; ++blk) {
+        if (!ok) status.store(-2);
+        for (int64_t blk = next_block(); blk < n_blocks; blk = next_block()) {
             if (!ok) continue;
             T* src = c.blob + blk * stride;
             std::memcpy((void*)S, src, (size_t)stride * sizeof(T));
@@ -967,8 +1056,29 @@ template <typename T> int run(const int64_t* ip, const double* dp, void* const* 
             std::memcpy(src, (const void*)S, (size_t)stride * sizeof(T));
         }
         std::free(S);
+    };
+    const int nt = (int)std::max<int64_t>(1, std::min<int64_t>(c.threads > 0 ? c.threads : default_threads(),
+                                                                n_blocks));
+    std::atomic<int64_t> counter{0};   // blocks handed out one at a time, as schedule(dynamic, 1)
+    auto next = [&counter]() { return counter.fetch_add(1); };
+#ifdef _OPENMP
+#pragma omp parallel num_threads(nt)
+    worker(next);
+#else
+    // no OpenMP: std::thread over the blocks (the calling thread is one of the nt); a thread that
+    // cannot be started leaves its share to the others
+    std::vector<std::thread> pool;
+    for (int i = 1; i < nt; ++i) {
+        try {
+            pool.emplace_back([&]() { worker(next); });
+        } catch (...) {
+            break;
+        }
     }
-    return status;
+    worker(next);
+    for (auto& th : pool) th.join();
+#endif
+    return status.load();
 }
 
 // vtanh over an array (tests: its accuracy against std::tanh; bench: its cost per element)
@@ -1022,6 +1132,19 @@ int fused_run_f32(const int64_t* ip, const double* dp, void* const* pp) { return
 
 void fused_tanh(int64_t n, const double* x, double* y) { tanh_array(n, x, y); }
 void fused_tanh_f32(int64_t n, const float* x, float* y) { tanh_array(n, x, y); }
+
+// What this build runs (bench, build.py): its vector path ("avx512", "avx2" or "portable", see
+// ACSHIP_ISA), whether its threads are OpenMP's (1) or std::thread's (0), and the thread count
+// that threads = 0 gives.
+const char* fused_isa() { return ACSHIP_AVX512 ? "avx512" : ACSHIP_AVX2 ? "avx2" : "portable"; }
+int fused_openmp() {
+#ifdef _OPENMP
+    return 1;
+#else
+    return 0;
+#endif
+}
+int64_t fused_default_threads() { return default_threads(); }
 
 // The machine's multiply-add rate (bench: the physical estimate): 8 independent chains of
 // W-lane a = a * m + b, `iters` times; returns a sum so that nothing is optimised away.
