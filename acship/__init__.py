@@ -13,10 +13,3 @@ from .api import *  # noqa: F401,F403
 from .api import __all__ as _api_all
 
 __all__ = ["__version__", *_api_all]
-
-try:  # Gymnasium ids (issue 14): registered when gymnasium is installed; nothing is imported otherwise
-    from .rl._register import register_envs as _register_envs
-
-    _register_envs()
-except ImportError:
-    pass

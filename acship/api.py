@@ -29,10 +29,12 @@ from .plant.frames import FRAMES, DisturbanceFrame
 from .plant.paths import PATHS, register_path
 from .plant.paths import Path as ReferencePath
 from .registry import REGISTRIES, Registry
-from .rl import policy as _rl_policy  # noqa: F401  (registers controller.kind = "policy"; SB3 loads lazily)
 from .runs.runner import RunResult
 from .runs.runner import simulate as _simulate
 from .runs.saved import RunData, load_run
+
+# controller.kind = "policy" (a trained SB3 policy, docs/RL.md): named now, acship.rl imported at first use
+CONTROLLERS.register_lazy("policy", "acship.rl.policy")
 
 
 def load_config(path_or_dict: str | Path | dict | None = None, overrides: list[str] | None = None,

@@ -35,7 +35,21 @@ class Registry:
             raise ValueError(f"a registry named {name!r} exists already")
         self.name, self.key, self.base = name, key or name, base
         self._items: dict[str, type] = {}
+        self._lazy: dict[str, str] = {}   # name -> module that registers it when imported
         REGISTRIES[name] = self
+
+    def register_lazy(self, name: str, module: str) -> None:
+        """Name ``name`` now, import ``module`` (which registers it) only when it is first looked up:
+        an optional part (a trained SB3 policy) is allowed in configs without importing its extra."""
+        if name not in self._items:
+            self._lazy[name] = module
+
+    def _resolve(self, name: str) -> None:
+        module = self._lazy.get(name)
+        if module is not None and name not in self._items:
+            import importlib
+
+            importlib.import_module(module)
 
     def register(self, name: str, *, replace: bool = False) -> Callable[[T], T]:
         """Class decorator: register under ``name`` (sets ``cls.kind``, the config's word for it).  A second class under
@@ -62,31 +76,38 @@ class Registry:
         """The class registered as ``name``; a :class:`ConfigError` naming the key and the allowed
         names otherwise."""
         try:
+            if name in self._lazy:
+                self._resolve(name)
             return self._items[name]
         except (KeyError, TypeError):
             raise ConfigError(f"{self.key}: {name!r} is not allowed; allowed values: "
                               + ", ".join(repr(k) for k in self._items)) from None
 
     def names(self) -> tuple[str, ...]:
-        return tuple(self._items)
+        """Every allowed name, the lazily registered ones included."""
+        return tuple(self._items) + tuple(n for n in self._lazy if n not in self._items)
 
     def builtin_names(self) -> tuple[str, ...]:
         """The names acship itself registers (not a plugin's): what the generated docs list."""
-        return tuple(n for n, c in self._items.items() if getattr(c, "__module__", "").startswith("acship."))
+        return (tuple(n for n, c in self._items.items() if getattr(c, "__module__", "").startswith("acship."))
+                + tuple(n for n, m in self._lazy.items() if n not in self._items and m.startswith("acship.")))
 
     def __contains__(self, name) -> bool:
-        return name in self._items
+        return name in self._items or name in self._lazy
 
     def __iter__(self) -> Iterator[str]:
-        return iter(self._items)
+        return iter(self.names())
 
     def __len__(self) -> int:
-        return len(self._items)
+        return len(self.names())
 
     def __getitem__(self, name: str):
         return self.get(name)
 
     def items(self):
+        """(name, class) pairs; a lazily registered part is imported here."""
+        for name in list(self._lazy):
+            self._resolve(name)
         return self._items.items()
 
     def __repr__(self) -> str:

@@ -58,13 +58,13 @@ def expected_implementation(cfg) -> str:
     """What ``acship.runs.runner.simulate(cfg)`` runs the learner on (issue 13's ``auto``): the fused
     kernel where it applies and builds, else the closed-form ``fast`` path where the rule allows it,
     else ``generic``; a named implementation is taken as named."""
-    from acship.fused.episode import fused_engine
+    from acship.engine.backend import choose_backend
     from acship.learning.fast import fast_path_supported
 
     lc = cfg.controller.learner
-    if fused_engine(cfg) is not None:
+    if choose_backend(cfg).fused:
         return "fused"
-    if lc.implementation in ("fast", "fused") or (lc.implementation == "auto" and fast_path_supported(lc)[0]):
+    if lc.implementation == "fast" or (lc.implementation == "auto" and fast_path_supported(lc)[0]):
         return "fast"
     return "generic"
 

@@ -60,8 +60,8 @@ def test_defaults_without_a_file():
 
 @pytest.mark.parametrize("override, message", [
     # unknown keys: the key and the keys allowed there
-    ("foo=1", "unknown key 'foo' in top level; allowed keys: name, seed, batch, device, dtype, threads, sim, plant, "
-              "disturbance, path, initial, controller, sensors, estimator, record, log, metrics"),
+    ("foo=1", "unknown key 'foo' in top level; allowed keys: name, seed, batch, device, dtype, threads, engine, "
+              "sim, plant, disturbance, path, initial, controller, sensors, estimator, record, log, metrics"),
     ("sim.dtt=1", "unknown key 'sim.dtt' in sim; allowed keys: dt, duration, substeps, position_bound, "
                   "velocity_bound"),
     ("plant.damping_coefficients={d12 = [1, 2, 3]}",

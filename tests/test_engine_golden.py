@@ -26,8 +26,11 @@ KERNEL_TOL = 1e-10
 
 
 def variant_overrides(variant: str) -> list[str]:
-    """The settings that select a variant: the learner's implementation, or the kernel."""
-    return [f'controller.learner.implementation="{variant}"']
+    """The settings that select a variant: the eager engine with a learner implementation, or the kernel
+    (the fixture's commit named both through controller.learner.implementation)."""
+    if variant == "fused":
+        return ['engine="fused"']
+    return ['engine="eager"', f'controller.learner.implementation="{variant}"']
 
 
 def test_fixture_is_from_a_commit_and_covers_every_config():

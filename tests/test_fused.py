@@ -342,7 +342,6 @@ def test_second_training_episode_and_frozen_evaluation(lib):
     (('controller.learner.critic_target="direct-hdp"',), "critic_target"),
     (("controller.learner.weight_renorm=true",), "weight_renorm"),
     (("controller.learner.actor_hidden=[4, 4]",), "one layer"),
-    (("log.tensorboard=true",), "tensorboard"),
 ])
 def test_unsupported_configs_are_named(sets, why):
     cfg = config(1, "actdc", *sets, batch=1, duration=0.1)

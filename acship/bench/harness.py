@@ -83,6 +83,9 @@ def bench_config(controller: str, batch: int, dtype: str = "float64", device: st
         raise ValueError(f"bench controller {controller!r}; allowed: {', '.join(PRESETS)}")
     path = configs_dir() / PRESETS[controller]
     sets = [f"sim.duration={duration!r}", f'dtype="{dtype}"']
+    if implementation == "fused":   # the kernel is the engine's backend; its learner is the fast closed forms
+        sets.append('engine="fused"')
+        implementation = "fast"
     if controller == "actdc":
         sets.append(f'controller.learner.implementation="{implementation}"')
     if record_every is not None:
@@ -219,17 +222,15 @@ def _run_fused(spec: dict) -> dict:
     first, a short warm-up run, then the timed episode on ``fused_threads`` OpenMP threads."""
     import numpy as np
 
-    from ..fused.build import build
+    from ..engine.backend import choose_backend
     from ..fused.episode import run_fused
 
-    t0 = time.perf_counter()
-    lib = build()
-    build_s = time.perf_counter() - t0
-    if lib is None:
-        raise RuntimeError("the fused kernel cannot be built here (see the warning)")
     dtype = spec.get("dtype", "float64")
     cfg = bench_config(spec["controller"], spec["batch"], dtype, "cpu", spec["duration"], "fused",
                        spec.get("record_every"))
+    t0 = time.perf_counter()
+    lib = choose_backend(cfg).lib   # engine = "fused": the kernel, or a ConfigError naming why not
+    build_s = time.perf_counter() - t0
     threads = int(spec.get("fused_threads") or spec.get("threads") or 1)
     run_fused(bench_config(spec["controller"], spec["batch"], dtype, "cpu", 2 * cfg.sim.dt, "fused"), lib=lib,
               threads=threads)

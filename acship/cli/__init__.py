@@ -156,6 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dtypes", default="float64,float32", help="comma-separated dtypes")
     p.add_argument("--devices", default=None, help="comma-separated devices (default: cpu, and cuda if present)")
     p.add_argument("--duration", type=float, default=30.0, help="episode length in s")
+    p.add_argument("--env-steps", type=int, default=50, help="env.step calls timed per B for the vector env's "
+                   "env-steps/s rows (B = 1, 64, 1024, 4096; 0: skip them)")
     p.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test whose timings are not judged "
                    "against the targets (default: the full set)")
     p.add_argument("--numpy-ships", type=int, default=2, help="ships run through the per-ship NumPy port")

@@ -98,6 +98,15 @@ def cmd_bench(args) -> int:
               f"{sh['without_s']:.2f} s keeping only the first and last samples"
               + ("" if sh["complete"] else "; extrapolated") + ")")
     _fused_lines(rows, quick=bool(getattr(args, "quick", False)))
+    env_steps = int(getattr(args, "env_steps", 50) or 0)
+    if env_steps > 0:   # the Gymnasium vector env per backend of the engine, side by side
+        from ..bench.envsteps import ENV_BATCHES, env_steps_lines, env_steps_rows
+
+        env_rows = env_steps_rows((1, 8) if quick else ENV_BATCHES, 5 if quick else env_steps)
+        with open(out, "a") as f:
+            for row in env_rows:
+                f.write(json.dumps(row) + "\n")
+        print("\n".join(env_steps_lines(env_rows)))
     for t in tg:
         if t["status"] == "not measured":
             print(f"  target {t['target']}: not measured")

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from ..logs import get_logger
 from .checks import check_config
 from .fields import build_section
 from .plugins import load_plugins, resolve_plugin
@@ -46,9 +47,33 @@ def config_from_dict(data: dict) -> RunConfig:
     if not isinstance(data, dict):
         raise ConfigError(f"a config must be a table (dict), got {type(data).__name__}")
     load_plugins(data.get("plugins", []))  # their registrations first: they add allowed names
+    data = legacy_engine(data)
     cfg = build_section(RunConfig, data)
     check_config(cfg)
     return cfg
+
+
+def legacy_engine(data: dict) -> dict:
+    """``controller.learner.implementation = "fused"`` read as ``engine = "fused"`` with the learner's
+    ``fast`` closed forms (the kernel computes those), with one warning line per process."""
+    lc = data.get("controller", {}).get("learner", {}) if isinstance(data.get("controller"), dict) else {}
+    if not isinstance(lc, dict) or lc.get("implementation") != "fused":
+        return data
+    if data.get("engine", "fused") != "fused":
+        raise ConfigError(f"controller.learner.implementation: 'fused' means engine = 'fused', but engine = "
+                          f"{data['engine']!r} is set too; name the backend with engine alone")
+    data = copy.deepcopy(data)
+    data["controller"]["learner"]["implementation"] = "fast"
+    data["engine"] = "fused"
+    msg = ("acship: warning: controller.learner.implementation = 'fused' now means engine = 'fused' "
+           "(with implementation = 'fast'); write engine = 'fused'")
+    if msg not in _LEGACY_WARNED:
+        _LEGACY_WARNED.add(msg)
+        get_logger("acship.config").warning(msg)
+    return data
+
+
+_LEGACY_WARNED: set[str] = set()
 
 
 def validate_config(cfg: RunConfig) -> RunConfig:

@@ -96,12 +96,12 @@ class LearnerConfig:
     lr_decrement: float = opt(0.01, "rho drops by this every lr_every steps.", "D28", lo=0.0)
     lr_every: int = opt(5, "Control steps between learning-rate drops.", "D28", lo=1)
     lr_floor: float = opt(0.005, "Lowest learning rate.", "D28", lo=0.0)
-    implementation: str = opt("auto", "'auto' takes the fastest registered implementation that supports the "
-                              "rule and the run: 'fused' (whole episodes in one compiled C++ kernel, for TDC too; "
-                              "CPU, float64 or float32, no sensors/estimator/TensorBoard), else 'fast' (the "
-                              "closed-form path), else 'generic' (torch.optim + autograd hooks, every rule).",
-                              "issue 7, 13",
-                              registry="learner_implementation", also=("auto",))
+    implementation: str = opt("auto", "How the learner computes its steps: 'fast' (the closed forms of D25-D26), "
+                              "'generic' (torch.optim + autograd hooks, every rule), or 'auto' (the fastest that "
+                              "supports the rule).  Which backend runs the episode is the top-level `engine`; "
+                              "a named implementation runs that Python learner on the eager engine under "
+                              "engine = 'auto'.  A config saying 'fused' loads as engine = 'fused' (one warning).",
+                              "D25, D26", registry="learner_implementation", also=("auto",))
     early_exit: str = opt("auto", "End an inner loop once every ship has stopped: 'auto' on CPU only "
                           "(a free check there; on CUDA it would sync), 'never' runs the full budget.",
                           "issue 7", choices=("auto", "always", "never"))
@@ -209,6 +209,10 @@ class RunConfig:
     threads: int = opt(1, "torch intra-op threads for a CPU run (0 = torch's default). One is fastest for "
                        "these small per-step tensors on a small machine; batch over ships instead.", "issue 7",
                        lo=0)
+    engine: str = opt("auto", "Backend of the closed loop: 'eager' (torch, every part and option), 'fused' (the "
+                      "whole episode in the compiled C++ kernel: CPU, float64/float32, TDC or AC-TDC over the "
+                      "truth; refused where it cannot run) or 'auto' (the kernel where it applies, else eager; "
+                      "docs/ENGINE.md).", "D6, D27, D31", choices=("auto", "eager", "fused"))
     sim: SimConfig = sub(SimConfig, "Time grid and divergence bounds.")
     plant: PlantConfig = sub(PlantConfig, "CyberShip II parameters.")
     disturbance: DisturbanceConfig = sub(DisturbanceConfig, "Gamma of eq. 3, 4, 53.")

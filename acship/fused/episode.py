@@ -41,8 +41,6 @@ import time
 import numpy as np
 import torch
 
-from ..config.checks import register_check
-from ..errors import ConfigError
 from ..learning.fast import fast_path_supported
 from ..learning.hdp import initial_networks
 from ..learning.rules import learning_rate
@@ -50,8 +48,8 @@ from ..logs import get_logger
 from ..plant.cybership2 import ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import build_path
-from ..runs.divergence import divergence_lines, divergence_reason
-from ..runs.metrics import AXES, aggregate
+from ..runs.divergence import diverged_ships, divergence_lines
+from ..runs.metrics import aggregate, per_ship_metrics
 from ..runs.result import RunResult
 from .build import FusedUnavailableWarning, build
 
@@ -98,8 +96,6 @@ def fused_supported(cfg) -> tuple[bool, str]:
         return False, "the controller must see the truth (sensors.enabled = false, estimator.kind = 'none')"
     if cfg.disturbance.frame not in DISTURBANCE_FRAMES:
         return False, f"disturbance.frame {cfg.disturbance.frame!r} is not one of {DISTURBANCE_FRAMES}"
-    if cfg.log.tensorboard:
-        return False, "log.tensorboard: per-step TensorBoard logging needs the eager runner"
     if cfg.controller.kind == "actdc":
         ok, why = fast_path_supported(cfg.controller.learner)
         if not ok:
@@ -272,34 +268,16 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     if bar is not None:
         bar.close()
 
-    # ---- divergence (issue 2) as the runner reports it
-    diverged_mask = div_step <= T
-    diverged = []
-    for b in np.nonzero(diverged_mask)[0]:
-        s = int(div_step[b])
-        why = divergence_reason(div_state[b], cfg.sim.position_bound, cfg.sim.velocity_bound)
-        diverged.append({"ship": int(b), "step": s, "t": round(s * h, 9), "reason": why})
+    # ---- divergence and the D31 metrics from the kernel's sums, as the eager engine reports them
+    diverged_mask, diverged = diverged_ships(div_step, div_state, T, h, cfg.sim.position_bound,
+                                             cfg.sim.velocity_bound)
     for line in divergence_lines(diverged):
         LOG.warning(line)
-
-    # ---- metrics (D31) from the kernel's sums, as MetricsAccumulator.result (in the run's dtype, then float64)
+    win = [metrics[:, w * PER_WINDOW:(w + 1) * PER_WINDOW] for w in (0, 1)]
+    sums = [np.stack([m[:, lo:hi] for m in win]) for lo, hi in ((0, 3), (3, 6), (6, 9))]
     n_win = [T + 1, max(0, T - k_after + 1)]
-    per_ship = {}
-    for w, tag in ((0, "all"), (1, "after")):
-        m = metrics[:, w * PER_WINDOW:(w + 1) * PER_WINDOW]
-        vals = {"rmse": np.sqrt(m[:, 0:3] / max(n_win[w], 1)), "iae": m[:, 3:6], "max_abs": m[:, 6:9]}
-        for name in METRIC_NAMES:
-            v = vals[name]
-            if n_win[w] == 0:
-                v = np.full_like(v, np.nan)
-            for i, ax in enumerate(AXES):
-                col = v[:, i].astype(np.float64)
-                col[diverged_mask] = np.nan
-                per_ship[f"{name}_{ax}_{tag}"] = col
-        for name, col in (("effort", m[:, 9]), ("tv", m[:, 10])):
-            col = col.astype(np.float64)
-            col[diverged_mask] = np.nan
-            per_ship[f"{name}_{tag}"] = col
+    per_ship = per_ship_metrics(*sums, np.stack([m[:, 9] for m in win]), np.stack([m[:, 10] for m in win]),
+                                n_win, diverged_mask)
 
     # ---- arrays, in the runner's order
     arrays = dict(out)
@@ -323,25 +301,4 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     return RunResult(cfg, arrays, per_ship, aggregate(per_ship), diverged, wall, extra)
 
 
-def fused_engine(cfg):
-    """The loaded kernel when ``simulate(cfg)`` should run in it, else None (then the eager runner).
-
-    Fused when ``controller.learner.implementation`` is 'auto' or 'fused' (for TDC too: the field
-    is the run's choice of implementation), :func:`fused_supported` holds and the kernel builds
-    (a failed build warns once, naming why, and the eager fast path runs).
-    """
-    if cfg.controller.learner.implementation not in ("auto", "fused") or not fused_supported(cfg)[0]:
-        return None
-    return build()
-
-
-@register_check("fused")
-def _check_fused(cfg) -> None:
-    if cfg.controller.learner.implementation == "fused":
-        ok, why = fused_supported(cfg)
-        if not ok:
-            raise ConfigError(f"controller.learner.implementation: 'fused' is not possible here ({why}); "
-                              "use 'auto' (the fastest that applies), 'fast' or 'generic'")
-
-
-__all__ = ["FusedUnavailable", "FusedUnavailableWarning", "fused_engine", "fused_supported", "run_fused"]
+__all__ = ["FusedUnavailable", "FusedUnavailableWarning", "fused_supported", "run_fused"]

@@ -216,13 +216,3 @@ def closed_form_steps(e0: torch.Tensor, a: torch.Tensor, tol: float, cap: int,
     if not with_errors:
         return n
     return n, errs.gather(-1, n[:, None])[:, 0]
-
-
-@register_learner("fused")
-class FusedStepLearner(FastHDPLearner):
-    """``implementation = "fused"``: whole episodes run in the compiled kernel of acship.fused
-    (``acship.runs.runner.simulate``); where a run goes control step by control step (``train``,
-    TensorBoard logging, parts a caller hands in) the same closed forms run eagerly, as ``fast``."""
-
-    implementation = "fast"
-    speed_rank = 20

@@ -55,19 +55,45 @@ class Disturbance:
     def __init__(self, cfg, steps: int, h: float, batch: int, seed: int, dtype, device,
                  episode: int = 0):
         self.h, self.steps = h, steps
-        self.det_mask = window_mask(cfg.deterministic_windows, steps, h).tolist()
+        self.cfg, self.dtype, self.device = cfg, dtype, device
+        mask = window_mask(cfg.deterministic_windows, steps, h)
+        self.det_mask = mask.tolist()
         self.det_scale = cfg.deterministic_scale
         delta = delta_schedule(cfg.stochastic_windows, cfg.stochastic_delta, steps, h) * cfg.delta_scale
         self.delta = delta.to(device, dtype)
-        if cfg.stochastic_windows and cfg.delta_scale > 0:
-            xi = per_ship_normal(seed, "disturbance", batch, (steps, 3), dtype, device, episode)
-            self.stochastic = self.delta[:, None, :] * xi.transpose(0, 1) / h ** 0.5
-        else:
-            self.stochastic = torch.zeros(steps, batch, 3, dtype=dtype, device=device)
+        self.stochastic = self.draw(seed, batch, episode)
+        self._det_on = self.det_scale > 0 and bool(cfg.deterministic_windows)
+        self._det_mask_t = mask.to(device)
+        self._ships = None
 
-    def __call__(self, k: int, nu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(Gamma_k, Gamma_tilde_k), each (B, 3), evaluated once at t_k from nu_k (D6)."""
+    def draw(self, seed: int, batch: int, episode: int = 0) -> torch.Tensor:
+        """(T, batch, 3) the held Gamma_tilde_k of ``batch`` ships from seed ``seed``'s streams (D8)."""
+        cfg = self.cfg
+        if cfg.stochastic_windows and cfg.delta_scale > 0:
+            xi = per_ship_normal(seed, "disturbance", batch, (self.steps, 3), self.dtype, self.device, episode)
+            return self.delta[:, None, :] * xi.transpose(0, 1) / self.h ** 0.5
+        return torch.zeros(self.steps, batch, 3, dtype=self.dtype, device=self.device)
+
+    def __call__(self, k, nu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(Gamma_k, Gamma_tilde_k), each (B, 3), evaluated once at t_k from nu_k (D6).
+
+        ``k``: the step of every ship (an int), or a (B,) tensor of per-ship steps (ships each at
+        its own step of its own episode; a step past the last is held at the last)."""
+        if isinstance(k, torch.Tensor):
+            return self._per_ship(k, nu)
         g_tilde = self.stochastic[k]
         if self.det_mask[k] and self.det_scale > 0:
             return g_tilde + self.det_scale * deterministic_gamma(nu, k * self.h), g_tilde
         return g_tilde, g_tilde
+
+    def _per_ship(self, k: torch.Tensor, nu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """__call__ with k: (B,) per-ship steps; t_k = k h in double, then the run's dtype (D6)."""
+        k = k.clamp(max=self.steps - 1)
+        if self._ships is None or self._ships.shape[0] != k.shape[0]:
+            self._ships = torch.arange(k.shape[0], device=k.device)
+        g_tilde = self.stochastic[k, self._ships]
+        if not self._det_on:
+            return g_tilde, g_tilde
+        t = (k.to(torch.float64) * self.h).to(self.dtype)
+        det = g_tilde + self.det_scale * deterministic_gamma(nu, t)
+        return torch.where(self._det_mask_t[k][:, None], det, g_tilde), g_tilde

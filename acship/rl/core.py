@@ -21,21 +21,17 @@ import torch
 
 from ..control.base import Observation, Reference
 from ..control.tdc import TDCController
+from ..engine.step import ClosedLoop, divergence_bounds
+from ..estimation.base import TruthObserver
 from ..plant import CyberShip2, ShipParams
-from ..plant.disturbance import Disturbance, deterministic_gamma, window_mask
+from ..plant.disturbance import Disturbance
 from ..plant.paths import build_path
+from ..runs.build import DTYPES, resolve_device
+from ..runs.metrics import effort_increment, rmse_from_sums, squared_error
 from .obs import input_from_action, observation, residual_gain, stage_cost
 from .options import EnvOptions
 
-# --------------------------------------------------------------------------- device
-DTYPES = {"float64": torch.float64, "float32": torch.float32}
-
-
-def resolve_device(name: str) -> torch.device:
-    """As the runner's: a missing CUDA device is a config error, not a crash later."""
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device: 'cuda' was asked for but torch sees no CUDA device; allowed here: 'cpu'")
-    return torch.device(name)
+__all__ = ["DTYPES", "ShipBatch", "resolve_device"]
 
 
 # --------------------------------------------------------------------------- the batch
@@ -63,10 +59,14 @@ class ShipBatch:
         self.tdc = TDCController(self.h, c.mbar, c.kp, c.kd, c.velocity, opts.tde_recursion)
         self.tdc.reset(B, dt, dev)
         self.gain = residual_gain(self.tdc.mbar, opts)
-        d = cfg.disturbance
-        self.det_on = d.deterministic_scale > 0 and bool(d.deterministic_windows)
-        self.det_mask = window_mask(d.deterministic_windows, self.T, self.h).to(dev)
-        self.noise = torch.zeros(self.T, B, 3, dtype=dt, device=dev)     # Gamma_tilde_k per ship (D8)
+        # Gamma_tilde_k per ship (D8), drawn at each ship's reset; Gamma_k at each ship's own step
+        self.dist = Disturbance(cfg.disturbance, self.T, self.h, 1, 0, dt, dev)
+        self.dist.stochastic = torch.zeros(self.T, B, 3, dtype=dt, device=dev)
+        self.noise = self.dist.stochastic
+        self._input = _ActionInput(self)
+        self.loop = ClosedLoop(self.plant, self._input, TruthObserver(), self.dist, self.h,
+                               divergence_bounds(cfg.sim.position_bound, cfg.sim.velocity_bound, dt, dev))
+        self._all = torch.ones(B, dtype=torch.bool, device=dev)   # the loop's freeze is the env's termination
         self.eta0 = self.eta_d[0] + torch.tensor(cfg.initial.offset, dtype=dt, device=dev)   # D11
         self.nu0 = torch.tensor(cfg.initial.nu0, dtype=dt, device=dev)
         z3 = torch.zeros(B, 3, dtype=dt, device=dev)
@@ -87,9 +87,7 @@ class ShipBatch:
             raise ValueError("the first reset must reset every ship")
         for i in np.nonzero(mask)[0]:   # once per episode, never per step (D8 streams, issue 2)
             self.seeds[i], self.episodes[i] = int(seeds[i]), int(episodes[i])
-            dist = Disturbance(self.cfg.disturbance, self.T, self.h, 1, int(seeds[i]), self.dtype,
-                               self.device, int(episodes[i]))
-            self.noise[:, i] = dist.stochastic[:, 0]
+            self.noise[:, i] = self.dist.draw(int(seeds[i]), 1, int(episodes[i]))[:, 0]
         m = torch.from_numpy(np.asarray(mask, dtype=bool)).to(self.device)
         m3 = m[:, None]
         self.eta = torch.where(m3, self.eta0, self.eta)
@@ -122,42 +120,32 @@ class ShipBatch:
     def accumulate(self, mask: torch.Tensor | None = None) -> None:
         """Add the current e to the episode's RMSE sums (samples k = 0..T, as D31's `all`)."""
         if mask is None:
-            self.sq_err = self.sq_err + self.e * self.e
+            self.sq_err = self.sq_err + squared_error(self.e)
             self.n_samples = self.n_samples + 1
         else:
-            self.sq_err = torch.where(mask[:, None], self.sq_err + self.e * self.e, self.sq_err)
+            self.sq_err = torch.where(mask[:, None], self.sq_err + squared_error(self.e), self.sq_err)
             self.n_samples = torch.where(mask, self.n_samples + 1, self.n_samples)
 
     # ------------------------------------------------------------ step
     def gamma(self, nu: torch.Tensor) -> torch.Tensor:
-        """Gamma_k per ship at its own k (D6-D8), as Disturbance.__call__ for each ship."""
-        k = self.k.clamp(max=self.T - 1)
-        g = self.noise[k, self.ships]
-        if self.det_on:
-            t = (k.to(torch.float64) * self.h).to(self.dtype)   # t_k = k h in double, as the runner
-            det = g + self.cfg.disturbance.deterministic_scale * deterministic_gamma(nu, t)
-            g = torch.where(self.det_mask[k][:, None], det, g)
-        return g
+        """Gamma_k per ship at its own k (D6-D8): the run's Disturbance at per-ship steps."""
+        return self.dist(self.k, nu)[0]
 
     def step(self, a: torch.Tensor):
-        """One control step of every ship with actions a: (B, 3) in [-1, 1].
+        """One control step of every ship with actions a: (B, 3) in [-1, 1], through the engine's
+        :class:`~acship.engine.step.ClosedLoop`.
 
         Returns (obs, reward (B,) float64, terminated, truncated (B,) bool tensors, U).
-        A ship that diverges (non-finite, or beyond sim.position_bound / velocity_bound, as
-        the runner decides, issue 2) stays at its last finite state and is terminated.
+        A ship that diverges (the engine's divergence test) stays at its last finite state and is
+        terminated.
         """
-        U = input_from_action(a, self.u_tdc, self.eta[:, 2], self.gain, self.opts)
-        self.tdc.commit(self.u_tdc, U)                       # D16 picks which input is remembered
-        eta_n, nu_n = self.plant.step(self.eta, self.nu, U, self.gamma(self.nu), self.h)
-        sim = self.cfg.sim
-        finite = torch.isfinite(eta_n).all(-1) & torch.isfinite(nu_n).all(-1)
-        big = (eta_n.abs() > sim.position_bound).any(-1) | (nu_n.abs() > sim.velocity_bound).any(-1)
-        bad = ~finite | big
-        self.eta = torch.where(bad[:, None], self.eta, eta_n)
-        self.nu = torch.where(bad[:, None], self.nu, nu_n)
+        self._input.action = a
+        out = self.loop.step(self.k, self.eta, self.nu, None, None, self._all)
+        U, bad = out.U, out.bad
+        self.eta, self.nu = out.eta, out.nu
         self.k = self.k + 1
         self.last_action = a
-        self.effort = self.effort + self.h * (U * U).sum(-1)     # D31 effort, h sum ||U||^2
+        self.effort = self.effort + effort_increment(U, self.h)     # D31 effort, h sum ||U||^2
         obs = self.observe()
         self.accumulate()
         cost = stage_cost(self.e, self.e_dot, a, self.opts).to(torch.float64)
@@ -168,8 +156,27 @@ class ShipBatch:
     def episode_stats(self, diverged: torch.Tensor) -> dict:
         """Per-ship numpy summaries of the episodes now ending (tracking/* tags)."""
         n = self.n_samples.clamp(min=1)[:, None].to(self.dtype)
-        rmse = (self.sq_err / n).sqrt().double().cpu().numpy()      # as MetricsAccumulator.result
+        rmse = rmse_from_sums(self.sq_err, n).double().cpu().numpy()      # D31, as the runner's
         return {"rmse_x": rmse[:, 0], "rmse_y": rmse[:, 1], "rmse_psi": rmse[:, 2],
                 "rmse_pos": np.sqrt(rmse[:, 0] ** 2 + rmse[:, 1] ** 2),
                 "effort": self.effort.double().cpu().numpy(), "return": self.ret.cpu().numpy(),
                 "length": self.k.cpu().numpy().copy(), "diverged": diverged.cpu().numpy().copy()}
+
+
+class _ActionInput:
+    """The agent's action as the loop's controller: U from a and u_TDC (eq. 23, D17; direct: D4)."""
+
+    record_fields: dict = {}
+
+    def __init__(self, batch: ShipBatch):
+        self.batch, self.action = batch, None
+
+    def act(self, k, obs, ref):
+        """U: (B, 3) for the stored action; u_TDC's memory takes the input D16 names."""
+        b = self.batch
+        U = input_from_action(self.action, b.u_tdc, b.eta[:, 2], b.gain, b.opts)
+        b.tdc.commit(b.u_tdc, U)
+        return U, {}
+
+    def set_alive(self, alive) -> None:
+        """The env resets a diverged ship itself (termination), so nothing is frozen here."""

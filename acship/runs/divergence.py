@@ -36,6 +36,21 @@ def divergence_reason(state, position_bound: float, velocity_bound: float) -> st
     return "state beyond sim.position_bound / sim.velocity_bound"  # pragma: no cover - not reached
 
 
+def diverged_ships(div_step, div_state, steps: int, h: float, position_bound: float,
+                   velocity_bound: float) -> tuple[np.ndarray, list[dict]]:
+    """(mask (B,) bool, list of {ship, step, t, reason}) from the step each ship diverged at
+    (``div_step``: (B,) int, > steps for a ship that did not) and the [eta, nu] that crossed
+    (``div_state``: (B, 6)); shared by both backends of the engine."""
+    div_step = np.asarray(div_step)
+    mask = div_step <= steps
+    diverged = []
+    for b in np.nonzero(mask)[0]:
+        s = int(div_step[b])
+        diverged.append({"ship": int(b), "step": s, "t": round(s * h, 9),
+                         "reason": divergence_reason(div_state[b], position_bound, velocity_bound)})
+    return mask, diverged
+
+
 def divergence_lines(diverged: list[dict]) -> list[str]:
     """One line per diverged ship (the runner logs them to the ``acship`` logger; it prints nothing)."""
     return [f"acship: ship {d['ship']} diverged at step {d['step']} (t = {format_time(d['t'])} s): "

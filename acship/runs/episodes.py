@@ -12,10 +12,10 @@ step, D23).
 evaluate: held-out episodes (noise streams 10000 + e, never used by train),
 starting from a checkpoint's state, learning on or frozen.
 
-Both run each episode through :func:`run_episode`: in the fused kernel (issue 13)
-where ``simulate`` would run the config there, the controller's state handed in
-(weights, the D28 counter) and, when learning, taken back; else on the eager
-runner with the controller itself.  The two are equal to 1e-10 (tests/test_train.py).
+Both run each episode through :func:`run_episode`, on the backend the ``engine`` key picks
+(:func:`acship.engine.backend.choose_backend`): in the fused kernel the controller's state
+(weights, the D28 counter) goes in and, when learning, comes back; on the eager engine the
+controller itself is stepped.  The two are equal to 1e-10 (tests/test_train.py).
 
 Nothing here names a controller: any registered controller whose class says
 ``learns = True`` and implements ``state_dict`` / ``load_state_dict`` trains.
@@ -23,7 +23,6 @@ Nothing here names a controller: any registered controller whose class says
 
 from __future__ import annotations
 
-import dataclasses
 import io
 from pathlib import Path
 
@@ -32,8 +31,9 @@ import torch
 
 from ..config.load import config_to_toml
 from ..control.base import CONTROLLERS, build_controller
+from ..engine.backend import choose_backend
 from ..errors import ConfigError
-from ..fused.episode import fused_engine, run_fused
+from ..fused.episode import run_fused
 from .atomic import atomic_write_bytes, atomic_write_npz
 from .build import DTYPES
 from .folders import run_meta
@@ -87,28 +87,25 @@ def run_episode(cfg, controller, episode: int, learning: bool = True, progress: 
     """One episode of ``controller`` (a built, reset controller of ``cfg`` holding its state),
     learning on or off, the state it ends with kept in ``controller`` (what ``train`` saves).
 
-    In the fused kernel where ``simulate(cfg)`` would run there (``controller.learner.implementation``
-    'auto' or 'fused', :func:`acship.fused.fused_supported`; per-step TensorBoard is not part of an
-    episode here, so ``log.tensorboard`` does not send it to the eager runner): the controller's
-    ``state_dict()`` weights and D28 counter go in, the final weights and counter come back through
-    ``load_state_dict``.  A diverged ship's weights are those it had when it diverged, as the
-    eager runner freezes it (issue 11).  Elsewhere the eager runner steps the controller itself.
+    On the backend :func:`acship.engine.backend.choose_backend` picks for ``cfg`` (the controller is
+    the config's own, so the kernel may run it).  In the kernel the controller's ``state_dict()``
+    weights and D28 counter go in, the final weights and counter come back through
+    ``load_state_dict``; a diverged ship's weights are those it had when it diverged, as the eager
+    engine freezes it.  On the eager engine the controller is stepped itself.
     """
     controller.set_learning(learning)
-    quiet = dataclasses.replace(cfg, log=dataclasses.replace(cfg.log, tensorboard=False))
-    lib = fused_engine(quiet)
-    if lib is None:
+    backend = choose_backend(cfg)
+    if not backend.fused:
         return Simulation(cfg, controller=controller, episode=episode).run(progress=progress)
     warn_once(cfg)
-    controller.reset(cfg.batch, DTYPES[cfg.dtype], torch.device(cfg.device), episode)  # its state as the runner would start
+    controller.reset(cfg.batch, DTYPES[cfg.dtype], torch.device(cfg.device), episode)  # as the runner starts
     state = controller.state_dict()
     weights = {k: np.asarray(v) for k, v in state.get("weights", {}).items()} or None
-    result = run_fused(quiet, episode=episode, weights=weights, k_global=int(state.get("k_global", 0)),
-                       learning=learning, progress=progress, lib=lib)
+    result = run_fused(cfg, episode=episode, weights=weights, k_global=int(state.get("k_global", 0)),
+                       learning=learning, progress=progress, lib=backend.lib)
     if learning and weights is not None:
         final = result.extra["weights_files"]["weights_final.npz"]
         controller.load_state_dict({"weights": final, "k_global": result.extra["k_global"]})
-    result.config = cfg
     return result
 
 

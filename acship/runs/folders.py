@@ -84,16 +84,17 @@ def write_run(out: str | Path, result, extra_meta: dict | None = None) -> Path:
 
 def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
     """Run a config and write its folder (trajectory, metrics, config, weights, TensorBoard)."""
+    from ..engine.backend import choose_backend
     from .build import resolve_device, torch_threads
     from .runner import Simulation, validate_config
 
     cfg = validate_config(cfg)
     resolve_device(cfg.device)  # a bad --device fails before the output folder is made
     with removed_if_left_empty(check_out(out)):
+        backend = choose_backend(cfg)   # before the folder is prepared: a refused engine writes nothing
         out = prepare_out(out, force)
-        fast = _run_fused_to_folder(cfg, out, progress)
-        if fast is not None:
-            return fast
+        if backend.fused:
+            return _run_fused_to_folder(cfg, out, progress, backend.lib)
         sim = Simulation(cfg)
         log = tb_tmp = None
         try:
@@ -119,23 +120,14 @@ def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
     return result
 
 
-def _run_fused_to_folder(cfg, out: Path, progress: bool):
-    """The run in the fused kernel (issue 13) where it applies, its TensorBoard events written
-    afterwards from the recorded arrays (the same per-step tags, at the recorded steps); None
-    where the eager runner must run it."""
-    import dataclasses
-
-    from ..fused.episode import fused_engine, run_fused
-
-    quiet = dataclasses.replace(cfg, log=dataclasses.replace(cfg.log, tensorboard=False))
-    lib = fused_engine(quiet)
-    if lib is None:
-        return None
+def _run_fused_to_folder(cfg, out: Path, progress: bool, lib):
+    """The run in the fused kernel, its TensorBoard events written afterwards from the recorded
+    arrays (the same per-step tags, at the recorded steps)."""
+    from ..fused.episode import run_fused
     from .runner import warn_once
 
     warn_once(cfg)
-    result = run_fused(quiet, lib=lib, progress=progress)
-    result.config = cfg
+    result = run_fused(cfg, lib=lib, progress=progress)
     if cfg.log.tensorboard:
         from ..control.base import CONTROLLERS
         from .tblog import RunLogger, log_recorded

@@ -121,9 +121,11 @@ class MetricsAccumulator:
         return (0, 1) if k >= self.k_after else (0,)
 
     def add_state(self, k: int, e: torch.Tensor) -> None:
+        """Sample k = 0..T of the tracking error e: (B, 3), yaw wrapped (D15)."""
         a = e.abs()
+        e2 = squared_error(e)
         for w in self._windows(k):
-            self.sq[w] += e * e
+            self.sq[w] += e2
             first = k == (0 if w == 0 else self.k_after)
             # trapezoid weights: h/2 at each end of the window, h inside, 0 for a one-sample window
             weight = (0.0 if first else 0.5 * self.h) if k == self.T else (0.5 * self.h if first else self.h)
@@ -132,34 +134,57 @@ class MetricsAccumulator:
             self.n[w] += 1
 
     def add_input(self, k: int, U: torch.Tensor) -> None:
-        nrm2 = (U * U).sum(-1)
+        """The input U: (B, 3) applied over step k = 0..T-1."""
+        de = effort_increment(U, self.h)
         for w in self._windows(k):
-            self.effort[w] += self.h * nrm2
+            self.effort[w] += de
             if self.u_prev is not None and (w == 0 or k > self.k_after):
                 self.tv[w] += (U - self.u_prev).norm(dim=-1)
         self.u_prev = U
 
     def result(self, diverged: np.ndarray) -> dict:
         """Per-ship metrics as numpy arrays; diverged ships get NaN."""
-        out = {}
-        for w, tag in ((0, "all"), (1, "after")):
-            n = max(self.n[w], 1)
-            vals = {
-                "rmse": (self.sq[w] / n).sqrt(), "iae": self.iae[w], "max_abs": self.mx[w],
-            }
-            for name, v in vals.items():
-                v = v.detach().cpu().double().numpy()
-                if self.n[w] == 0:
-                    v = np.full_like(v, np.nan)
-                for i, ax in enumerate(AXES):
-                    col = v[:, i].copy()
-                    col[diverged] = np.nan
-                    out[f"{name}_{ax}_{tag}"] = col
-            for name, v in (("effort", self.effort[w]), ("tv", self.tv[w])):
-                col = v.detach().cpu().double().numpy().copy()
+        host = lambda v: v.detach().cpu().numpy()  # noqa: E731
+        return per_ship_metrics(host(self.sq), host(self.iae), host(self.mx), host(self.effort), host(self.tv),
+                                self.n, diverged)
+
+
+def squared_error(e: torch.Tensor) -> torch.Tensor:
+    """e^2 per axis, the RMSE sum's increment (D31): e: (B, 3) -> (B, 3)."""
+    return e * e
+
+
+def effort_increment(U: torch.Tensor, h: float) -> torch.Tensor:
+    """h ||U||^2, the control effort's increment over one step (D31): U: (B, 3) -> (B,)."""
+    return h * (U * U).sum(-1)
+
+
+def rmse_from_sums(sq, n):
+    """sqrt(sum e^2 / n) (D31), for torch tensors and numpy arrays alike (n: an int or per ship)."""
+    return (sq / n).sqrt() if isinstance(sq, torch.Tensor) else np.sqrt(sq / n)
+
+
+def per_ship_metrics(sq, iae, mx, effort, tv, n, diverged: np.ndarray) -> dict:
+    """The per-ship D31 metrics from the streamed sums of both windows (``all``, ``after``), in the
+    run's dtype, then float64: sq, iae, mx: (2, B, 3) numpy; effort, tv: (2, B); n: the samples
+    in each window; diverged ships (``diverged``: (B,) bool) get NaN.  Both backends of the engine
+    (the eager :class:`MetricsAccumulator` and the kernel's sums) end here."""
+    out = {}
+    for w, tag in ((0, "all"), (1, "after")):
+        vals = {"rmse": rmse_from_sums(sq[w], max(n[w], 1)), "iae": iae[w], "max_abs": mx[w]}
+        for name, v in vals.items():
+            v = np.asarray(v).astype(np.float64)
+            if n[w] == 0:
+                v = np.full_like(v, np.nan)
+            for i, ax in enumerate(AXES):
+                col = v[:, i].copy()
                 col[diverged] = np.nan
-                out[f"{name}_{tag}"] = col
-        return out
+                out[f"{name}_{ax}_{tag}"] = col
+        for name, v in (("effort", effort[w]), ("tv", tv[w])):
+            col = np.asarray(v).astype(np.float64)
+            col[diverged] = np.nan
+            out[f"{name}_{tag}"] = col
+    return out
 
 
 _trapezoid = getattr(np, "trapezoid", None) or np.trapz  # numpy < 2 has only trapz

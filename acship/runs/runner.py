@@ -25,7 +25,6 @@ warnings (windows cut by ``sim.duration``, ...) are logged once per process.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -34,12 +33,14 @@ from ..config.checks import config_warnings
 from ..config.load import validate_config
 from ..config.schema import RunConfig
 from ..control.base import Reference
-from ..fused.episode import fused_engine, run_fused
+from ..engine.backend import choose_backend
+from ..engine.step import ClosedLoop, divergence_bounds
+from ..fused.episode import run_fused
 from ..logs import get_logger
 from ..plant.gnc import wrap_angle
 from .build import DTYPES, Parts, build_parts, resolve_device, torch_threads
+from .divergence import STATE_NAMES, diverged_ships, divergence_lines, divergence_reason, format_time  # noqa: F401
 from .metrics import MetricsAccumulator, aggregate
-from .divergence import STATE_NAMES, divergence_lines, divergence_reason, format_time  # noqa: F401
 from .recorder import Recorder
 from .result import RunResult
 
@@ -90,7 +91,8 @@ class Runner:
         div_step = torch.full((B,), T + 1, dtype=torch.long, device=dev)
         div_state = torch.zeros(B, 6, dtype=dt, device=dev)  # [eta, nu] that crossed (for the reason)
         pos_b, vel_b = cfg.sim.position_bound, cfg.sim.velocity_bound
-        bounds = torch.tensor([pos_b] * 3 + [vel_b] * 3, dtype=dt, device=dev)
+        loop = ClosedLoop(self.plant, self.controller, self.observer, dist, h,
+                          divergence_bounds(pos_b, vel_b, dt, dev))
         on_cpu = dev.type == "cpu"
 
         bar = None
@@ -102,34 +104,26 @@ class Runner:
             bar = tqdm(total=T, desc=f"{cfg.name} ({B} ship{'s' if B != 1 else ''})", unit="step", delay=2.0,
                        leave=False, file=sys.stderr, disable=None)  # disable=None: quiet when not a terminal
 
-        obs_fields = {}
+        def record(k, U, info, gamma, gamma_tilde):
+            acc.add_input(k, U)
+            rec.step(k, {"U": U, "gamma": gamma, "gamma_tilde": gamma_tilde, **info})
+            if log is not None:
+                log.step(k, e, U, {**info, "gamma": gamma, "gamma_tilde": gamma_tilde})  # disturbance/ tags
+
         for k in range(T + 1):
             ref = Reference(eta_d[k:k + 1], eta_d_dot[k:k + 1], eta_d_ddot[k:k + 1])
             e = eta_d[k] - eta
             e = torch.cat([e[:, :2], wrap_angle(e[:, 2:3])], -1)
             acc.add_state(k, e)
-            obs, obs_fields = self.observer.observe(k, eta, nu)
+            obs, obs_fields = loop.observe(k, eta, nu)
             rec.state(k, eta=eta, nu=nu, **obs_fields)
             if k == T:
                 break
-            U, info = self.controller.act(k, obs, ref)
-            gamma, gamma_tilde = dist(k, nu)
-            acc.add_input(k, U)
-            rec.step(k, {"U": U, "gamma": gamma, "gamma_tilde": gamma_tilde, **info})
-            if log is not None:
-                log.step(k, e, U, {**info, "gamma": gamma, "gamma_tilde": gamma_tilde})  # disturbance/ tags
-            eta_n, nu_n = self.plant.step(eta, nu, U, gamma, h)
-            self.observer.after_control(k, U)
-            # divergence (issue 2), on the device; the crossing state is kept for the reason
-            state = torch.cat([eta_n, nu_n], -1)
-            bad = alive & (~torch.isfinite(state).all(-1) | (state.abs() > bounds).any(-1))
-            div_step = torch.where(bad, k + 1, div_step)
-            div_state = torch.where(bad[:, None], state, div_state)
-            alive = alive & ~bad
-            self.controller.set_alive(alive)  # from this step on nothing of a diverged ship changes
-            a = alive[:, None]
-            eta = torch.where(a, eta_n, eta)
-            nu = torch.where(a, nu_n, nu)
+            out = loop.step(k, eta, nu, obs, ref, alive, record)
+            # a diverged ship: its step and the state that crossed are kept for the reason
+            div_step = torch.where(out.bad, k + 1, div_step)
+            div_state = torch.where(out.bad[:, None], out.state, div_state)
+            eta, nu, alive = out.eta, out.nu, out.alive
             if bar is not None:
                 bar.update(1)
             if on_cpu and k % 100 == 99 and not bool(alive.any()):
@@ -138,13 +132,7 @@ class Runner:
             bar.close()
 
         div_np = div_step.cpu().numpy()
-        states = div_state.cpu().numpy()
-        diverged_mask = div_np <= T
-        diverged = []
-        for b in np.nonzero(diverged_mask)[0]:
-            s = int(div_np[b])
-            diverged.append({"ship": int(b), "step": s, "t": round(s * h, 9),
-                             "reason": divergence_reason(states[b], pos_b, vel_b)})
+        diverged_mask, diverged = diverged_ships(div_np, div_state.cpu().numpy(), T, h, pos_b, vel_b)
         for line in divergence_lines(diverged):
             LOG.warning(line)
 
@@ -182,15 +170,16 @@ def warn_once(cfg) -> None:
 
 def simulate(cfg: RunConfig, progress: bool = False, controller=None, observer=None,
              episode: int = 0, log=None, disturbance=None) -> RunResult:
-    """Validate ``cfg`` (the loader's checks and messages) and run one episode: in the fused kernel
-    where ``controller.learner.implementation`` ('auto', 'fused') and the config allow it and no
-    part of the caller's is given (acship.fused), else built from parts on the eager runner, on
+    """Validate ``cfg`` (the loader's checks and messages) and run one episode on the backend
+    :func:`acship.engine.backend.choose_backend` picks (the ``engine`` key): the fused kernel, or the
+    eager engine built from parts (any part the caller hands in, and a live ``log``, run there), on
     ``cfg.threads`` torch threads (restored after)."""
     cfg = validate_config(cfg)
-    if controller is None and observer is None and disturbance is None and log is None:
-        lib = fused_engine(cfg)   # issue 13: the whole episode in one compiled kernel where it applies
-        if lib is not None:
-            warn_once(cfg)
-            return run_fused(cfg, episode=episode, progress=progress, lib=lib)
+    given = [n for n, p in (("a controller", controller), ("an observer", observer),
+                            ("a disturbance", disturbance), ("a per-step logger", log)) if p is not None]
+    backend = choose_backend(cfg, ", ".join(given))
+    if backend.fused:
+        warn_once(cfg)
+        return run_fused(cfg, episode=episode, progress=progress, lib=backend.lib)
     with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
         return Simulation(cfg, controller, observer, episode, disturbance).run(progress=progress, log=log)

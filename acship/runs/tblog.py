@@ -310,7 +310,8 @@ def log_recorded(logdir: str | Path, cfg, arrays: dict, scalars: dict | None = N
     finished run's recorded arrays (the sweep driver gets its cells' results from worker
     processes).  The values are those a :class:`RunLogger` in the run would have written at the
     recorded steps (``record.every``); the output weights come from their recorded arrays
-    (``W_a2_t`` ..., when the log ship is one of ``record.ships``); histograms are left out.  ``scalars`` as for :class:`RunLogger`.  Returns the steps written."""
+    (``W_a2_t`` ..., when the log ship is one of ``record.ships``); histograms are left out.
+    ``scalars`` as for :class:`RunLogger`.  Returns the steps written."""
     B = int(np.shape(arrays["U"])[1])
     ship = cfg.log.ship if cfg.log.ship < B else 0  # a sweep cell's batch may be below log.ship
     steps = np.asarray(arrays["input_step_index"])

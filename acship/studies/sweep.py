@@ -202,14 +202,14 @@ def _slow_first(payloads: list[dict]) -> list[dict]:
     runner, 100-1000x slower) first, so that one of them does not start last and leave the other
     workers idle (longest first, with the kernel's support as the estimate); otherwise the sweep's
     order.  Results do not depend on the order (each cell is its own function of its config)."""
-    from ..fused.episode import fused_supported
+    from ..engine.backend import runs_eagerly
 
     def eager(p: dict) -> bool:
         try:
             cfg = config_from_dict(copy.deepcopy(p["raw"]))
         except ConfigError:
             return False
-        return cfg.controller.learner.implementation not in ("auto", "fused") or not fused_supported(cfg)[0]
+        return runs_eagerly(cfg)
 
     flags = [eager(p) for p in payloads]
     return [p for p, f in zip(payloads, flags) if f] + [p for p, f in zip(payloads, flags) if not f]
