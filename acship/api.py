@@ -22,16 +22,16 @@ from pathlib import Path
 from .config import RunConfig, preset_path, validate_config
 from .config import load_config as _load_config
 from .control.base import CONTROLLERS, Controller, Observation, Reference, register_controller
+from .engine.runner import RunResult
+from .engine.runner import simulate as _simulate
 from .estimation.base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel
+from .io.saved import RunData, load_run
 from .learning.implementations import LEARNERS, register_learner
 from .learning.rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES, CriticTarget, LayerRule, StepRule
 from .plant.frames import FRAMES, DisturbanceFrame
 from .plant.paths import PATHS, register_path
 from .plant.paths import Path as ReferencePath
 from .registry import REGISTRIES, Registry
-from .runs.runner import RunResult
-from .runs.runner import simulate as _simulate
-from .runs.saved import RunData, load_run
 
 # controller.kind = "policy" (a trained SB3 policy, docs/RL.md): named now, acship.rl imported at first use
 CONTROLLERS.register_lazy("policy", "acship.rl.policy")

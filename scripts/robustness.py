@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The measurement-robustness study of issue 5, one command (thin: the work is in acship.studies.robustness).
+"""The measurement-robustness study of issue 5, one command (thin: the work is in acship.studies.robustness.study).
 
     .venv/bin/python scripts/robustness.py [--spec research/robustness/study.toml] [--out research/robustness]
                                            [--ships N] [--quick]
@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from acship.config import ConfigError  # noqa: E402
-from acship.studies import robustness as rb  # noqa: E402
+from acship.studies.robustness import study as rb  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -29,7 +29,7 @@ def full_episode(case: int, impl: str, ships: int = 3, seed: int = 11):
     key = (case, impl, ships, seed)
     if key not in _FULL_EPISODES:
         from acship.config import load_config
-        from acship.runs.runner import Simulation
+        from acship.engine.runner import Simulation
 
         cfg = load_config(CONFIGS / f"case{case}_actdc.toml", [f'controller.learner.implementation="{impl}"'],
                           batch=ships, seed=seed)
@@ -55,7 +55,7 @@ def registries_restored():
 
 
 def expected_implementation(cfg) -> str:
-    """What ``acship.runs.runner.simulate(cfg)`` runs the learner on (issue 13's ``auto``): the fused
+    """What ``acship.engine.runner.simulate(cfg)`` runs the learner on (issue 13's ``auto``): the fused
     kernel where it applies and builds, else the closed-form ``fast`` path where the rule allows it,
     else ``generic``; a named implementation is taken as named."""
     from acship.engine.backend import choose_backend

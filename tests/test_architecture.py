@@ -1,4 +1,5 @@
-"""The package's shape (issue 10): no import cycle, imports one way through the layers, small modules.
+"""The package's shape: no import cycle between modules or between packages (folders), imports one way
+through the layers, small modules, and a light ``import acship``.
 
 The graph is computed from the modules' own import statements with ``ast`` (imports inside
 functions count too: a cycle is a cycle), not from what happens to be imported at run time.
@@ -11,16 +12,23 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "acship"
 
-#: layer of each top-level part; an import may only point to the same layer or a lower one
+#: layer of each top-level part; an import may only point to the same layer or a lower one.  Each part
+#: holds one capability: the kernel's build (fused), files (io), the closed loop and its backends (engine),
+#: TensorBoard (logging), training across episodes (training), statistics and comparison (analysis),
+#: figures (viz), sweeps, the studies (studies.reproduce, studies.robustness).
 LAYERS = {
     "_version": 0, "errors": 0, "registry": 0, "seeding": 0, "logs": 0,
     "config": 1,
     "plant": 2,
     "control": 3, "learning": 3, "estimation": 3,
-    "runs": 4, "fused": 4,
-    "studies": 5, "bench": 5, "rl": 5,
-    "cli": 6,
-    "api": 7, "__init__": 7, "__main__": 7,
+    "fused": 4, "io": 4,
+    "logging": 5,
+    "engine": 6,
+    "training": 7, "viz": 7,
+    "analysis": 8,
+    "sweeps": 9, "studies": 9, "bench": 9, "rl": 9,
+    "cli": 10,
+    "api": 11, "__init__": 11, "__main__": 11,
 }
 
 
@@ -68,6 +76,85 @@ def layer(module: str) -> int:
     return LAYERS[top]
 
 
+def package_of(module: str, pkgs: set[str]) -> str:
+    """The folder (package) a module lives in: acship.engine.runner -> acship.engine."""
+    return module if module in pkgs else module.rsplit(".", 1)[0]
+
+
+def package_graph() -> dict[str, set[str]]:
+    """Edges between packages (folders): package P -> Q when a module of P imports one of Q."""
+    mods = modules()
+    pkgs = {m for m, p in mods.items() if p.name == "__init__.py"}
+    out: dict[str, set[str]] = {p: set() for p in pkgs}
+    for m, targets in graph().items():
+        a = package_of(m, pkgs)
+        for t in targets:
+            b = package_of(t, pkgs)
+            if a != b and not a.startswith(b + ".") and not b.startswith(a + "."):
+                out[a].add(b)   # a package and its own subpackages are one place
+    return out
+
+
+def find_cycle(g: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of ``g`` (the nodes in order, the first repeated at the end), or None."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for t in sorted(g.get(m, ())):
+            if state.get(t) == 1:
+                return stack[stack.index(t):] + [t]
+            if t not in state:
+                found = visit(t)
+                if found:
+                    return found
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(g):
+        if m not in state:
+            found = visit(m)
+            if found:
+                return found
+    return None
+
+
+def test_no_import_cycle_between_packages():
+    cycle = find_cycle(package_graph())
+    assert cycle is None, "package cycle: " + " -> ".join(cycle or [])
+
+
+def test_the_package_cycle_check_can_fail():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set()}) is None
+    pg = package_graph()
+    assert "acship.engine" in pg["acship.training"] and "acship.fused" in pg["acship.engine"]
+
+
+def test_import_acship_and_help_do_not_import_the_rl_extra():
+    """``import acship`` and ``acship --help`` import neither gymnasium nor stable-baselines3 (the
+    env ids are registered at the first use of acship.rl; controller.kind = 'policy' is named
+    lazily)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, contextlib, io\n"
+            "import acship\n"
+            "from acship.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try:\n        main(['--help'])\n    except SystemExit:\n        pass\n"
+            "from acship.control.base import CONTROLLERS\n"
+            "assert 'policy' in CONTROLLERS.names()\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'gymnasium', 'stable_baselines3'}))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         cwd=PKG.parent)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
+
+
 def test_no_import_cycle():
     g = graph()
     state: dict[str, int] = {}
@@ -91,8 +178,7 @@ def test_no_import_cycle():
 
 def test_imports_point_down_the_layers():
     bad = [f"{m} -> {t}" for m, ts in graph().items() for t in ts if layer(t) > layer(m)]
-    assert not bad, "imports against the layer order leaf -> config -> plant -> control/learning/estimation " \
-                    "-> runs -> studies/bench -> cli:\n" + "\n".join(sorted(bad))
+    assert not bad, "imports against the layer order of LAYERS:\n" + "\n".join(sorted(bad))
 
 
 def test_the_graph_is_read_from_the_source():
@@ -100,7 +186,7 @@ def test_the_graph_is_read_from_the_source():
     g = graph()
     assert "acship.learning.hdp" in g["acship.learning.fast"]
     assert "acship.config.checks" in g["acship.plant.cybership2"]
-    assert layer("acship.cli.simulate") > layer("acship.runs.runner") > layer("acship.control.tdc")
+    assert layer("acship.cli.simulate") > layer("acship.engine.runner") > layer("acship.control.tdc")
 
 
 def test_no_module_over_400_lines():
@@ -111,7 +197,7 @@ def test_no_module_over_400_lines():
 def test_library_modules_do_not_print():
     """Commands print; the library logs (acship.logs) or returns.  cli/ and the benchmark's
     worker protocol are the only places with print()."""
-    allowed = ("acship.cli", "acship.bench", "acship.__main__", "acship.studies", "acship.rl.cli")
+    allowed = ("acship.cli", "acship.bench", "acship.__main__", "acship.studies", "acship.sweeps")
     offenders = []
     for m, p in modules().items():
         if m.startswith(allowed):

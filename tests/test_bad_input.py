@@ -19,9 +19,9 @@ import torch
 from acship import load_config
 from acship.cli import main
 from acship.config import ConfigError, RunConfig, preset_path
-from acship.runs.build import build_parts
-from acship.runs.folders import run_to_folder
-from acship.runs.runner import Runner, Simulation, simulate
+from acship.engine.build import build_parts
+from acship.engine.folders import run_to_folder
+from acship.engine.runner import Runner, Simulation, simulate
 
 CASE1 = str(preset_path("case1_tdc"))
 ACTDC = str(preset_path("case1_actdc"))
@@ -307,7 +307,7 @@ def test_bad_api_input_raises_config_error(name, call, pattern):
 
 
 def test_api_run_to_folder_and_sweep_write_nothing_on_bad_input(tmp_path):
-    from acship.studies import sweep as sw
+    from acship.sweeps import sweep as sw
 
     with pytest.raises(ConfigError, match="batch: 0"):
         run_to_folder(RunConfig(batch=0), tmp_path / "run")

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from acship import load_config
-from acship.runs.runner import simulate
+from acship.engine.runner import simulate
 
 BATCHES = (64, 16, 5, 1)
 

@@ -37,7 +37,7 @@ def test_trajectory_arrays(run_dir):
             assert z[k].shape == (T + 1, B, 3), k
         for k in ("U", "gamma"):
             assert z[k].shape == (T, B, 3), k
-        # format version 2 (acship.runs.lean): the path once, and TDC's u_tdc = U left out
+        # format version 2 (acship.io.lean): the path once, and TDC's u_tdc = U left out
         assert int(z["format_version"]) == 2 and z["eta_d"].shape == (T + 1, 3)
         assert "u_tdc" not in z.files and z["same_as"].tolist() == ["u_tdc=U"]
         assert z["eta"][0, 0].tolist() == [5.0, 0.0, 0.0]          # eta(0) = eta_d(0) on the circle

@@ -13,7 +13,7 @@ import pytest
 from acship import cli
 from acship.cli import build_parser, main
 from acship.config import load_config
-from acship.runs.episodes import require_learning_controller
+from acship.training.episodes import require_learning_controller
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from acship.config import load_config
-from acship.runs.runner import simulate
+from acship.engine.runner import simulate
 
 DEVICE = os.environ.get("ACSHIP_TEST_DEVICE", "cpu")
 if DEVICE == "cuda" and not torch.cuda.is_available():

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from acship import load_config
+from acship.engine.runner import simulate
 from acship.plant.disturbance import Disturbance
-from acship.runs.runner import simulate
 
 K0, SHIP, B = 20, 1, 3   # short: the generic path's autograd loops cost ~0.1 s a step
 
@@ -84,7 +84,7 @@ def test_diverged_tdc_ship_frozen_whole():
 def test_divergence_reason_names_the_component_and_bound_and_the_time_is_rounded(capsys):
     """dt = 0.04, kicked at step 200: diverged at step 201, t = 201 * 0.04 = 8.040000000000001 in
     floating point, printed and stored as 8.04 (defect 10)."""
-    from acship.runs.runner import divergence_reason
+    from acship.engine.runner import divergence_reason
 
     assert divergence_reason([0.0, 5.1289, 0, 0, 0, 0], 5.1, 10.0) == "|y| = 5.13 > sim.position_bound = 5.1"
     assert divergence_reason([0.0, 5.1001, 0, 0, 0, 0], 5.1, 10.0) == "|y| = 5.1001 > sim.position_bound = 5.1"

@@ -102,7 +102,7 @@ def test_cli_engine_fused_where_it_cannot_run_is_one_line_exit_2(tmp_path, sets,
 
 
 def test_auto_falls_back_with_one_warning_naming_what_is_missing(monkeypatch, tmp_path):
-    from acship.runs.runner import simulate
+    from acship.engine.runner import simulate
 
     monkeypatch.setenv("ACSHIP_CACHE", str(tmp_path))
     monkeypatch.setenv("CXX", "no-such-compiler-acship")
@@ -134,7 +134,7 @@ def test_implementation_fused_loads_as_engine_fused_with_one_warning(caplog):
 def test_tensorboard_and_recording_on_the_kernel_without_a_config_copy(tmp_path):
     """A run folder with log.tensorboard on runs in the kernel (engine = 'fused' is allowed with it)
     and keeps the config it was given."""
-    from acship.runs.folders import run_to_folder
+    from acship.engine.folders import run_to_folder
 
     cfg = load_config(ACTDC, [*SHORT, 'engine="fused"', "log.tensorboard=true", "record.every=2"])
     res = run_to_folder(cfg, tmp_path / "f", progress=True)

@@ -41,7 +41,7 @@ def test_fixture_is_from_a_commit_and_covers_every_config():
 @pytest.mark.parametrize("run", RUNS)
 def test_run_matches_golden(run):
     from acship.config.load import load_config
-    from acship.runs.runner import simulate
+    from acship.engine.runner import simulate
 
     name, variant = run.rsplit("/", 1)
     path = FILES[name]

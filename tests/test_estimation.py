@@ -13,6 +13,7 @@ import torch
 from scipy.stats import binom, chi2
 
 from acship.config import ConfigError, load_config
+from acship.engine.runner import simulate
 from acship.estimation import build_observer
 from acship.estimation.base import TruthObserver
 from acship.estimation.ekf import FilterpyEKF, TorchEKF
@@ -21,7 +22,6 @@ from acship.estimation.observers import EKFObserver, SensorObserver, build_senso
 from acship.estimation.sensors import Sensors
 from acship.plant.cybership2 import ShipParams
 from acship.plant.gnc import rotation
-from acship.runs.runner import simulate
 
 H = 0.02
 SENSORS_ON = ["sensors.enabled=true"]
@@ -300,7 +300,7 @@ def test_noise_free_estimator_fed_tdc_tracks_like_truth_fed(case, duration):
 
 
 def test_outputs_carry_the_estimates(tmp_path):
-    from acship.runs.folders import write_run
+    from acship.engine.folders import write_run
 
     r = simulate(cfg_of(1, EKF_ON + ["estimator.bias=true"], batch=2, duration=0.2))
     write_run(tmp_path, r)
@@ -359,13 +359,13 @@ def test_configs_changed_in_code_get_the_same_errors(key, value, field):
 
 
 # --------------------------------------------------------------------------
-# The robustness study's batching (acship.studies.robustness)
+# The robustness study's batching (acship.studies.robustness.study)
 # --------------------------------------------------------------------------
 
 def test_study_levels_are_paired_and_equal_standalone_runs():
     """A level's ships in the batched study equal a standalone run at that sigma (same D8 and sensor
     streams, ship by ship), and the noise-free level sees the exact position."""
-    from acship.studies.robustness import run_cell
+    from acship.studies.robustness.study import run_cell
 
     rows, _ = run_cell("case2_tdc", "raw", [0.0, 0.05], ships=2, extra=["sim.duration=0.6"])
     alone = simulate(cfg_of(2, SENSORS_ON, batch=2, duration=0.6))

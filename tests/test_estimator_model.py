@@ -7,10 +7,10 @@ import torch
 
 from acship import load_config
 from acship.config import ConfigError
+from acship.engine.runner import simulate
 from acship.estimation import build_observer
 from acship.plant.cybership2 import INERTIA_PRESETS, ShipParams
-from acship.runs.runner import simulate
-from acship.studies import robustness
+from acship.studies.robustness import study as robustness
 
 EKF = ["sensors.enabled=true", 'estimator.kind="ekf"', "sim.duration=1.0"]
 

@@ -37,8 +37,8 @@ from acship.bench.harness import (
 from acship.bench.report import targets_report
 from acship.bench.specs import _specs
 from acship.config import load_config
+from acship.engine.runner import Simulation, simulate
 from acship.learning.fast import closed_form_steps
-from acship.runs.runner import Simulation, simulate
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
 F64 = torch.float64

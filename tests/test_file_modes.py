@@ -8,7 +8,7 @@ import pytest
 
 from acship.cli import main
 from acship.config import preset_path
-from acship.runs.atomic import atomic_write_json, current_umask
+from acship.io.atomic import atomic_write_json, current_umask
 
 ACTDC = str(preset_path("case1_actdc"))
 SHORT = ["--set", "sim.duration=0.06", "--no-progress"]

@@ -31,16 +31,16 @@ import torch
 
 from acship.config import load_config
 from acship.control import build_controller
-from acship.fused import FusedUnavailableWarning, fused_supported, run_fused
+from acship.engine import runner
+from acship.engine.fused_backend import FusedUnavailableWarning, fused_supported, run_fused
+from acship.engine.runner import Simulation
 from acship.fused.build import build
-from acship.runs import runner
-from acship.runs.runner import Simulation
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
 
 
 def simulate(cfg, **kw):
-    """The eager runner, the reference every fused run is held to (acship.runs.runner.simulate itself
+    """The eager runner, the reference every fused run is held to (acship.engine.runner.simulate itself
     would take the fused kernel for these configs)."""
     return Simulation(cfg, **kw).run()
 
@@ -416,7 +416,7 @@ def test_run_folder_with_tensorboard_takes_the_kernel_and_replays_the_events(lib
     arrays afterwards; the same numbers as the eager runner's folder to 1e-10."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from acship.runs.folders import run_to_folder
+    from acship.engine.folders import run_to_folder
 
     cfg = config(2, "actdc", "log.tensorboard=true", batch=3, duration=0.5, impl="auto")
     res = run_to_folder(cfg, tmp_path / "f", progress=False)

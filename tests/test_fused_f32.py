@@ -43,9 +43,9 @@ import numpy as np
 import pytest
 
 from acship.config import load_config
+from acship.engine.fused_backend import fused_supported, run_fused
+from acship.engine.runner import Simulation
 from acship.errors import ConfigError
-from acship.fused import fused_supported, run_fused
-from acship.runs.runner import Simulation
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
 

@@ -23,8 +23,8 @@ import torch
 
 from acship.cli import main
 from acship.config import preset_path
-from acship.studies import reproduce as rp
-from acship.studies import sweep as sw
+from acship.studies.reproduce import study as rp
+from acship.sweeps import sweep as sw
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc for child processes")
 
@@ -295,7 +295,7 @@ def test_reproduce_sigkill_then_resume_gives_the_uninterrupted_runs(tmp_path, mo
     duration = 6.0  # --quick with 6 s episodes: the t >= 5 s window keeps samples
     out = tmp_path / "out"
     argv = ["reproduce", "--quick", "--ships", "2", "--out", str(out), "--no-progress"]
-    code = (f"import sys; import acship.studies.reproduce as r; r.QUICK_DURATION = {duration}; "
+    code = (f"import sys; import acship.studies.reproduce.study as r; r.QUICK_DURATION = {duration}; "
             f"from acship.cli import main; sys.exit(main({argv!r}))")
     proc = start(code=code)
     wait_for(lambda: (out / "case1" / "actdc" / "config.toml").is_file(), proc)

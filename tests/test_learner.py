@@ -21,9 +21,9 @@ import pytest
 import torch
 
 from acship.config import LearnerConfig, load_config
+from acship.engine.runner import simulate
 from acship.learning import HDPLearner, build_learner
 from acship.learning.rules import learning_rate
-from acship.runs.runner import simulate
 
 F64 = torch.float64
 ROOT = Path(__file__).resolve().parent.parent

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from acship.runs.metrics import AXES, MetricsAccumulator, metrics_from_arrays, summarize, t_quantile
+from acship.engine.metrics import AXES, MetricsAccumulator, metrics_from_arrays, summarize, t_quantile
 
 F64 = torch.float64
 

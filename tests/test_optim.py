@@ -11,11 +11,11 @@ import pytest
 import torch
 
 from acship.config import LearnerConfig, load_config
+from acship.engine.runner import Simulation
 from acship.learning.hdp import HDPLearner
 from acship.learning.optim import PerShipOptimizer, ShipMask
 from acship.learning.rules import renormalize_
-from acship.runs.episodes import controller_from_checkpoint, load_checkpoint, save_checkpoint
-from acship.runs.runner import Simulation
+from acship.training.episodes import controller_from_checkpoint, load_checkpoint, save_checkpoint
 
 F64 = torch.float64
 

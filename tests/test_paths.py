@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from acship.config import ConfigError, load_config
+from acship.engine.runner import simulate
 from acship.plant.paths import PATHS, Path, build_path, register_path
-from acship.runs.runner import simulate
 
 F64 = torch.float64
 

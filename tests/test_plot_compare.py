@@ -12,12 +12,12 @@ import pytest
 from scipy import stats
 
 from acship import load_run
+from acship.analysis.compare import compare_runs, welch_difference
+from acship.analysis.tables import MAIN_METRICS, METRICS
 from acship.cli import main
-from acship.runs.metrics import metrics_from_arrays
-from acship.studies import figures as F
-from acship.studies.compare import compare_runs, welch_difference
-from acship.studies.runplots import run_figures
-from acship.studies.tables import MAIN_METRICS, METRICS
+from acship.engine.metrics import metrics_from_arrays
+from acship.viz import figures as F
+from acship.viz.runplots import run_figures
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
 B = 3
@@ -171,7 +171,7 @@ def test_compare_paired_differences_equal_a_recomputation(runs, tmp_path, capsys
 
 
 def compare_figs_legend(runs):
-    from acship.studies.compare import comparison_figures
+    from acship.analysis.compare import comparison_figures
 
     figs = comparison_figures(compare_runs([runs["tdc"], runs["actdc"]]))
     for name, (_, fig) in figs.items():
@@ -206,7 +206,7 @@ def test_compare_refuses_another_time_grid(runs, capsys):
 
 def test_one_ship_summary_has_no_nan_interval():
     s = {"mean": 0.5, "std": float("nan"), "ci_low": float("nan"), "ci_high": float("nan"), "n": 1}
-    from acship.studies.compare import fmt_summary
+    from acship.analysis.compare import fmt_summary
 
     assert fmt_summary(s) == "0.5 (n = 1: no interval)"
     d = welch_difference([1.0], [0.5])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from acship.cli import main
-from acship.runs.metrics import metrics_from_arrays, summarize
+from acship.engine.metrics import metrics_from_arrays, summarize
 from acship.studies import plots, report, reproduce
 
 CASES = ("case1", "case2")

@@ -14,9 +14,9 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
 
 from acship.config import load_config  # noqa: E402
+from acship.engine.runner import Simulation  # noqa: E402
 from acship.rl import ENV_ID, register_envs  # noqa: E402
 from acship.rl.env import CyberShip2Env, CyberShip2VectorEnv  # noqa: E402
-from acship.runs.runner import Simulation  # noqa: E402
 
 
 def simulate(cfg):
@@ -259,7 +259,7 @@ def test_direct_and_body_frame_inputs():
 @pytest.mark.parametrize("recursion", ["own", "applied"])
 def test_residual_zero_action_equals_tdc_through_simulate(recursion):
     """Case 2 to t = 7 s (deterministic window [3, 6) and the stochastic part, D9), seed 5: the
-    eta trajectory of the env under a = 0 equals the TDC run through acship.runs.runner.simulate
+    eta trajectory of the env under a = 0 equals the TDC run through acship.engine.runner.simulate
     with the same seed, bit for bit, and so do the episode's RMSEs (D31)."""
     n = 350
     env = gym.make(ENV_ID, case="case2", config=short(n * H), mode="residual", tde_recursion=recursion)

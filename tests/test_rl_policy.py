@@ -1,5 +1,5 @@
 """A trained SB3 policy as a controller (issue 14, item 3): the batch-invariant actor, batch
-invariance and determinism through acship.runs.runner.simulate, and the same trajectory as the env."""
+invariance and determinism through acship.engine.runner.simulate, and the same trajectory as the env."""
 
 from pathlib import Path
 
@@ -13,6 +13,7 @@ import torch  # noqa: E402
 
 from acship.config import ConfigError, config_from_dict, load_raw, merge  # noqa: E402
 from acship.control import CONTROLLERS  # noqa: E402
+from acship.engine.runner import simulate  # noqa: E402
 from acship.plant.disturbance import Disturbance  # noqa: E402
 from acship.rl.actor import BatchInvariantActor  # noqa: E402
 from acship.rl.configs import load_learning_config  # noqa: E402
@@ -21,7 +22,6 @@ from acship.rl.options import parse_rl  # noqa: E402
 from acship.rl.policy import PolicyController, load_actor, policy_settings  # noqa: E402
 from acship.rl.sb3 import ShipsVecEnv, build_model  # noqa: E402
 from acship.rl.train import saved_config_text  # noqa: E402
-from acship.runs.runner import simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CASE2 = ROOT / "research" / "configs" / "case2_tdc.toml"

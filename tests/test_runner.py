@@ -13,11 +13,11 @@ import torch
 from acship.config import load_config
 from acship.control import Controller
 from acship.control.tdc import TDCController
+from acship.engine.folders import write_run
+from acship.engine.metrics import metrics_from_arrays
+from acship.engine.runner import Simulation, simulate
 from acship.plant.cybership2 import ShipParams, rk4_step
 from acship.plant.disturbance import Disturbance
-from acship.runs.folders import write_run
-from acship.runs.metrics import metrics_from_arrays
-from acship.runs.runner import Simulation, simulate
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
 F64 = torch.float64

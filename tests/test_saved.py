@@ -14,7 +14,7 @@ import pytest
 from acship import load_run
 from acship.cli import main
 from acship.config import ConfigError
-from acship.runs.metrics import metrics_from_arrays
+from acship.engine.metrics import metrics_from_arrays
 
 ROOT = Path(__file__).resolve().parent.parent
 V1 = ROOT / "tests" / "fixtures" / "run_v1"
@@ -103,8 +103,8 @@ def test_file_sizes_tdc(tmp_path):
     """The lean TDC file against what version 1 stored (every array as recorded): eta_d and u_tdc
     are 2 of the 7 (T, B, 3)-sized arrays, so about 2/7 = 29% less; float32 halves the rest."""
     from acship.config import load_config
-    from acship.runs.folders import write_run
-    from acship.runs.runner import simulate
+    from acship.engine.folders import write_run
+    from acship.engine.runner import simulate
 
     cfg = load_config(CONFIGS / "case1_tdc.toml", ["sim.duration=6.0"], batch=32)
     res = simulate(cfg)

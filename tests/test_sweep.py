@@ -20,9 +20,9 @@ import pytest
 from scipy import stats
 
 from acship.config import ConfigError, config_from_dict
-from acship.runs.metrics import metrics_from_arrays
-from acship.studies import sweep as sw
-from acship.studies.sweep_plots import Table, auto_kinds
+from acship.engine.metrics import metrics_from_arrays
+from acship.sweeps import sweep as sw
+from acship.sweeps.sweep_plots import Table, auto_kinds
 
 ROOT = Path(__file__).resolve().parent.parent
 CASE1 = ROOT / "research" / "configs" / "case1_tdc.toml"
@@ -274,7 +274,7 @@ def test_results_match_an_independent_recomputation(tiny):
         d = out / "cells" / r["cell"]
         assert (d / "done.json").is_file() and (d / "config.toml").is_file()
         z = np.load(d / "trajectory.npz")
-        e = z["eta_d"][:, None, :] - z["eta"]  # format version 2: the path once, (S, 3) (acship.runs.lean)
+        e = z["eta_d"][:, None, :] - z["eta"]  # format version 2: the path once, (S, 3) (acship.io.lean)
         e[..., 2] = _wrap(e[..., 2])
         per_ship = metrics_from_arrays(z["t"], e, z["U"], 0.02, 5.0)[r["metric"]]
         assert per_ship.shape == (2,) and per_ship[0] != per_ship[1]  # the ships differ (own noise)
@@ -435,17 +435,17 @@ def test_interrupt_leaves_no_half_written_file(tiny, tmp_path, monkeypatch):
 def test_a_failing_cell_is_reported_and_the_others_complete(tmp_path, monkeypatch):
     """Two invalid overrides (caught at load, never dispatched) and one cell whose run raises
     (caught in the worker); the two good cells complete."""
-    import acship.runs.runner
+    import acship.engine.runner
     from acship.cli import main
 
-    real = acship.runs.runner.simulate
+    real = acship.engine.runner.simulate
 
     def simulate(cfg, *a, **k):
         if cfg.controller.kp[0] == 5.0:
             raise FloatingPointError("overflow in the plant")
         return real(cfg, *a, **k)
 
-    monkeypatch.setattr(acship.runs.runner, "simulate", simulate)
+    monkeypatch.setattr(acship.engine.runner, "simulate", simulate)
     text = TINY.split("[grid]")[0] + """
 [[cells]]
 label = "ok-low"

@@ -3,7 +3,7 @@ difference draws its 95% interval (it used to say '95% band' and draw none)."""
 
 import numpy as np
 
-from acship.studies import sweep_plots as sp
+from acship.sweeps import sweep_plots as sp
 
 
 def _capture(monkeypatch):

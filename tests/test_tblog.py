@@ -11,7 +11,7 @@ from tensorboard.backend.event_processing import event_accumulator as ea
 from tensorboard.plugins.hparams import plugin_data_pb2
 
 from acship.config import ConfigError, load_config
-from acship.runs.tblog import EpisodeLogger, RunLogger
+from acship.logging.tblog import EpisodeLogger, RunLogger
 
 B, STEPS, SHIP = 3, 20, 1  # sim.duration = 0.4 s at dt = 0.02 s (D6) -> T = 20
 
@@ -162,7 +162,7 @@ def test_run_logger_tdc_only_and_every(tmp_path, configs_dir):
 def test_run_logger_in_a_real_actdc_run(tmp_path, configs_dir):
     """Through the runner and the AC-TDC controller: the logged values equal the run's
     own recorded arrays (trajectory, J, the output weights over time)."""
-    from acship.runs.runner import simulate
+    from acship.engine.runner import simulate
 
     sets = ["sim.duration=0.4", f"log.ship={SHIP}", "controller.learner.n_c=5", "controller.learner.n_a=5"]
     cfg = load_config(configs_dir / "case1_actdc.toml", sets, batch=B)
@@ -227,7 +227,7 @@ def test_close_writer_finishes_the_close_before_a_ctrl_c_is_raised():
 
     import pytest
 
-    from acship.runs.tblog import close_writer
+    from acship.logging.tblog import close_writer
 
     class Writer:
         finished = False
@@ -258,7 +258,7 @@ def test_sigint_deferred_holds_a_ctrl_c_to_the_end_of_the_block_and_nests():
 
     import pytest
 
-    from acship.runs.atomic import sigint_deferred
+    from acship.io.atomic import sigint_deferred
 
     before = signal.signal(signal.SIGINT, signal.default_int_handler)   # as at a terminal
     done = []

@@ -8,8 +8,8 @@ from tensorboard.backend.event_processing import event_accumulator as ea
 
 from acship.config import load_config
 from acship.control.base import CONTROLLERS
-from acship.runs.runner import simulate
-from acship.runs.tblog import RunLogger, log_recorded
+from acship.engine.runner import simulate
+from acship.logging.tblog import RunLogger, log_recorded
 
 B, SHIP = 3, 1
 AXES = ("x", "y", "psi")
@@ -77,7 +77,7 @@ def test_log_recorded_equals_the_run_logger(tmp_path, configs_dir, preset):
 
 
 def test_sweep_cells_log_per_step_scalars(tmp_path, configs_dir):
-    from acship.studies.sweep import load_sweep, run_sweep
+    from acship.sweeps.sweep import load_sweep, run_sweep
 
     spec = tmp_path / "s.toml"
     spec.write_text(f'name = "tb"\nbase = "{configs_dir / "case2_tdc.toml"}"\nships = 2\n'

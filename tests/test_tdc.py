@@ -10,7 +10,7 @@ import torch
 from acship.config import load_config
 from acship.control import Observation, Reference
 from acship.control.tdc import TDCController, second_difference, tdc_law, tracking_errors, wrap_angle
-from acship.runs.runner import simulate
+from acship.engine.runner import simulate
 
 F64 = torch.float64
 H = 0.02

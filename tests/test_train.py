@@ -79,7 +79,7 @@ def test_train_and_evaluate_on_the_fused_kernel_equal_the_eager_runner(tmp_path,
     """Issue 13: `train` and `evaluate` run their episodes in the fused kernel where simulate would;
     the weights, the D28 counter and every episode's metrics equal the eager runner's (the closed-form
     `fast` learner stepping the controller itself) to 1e-10, under D16 own/applied x D17 inverse/mbar."""
-    import acship.runs.episodes as episodes
+    import acship.training.episodes as episodes
 
     calls = []
     real = episodes.run_fused

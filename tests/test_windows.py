@@ -10,9 +10,9 @@ import pytest
 
 from acship import load_config
 from acship.config.checks import config_warnings
+from acship.engine import runner
+from acship.engine.runner import simulate
 from acship.plant.disturbance import delta_schedule, window_mask
-from acship.runs import runner
-from acship.runs.runner import simulate
 
 
 def test_window_steps_follow_d8_and_are_cut_at_the_end():

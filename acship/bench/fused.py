@@ -31,10 +31,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..engine.fused_backend import run_fused
+from ..engine.metrics import t_quantile
+from ..engine.runner import Simulation
 from ..fused.build import BASE_FLAGS, NATIVE_FLAGS, build, compile_library, compiler
-from ..fused.episode import run_fused
-from ..runs.metrics import t_quantile
-from ..runs.runner import Simulation
 
 # acship modules: every import of the package's other modules (the `..` lines) is in this one block
 from .harness import _timed_run, bench_config, numpy_port_episode, numpy_port_inputs

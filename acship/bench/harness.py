@@ -190,7 +190,7 @@ class _Stopwatch:
 
 def _timed_run(cfg, budget, sync) -> dict:
     """One simulate(cfg), timed by the stopwatch; stopped once ``budget`` s are spent."""
-    from ..runs.runner import simulate
+    from ..engine.runner import simulate
 
     T = cfg.steps
     t0 = time.perf_counter()
@@ -223,7 +223,7 @@ def _run_fused(spec: dict) -> dict:
     import numpy as np
 
     from ..engine.backend import choose_backend
-    from ..fused.episode import run_fused
+    from ..engine.fused_backend import run_fused
 
     dtype = spec.get("dtype", "float64")
     cfg = bench_config(spec["controller"], spec["batch"], dtype, "cpu", spec["duration"], "fused",
@@ -259,8 +259,8 @@ def run_one(spec: dict) -> dict:
         return _run_fused(spec)
     import torch
 
-    from ..runs.metrics import t_quantile
-    from ..runs.runner import simulate
+    from ..engine.metrics import t_quantile
+    from ..engine.runner import simulate
 
     if spec.get("threads"):
         torch.set_num_threads(int(spec["threads"]))

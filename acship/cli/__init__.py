@@ -14,7 +14,7 @@ import importlib
 import sys
 
 from ..errors import ConfigError
-from ..rl.cli import add_parser as add_rl_parser
+from .rl import add_parser as add_rl_parser
 
 CONFIGS = "research/configs"
 
@@ -197,7 +197,7 @@ COMMANDS = {
     "reproduce": "acship.cli.reproduce",
     "sweep": "acship.cli.sweep",
     "bench": "acship.cli.bench",
-    "rl": "acship.rl.cli",
+    "rl": "acship.cli.rl",
     "plot": "acship.cli.plot",
     "compare": "acship.cli.compare",
 }

@@ -1,12 +1,12 @@
 """``acship compare RUN_A RUN_B [...]``: a paired table and overlay figures of saved runs (thin: the
-work is in :mod:`acship.studies.compare`)."""
+work is in :mod:`acship.analysis.compare`)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from ..studies.compare import MAIN_METRICS, compare_runs, default_out, markdown_table, write_comparison
-from ..studies.runplots import parse_formats
+from ..analysis.compare import MAIN_METRICS, compare_runs, default_out, markdown_table, write_comparison
+from ..viz.runplots import parse_formats
 
 
 def cmd_compare(args) -> int:

@@ -1,9 +1,9 @@
 """``acship plot RUN``: the standard figures of a saved run folder (thin: the work is in
-:mod:`acship.studies.runplots`)."""
+:mod:`acship.viz.runplots`)."""
 
 from __future__ import annotations
 
-from ..studies.runplots import parse_formats, plot_run
+from ..viz.runplots import parse_formats, plot_run
 
 
 def cmd_plot(args) -> int:

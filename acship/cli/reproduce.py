@@ -1,12 +1,12 @@
 """``acship reproduce``: the paper's two case studies, TDC against AC-TDC (thin: the work is in
-:mod:`acship.studies.reproduce`)."""
+:mod:`acship.studies.reproduce.study`)."""
 
 from __future__ import annotations
 
 import shlex
 from pathlib import Path
 
-from ..studies.reproduce import reproduce
+from ..studies.reproduce.study import reproduce
 
 
 def command_line(args) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from ..config import load_config
-from ..runs.folders import run_to_folder
+from ..engine.folders import run_to_folder
 from .summary import rmse_lines
 
 

@@ -1,4 +1,4 @@
-"""``acship sweep``: an ablation grid of batched runs (thin: the work is in :mod:`acship.studies.sweep`)."""
+"""``acship sweep``: an ablation grid of batched runs (thin: the work is in :mod:`acship.sweeps.sweep`)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..studies.sweep import load_sweep, run_sweep
+from ..sweeps.sweep import load_sweep, run_sweep
 
 
 def cmd_sweep(args) -> int:

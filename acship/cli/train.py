@@ -1,7 +1,7 @@
-"""``acship train`` and ``acship evaluate``: thin commands over :mod:`acship.runs.episodes`.
+"""``acship train`` and ``acship evaluate``: thin commands over :mod:`acship.training.episodes`.
 
 ``train --resume`` continues an interrupted run from its last whole checkpoint
-(:mod:`acship.runs.checkpoints`) and ends with the files an uninterrupted run
+(:mod:`acship.training.checkpoints`) and ends with the files an uninterrupted run
 writes; TensorBoard events go to a temporary folder moved into place at the end
 (the resumed run logs the kept episodes' curves again from episodes.json).
 """
@@ -14,8 +14,10 @@ from pathlib import Path
 
 from ..config import config_to_toml, load_config
 from ..control.base import build_controller
+from ..engine.build import torch_threads
+from ..engine.folders import check_out, prepare_out, run_meta, write_run
 from ..errors import ConfigError
-from ..runs.atomic import (
+from ..io.atomic import (
     atomic_write_bytes,
     atomic_write_json,
     holds_run,
@@ -24,9 +26,8 @@ from ..runs.atomic import (
     removed_if_left_empty,
     temp_dir,
 )
-from ..runs.build import torch_threads
-from ..runs.checkpoints import read_checkpoint, train_resume_point
-from ..runs.episodes import (
+from ..training.checkpoints import read_checkpoint, train_resume_point
+from ..training.episodes import (
     EVAL_EPISODE_OFFSET,
     controller_from_checkpoint,
     episode_summary,
@@ -35,7 +36,6 @@ from ..runs.episodes import (
     run_episode,
     save_checkpoint,
 )
-from ..runs.folders import check_out, prepare_out, run_meta, write_run
 from .summary import short_rmse
 
 __all__ = ["EVAL_EPISODE_OFFSET", "cmd_evaluate", "cmd_train", "controller_from_checkpoint", "load_checkpoint"]
@@ -104,7 +104,7 @@ def _train_into(args, cfg) -> int:
         controller = build_controller(cfg, seed=cfg.seed)
     ep_log = tb_tmp = None
     if cfg.log.tensorboard:
-        from ..runs.tblog import EpisodeLogger
+        from ..logging.tblog import EpisodeLogger
 
         tb_tmp = temp_dir(out, "tensorboard")  # moved into place when training ends
         ep_log = EpisodeLogger(tb_tmp)

@@ -44,7 +44,7 @@ class Backend:
 def kernel_applies(cfg) -> tuple[bool, str]:
     """(True, "") when the fused kernel computes what the eager engine computes for ``cfg``;
     else (False, why).  Static: it does not build the kernel."""
-    from ..fused.episode import fused_supported
+    from .fused_backend import fused_supported
 
     if cfg.controller.kind == "actdc" and cfg.controller.learner.implementation == "generic":
         return False, ("controller.learner.implementation = 'generic' (torch.optim + autograd) has no kernel; "

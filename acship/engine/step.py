@@ -40,7 +40,7 @@ def crossed(eta: torch.Tensor, nu: torch.Tensor, bounds: torch.Tensor) -> tuple[
     """(bad (B,) bool, state (B, 6)): the ships whose [eta, nu] is not finite or beyond ``bounds``.
 
     Computed on the device, no host sync; ``state`` is what crossed, kept for the reason a user reads
-    (:func:`acship.runs.divergence.divergence_reason`)."""
+    (:func:`acship.engine.divergence.divergence_reason`)."""
     state = torch.cat([eta, nu], -1)
     return ~torch.isfinite(state).all(-1) | (state.abs() > bounds).any(-1), state
 

@@ -21,13 +21,13 @@ import torch
 
 from ..control.base import Observation, Reference
 from ..control.tdc import TDCController
+from ..engine.build import DTYPES, resolve_device
+from ..engine.metrics import effort_increment, rmse_from_sums, squared_error
 from ..engine.step import ClosedLoop, divergence_bounds
 from ..estimation.base import TruthObserver
 from ..plant import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import build_path
-from ..runs.build import DTYPES, resolve_device
-from ..runs.metrics import effort_increment, rmse_from_sums, squared_error
 from .obs import input_from_action, observation, residual_gain, stage_cost
 from .options import EnvOptions
 

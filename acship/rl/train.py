@@ -34,8 +34,8 @@ from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.vec_env import VecMonitor
 
 from ..config import ConfigError, config_to_dict, config_to_toml, load_raw
-from ..runs.atomic import atomic_write_text
-from ..runs.folders import prepare_out, run_meta
+from ..engine.folders import prepare_out, run_meta
+from ..io.atomic import atomic_write_text
 from .configs import first_difference, is_mixed, load_learning_config, load_mixed_config
 from .options import parse_rl, split_rl_table
 from .sb3 import TRACKING_TAGS, MixedShipsVecEnv, ShipsVecEnv, TqdmCallback, TrackingCallback, build_model, load_model

@@ -1,7 +1,3 @@
-"""Studies built on runs: the paper's reproduction, ablation sweeps, the robustness study.
-
-- :mod:`reproduce`: both case studies, TDC against AC-TDC on paired ships, figures, report;
-- :mod:`report`, :mod:`plots`: the reproduction's tables, verdicts and figures;
-- :mod:`sweep`, :mod:`sweep_plots`: grids of batched runs (local, processes, Ray) and their plots;
-- :mod:`robustness`: noisy sensors and the EKF against the truth (D30).
+"""The studies, one per folder: the paper's reproduction (:mod:`reproduce`) and the measurement-robustness
+study (:mod:`robustness`, D30).
 """

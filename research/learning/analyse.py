@@ -10,7 +10,7 @@ and writes results/verdict.md (who beats the best TDC on both cases at no more e
 contender), results/heldout.csv (every controller, condition, metric: mean and 95% interval, and the
 paired difference against tdc-best and tdc-paper), results/tables.md (the Markdown tables of the
 write-up), results/compute.csv and the figures results/fig_*.png.  Paired differences: per ship b,
-d_b = controller_b - baseline_b, mean and 95% Student-t interval (acship.studies.tables.paired_difference,
+d_b = controller_b - baseline_b, mean and 95% Student-t interval (acship.analysis.tables.paired_difference,
 D31); ships that diverged in either run are left out of the pair.  The README's tables are the blocks
 between its <!-- begin: KEY --> / <!-- end: KEY --> markers, rewritten here on every run (--readme '' skips).
 """
@@ -28,8 +28,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from acship.runs.metrics import summarize  # noqa: E402
-from acship.studies.tables import paired_difference  # noqa: E402
+from acship.analysis.tables import paired_difference  # noqa: E402
+from acship.engine.metrics import summarize  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 RES = HERE / "results"

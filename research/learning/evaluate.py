@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 
 import acship
-from acship.runs.episodes import EVAL_EPISODE_OFFSET, controller_from_checkpoint, load_checkpoint
-from acship.runs.folders import write_run
-from acship.runs.runner import simulate
+from acship.engine.folders import write_run
+from acship.engine.runner import simulate
+from acship.training.episodes import EVAL_EPISODE_OFFSET, controller_from_checkpoint, load_checkpoint
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent

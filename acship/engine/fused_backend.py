@@ -41,6 +41,7 @@ import time
 import numpy as np
 import torch
 
+from ..fused.build import FusedUnavailableWarning, build
 from ..learning.fast import fast_path_supported
 from ..learning.hdp import initial_networks
 from ..learning.rules import learning_rate
@@ -48,10 +49,9 @@ from ..logs import get_logger
 from ..plant.cybership2 import ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import build_path
-from ..runs.divergence import diverged_ships, divergence_lines
-from ..runs.metrics import aggregate, per_ship_metrics
-from ..runs.result import RunResult
-from .build import FusedUnavailableWarning, build
+from .divergence import diverged_ships, divergence_lines
+from .metrics import aggregate, per_ship_metrics
+from .result import RunResult
 
 #: the D5 frames the kernel knows, in the order of its frame codes (csrc/fused.cpp)
 DISTURBANCE_FRAMES = ("paper-eq1", "inertial-force", "body-force")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runs.metrics import AXES, summarize
+from ..engine.metrics import AXES, summarize
 
 CONTROLLERS = ("tdc", "actdc")
 LABEL = {"tdc": "TDC", "actdc": "AC-TDC"}
@@ -28,7 +28,7 @@ _UNIT = {("rmse", "x"): "m", ("rmse", "y"): "m", ("rmse", "psi"): "rad",
          ("iae", "x"): "m s", ("iae", "y"): "m s", ("iae", "psi"): "rad s"}
 
 
-#: metrics a sweep adds (acship.studies.sweep_results.derived_metrics, Controller.derived_metrics)
+#: metrics a sweep adds (acship.sweeps.sweep_results.derived_metrics, Controller.derived_metrics)
 _OTHER = {"diverged_frac": ("fraction of ships diverged", "-"),
           "critic_steps_mean": ("critic inner steps per control step (D26)", "-"),
           "actor_steps_mean": ("actor inner steps per control step (D26)", "-"),

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..runs.metrics import AXES
-from ..runs.saved import load_run
+from ...engine.metrics import AXES
+from ...io.saved import load_run
 from .plots import FIGURES
 from .report import (
     CONTROLLERS,

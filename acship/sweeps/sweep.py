@@ -40,8 +40,8 @@ import traceback
 from pathlib import Path
 
 from ..config import ConfigError, config_from_dict
-from ..runs.atomic import atomic_write_json, atomic_write_text
-from .sweep_results import (  # noqa: F401  (the API tests and scripts use as acship.studies.sweep.*)
+from ..io.atomic import atomic_write_json, atomic_write_text
+from .sweep_results import (  # noqa: F401  (the API tests and scripts use as acship.sweeps.sweep.*)
     SweepWriter,
     _columns_of,
     _payload,
@@ -61,8 +61,8 @@ def run_cell(payload: dict) -> dict:
     {"cell_id", "status": "ok" | "failed", "result" (RunResult) | "error", "traceback"}.
     """
     from ..control.base import CONTROLLERS
-    from ..runs import runner
-    from ..runs.build import torch_threads
+    from ..engine import runner
+    from ..engine.build import torch_threads
 
     try:
         with torch_threads(int(payload.get("threads", 1))):
@@ -114,7 +114,7 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         raise ConfigError(f"--backend: {backend!r} is not allowed; allowed values: 'local', 'ray'")
     if jobs < 1:
         raise ConfigError(f"--jobs: expected an integer >= 1, got {jobs}")
-    from ..runs.folders import check_out
+    from ..engine.folders import check_out
 
     check_out(out)
     errors = {c.cell_id: _pre_validate(c) for c in sweep.cells}

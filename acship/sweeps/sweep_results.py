@@ -15,8 +15,8 @@ from pathlib import Path
 
 from ..config import config_to_dict
 from ..control.base import per_ship_nanmean
-from ..runs.atomic import atomic_write_json, atomic_write_text
-from ..runs.metrics import summarize
+from ..engine.metrics import summarize
+from ..io.atomic import atomic_write_json, atomic_write_text
 from .sweep_spec import (  # noqa: F401
     DONE,
     ERROR,
@@ -222,7 +222,7 @@ class SweepWriter:
         return rec
 
     def record_ok(self, c: Cell, result) -> dict:
-        from ..runs.folders import write_run
+        from ..engine.folders import write_run
 
         d = self.cell_dir(c)
         if d.exists():
@@ -260,8 +260,8 @@ class SweepWriter:
         from torch.utils.tensorboard import SummaryWriter
         from torch.utils.tensorboard.summary import hparams
 
-        from ..runs.atomic import sigint_deferred
-        from ..runs.tblog import close_writer
+        from ..io.atomic import sigint_deferred
+        from ..logging.tblog import close_writer
 
         root = self.out / "tensorboard"
         final = root / c.cell_id
@@ -288,7 +288,7 @@ class SweepWriter:
                 close_writer(w)
                 if result is not None:
                     from ..control.base import CONTROLLERS
-                    from ..runs.tblog import log_recorded
+                    from ..logging.tblog import log_recorded
 
                     scalars = CONTROLLERS.get(result.config.controller.kind).tensorboard_scalars
                     log_recorded(tmp, result.config, result.arrays, scalars)

@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..runs.saved import RunData, load_run
+from ..io.saved import RunData, load_run
 from . import figures as F
 from . import figures_signals as FS
 

@@ -33,16 +33,16 @@ from ..config.checks import config_warnings
 from ..config.load import validate_config
 from ..config.schema import RunConfig
 from ..control.base import Reference
-from ..engine.backend import choose_backend
-from ..engine.step import ClosedLoop, divergence_bounds
-from ..fused.episode import run_fused
 from ..logs import get_logger
 from ..plant.gnc import wrap_angle
+from .backend import choose_backend
 from .build import DTYPES, Parts, build_parts, resolve_device, torch_threads
 from .divergence import STATE_NAMES, diverged_ships, divergence_lines, divergence_reason, format_time  # noqa: F401
+from .fused_backend import run_fused
 from .metrics import MetricsAccumulator, aggregate
 from .recorder import Recorder
 from .result import RunResult
+from .step import ClosedLoop, divergence_bounds
 
 LOG = get_logger("acship.runs")
 
@@ -138,7 +138,7 @@ class Runner:
 
         arrays = rec.numpy(div_np)
         arrays["t"] = arrays["step_index"] * h
-        # one path for every ship: a (S, B, 3) view of the (S, 3) path, no B-fold copy (acship.runs.lean)
+        # one path for every ship: a (S, B, 3) view of the (S, 3) path, no B-fold copy (acship.io.lean)
         path = eta_d[arrays["step_index"]].cpu().numpy()
         arrays["eta_d"] = np.broadcast_to(path[:, None, :], (path.shape[0], B, 3))
         arrays["diverged_step"] = np.where(diverged_mask, div_np, -1)

@@ -2,7 +2,7 @@
 
 :func:`build_parts` turns a validated :class:`~acship.config.RunConfig` into a
 :class:`Parts`: the plant, the disturbance factory, the reference path, the
-controller and the observer.  The runner (:mod:`acship.runs.runner`) is handed
+controller and the observer.  The runner (:mod:`acship.engine.runner`) is handed
 the parts and knows none of their insides.  Global torch state (the number of
 intra-op threads) is set only inside :func:`torch_threads`, which restores it.
 """

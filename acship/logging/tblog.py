@@ -41,7 +41,7 @@ import torch
 
 from ..config.load import config_to_toml
 from ..errors import ConfigError
-from .atomic import sigint_deferred
+from ..io.atomic import sigint_deferred
 
 AXES = ("x", "y", "psi")
 # info keys holding a (B, 3) vector, logged under control/<key>_<axis>
@@ -85,7 +85,7 @@ class _ScalarRow:
 
 def close_writer(writer) -> None:
     """``writer.close()`` (flush, then join tensorboard's writer thread) with a Ctrl-C that arrives
-    meanwhile held back until it has finished (:func:`acship.runs.atomic.sigint_deferred`): an
+    meanwhile held back until it has finished (:func:`acship.io.atomic.sigint_deferred`): an
     interrupted close would leave the thread writing into a temporary folder the caller is about
     to remove (a traceback from that thread)."""
     with sigint_deferred():

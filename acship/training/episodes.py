@@ -32,12 +32,12 @@ import torch
 from ..config.load import config_to_toml
 from ..control.base import CONTROLLERS, build_controller
 from ..engine.backend import choose_backend
+from ..engine.build import DTYPES
+from ..engine.folders import run_meta
+from ..engine.fused_backend import run_fused
+from ..engine.runner import Simulation, warn_once
 from ..errors import ConfigError
-from ..fused.episode import run_fused
-from .atomic import atomic_write_bytes, atomic_write_npz
-from .build import DTYPES
-from .folders import run_meta
-from .runner import Simulation, warn_once
+from ..io.atomic import atomic_write_bytes, atomic_write_npz
 
 EVAL_EPISODE_OFFSET = 10_000
 SUMMARY_METRICS = ("rmse_x_all", "rmse_y_all", "rmse_psi_all", "rmse_x_after", "rmse_y_after",

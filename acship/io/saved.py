@@ -1,8 +1,8 @@
 """Reading a saved run folder back: config, arrays, per-ship metrics, weights (``acship.load_run``).
 
-:func:`load_run` reads every format the project has written (:mod:`acship.runs.lean`: version 1,
+:func:`load_run` reads every format the project has written (:mod:`acship.io.lean`: version 1,
 before issue 12, and version 2) and returns the arrays in one shape, the in-memory one of a
-:class:`~acship.runs.runner.RunResult`:
+:class:`~acship.engine.runner.RunResult`:
 
 - state arrays (``eta``, ``nu``, ``eta_d``, an observer's ``z``, ``eta_hat``, ``P_eta`` ...):
   (S_state, B, ...) at the times ``t`` (s);
@@ -40,7 +40,7 @@ class RunData:
     diverged: list
     wall_time: float
     weights: dict = field(default_factory=dict)   # "init"/"final" -> {W_a1, ...} when present
-    format_version: int = 1                       # of trajectory.npz (acship.runs.lean)
+    format_version: int = 1                       # of trajectory.npz (acship.io.lean)
     meta: dict = field(default_factory=dict)      # metrics.json's [meta]: seed, episode, versions
 
     @property

@@ -38,11 +38,11 @@ from pathlib import Path
 
 import torch
 
-from ..config import load_config
-from ..config import preset_path as packaged_preset
-from ..errors import ConfigError, OutputExists
-from ..runs.atomic import atomic_write_json, holds_run, removed_if_left_empty
-from .figures import representative_ship  # noqa: F401  (re-exported: the tests' and scripts' name)
+from ...config import load_config
+from ...config import preset_path as packaged_preset
+from ...errors import ConfigError, OutputExists
+from ...io.atomic import atomic_write_json, holds_run, removed_if_left_empty
+from ...viz.figures import representative_ship  # noqa: F401  (re-exported: the tests' and scripts' name)
 
 CASES = ("case1", "case2")
 CONTROLLERS = ("tdc", "actdc")
@@ -85,7 +85,7 @@ def planned_config(run: dict):
 def execute(run: dict, folder: Path, force: bool, progress: bool) -> float:
     """One run written like ``acship simulate`` writes it (shared wiring); wall time in s.
     With ``force`` the folder's old run (TensorBoard events included) is cleared first."""
-    from ..runs.folders import run_to_folder
+    from ...engine.folders import run_to_folder
 
     cfg = planned_config(run)
     t0 = time.perf_counter()
@@ -97,7 +97,7 @@ def finished_run(run: dict, folder: Path) -> float | None:
     """The recorded wall time of a whole run folder that holds the planned config, else None."""
     import json
 
-    from ..runs.saved import load_config_toml
+    from ...io.saved import load_config_toml
 
     try:
         if not (folder / "config.toml").is_file() or load_config_toml(folder / "config.toml") != planned_config(run):
@@ -118,7 +118,7 @@ def reproduce(out: str | Path, ships: int | None = None, seed: int = 0, device: 
               resume: bool = False) -> dict:
     """Run the four runs, make the figures and write the report; returns the report's facts.
     ``resume``: keep the whole runs of an interrupted reproduction, run the rest."""
-    from ..runs.folders import check_out
+    from ...engine.folders import check_out
 
     out = check_out(out)
     if ships is None:
@@ -132,7 +132,7 @@ def reproduce(out: str | Path, ships: int | None = None, seed: int = 0, device: 
         raise OutputExists(f"--out {str(out)!r} already holds a reproduction ({found[0]}); pass --resume to "
                            "finish it or --force to overwrite it")
     runs = plan_runs(ships, seed, device, quick)
-    from ..runs.build import resolve_device
+    from ...engine.build import resolve_device
 
     resolve_device(device)  # a bad --device (or preset) fails before anything is written
     for run in runs:

@@ -1,6 +1,6 @@
 """Checked reading of weight files, and where an interrupted ``train`` resumes (issue 11).
 
-:func:`read_checkpoint` wraps :func:`acship.runs.episodes.load_checkpoint` so that a
+:func:`read_checkpoint` wraps :func:`acship.training.episodes.load_checkpoint` so that a
 file that is not a checkpoint, an npz without weight arrays, or weights with NaN
 or inf are one-line errors naming the file and the array, never a traceback (torch's
 own message would even suggest ``weights_only=False``).

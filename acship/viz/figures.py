@@ -1,6 +1,6 @@
 """Figures of saved runs, one code for ``acship plot``, ``acship compare`` and ``acship reproduce`` (issue 4, 12).
 
-Every function takes labelled runs (:class:`Series`: a label, a :class:`~acship.runs.saved.RunData`
+Every function takes labelled runs (:class:`Series`: a label, a :class:`~acship.io.saved.RunData`
 and a colour) and returns a :class:`matplotlib.figure.Figure` (None when the runs lack the
 arrays it needs); :func:`save` writes it.  Conventions, checked by the tests:
 
@@ -28,8 +28,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from ..runs.atomic import atomic_write_bytes
-from ..runs.saved import RunData
+from ..io.atomic import atomic_write_bytes
+from ..io.saved import RunData
 
 BAND = (5.0, 95.0)
 DPI = 100

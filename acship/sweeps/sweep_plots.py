@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runs.atomic import atomic_write_bytes
+from ..analysis.tables import metric_label
+from ..io.atomic import atomic_write_bytes
 from .sweep_spec import _fmt_value, column_value, get_dotted
-from .tables import metric_label
 
 MAX_LINES = 8
 
@@ -136,7 +136,7 @@ def _errs(stats):
 
 
 def _ylabel(metric: str, t_after: float, what: str = "mean, 95% interval") -> str:
-    """The metric's name, window and unit (acship.studies.tables.metric_label), and what is drawn."""
+    """The metric's name, window and unit (acship.analysis.tables.metric_label), and what is drawn."""
     return f"{metric_label(metric, t_after)}\n{what}"
 
 

@@ -1,5 +1,5 @@
 """Figures of a run's own signals (the AC-TDC learner and weights, the EKF) and of paired
-differences; the conventions of :mod:`acship.studies.figures`."""
+differences; the conventions of :mod:`acship.viz.figures`."""
 
 from __future__ import annotations
 

@@ -49,7 +49,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def cmd_rl(args) -> int:
     try:
-        from .train import train
+        from ..rl.train import train
     except ImportError as exc:
         raise ConfigError(f"needs the rl extra (pip install 'acship[rl]'): {exc}") from None
     s = train(args.config, args.out, algo=args.algo, mode=args.mode, steps=args.steps, envs=args.envs,

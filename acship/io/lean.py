@@ -14,7 +14,7 @@ Format version 1 (before; no ``format_version`` key): ``eta_d`` stored per ship,
 ``u_tdc`` stored even where it equals ``U``; floats in the run's dtype.
 
 :func:`unpack` returns one shape whatever the version, the in-memory one of
-:class:`~acship.runs.runner.RunResult`: ``eta_d`` (S, B, 3) as a read-only broadcast view of
+:class:`~acship.engine.runner.RunResult`: ``eta_d`` (S, B, 3) as a read-only broadcast view of
 the (S, 3) path (no copy), and an omitted field as the very array it equals.
 """
 

@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..engine.metrics import summarize, t_quantile
 from ..errors import ConfigError
-from ..runs.atomic import atomic_write_text
-from ..runs.metrics import summarize, t_quantile
-from ..runs.saved import RunData, load_run
+from ..io.atomic import atomic_write_text
+from ..io.saved import RunData, load_run
 from .tables import MAIN_METRICS, METRICS, OTHER_METRICS, fmt, metric_label, paired_difference
 
 #: config keys whose difference makes the runs' metrics incomparable (refused without --unpaired)
@@ -217,8 +217,8 @@ def csv_text(comp: Comparison) -> str:
 
 def comparison_figures(comp: Comparison) -> dict:
     """{name: (caption, Figure)}: overlays of the runs and their differences."""
-    from . import figures as F
-    from . import figures_signals as FS
+    from ..viz import figures as F
+    from ..viz import figures_signals as FS
 
     series = F.series_of(dict(zip(comp.labels, comp.runs)))
     ship = F.representative_ship(comp.runs)
@@ -241,7 +241,7 @@ def default_out(folders) -> Path:
 
 def write_comparison(comp: Comparison, out: str | Path, formats=("png",), figures: bool = True) -> list[Path]:
     """compare.md, compare.csv and the figures under ``out`` (overwritten: they are derived files)."""
-    from . import figures as F
+    from ..viz import figures as F
 
     out = Path(out)
     made, listed = [], []

@@ -20,9 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runs.metrics import AXES, summarize  # noqa: F401
-from ..runs.saved import RunData, load_config_toml, load_run  # noqa: F401  (re-exported)
-from .tables import (  # noqa: F401  (re-exported: acship.studies.report is the report's API)
+from ...analysis.tables import (  # noqa: F401  (re-exported: acship.studies.reproduce.report is the report's API)
     CONTROLLERS,
     CSV_FIELDS,
     DIFF,
@@ -42,6 +40,8 @@ from .tables import (  # noqa: F401  (re-exported: acship.studies.report is the 
     read_metrics_csv,
     verdict,
 )
+from ...engine.metrics import AXES, summarize  # noqa: F401
+from ...io.saved import RunData, load_config_toml, load_run  # noqa: F401  (re-exported)
 
 # --------------------------------------------------------------------------
 # Loading a run folder
@@ -258,7 +258,7 @@ def build_report(out: str | Path, figures: dict, notes: dict, plan: dict, runs_b
     A --quick plan (``plan["quick"]``) gets no verdicts: its claims say :data:`QUICK_VERDICT`.
     """
     out = Path(out)
-    from ..runs.atomic import atomic_write_text
+    from ...io.atomic import atomic_write_text
 
     if runs_by_case is None:
         runs_by_case = {case: {c: load_run(out / case / c) for c in CONTROLLERS} for case in plan["cases"]}

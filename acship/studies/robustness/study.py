@@ -36,13 +36,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..config import ConfigError, load_config
-from ..config import preset_path as packaged_preset
-from ..estimation.observers import build_sensor_observer
-from ..plant.cybership2 import ShipParams
-from ..plant.disturbance import Disturbance
-from ..runs.metrics import summarize
-from ..runs.runner import simulate
+from ...config import ConfigError, load_config
+from ...config import preset_path as packaged_preset
+from ...engine.metrics import summarize
+from ...engine.runner import simulate
+from ...estimation.observers import build_sensor_observer
+from ...plant.cybership2 import ShipParams
+from ...plant.disturbance import Disturbance
 
 #: the true ship of the mismatch case: 25 % heavier than nominal (a loaded ship, D1's inertia_scale),
 #: while the EKF keeps its own nominal model ([estimator.model], issue 11)

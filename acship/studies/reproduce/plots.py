@@ -1,9 +1,9 @@
 """Figures of ``acship reproduce``: the counterparts of the paper's Figs. 5-16 (issue 4).
 
 Every function takes the two saved runs of one case (``{"tdc": RunData, "actdc": RunData}``,
-see :mod:`acship.studies.report`) and writes PNG and PDF.  The drawing is the one of
-``acship plot`` and ``acship compare`` (:mod:`acship.studies.figures`,
-:mod:`acship.studies.figures_signals`): TDC red, AC-TDC blue; time axes shade the
+see :mod:`acship.studies.reproduce.report`) and writes PNG and PDF.  The drawing is the one of
+``acship plot`` and ``acship compare`` (:mod:`acship.viz.figures`,
+:mod:`acship.viz.figures_signals`): TDC red, AC-TDC blue; time axes shade the
 disturbance windows (D8, D9); bands are the 5-95% range over ships at each time.
 Figures that need the actor-critic's arrays (W_a2_t, W_c2_t, J, n_critic_steps,
 n_actor_steps) are skipped, with a note, when a run lacks them.
@@ -13,9 +13,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import figures as F
-from . import figures_signals as FS
-from .figures import cross_track_band, gamma_units, nan_percentile, representative_ship  # noqa: F401
+from ...viz import figures as F
+from ...viz import figures_signals as FS
+from ...viz.figures import cross_track_band, gamma_units, nan_percentile, representative_ship  # noqa: F401
 from .report import LABEL
 
 COLOR = {"tdc": "tab:red", "actdc": "tab:blue", "desired": "black"}
@@ -78,7 +78,7 @@ def plot_learner(case: str, runs: dict, ship: int, fig_dir: Path) -> Path | None
 def plot_summary(case: str, table: dict, t_after: float, fig_dir: Path) -> Path:
     """The report's opening figure of a case: per main D31 metric the paired difference AC-TDC
     minus TDC, as % of TDC's mean, with its 95% interval, the zero line marked."""
-    from .tables import DIFF, MAIN_METRICS, metric_label
+    from ...analysis.tables import DIFF, MAIN_METRICS, metric_label
 
     rows = [(metric_label(m, t_after), table[m][DIFF], table[m]["tdc"]["mean"]) for m in MAIN_METRICS if m in table]
     fig = FS.differences({LABEL["actdc"]: rows}, LABEL["tdc"], title=f"{case}: AC-TDC against TDC, paired by ship")

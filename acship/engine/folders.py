@@ -20,7 +20,7 @@ import torch
 from .._version import __version__
 from ..config.load import config_to_toml
 from ..errors import ConfigError, OutputExists
-from .atomic import (
+from ..io.atomic import (
     atomic_write_json,
     atomic_write_npz,
     atomic_write_text,
@@ -31,7 +31,7 @@ from .atomic import (
     sigint_deferred,
     temp_dir,
 )
-from .lean import FORMAT_VERSION, pack
+from ..io.lean import FORMAT_VERSION, pack
 
 
 def check_out(out: str | Path, flag: str = "--out") -> Path:
@@ -71,7 +71,7 @@ def write_run(out: str | Path, result, extra_meta: dict | None = None) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     cfg = result.config
     if cfg.record.trajectories:
-        # lean storage (eta_d once, u_tdc only where it differs from U, record.dtype): acship.runs.lean
+        # lean storage (eta_d once, u_tdc only where it differs from U, record.dtype): acship.io.lean
         atomic_write_npz(out / "trajectory.npz", **pack(result.arrays, cfg.record.dtype))
     for name, arrays in result.extra.get("weights_files", {}).items():
         atomic_write_npz(out / name, **arrays)
@@ -84,7 +84,7 @@ def write_run(out: str | Path, result, extra_meta: dict | None = None) -> Path:
 
 def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
     """Run a config and write its folder (trajectory, metrics, config, weights, TensorBoard)."""
-    from ..engine.backend import choose_backend
+    from .backend import choose_backend
     from .build import resolve_device, torch_threads
     from .runner import Simulation, validate_config
 
@@ -99,7 +99,7 @@ def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
         log = tb_tmp = None
         try:
             if cfg.log.tensorboard:
-                from .tblog import RunLogger
+                from ..logging.tblog import RunLogger
 
                 tb_tmp = temp_dir(out, "tensorboard")  # moved into place when the run is whole
                 log = RunLogger(tb_tmp, cfg, scalars=sim.controller.tensorboard_scalars)
@@ -123,14 +123,14 @@ def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
 def _run_fused_to_folder(cfg, out: Path, progress: bool, lib):
     """The run in the fused kernel, its TensorBoard events written afterwards from the recorded
     arrays (the same per-step tags, at the recorded steps)."""
-    from ..fused.episode import run_fused
+    from .fused_backend import run_fused
     from .runner import warn_once
 
     warn_once(cfg)
     result = run_fused(cfg, lib=lib, progress=progress)
     if cfg.log.tensorboard:
         from ..control.base import CONTROLLERS
-        from .tblog import RunLogger, log_recorded
+        from ..logging.tblog import RunLogger, log_recorded
 
         scalars = CONTROLLERS.get(cfg.controller.kind).tensorboard_scalars
         tb_tmp = temp_dir(out, "tensorboard")   # moved into place when whole, as the eager path does
