@@ -8,7 +8,8 @@ import pytest
 
 from acship.cli import main
 from acship.engine.metrics import metrics_from_arrays, summarize
-from acship.studies import plots, report, reproduce
+from acship.studies.reproduce import plots, report
+from acship.studies.reproduce import study as reproduce
 
 CASES = ("case1", "case2")
 CTRLS = ("tdc", "actdc")
