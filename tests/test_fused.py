@@ -32,16 +32,16 @@ from conftest import kernel_unavailable
 
 from acship.config import load_config
 from acship.control import build_controller
-from acship.fused import FusedUnavailableWarning, fused_supported, run_fused
+from acship.engine import runner
+from acship.engine.fused_backend import FusedUnavailableWarning, fused_supported, run_fused
+from acship.engine.runner import Simulation
 from acship.fused.build import build
-from acship.runs import runner
-from acship.runs.runner import Simulation
 
 CONFIGS = Path(__file__).resolve().parent.parent / "research" / "configs"
 
 
 def simulate(cfg, **kw):
-    """The eager runner, the reference every fused run is held to (acship.runs.runner.simulate itself
+    """The eager runner, the reference every fused run is held to (acship.engine.runner.simulate itself
     would take the fused kernel for these configs)."""
     return Simulation(cfg, **kw).run()
 
@@ -343,7 +343,6 @@ def test_second_training_episode_and_frozen_evaluation(lib):
     (('controller.learner.critic_target="direct-hdp"',), "critic_target"),
     (("controller.learner.weight_renorm=true",), "weight_renorm"),
     (("controller.learner.actor_hidden=[4, 4]",), "one layer"),
-    (("log.tensorboard=true",), "tensorboard"),
 ])
 def test_unsupported_configs_are_named(sets, why):
     cfg = config(1, "actdc", *sets, batch=1, duration=0.1)
@@ -418,7 +417,7 @@ def test_run_folder_with_tensorboard_takes_the_kernel_and_replays_the_events(lib
     arrays afterwards; the same numbers as the eager runner's folder to 1e-10."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from acship.runs.folders import run_to_folder
+    from acship.engine.folders import run_to_folder
 
     cfg = config(2, "actdc", "log.tensorboard=true", batch=3, duration=0.5, impl="auto")
     res = run_to_folder(cfg, tmp_path / "f", progress=False)

@@ -100,7 +100,7 @@ def test_a_truncated_library_is_rebuilt_with_one_warning(lib, tmp_path):
     """Truncated to 5000 bytes, then to half its size: each run exits 0, with one warning line, the
     kernel's numbers, and leaves a library that matches its record."""
     from acship.config import load_config
-    from acship.fused.episode import run_fused
+    from acship.engine.fused_backend import run_fused
 
     cfg = load_config(ROOT / "research/configs/case1_actdc.toml", ["sim.duration=0.5"], batch=3)
     want = run_fused(cfg, lib=lib).arrays["U"]

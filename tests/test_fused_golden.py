@@ -6,7 +6,7 @@ The plant derivative and one RK4 step (eq. 1, D1-D6: acship/plant/cybership2.py)
 with every D12-D16 option (acship/control/tdc.py), the held disturbance with eq. 53
 (acship/plant/disturbance.py), the critic count and one learner step with its critic and actor
 loops (acship/learning/fast.py) and the divergence test (the runner's rule, with the reason of
-acship/runs/divergence.py).  Samples are not a multiple of the kernel's lane count, so padded
+acship/engine/divergence.py).  Samples are not a multiple of the kernel's lane count, so padded
 blocks are covered too.
 """
 
@@ -21,11 +21,12 @@ import torch
 from acship.config import load_config
 from acship.control.base import Observation, Reference
 from acship.control.tdc import TDCController
+from acship.engine.divergence import divergence_reason
+from acship.engine.step import crossed, divergence_bounds
 from acship.fused import abi
 from acship.learning.fast import FastHDPLearner, closed_form_steps
 from acship.plant.cybership2 import ShipParams, derivative, rk4_step
 from acship.plant.disturbance import Disturbance
-from acship.runs.divergence import divergence_reason
 
 TOL = 1e-13
 N = 37                     # samples per call: several lane blocks and a padded one
@@ -282,8 +283,7 @@ def test_divergence_test(lib):
     code = np.empty(200, dtype=np.int64)
     call(lib, "fused_golden_divergence", ip, dp, 200, eta, nu, code)
     s = torch.from_numpy(state)
-    bounds = torch.tensor([pb] * 3 + [vb] * 3, dtype=T64)
-    bad = (~torch.isfinite(s).all(-1) | (s.abs() > bounds).any(-1)).numpy()   # runs/runner.py's test
+    bad = crossed(s[:, :3], s[:, 3:], divergence_bounds(pb, vb, T64, "cpu"))[0].numpy()   # the engine's test
     np.testing.assert_array_equal(code != 0, bad)
     for b in np.nonzero(bad)[0]:
         why = divergence_reason(state[b], pb, vb)

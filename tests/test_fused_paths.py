@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 
 from acship.config import load_config
+from acship.engine.fused_backend import run_fused
 from acship.fused import build as fb
-from acship.fused.episode import run_fused
 from acship.fused.flags import cpu_paths
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from acship.cli import main
-from acship.runs.metrics import metrics_from_arrays, summarize
-from acship.studies import plots, report, reproduce
+from acship.engine.metrics import metrics_from_arrays, summarize
+from acship.studies.reproduce import plots, report
+from acship.studies.reproduce import study as reproduce
 
 CASES = ("case1", "case2")
 CTRLS = ("tdc", "actdc")

@@ -2,7 +2,7 @@
 
 ``fused_run`` / ``fused_run_f32`` (csrc/fused.cpp) take three arrays: integer parameters (int64),
 float parameters (float64, an n-vector taking n slots) and pointers.  This table is their order;
-:mod:`acship.fused.episode` builds its arrays from it, and the C++ enums (``IParam``, ``DParam``,
+:mod:`acship.engine.fused_backend` builds its arrays from it, and the C++ enums (``IParam``, ``DParam``,
 ``PParam``, each written once as an X-macro list in fused.cpp) are checked against it name by name
 when the library is loaded (:func:`check`): a library whose lists differ is refused, naming the
 first entry that differs.

@@ -44,10 +44,8 @@ import hashlib
 import json
 import os
 import shutil
-import signal
 import stat
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -57,6 +55,7 @@ from pathlib import Path
 from ..logs import get_logger
 from .abi import ABI_VERSION, AbiMismatch
 from .abi import check as check_abi
+from .compiler import run_compiler
 from .flags import build_flags, compiler_tag, cpu_signature, openmp_choice, requested_isa
 
 SOURCE = Path(__file__).resolve().parent / "csrc" / "fused.cpp"
@@ -168,62 +167,6 @@ def verify(lib_path: Path) -> str | None:
     except OSError as exc:
         return f"cannot be read ({exc.strerror or exc})"
     return None
-
-
-# ------------------------------------------------------------------ the compiler, in its own process group
-#: runs the compiler (argv[1:]) in this process's new session and kills the whole group as soon as
-#: stdin reaches EOF, i.e. when the acship process holding the pipe's other end has ended
-_WATCHDOG = (
-    "import os, signal, subprocess, sys, threading\n"
-    "p = subprocess.Popen(sys.argv[1:], stdin=subprocess.DEVNULL)\n"
-    "def watch():\n"
-    "    while os.read(0, 4096):\n"
-    "        pass\n"
-    "    os.killpg(0, signal.SIGKILL)\n"
-    "threading.Thread(target=watch, daemon=True).start()\n"
-    "os._exit(p.wait() & 255)\n"
-)
-
-
-def _terminated(signum, frame):
-    raise SystemExit(128 + signum)     # unwinds the build's clean-up (its temporary), then exits as SIGTERM
-
-
-def run_compiler(cmd: list[str], timeout: float = 600) -> tuple[int, str]:
-    """Run ``cmd``; (exit status, stderr).  On POSIX the compiler and its children (cc1plus, as, ld)
-    run in their own process group, which is killed when this call ends by an exception (Ctrl-C,
-    timeout) and, through the watchdog's pipe, when this process dies (SIGKILL).  A SIGTERM that
-    would end the process unhandled (the default action) is turned into ``SystemExit(143)`` while the
-    compiler runs, so that the clean-up runs too."""
-    if os.name != "posix":
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-        return p.returncode, p.stderr
-    previous = None
-    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
-        previous = signal.signal(signal.SIGTERM, _terminated)
-    try:
-        return _run_watched(cmd, timeout)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-
-
-def _run_watched(cmd: list[str], timeout: float) -> tuple[int, str]:
-    with tempfile.TemporaryFile(mode="w+") as err:
-        p = subprocess.Popen([sys.executable, "-I", "-S", "-c", _WATCHDOG, *cmd], stdin=subprocess.PIPE,
-                             stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
-        try:
-            rc = p.wait(timeout=timeout)
-        finally:
-            if p.poll() is None:          # interrupted or timed out: end the whole group now
-                try:
-                    os.killpg(p.pid, signal.SIGKILL)
-                except OSError:
-                    pass
-                p.wait()
-            p.stdin.close()
-        err.seek(0)
-        return rc, err.read()
 
 
 def sweep_stale(root: Path, max_age: float = STALE_SECONDS) -> list[Path]:
