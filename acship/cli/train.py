@@ -21,7 +21,9 @@ from ..runs.atomic import (
     holds_run,
     leftovers,
     move_into_place,
+    out_lock,
     removed_if_left_empty,
+    require_kind,
     temp_dir,
 )
 from ..runs.build import torch_threads
@@ -35,7 +37,7 @@ from ..runs.episodes import (
     run_episode,
     save_checkpoint,
 )
-from ..runs.folders import check_out, prepare_out, run_meta, write_run
+from ..runs.folders import check_out, fresh_out, run_meta, write_run
 from .summary import short_rmse
 
 __all__ = ["EVAL_EPISODE_OFFSET", "cmd_evaluate", "cmd_train", "controller_from_checkpoint", "load_checkpoint"]
@@ -80,14 +82,20 @@ def cmd_train(args) -> int:
 def _train(args, cfg) -> int:
     if args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
-    with removed_if_left_empty(check_out(args.out)):
-        return _train_into(args, cfg)
+    with removed_if_left_empty(check_out(args.out)), out_lock(args.out):
+        if getattr(args, "resume", False) and holds_run(args.out):
+            if args.force:
+                raise ConfigError("--resume and --force: pass one (--resume continues the run in --out, "
+                                  "--force replaces it)")
+            require_kind(args.out, "train")
+            return _train_into(args, cfg, Path(args.out), resume=True)
+        with fresh_out(args.out, args.force) as out:   # --force: the old run goes when the new one is whole
+            return _train_into(args, cfg, out, resume=False)
 
 
-def _train_into(args, cfg) -> int:
-    out = Path(args.out)
+def _train_into(args, cfg, out: Path, resume: bool) -> int:
     start, history, controller = 0, [], None
-    if getattr(args, "resume", False) and holds_run(out):
+    if resume:
         point = train_resume_point(out, cfg, args.episodes)
         if point.complete:
             print(f"acship train: {str(out)!r} already holds all {args.episodes} episode(s); nothing to do")
@@ -98,8 +106,6 @@ def _train_into(args, cfg) -> int:
         if point.state is not None:
             controller = controller_from_checkpoint(cfg, point.state, frozen=False)
         print(f"acship train: resuming at episode {start} ({start} kept)", file=sys.stderr)
-    else:
-        out = prepare_out(out, args.force)
     if controller is None:
         controller = build_controller(cfg, seed=cfg.seed)
     ep_log = tb_tmp = None
@@ -138,9 +144,10 @@ def _train_into(args, cfg) -> int:
     atomic_write_bytes(out / "checkpoints" / "final.pt", last.with_suffix(".pt").read_bytes())
     atomic_write_bytes(out / "checkpoints" / "final.npz", last.with_suffix(".npz").read_bytes())  # the .npz twin
     atomic_write_bytes(out / "config.toml", config_to_toml(cfg, run_meta(cfg)).encode())
-    print(f"acship train: {args.episodes} episode(s) of {cfg.batch} ship(s) -> {out}; last episode "
+    shown = Path(args.out)
+    print(f"acship train: {args.episodes} episode(s) of {cfg.batch} ship(s) -> {shown}; last episode "
           f"{short_rmse(history[-1])}")
-    print(f"  figures of the last episode: acship plot {out / 'last_episode'}")
+    print(f"  figures of the last episode: acship plot {shown / 'last_episode'}")
     return 0
 
 
@@ -153,8 +160,8 @@ def _evaluate(args, cfg) -> int:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
     state = read_checkpoint(args.weights)
     _checkpoint_fits(cfg, state, args.weights)  # before any output exists
-    with removed_if_left_empty(check_out(args.out)):
-        return _evaluate_into(args, cfg, state)
+    with removed_if_left_empty(check_out(args.out)), out_lock(args.out), fresh_out(args.out, args.force) as out:
+        return _evaluate_into(args, cfg, state, out)
 
 
 def _checkpoint_fits(cfg, state, path) -> None:
@@ -165,8 +172,7 @@ def _checkpoint_fits(cfg, state, path) -> None:
         raise ConfigError(f"--weights {str(path)!r} does not fit this config: {msg}") from None
 
 
-def _evaluate_into(args, cfg, state) -> int:
-    out = prepare_out(args.out, args.force)
+def _evaluate_into(args, cfg, state, out: Path) -> int:
     summaries = []
     bar = episode_bar(args.episodes, "acship evaluate", args.no_progress)
     for i in range(args.episodes):
@@ -179,5 +185,5 @@ def _evaluate_into(args, cfg, state) -> int:
         bar.update(1)
     bar.close()
     atomic_write_json(out / "episodes.json", summaries)
-    print(f"acship evaluate: {'frozen' if args.frozen else 'learning'}, {short_rmse(summaries[-1])} -> {out}")
+    print(f"acship evaluate: {'frozen' if args.frozen else 'learning'}, {short_rmse(summaries[-1])} -> {args.out}")
     return 0

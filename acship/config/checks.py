@@ -118,8 +118,105 @@ def core_checks(cfg) -> None:
     if cfg.log.tensorboard and cfg.log.ship >= cfg.batch:
         raise ConfigError(f"log.ship: {cfg.log.ship!r} is out of range; allowed 0 .. {cfg.batch - 1} "
                           f"(batch = {cfg.batch})")
+    _step_counts(cfg)
     if cfg.steps < 1:
         raise ConfigError("sim.duration: must be at least one control step (sim.dt)")
+
+
+#: the most control steps (sim.duration / sim.dt) and RK4 steps (times sim.substeps) a run may have:
+#: 10^8 control steps are ~10^5 s of a 1 ms-step run; more would run for days before a result
+MAX_STEPS = 10**8
+MAX_RK4_STEPS = 10**9
+
+
+def _step_counts(cfg) -> None:
+    """sim.duration / sim.dt and sim.substeps give a step count a run can finish (checked before
+    ``cfg.steps`` is formed: 1e9 / 1e-300 is not a finite number)."""
+    ratio = cfg.sim.duration / cfg.sim.dt
+    if not ratio < MAX_STEPS + 0.5:
+        raise ConfigError(f"sim.duration / sim.dt = {ratio:.3g} control steps (sim.duration = {cfg.sim.duration:g} s, "
+                          f"sim.dt = {cfg.sim.dt:g} s); allowed: at most {MAX_STEPS:.0e}")
+    steps = int(round(ratio))
+    if steps * cfg.sim.substeps > MAX_RK4_STEPS:
+        raise ConfigError(f"sim.substeps = {cfg.sim.substeps}: {steps} control steps x {cfg.sim.substeps} substeps "
+                          f"= {steps * cfg.sim.substeps:.3g} RK4 steps; allowed: at most {MAX_RK4_STEPS:.0e} "
+                          f"(sim.substeps <= {max(1, MAX_RK4_STEPS // max(steps, 1))} at this sim.dt)")
+
+
+#: recorded values per ship and kept sample, an upper bound over the built-in parts: eta, nu, eta_d,
+#: U, Gamma, Gamma_tilde (18), a learning controller's u_tdc, u_ac, J, e_c, e_a, step counts, rates
+#: (13), an estimator's eta_hat, nu_hat and variances (12)
+_RECORDED_PER_SHIP = 43
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the OS could give this process now (Linux /proc/meminfo MemAvailable, else
+    sysconf's available pages); None where neither says."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    import os
+
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def memory_estimate(cfg) -> dict[str, int]:
+    """Bytes a run of ``cfg`` holds at its peak, by part: the recorded arrays (on the device, then
+    copied to the host: twice), the noise drawn up front (Wiener increments, sensor noise), the
+    per-ship networks with their gradients and traces (four copies).  An upper bound, not a
+    measurement: it is there to refuse a run that cannot fit before anything is allocated."""
+    item = 4 if cfg.dtype == "float32" else 8
+    T, B = cfg.steps, cfg.batch
+    samples = T // cfg.record.every + 2
+    ln = cfg.controller.learner
+    learns = cfg.controller.kind not in ("tdc", "policy")
+    shipped = len([s for s in cfg.record.ships if s < B]) if learns else 0
+    w_t = shipped * (ln.actor_hidden[-1] * 3 + ln.critic_hidden[-1]) if learns else 0
+    records = 2 * item * samples * B * _RECORDED_PER_SHIP
+    weights_t = 2 * item * samples * w_t
+    noise = item * T * B * 3 * (int(bool(cfg.disturbance.stochastic_windows)) + 1)
+    weights = 0
+    if learns:
+        for sizes in ([12, *ln.actor_hidden, 3], [12, *ln.critic_hidden, 1]):
+            weights += sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:]))
+        weights *= 4 * item * B
+    return {"records": records, "weights over time": weights_t, "noise": noise, "weights": weights}
+
+
+def _gb(n: float) -> str:
+    return f"{n / 2**30:.3g} GiB" if n >= 2**30 else f"{n / 2**20:.3g} MiB"
+
+
+def check_size(cfg, available: int | None = None) -> None:
+    """Refuse a run whose :func:`memory_estimate` exceeds the memory available now, naming the keys
+    that set it, the estimate and the memory, and the cure; called where a run is about to start
+    (:func:`acship.config.load_config`, :func:`acship.config.validate_config`), not where a saved
+    run is read."""
+    parts = memory_estimate(cfg)
+    total = sum(parts.values())
+    if available is None:
+        available = available_memory()
+    if available is None or total <= available:
+        return
+    big = max(parts, key=parts.get)
+    keys = {"records": "batch, sim.duration / sim.dt, record.every",
+            "weights over time": "controller.learner.actor_hidden, controller.learner.critic_hidden, record.ships",
+            "noise": "batch, sim.duration / sim.dt",
+            "weights": "batch, controller.learner.actor_hidden, controller.learner.critic_hidden"}[big]
+    cure = {"records": "a smaller batch, a shorter sim.duration or a larger record.every",
+            "weights over time": "smaller hidden layers or fewer record.ships",
+            "noise": "a smaller batch or a shorter sim.duration",
+            "weights": "a smaller batch or smaller hidden layers"}[big]
+    raise ConfigError(f"{keys}: this run needs about {_gb(total)} of memory ({big} {_gb(parts[big])}; "
+                      f"batch = {cfg.batch}, {cfg.steps} steps) and {_gb(available)} is available; allowed: a run "
+                      f"that fits, e.g. {cure}")
 
 
 def config_warnings(cfg) -> list[str]:

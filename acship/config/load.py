@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
-from .checks import check_config
+from .checks import check_config, check_size
 from .fields import build_section
 from .plugins import load_plugins, resolve_plugin
 from .schema import RunConfig
@@ -56,7 +56,9 @@ def validate_config(cfg: RunConfig) -> RunConfig:
     turned back into its dict and loaded again, so the messages are the CLI's."""
     if not isinstance(cfg, RunConfig):
         raise ConfigError(f"expected an acship RunConfig, got {type(cfg).__name__}")
-    return config_from_dict(config_to_dict(cfg))
+    cfg = config_from_dict(config_to_dict(cfg))
+    check_size(cfg)   # a run is about to start: refuse one that cannot fit before anything is allocated
+    return cfg
 
 
 def parse_value(text: str) -> Any:
@@ -157,7 +159,9 @@ def load_config(path: str | Path | dict | None = None, overrides: list[str] | No
     for k, v in top.items():
         if v is not None:
             data[k] = v
-    return config_from_dict(data)
+    cfg = config_from_dict(data)
+    check_size(cfg)
+    return cfg
 
 
 def config_to_dict(cfg) -> dict:

@@ -79,7 +79,17 @@ def _load(config, overrides, seed, algo, mode, steps, envs):
 def train(config, out, algo: str | None = None, mode: str | None = None, steps: int | None = None,
           envs: int | None = None, seed: int | None = None, resume: str | None = None,
           overrides=(), force: bool = False, progress: bool = True) -> dict:
-    """Train and write OUT (module docstring); returns a summary dict.
+    """Train and write OUT (module docstring); returns a summary dict; OUT is locked for the run
+    (:func:`acship.runs.atomic.out_lock`)."""
+    from ..runs.atomic import out_lock
+    from ..runs.folders import check_out
+
+    with out_lock(check_out(out)):
+        return _train_locked(config, out, algo, mode, steps, envs, seed, resume, overrides, force, progress)
+
+
+def _train_locked(config, out, algo, mode, steps, envs, seed, resume, overrides, force, progress) -> dict:
+    """The body of :func:`train`, with OUT locked.
 
     CONFIG is a learning config, or a mixed one (``[rl] mix = [...]``, docs/RL.md): then the
     ships are split evenly over its parts, each part its own run config (case, TDC gains), and

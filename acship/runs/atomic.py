@@ -143,6 +143,56 @@ def holds_run(folder: str | Path) -> bool:
     return folder.is_dir() and (any((folder / m).exists() for m in RUN_MARKERS) or bool(leftovers(folder)))
 
 
+def run_kind(folder: str | Path) -> str | None:
+    """Which command's output ``folder`` holds ("sweep", "reproduce", "rl train", "train",
+    "evaluate", "simulate"), from the files each one writes; None when it holds none of them (a
+    run killed before its first file holds only leftovers)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    has = lambda *names: any((folder / n).exists() for n in names)  # noqa: E731
+    if has("plan.json", "sweep.toml", "cells"):
+        return "sweep"
+    if has("reproduce.json", "report.md", "case1", "case2"):
+        return "reproduce"
+    if has("model_final.zip", "episodes.csv"):
+        return "rl train"
+    if has("checkpoints", "last_episode"):
+        return "train"
+    if has("episodes.json"):
+        return "evaluate"
+    if has("config.toml", "metrics.json", "trajectory.npz", "weights_final.npz"):
+        return "simulate"
+    return None
+
+
+def require_kind(folder: str | Path, wanted: str, flag: str = "--resume") -> None:
+    """A ConfigError when ``folder`` holds the output of another command than ``wanted``: a resume
+    continues a run of its own kind, never mixes two."""
+    from ..errors import ConfigError
+
+    kind = run_kind(folder)
+    if kind is not None and kind != wanted:
+        raise ConfigError(f"{flag}: --out {str(folder)!r} holds a {kind} run, not a {wanted} run; "
+                          f"choose another folder (or --force, without {flag}, to replace it)")
+
+
+def swap_in(stage: str | Path, folder: str | Path) -> None:
+    """Replace the run in ``folder`` by the whole run in ``stage`` (a folder inside it): the old
+    run's files go only now that the new one is complete; other files in ``folder`` stay."""
+    stage, folder = Path(stage), Path(folder)
+    for p in [folder / m for m in RUN_MARKERS] + leftovers(folder):
+        if p == stage:
+            continue
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+    for p in sorted(stage.iterdir(), key=lambda q: q.name == "config.toml"):  # config.toml last
+        os.replace(p, folder / p.name)
+    stage.rmdir()
+
+
 def clear_run(folder: str | Path) -> None:
     """Remove what :func:`holds_run` looks for (``--force``): a new run must not mix with an old one."""
     folder = Path(folder)
@@ -203,3 +253,75 @@ def removed_if_left_empty(folder: str | Path):
         if not existed and folder.is_dir() and has_no_files(folder):
             shutil.rmtree(folder, ignore_errors=True)
         raise
+
+
+#: the advisory lock file a run holds in its output folder (``out_lock``); not a run marker
+LOCK_NAME = ".acship.lock"
+_HELD: dict[str, list] = {}   # resolved folder -> [fd, depth]: this process's locks (re-entrant)
+
+
+def _holder_pid(path: Path) -> str:
+    try:
+        return path.read_text().strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+@contextlib.contextmanager
+def out_lock(folder: str | Path, flag: str = "--out"):
+    """Hold an advisory lock (``fcntl.flock``) on ``folder/.acship.lock`` for the block: a second
+    process writing into the same folder is refused with a ConfigError naming the folder and the
+    holder's pid.  The kernel drops the lock when its holder exits however it exits (a SIGKILL
+    too); the file is removed on release, and a folder this block created and left empty goes
+    with it.  Re-entrant within one process.  Where ``fcntl`` is missing the block runs unlocked."""
+    from ..errors import ConfigError
+
+    folder = Path(folder)
+    key = str(folder.resolve())
+    if key in _HELD:
+        _HELD[key][1] += 1
+        try:
+            yield folder
+        finally:
+            _HELD[key][1] -= 1
+        return
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover (not POSIX)
+        yield folder
+        return
+    existed = folder.exists()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_NAME
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~current_umask())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise ConfigError(f"{flag} {str(folder)!r} is in use by another acship run (pid "
+                              f"{_holder_pid(path)}); wait for it to end or choose another folder") from None
+        try:  # the holder before us may have removed the file between our open and our lock
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    _HELD[key] = [fd, 1]
+    try:
+        yield folder
+    finally:
+        del _HELD[key]
+        try:
+            path.unlink()
+        except OSError:
+            pass
+        os.close(fd)
+        if not existed:
+            try:
+                folder.rmdir()  # only when empty: what the run wrote stays
+            except OSError:
+                pass

@@ -10,6 +10,7 @@ clears it first; an error before a run starts leaves no empty folder behind.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 import shutil
@@ -27,8 +28,10 @@ from .atomic import (
     clear_run,
     holds_run,
     move_into_place,
+    out_lock,
     removed_if_left_empty,
     sigint_deferred,
+    swap_in,
     temp_dir,
 )
 from .lean import FORMAT_VERSION, pack
@@ -36,6 +39,9 @@ from .lean import FORMAT_VERSION, pack
 
 def check_out(out: str | Path, flag: str = "--out") -> Path:
     """``out`` usable as an output folder (missing, or a folder); a ConfigError naming it otherwise."""
+    if not str(out).strip():
+        raise ConfigError(f"{flag} {str(out)!r}: expected a folder name (an empty one would write into the "
+                          "current directory)")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{flag} {str(out)!r} is a file; expected a folder (created when missing)")
@@ -57,6 +63,28 @@ def prepare_out(out: str | Path, force: bool = False) -> Path:
         clear_run(out)  # old files the new run would not rewrite must not stay beside it
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+@contextlib.contextmanager
+def fresh_out(out: str | Path, force: bool = False, flag: str = "--out"):
+    """The folder a new run writes into: ``out`` itself when it holds no run; with ``force``, a
+    staging folder inside it whose whole run replaces the old one only when the block ends
+    without error (:func:`swap_in`), so a run that fails (a full disk) leaves the old run whole;
+    without ``force``, an OutputExists."""
+    out = check_out(out, flag)
+    if not holds_run(out):
+        out.mkdir(parents=True, exist_ok=True)
+        yield out
+        return
+    if not force:
+        raise OutputExists(f"{flag} {str(out)!r} already holds a run; pass --force to overwrite it")
+    stage = temp_dir(out, "new")
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    swap_in(stage, out)
 
 
 def run_meta(cfg, extra: dict | None = None) -> dict:
@@ -84,38 +112,44 @@ def write_run(out: str | Path, result, extra_meta: dict | None = None) -> Path:
 
 def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
     """Run a config and write its folder (trajectory, metrics, config, weights, TensorBoard)."""
-    from .build import resolve_device, torch_threads
-    from .runner import Simulation, validate_config
+    from .build import resolve_device
+    from .runner import validate_config
 
     cfg = validate_config(cfg)
     resolve_device(cfg.device)  # a bad --device fails before the output folder is made
-    with removed_if_left_empty(check_out(out)):
-        out = prepare_out(out, force)
-        fast = _run_fused_to_folder(cfg, out, progress)
-        if fast is not None:
-            return fast
-        sim = Simulation(cfg)
-        log = tb_tmp = None
-        try:
-            if cfg.log.tensorboard:
-                from .tblog import RunLogger
+    with removed_if_left_empty(check_out(out)), out_lock(out), fresh_out(out, force) as out:
+        return _run_into(cfg, out, progress)
 
-                tb_tmp = temp_dir(out, "tensorboard")  # moved into place when the run is whole
-                log = RunLogger(tb_tmp, cfg, scalars=sim.controller.tensorboard_scalars)
-            try:
-                with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
-                    result = sim.run(progress=progress, log=log)
-            finally:
-                if log is not None:
-                    log.close()
-            if log is not None:
-                log.final(result)
-                move_into_place(tb_tmp, out / "tensorboard")
-                tb_tmp = None
+
+def _run_into(cfg, out: Path, progress: bool):
+    from .build import torch_threads
+    from .runner import Simulation
+
+    fast = _run_fused_to_folder(cfg, out, progress)
+    if fast is not None:
+        return fast
+    sim = Simulation(cfg)
+    log = tb_tmp = None
+    try:
+        if cfg.log.tensorboard:
+            from .tblog import RunLogger
+
+            tb_tmp = temp_dir(out, "tensorboard")  # moved into place when the run is whole
+            log = RunLogger(tb_tmp, cfg, scalars=sim.controller.tensorboard_scalars)
+        try:
+            with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
+                result = sim.run(progress=progress, log=log)
         finally:
-            if tb_tmp is not None:  # interrupted or failed: no partial event file stays
-                shutil.rmtree(tb_tmp, ignore_errors=True)
-        write_run(out, result)  # config.toml last: a folder with it holds a whole run
+            if log is not None:
+                log.close()
+        if log is not None:
+            log.final(result)
+            move_into_place(tb_tmp, out / "tensorboard")
+            tb_tmp = None
+    finally:
+        if tb_tmp is not None:  # interrupted or failed: no partial event file stays
+            shutil.rmtree(tb_tmp, ignore_errors=True)
+    write_run(out, result)  # config.toml last: a folder with it holds a whole run
     return result
 
 

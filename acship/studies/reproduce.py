@@ -41,7 +41,7 @@ import torch
 from ..config import load_config
 from ..config import preset_path as packaged_preset
 from ..errors import ConfigError, OutputExists
-from ..runs.atomic import atomic_write_json, holds_run, removed_if_left_empty
+from ..runs.atomic import atomic_write_json, holds_run, out_lock, removed_if_left_empty, run_kind
 from .figures import representative_ship  # noqa: F401  (re-exported: the tests' and scripts' name)
 
 CASES = ("case1", "case2")
@@ -121,12 +121,23 @@ def reproduce(out: str | Path, ships: int | None = None, seed: int = 0, device: 
     from ..runs.folders import check_out
 
     out = check_out(out)
+    with out_lock(out):   # held from the check of the folder to the last file written
+        return _reproduce_locked(out, ships, seed, device, quick, force, progress, command, resume)
+
+
+def _reproduce_locked(out, ships, seed, device, quick, force, progress, command, resume) -> dict:
     if ships is None:
         ships = QUICK_SHIPS if quick else DEFAULT_SHIPS
     if isinstance(ships, bool) or not isinstance(ships, int) or ships < 2:
         raise ConfigError(f"--ships: needs an integer >= 2 (a 95% interval over ships needs two), got {ships!r}")
     if seed < 0:
         raise ConfigError(f"--seed: must be >= 0, got {seed}")
+    if force and resume:
+        raise ConfigError("--resume and --force: pass one (--resume finishes the reproduction in --out, "
+                          "--force replaces it)")
+    kind = run_kind(out)
+    if kind not in (None, "reproduce"):
+        raise OutputExists(f"--out {str(out)!r} holds a {kind} run, not a reproduction; choose another folder")
     found = existing_outputs(out)
     if found and not (force or resume):
         raise OutputExists(f"--out {str(out)!r} already holds a reproduction ({found[0]}); pass --resume to "

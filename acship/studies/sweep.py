@@ -40,7 +40,7 @@ import traceback
 from pathlib import Path
 
 from ..config import ConfigError, config_from_dict
-from ..runs.atomic import atomic_write_json, atomic_write_text
+from ..runs.atomic import atomic_write_json, atomic_write_text, out_lock
 from .sweep_results import (  # noqa: F401  (the API tests and scripts use as acship.studies.sweep.*)
     SweepWriter,
     _columns_of,
@@ -117,6 +117,11 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
     from ..runs.folders import check_out
 
     check_out(out)
+    with out_lock(out):   # held for the whole sweep: a second driver into the folder is refused
+        return _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, progress)
+
+
+def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, progress) -> dict:
     errors = {c.cell_id: _pre_validate(c) for c in sweep.cells}
     if sweep.cells and all(errors.values()):  # nothing would run: bad input, not a sweep result
         first = sweep.cells[0]
