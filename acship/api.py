@@ -22,6 +22,7 @@ from pathlib import Path
 from .config import RunConfig, preset_path, validate_config
 from .config import load_config as _load_config
 from .control.base import CONTROLLERS, Controller, Observation, Reference, register_controller
+from .errors import ConfigError
 from .estimation.base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel
 from .learning.implementations import LEARNERS, register_learner
 from .learning.rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES, CriticTarget, LayerRule, StepRule
@@ -82,7 +83,8 @@ def register_frame(name: str, *, replace: bool = False):
 
 
 __all__ = [
-    "CONTROLLERS", "CRITIC_TARGETS", "Controller", "CriticTarget", "DisturbanceFrame", "ESTIMATORS", "Estimator",
+    "CONTROLLERS", "CRITIC_TARGETS", "ConfigError", "Controller", "CriticTarget", "DisturbanceFrame", "ESTIMATORS",
+    "Estimator",
     "FRAMES", "LAYER_RULES", "LEARNERS", "LayerRule", "Observation", "Observer", "PATHS", "REGISTRIES", "Reference",
     "ReferencePath", "Registry", "RunConfig", "RunData", "RunResult", "SENSORS", "STEP_RULES", "SensorModel",
     "StepRule", "load_config", "load_run", "preset_path", "register_controller", "register_critic_target",

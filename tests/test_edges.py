@@ -187,3 +187,168 @@ def test_force_keeps_the_old_run_when_the_new_one_fails(simulate_run, monkeypatc
     assert main(["simulate", TDC, "--out", str(simulate_run), "--force", "--batch", "3", *SHORT]) == 0
     assert np.load(simulate_run / "trajectory.npz")["eta"].shape[1] == 3
     assert sorted(p.name for p in simulate_run.iterdir()) == ["config.toml", "metrics.json", "trajectory.npz"]
+
+
+# --------------------------------------------------------------------------
+# a non-finite action in the Gymnasium envs: last finite state, the termination penalty
+# --------------------------------------------------------------------------
+
+def test_nan_action_single_env_keeps_last_finite_state_and_penalty():
+    gym = pytest.importorskip("gymnasium")
+    import math
+
+    from acship.rl import ENV_ID
+    h, w_e = 0.02, 0.3
+    env = gym.make(ENV_ID, case="case1", config={"sim": {"duration": 1.0}}, w_e=w_e, w_u=0.05,
+                   include_last_action=True)
+    _, info0 = env.reset(seed=3)
+    for _ in range(5):
+        _, _, _, _, info0 = env.step(np.full(3, 0.2, np.float32))
+    obs, r, term, trunc, info = env.step(np.array([np.nan, 0.1, 0.0], np.float32))
+    assert term and not trunc and np.all(np.isfinite(obs)) and math.isfinite(r)
+    assert np.array_equal(info["eta"], info0["eta"]) and np.array_equal(info["nu"], info0["nu"])
+    # by hand (docs/RL.md): the ship stays at eta_5, so at t_6 e = eta_d(t_6) - eta_5 and
+    # e_dot = eta_d_dot(t_6) - (eta_5 - eta_5) / h; the action counts as zero; penalty 100
+    t, w = 6 * h, math.pi / 15
+    eta_d = np.array([5 * math.cos(w * t), 5 * math.sin(w * t), 0.01 * math.pi * t])
+    d = np.array([-5 * w * math.sin(w * t), 5 * w * math.cos(w * t), 0.01 * math.pi])
+    e = eta_d - info0["eta"]
+    e[2] = (e[2] + math.pi) % (2 * math.pi) - math.pi
+    assert r == pytest.approx(-w_e * ((e ** 2).sum() + (d ** 2).sum()) - 100.0, rel=1e-10)
+    assert np.all(obs[17:20] == 0)   # the last action in the observation: zero, not NaN
+
+
+def test_nan_action_vector_env_ends_that_ship_only():
+    pytest.importorskip("gymnasium")
+    from acship.rl.env import CyberShip2VectorEnv
+    runs = []
+    for bad in (np.nan, 0.0):
+        venv = CyberShip2VectorEnv(3, case="case1", config={"sim": {"duration": 1.0}})
+        venv.reset(seed=0)
+        a = np.full((3, 3), 0.3, np.float32)
+        a[1, 0] = bad
+        runs.append(venv.step(a))
+    (obs, r, term, _, info), (obs0, r0, _, _, info0) = runs
+    assert list(term) == [False, True, False] and np.all(np.isfinite(obs)) and np.all(np.isfinite(r))
+    assert np.array_equal(obs[[0, 2]], obs0[[0, 2]]) and np.array_equal(r[[0, 2]], r0[[0, 2]])
+    assert r[1] < -100 and info["tracking"]["diverged"][1]
+
+
+# --------------------------------------------------------------------------
+# what was a traceback: one line naming the file, key or plugin line
+# --------------------------------------------------------------------------
+
+def test_configerror_is_public_api():
+    import acship
+    from acship.errors import ConfigError as Inner
+    assert acship.ConfigError is Inner and "ConfigError" in acship.__all__
+
+
+@pytest.mark.parametrize("call, pattern", [
+    (lambda L: L(123), "config: expected a TOML file"),
+    (lambda L: L({1: 2}), "config key 1"),
+    (lambda L: L(None, overrides=[3]), "overrides: expected a list of 'KEY=VALUE' strings"),
+    (lambda L: L(None, overrides="batch=2"), "overrides: expected a list"),
+])
+def test_api_bad_arguments_are_config_errors(call, pattern):
+    import acship
+    with pytest.raises(acship.ConfigError, match=pattern):
+        call(acship.load_config)
+
+
+def test_numpy_integers_are_integers():
+    import acship
+    assert acship.load_config(None, batch=np.int64(2)).batch == 2
+    cfg = acship.load_config(None)
+    cfg.batch = np.int64(3)
+    assert type(acship.validate_config(cfg).batch) is int
+
+
+@pytest.fixture
+def damaged_runs(simulate_run, tmp_path):
+    import shutil
+    trunc, text = tmp_path / "trunc", tmp_path / "text"
+    shutil.copytree(simulate_run, trunc)
+    shutil.copytree(simulate_run, text)
+    data = (simulate_run / "trajectory.npz").read_bytes()
+    (trunc / "trajectory.npz").write_bytes(data[:len(data) // 2])
+    arrays = dict(np.load(simulate_run / "trajectory.npz"))
+    arrays["eta"] = np.full(arrays["eta"].shape, "a")
+    np.savez(text / "trajectory.npz", **arrays)
+    return simulate_run, trunc, text
+
+
+def test_damaged_trajectory_is_one_line_in_load_run_plot_and_compare(damaged_runs, capsys):
+    import acship
+    good, trunc, text = damaged_runs
+    with pytest.raises(acship.ConfigError, match="trajectory.npz'?: cannot read it .*BadZipFile"):
+        acship.load_run(trunc)
+    with pytest.raises(acship.ConfigError, match="array 'eta' has dtype <U1"):
+        acship.load_run(text)
+    capsys.readouterr()
+    for argv, pattern in ((["plot", str(trunc)], "BadZipFile"), (["plot", str(text)], "array 'eta'"),
+                          (["compare", str(good), str(trunc), "--no-figures"], "BadZipFile"),
+                          (["compare", str(good), str(text), "--no-figures"], "array 'eta'")):
+        assert main(argv) == 2
+        assert pattern in one_line(capsys)
+
+
+def test_corrupt_config_toml_of_a_run_names_the_file(simulate_run, capsys):
+    import acship
+    (simulate_run / "config.toml").write_text((simulate_run / "config.toml").read_text() + "\n= broken\n")
+    with pytest.raises(acship.ConfigError, match="config.toml'?: not a readable config"):
+        acship.load_run(simulate_run)
+
+
+def test_evaluate_with_0d_weights_is_one_line(tmp_path, capsys):
+    w = tmp_path / "w.npz"
+    np.savez(w, W_a1=np.array(1.0), W_a2=np.array(1.0), W_c1=np.array(1.0), W_c2=np.array(1.0))
+    assert main(["evaluate", ACTDC, "--weights", str(w), "--out", str(tmp_path / "e"), *SHORT]) == 2
+    assert "W_a1: expected per-ship weights of shape (ships, in, out)" in one_line(capsys)
+    assert not (tmp_path / "e").exists()
+
+
+PLUGIN = textwrap.dedent("""
+    import acship
+
+
+    @acship.register_controller("raises_in_act")
+    class Raises(acship.Controller):
+        @classmethod
+        def from_config(cls, cfg, plant_params=None, seed=0):
+            return cls()
+
+        def reset(self, batch, dtype, device, episode=0):
+            self.table = {}
+
+        def act(self, k, obs, ref):
+            return self.table["gain"] * obs.eta, {}
+""")
+
+
+def test_plugin_error_names_plugin_file_and_line_and_debug_prints_traceback(tmp_path, capsys, registries_restored,
+                                                                            monkeypatch):
+    plug = tmp_path / "raising.py"
+    plug.write_text(PLUGIN)
+    argv = ["simulate", TDC, "--plugin", str(plug), "--set", "controller.kind=raises_in_act",
+            "--out", str(tmp_path / "o"), *SHORT]
+    monkeypatch.delenv("ACSHIP_DEBUG", raising=False)
+    assert main(argv) == 2
+    line = one_line(capsys)
+    assert f"KeyError: 'gain' (in plugin {plug.resolve()}, line 15, in act" in line, line
+    assert main(["--debug", *argv]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and 'self.table["gain"]' in err
+    monkeypatch.setenv("ACSHIP_DEBUG", "1")
+    assert main(argv) == 2
+    assert "Traceback (most recent call last)" in capsys.readouterr().err
+
+
+def test_plugin_sys_exit_at_import_and_folder_plugin_are_one_line(tmp_path, capsys):
+    plug = tmp_path / "exits.py"
+    plug.write_text("import sys\nsys.exit(3)\n")
+    assert main(["simulate", TDC, "--plugin", str(plug), "--out", str(tmp_path / "o"), *SHORT]) == 2
+    assert "called sys.exit(3) at line 2" in one_line(capsys)
+    assert main(["simulate", TDC, "--plugin", str(tmp_path), "--out", str(tmp_path / "o"), *SHORT]) == 2
+    assert "is a folder; expected a .py file" in one_line(capsys)
+    assert not (tmp_path / "o").exists()

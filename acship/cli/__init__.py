@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import traceback
 
 from ..errors import ConfigError
 from ..rl.cli import add_parser as add_rl_parser
@@ -88,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "acship plot runs/actdc", "acship compare runs/tdc runs/actdc",
                          "acship COMMAND --help     (every option, its default, examples)"))
     ap.add_argument("--version", action="version", version=f"acship {__version__}")
+    ap.add_argument("--debug", action="store_true", help="on an error, print the whole traceback as well as the "
+                    "one line (also: environment variable ACSHIP_DEBUG=1; default: the one line)")
     sp = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = _sub(sp, "simulate", "one batched closed-loop run from a config, written to a run folder",
@@ -185,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="png", help="comma-separated figure formats: png, pdf, svg")
     p.add_argument("--no-figures", action="store_true", help="tables only (default: tables and figures)")
     add_rl_parser(sp)
+    for sub_parser in sp.choices.values():   # --debug after the command too (acship simulate ... --debug)
+        sub_parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                                help="print the whole traceback of an error (also: ACSHIP_DEBUG=1)")
     return ap
 
 
@@ -201,6 +208,12 @@ COMMANDS = {
 }
 
 
+def debug_on(args=None) -> bool:
+    """--debug, or the environment variable ACSHIP_DEBUG set to anything but '', '0' or 'false'."""
+    env = os.environ.get("ACSHIP_DEBUG", "").strip().lower()
+    return bool(getattr(args, "debug", False)) or env not in ("", "0", "false", "no")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -211,8 +224,20 @@ def main(argv: list[str] | None = None) -> int:
         lead = "\n" if sys.stderr.isatty() else ""
         print(f"{lead}acship: interrupted; files already written are complete", file=sys.stderr)
         return 130
-    except (ConfigError, ValueError, RuntimeError, OSError) as exc:
-        print(f"acship {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+    except Exception as exc:
+        from ..config.plugins import plugin_frame
+
+        where = plugin_frame(exc)
+        if where is None and not isinstance(exc, (ConfigError, ValueError, RuntimeError, OSError)):
+            raise   # not the user's input nor their plugin: acship's own fault, with its traceback
+        if debug_on(args):
+            traceback.print_exc()
+        if where is not None:   # the user's code: name its file and line, and the exception
+            text = f"{type(exc).__name__}: {_one_line(exc)} (in plugin {where[0]}, line {where[1]}, in {where[2]}; " \
+                   "--debug prints the traceback)"
+        else:
+            text = _one_line(exc)
+        print(f"acship {args.command}: error: {text}", file=sys.stderr)
         return 2
 
 

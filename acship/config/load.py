@@ -41,10 +41,27 @@ def preset_names() -> list[str]:
     return sorted(p.stem for p in root.glob("*.toml"))
 
 
+def _plain(value, key: str = ""):
+    """``value`` with NumPy scalars as Python numbers (np.int64(2) is the integer 2); a ConfigError
+    naming the key of a table key that is not a string."""
+    if isinstance(value, dict):
+        for k in value:
+            if not isinstance(k, str):
+                where = f" in {key}" if key else ""
+                raise ConfigError(f"config key {k!r}{where}: keys must be strings (TOML names)")
+        return {k: _plain(v, f"{key}.{k}" if key else k) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, key) for v in value] if isinstance(value, list) else value
+    if type(value).__module__ == "numpy" and hasattr(value, "item") and getattr(value, "ndim", 1) == 0:
+        return value.item()
+    return value
+
+
 def config_from_dict(data: dict) -> RunConfig:
     """Build and check a config from a raw dict (what a TOML file holds)."""
     if not isinstance(data, dict):
         raise ConfigError(f"a config must be a table (dict), got {type(data).__name__}")
+    data = _plain(data)
     load_plugins(data.get("plugins", []))  # their registrations first: they add allowed names
     cfg = build_section(RunConfig, data)
     check_config(cfg)
@@ -146,6 +163,13 @@ def load_config(path: str | Path | dict | None = None, overrides: list[str] | No
     defaults).  ``overrides`` are ``KEY=VALUE`` strings; ``plugins`` are files (relative to the
     working directory) or module names added to the config's ``plugins``; ``top`` sets top-level
     keys (batch, seed, device) when not None."""
+    if path is not None and not isinstance(path, (str, Path, dict)):
+        raise ConfigError(f"config: expected a TOML file (str or Path), a dict or None, got {type(path).__name__} "
+                          f"{path!r}")
+    if overrides is not None and (isinstance(overrides, str) or not all(isinstance(o, str) for o in overrides)):
+        raise ConfigError(f"overrides: expected a list of 'KEY=VALUE' strings, got {overrides!r}")
+    if plugins is not None and (isinstance(plugins, str) or not all(isinstance(p, str) for p in plugins)):
+        raise ConfigError(f"plugins: expected a list of files or module names, got {plugins!r}")
     if isinstance(path, dict):
         data = copy.deepcopy(path)
         data.pop("meta", None)

@@ -36,12 +36,48 @@ def resolve_plugin(spec, base: str | Path | None = None) -> str:
     return str(p.resolve())
 
 
+def plugin_files() -> set[str]:
+    """The resolved source files of the plugins imported so far (a module plugin: its file)."""
+    out = set()
+    for m in _LOADED.values():
+        f = getattr(m, "__file__", None)
+        if f:
+            out.add(str(Path(f).resolve()))
+    return out
+
+
+def plugin_frame(exc: BaseException, files: set[str] | None = None) -> tuple[str, int, str] | None:
+    """(file, line, function) of the innermost traceback frame of ``exc`` inside a plugin's file,
+    or None when its traceback passes through no plugin."""
+    files = plugin_files() if files is None else files
+    if not files:
+        return None
+    found, tb = None, exc.__traceback__
+    while tb is not None:
+        f = tb.tb_frame.f_code.co_filename
+        try:
+            f = str(Path(f).resolve())
+        except OSError:
+            pass
+        if f in files:
+            found = (f, tb.tb_lineno, tb.tb_frame.f_code.co_name)
+        tb = tb.tb_next
+    return found
+
+
+def _where(exc: BaseException, path: str) -> str:
+    found = plugin_frame(exc, {str(Path(path).resolve())})
+    return f" at line {found[1]}" if found else ""
+
+
 def load_plugin(spec: str):
     """Import one plugin (once); a ConfigError naming it when it is missing or fails to import."""
     if spec in _LOADED:
         return _LOADED[spec]
     if is_file_plugin(spec):
         path = Path(spec)
+        if path.is_dir():
+            raise ConfigError(f"plugins: {spec!r} is a folder; expected a .py file or a module name")
         if not path.is_file():
             raise ConfigError(f"plugins: {spec!r} does not exist (a plugin is a .py file or a module name)")
         name = "acship_plugin_" + "".join(c if c.isalnum() else "_" for c in path.stem) + f"_{len(_LOADED)}"
@@ -51,15 +87,24 @@ def load_plugin(spec: str):
         try:
             module_spec.loader.exec_module(module)
         except ConfigError:
+            sys.modules.pop(name, None)
             raise
+        except SystemExit as exc:   # a plugin must not end the run it is imported into
+            sys.modules.pop(name, None)
+            raise ConfigError(f"plugins: importing {spec!r} called sys.exit({exc.code!r}){_where(exc, spec)}; "
+                              "a plugin registers parts and returns") from None
         except Exception as exc:
             sys.modules.pop(name, None)
-            raise ConfigError(f"plugins: importing {spec!r} failed: {type(exc).__name__}: {exc}") from None
+            raise ConfigError(f"plugins: importing {spec!r} failed{_where(exc, spec)}: {type(exc).__name__}: "
+                              f"{exc}") from None
     else:
         try:
             module = importlib.import_module(spec)
         except ImportError as exc:
             raise ConfigError(f"plugins: cannot import module {spec!r} ({exc})") from None
+        except SystemExit as exc:
+            raise ConfigError(f"plugins: importing module {spec!r} called sys.exit({exc.code!r}); a plugin "
+                              "registers parts and returns") from None
     _LOADED[spec] = module
     return module
 

@@ -159,6 +159,10 @@ class ACTDCController(Controller):
     def load_state_dict(self, state: dict) -> None:
         """A checkpoint of this batch, or of one ship (broadcast to every ship of the batch)."""
         weights = {k: np.asarray(v) for k, v in state["weights"].items()}
+        for k, v in weights.items():
+            if v.ndim != 3 or v.dtype.kind not in "biuf":
+                raise ConfigError(f"{k}: expected per-ship weights of shape (ships, in, out) as numbers, got "
+                                  f"shape {v.shape} of {v.dtype}")
         B_ck = next(iter(weights.values())).shape[0]
         if B_ck != self.learner.B:
             if B_ck != 1:

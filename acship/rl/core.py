@@ -144,15 +144,19 @@ class ShipBatch:
 
         Returns (obs, reward (B,) float64, terminated, truncated (B,) bool tensors, U).
         A ship that diverges (non-finite, or beyond sim.position_bound / velocity_bound, as
-        the runner decides, issue 2) stays at its last finite state and is terminated.
+        the runner decides, issue 2) stays at its last finite state and is terminated; so does a
+        ship whose action is not finite (NaN, inf): its observation and cost are those of that
+        last state with a zero action, and the termination penalty is subtracted.
         """
+        wild = ~torch.isfinite(a).all(-1)
+        a = torch.where(wild[:, None], torch.zeros_like(a), a)
         U = input_from_action(a, self.u_tdc, self.eta[:, 2], self.gain, self.opts)
         self.tdc.commit(self.u_tdc, U)                       # D16 picks which input is remembered
         eta_n, nu_n = self.plant.step(self.eta, self.nu, U, self.gamma(self.nu), self.h)
         sim = self.cfg.sim
         finite = torch.isfinite(eta_n).all(-1) & torch.isfinite(nu_n).all(-1)
         big = (eta_n.abs() > sim.position_bound).any(-1) | (nu_n.abs() > sim.velocity_bound).any(-1)
-        bad = ~finite | big
+        bad = ~finite | big | wild
         self.eta = torch.where(bad[:, None], self.eta, eta_n)
         self.nu = torch.where(bad[:, None], self.nu, nu_n)
         self.k = self.k + 1

@@ -75,9 +75,35 @@ class RunData:
 
 
 def load_config_toml(path: Path) -> RunConfig:
-    data = tomllib.loads(Path(path).read_text())
+    """A run folder's config.toml as a config; a ConfigError naming the file when it is not one."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{str(path)!r}: not a readable config ({type(exc).__name__}: {exc})") from None
     data.pop("meta", None)
-    return config_from_dict(data)
+    try:
+        return config_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{str(path)!r}: {exc}") from None
+
+
+def _read_npz(path: Path, text: tuple = ("same_as",)) -> dict:
+    """Every array of an .npz file, each numeric but those named in ``text`` (acship.runs.lean's
+    ``same_as`` pairs are strings); a ConfigError naming the file (and the array)
+    when it is truncated, not an .npz, or holds text or objects."""
+    import zipfile
+
+    try:
+        with np.load(path) as z:
+            stored = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, AttributeError) as exc:
+        raise ConfigError(f"{str(path)!r}: cannot read it ({type(exc).__name__}: {exc}); "
+                          "the file is truncated or not an array file written by acship") from None
+    for k, v in stored.items():
+        if not isinstance(v, np.ndarray) or v.dtype.kind not in ("biufU" if k in text else "biuf"):
+            raise ConfigError(f"{str(path)!r}: array {k!r} has dtype {getattr(v, 'dtype', type(v).__name__)}; "
+                              "allowed: numbers (bool, int, float)")
+    return stored
 
 
 def load_run(folder: str | Path) -> RunData:
@@ -92,13 +118,18 @@ def load_run(folder: str | Path) -> RunData:
                 why = f"; a sweep's runs are the folders under {str(folder / 'cells')!r}"
             raise ConfigError(f"{str(folder)!r} is not a run folder: it has no {name}{why}")
     cfg = load_config_toml(folder / "config.toml")
+    stored = _read_npz(folder / "trajectory.npz")
     try:
-        with np.load(folder / "trajectory.npz") as z:
-            stored = {k: z[k] for k in z.files}
         m = json.loads((folder / "metrics.json").read_text())
+        if not isinstance(m, dict) or not isinstance(m.get("per_ship", {}), dict):
+            raise ValueError("expected a table with per_ship")
     except (OSError, ValueError) as exc:  # a truncated or foreign file: one line naming it
-        raise ConfigError(f"{str(folder)!r}: cannot read its run files ({type(exc).__name__}: {exc})") from None
-    arrays, version = unpack(stored, str(folder / "trajectory.npz"))
+        raise ConfigError(f"{str(folder / 'metrics.json')!r}: cannot read it ({type(exc).__name__}: {exc})") from None
+    try:
+        arrays, version = unpack(stored, str(folder / "trajectory.npz"))
+    except (KeyError, IndexError, TypeError) as exc:
+        raise ConfigError(f"{str(folder / 'trajectory.npz')!r}: not the arrays of a run ({type(exc).__name__}: "
+                          f"{exc})") from None
     if int(m.get("format_version", 1)) > FORMAT_VERSION:
         raise ConfigError(f"{str(folder / 'metrics.json')!r}: format_version {m['format_version']} is newer than "
                           f"this acship reads (1 .. {FORMAT_VERSION}); update acship")
@@ -108,7 +139,6 @@ def load_run(folder: str | Path) -> RunData:
     for tag in ("init", "final"):
         p = folder / f"weights_{tag}.npz"
         if p.exists():
-            with np.load(p) as z:
-                weights[tag] = {k: z[k] for k in z.files}
+            weights[tag] = _read_npz(p)
     return RunData(folder, cfg, arrays, per_ship, m.get("diverged", []), float(m.get("wall_time_s", 0.0)),
                    weights, version, dict(m.get("meta", {})))
