@@ -352,3 +352,59 @@ def test_plugin_sys_exit_at_import_and_folder_plugin_are_one_line(tmp_path, caps
     assert main(["simulate", TDC, "--plugin", str(tmp_path), "--out", str(tmp_path / "o"), *SHORT]) == 2
     assert "is a folder; expected a .py file" in one_line(capsys)
     assert not (tmp_path / "o").exists()
+
+
+# --------------------------------------------------------------------------
+# sweeps: an unreachable Ray cluster, a huge grid, progress while the plan is built
+# --------------------------------------------------------------------------
+
+def _sweep_file(tmp_path, grid: str, extra: str = "") -> Path:
+    sw = tmp_path / "s.toml"
+    sw.write_text(f'name = "s"\nbase = "{TDC}"\nships = 2\n{extra}\n[grid]\n{grid}\n')
+    return sw
+
+
+def test_ray_address_that_does_not_answer_is_one_line_and_writes_nothing(tmp_path, capsys):
+    sw = _sweep_file(tmp_path, '"controller.kp" = [1.0, 2.0]')
+    out = tmp_path / "o"
+    t0 = time.perf_counter()
+    assert main(["sweep", str(sw), "--out", str(out), "--backend", "ray", "--address", "127.0.0.1:1",
+                 "--no-progress"]) == 2
+    assert time.perf_counter() - t0 < 30
+    assert "--address '127.0.0.1:1': no Ray cluster answers there" in one_line(capsys)
+    assert not out.exists()
+
+
+def test_huge_grid_refused_by_count_with_the_flag_that_allows_it(tmp_path, capsys):
+    values = ", ".join(str(float(i)) for i in range(1000))
+    sw = _sweep_file(tmp_path, f'"controller.kp" = [{values}]\n"controller.kd" = [{values}]')
+    t0 = time.perf_counter()
+    assert main(["sweep", str(sw), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert time.perf_counter() - t0 < 20
+    line = one_line(capsys)
+    assert "grid: the sweep has 1000000 cells (1000 x 1000); allowed: at most 10000 unless --max-cells" in line
+    from acship.studies.sweep_spec import load_sweep
+    assert len(load_sweep(_sweep_file(tmp_path, f'"controller.kp" = [{values}]'), max_cells=1000).cells) == 1000
+    with pytest.raises(ConfigError, match="1000 cells"):
+        load_sweep(sw.parent / "s.toml", max_cells=999)
+
+
+def test_plan_building_prints_progress_lines(tmp_path, capsys, monkeypatch):
+    from acship.studies import sweep_spec
+    monkeypatch.setattr(sweep_spec.Ticker, "__init__", lambda self, what, every=5.0, on=True: (
+        setattr(self, "what", what), setattr(self, "every", 0.0), setattr(self, "on", on),
+        setattr(self, "_time", time.monotonic), setattr(self, "last", 0.0))[0])
+    sweep_spec.load_sweep(_sweep_file(tmp_path, '"controller.kp" = [1.0, 2.0, 3.0]'))
+    err = capsys.readouterr().err
+    assert "acship sweep: building the plan: 0/3 cells" in err and "2/3 cells" in err
+    sweep_spec.load_sweep(_sweep_file(tmp_path, '"controller.kp" = [1.0, 2.0, 3.0]'), progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_empty_table_in_a_cell_set_is_kept(tmp_path):
+    from acship.studies.sweep_spec import load_sweep
+    sw = tmp_path / "c.toml"
+    sw.write_text(f'name = "c"\nbase = "{TDC}"\nships = 2\n[[cells]]\nlabel = "a"\n'
+                  '[cells.set]\n"path.params" = {}\n[[cells]]\nlabel = "b"\n')
+    cells = load_sweep(sw).cells
+    assert cells[0].overrides == {"path.params": {}}

@@ -146,6 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="cells run at once (processes, or Ray tasks)")
     p.add_argument("--force", action="store_true", help="start over in a folder that holds a sweep (default: refuse)")
     p.add_argument("--ships", type=int, default=None, help="ships per cell (default: the sweep file's)")
+    p.add_argument("--max-cells", type=int, default=10_000, metavar="N",
+                   help="refuse a sweep of more cells than this (a grid is easily made huge)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field in every cell, after the cell's own overrides (default: none)")
     _plugin(p)

@@ -7,12 +7,18 @@ import time
 from pathlib import Path
 
 from ..studies.sweep import load_sweep, run_sweep
+from ..studies.sweep_spec import MAX_CELLS
 
 
 def cmd_sweep(args) -> int:
     # --set / --ships are read when the CLI defines them (quick or resized runs of a study)
+    if getattr(args, "max_cells", 1) < 1:
+        from ..errors import ConfigError
+
+        raise ConfigError(f"--max-cells: expected an integer >= 1, got {args.max_cells}")
     sweep = load_sweep(args.sweep, getattr(args, "set", None), getattr(args, "ships", None),
-                       getattr(args, "plugin", None))
+                       getattr(args, "plugin", None), max_cells=getattr(args, "max_cells", MAX_CELLS),
+                       progress=not getattr(args, "no_progress", False))
     t0 = time.perf_counter()
     res = run_sweep(sweep, args.out, backend=args.backend, jobs=args.jobs, address=args.address,
                     resume=args.resume, force=args.force, progress=not getattr(args, "no_progress", False))

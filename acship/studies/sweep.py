@@ -114,6 +114,8 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         raise ConfigError(f"--backend: {backend!r} is not allowed; allowed values: 'local', 'ray'")
     if jobs < 1:
         raise ConfigError(f"--jobs: expected an integer >= 1, got {jobs}")
+    if backend == "ray" and address:
+        ray_reachable(address)   # before anything is written: an unreachable cluster leaves no plan.json
     from ..runs.folders import check_out
 
     check_out(out)
@@ -121,8 +123,31 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         return _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, progress)
 
 
+def ray_reachable(address: str, timeout: float = 5.0) -> None:
+    """A ConfigError naming ``--address`` when nothing answers at its host:port within ``timeout``
+    seconds (Ray itself retries for minutes); 'auto' and addresses without a port are Ray's to find."""
+    import socket
+
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if address == "auto" or not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        why = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or type(exc).__name__)
+        raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({why} within {timeout:g} s); "
+                          "start one (ray start --head) or leave --address out for a local Ray") from None
+
+
 def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, progress) -> dict:
-    errors = {c.cell_id: _pre_validate(c) for c in sweep.cells}
+    from .sweep_spec import Ticker
+
+    ticker = Ticker("checking the cells", on=progress)
+    errors = {}
+    for i, c in enumerate(sweep.cells):
+        ticker.tick(i, len(sweep.cells))
+        errors[c.cell_id] = _pre_validate(c)
     if sweep.cells and all(errors.values()):  # nothing would run: bad input, not a sweep result
         first = sweep.cells[0]
         raise ConfigError(f"every cell of the sweep is invalid; cell {first.cell_id}: {errors[first.cell_id]}")

@@ -7,6 +7,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,7 +73,7 @@ def _flatten(d: dict, prefix: str = "", stop=lambda v: False) -> dict:
     out = {}
     for k, v in d.items():
         key = f"{prefix}.{k}" if prefix else str(k)
-        if isinstance(v, dict) and not stop(v):
+        if isinstance(v, dict) and v and not stop(v):   # an empty table is a value ({} clears a table)
             out.update(_flatten(v, key, stop))
         else:
             out[key] = v
@@ -205,12 +206,46 @@ def _fmt_value(v) -> str:
     return str(v)
 
 
+#: the most cells a sweep may have unless ``--max-cells`` allows more (a grid is easily made huge)
+MAX_CELLS = 10_000
+
+
+class Ticker:
+    """A plain progress line on stderr at most every ``every`` seconds (``tick(i, n)``), for the
+    silent stretches of a large sweep (building and checking its cells)."""
+
+    def __init__(self, what: str, every: float = 5.0, on: bool = True):
+        import time
+
+        self.what, self.every, self.on, self._time = what, every, on, time.monotonic
+        self.last = self._time()
+
+    def tick(self, i: int, n: int) -> None:
+        if self.on and self._time() - self.last >= self.every:
+            import sys
+
+            print(f"acship sweep: {self.what}: {i}/{n} cells", file=sys.stderr, flush=True)
+            self.last = self._time()
+
+
+def _count_cells(grid_axes, cells_spec) -> tuple[int, str]:
+    """(cells, how they multiply) of a sweep, from the axes' lengths, before any cell is built."""
+    g = [len(a[1]) for a in grid_axes]
+    n_grid = math.prod(g)
+    if cells_spec is None:
+        return n_grid, " x ".join(map(str, g)) or "1"
+    own = [math.prod(len(a[1]) for a in _axes_from_grid(c.get("grid", {}), f"cells[{i}].grid"))
+           for i, c in enumerate(cells_spec) if isinstance(c, dict)]
+    return sum(own) * n_grid, f"{sum(own)} cell(s) x {' x '.join(map(str, g)) or '1'}"
+
+
 def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int | None = None,
-               plugins: list[str] | None = None) -> Sweep:
+               plugins: list[str] | None = None, max_cells: int = MAX_CELLS, progress: bool = True) -> Sweep:
     """Read and expand a sweep file; a bad file raises ConfigError naming the sweep field.
 
     ``overrides`` (``KEY=VALUE`` strings, as ``--set``) apply to every cell after its own
-    overrides, and ``ships`` replaces the file's: both for quick or resized runs of a study."""
+    overrides, and ``ships`` replaces the file's: both for quick or resized runs of a study.
+    A sweep of more than ``max_cells`` cells is refused before any is built (``--max-cells``)."""
     path = Path(path)
     data, text = read_toml(path, "sweep file")  # missing, a folder, not UTF-8, not TOML: one line
     unknown = [k for k in data if k not in SWEEP_KEYS]
@@ -245,6 +280,14 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
 
     grid_axes = _axes_from_grid(data.get("grid", {}), "grid")
     cells_spec = data.get("cells")
+    if isinstance(cells_spec, list):
+        n_cells, how = _count_cells(grid_axes, cells_spec)
+    else:
+        n_cells, how = _count_cells(grid_axes, None)
+    if n_cells > max_cells:
+        raise ConfigError(f"grid: the sweep has {n_cells} cells ({how}); allowed: at most {max_cells} "
+                          f"unless --max-cells allows more (e.g. --max-cells {n_cells})")
+    ticker = Ticker("building the plan", on=progress)
     combos: list[tuple[str, dict, dict]] = []   # (label, overrides, axis values)
     if cells_spec is None:
         combos = [("", ov, vals) for ov, vals in _product(grid_axes)]
@@ -295,7 +338,8 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
     extra_plugins = [resolve_plugin(p, path.parent) for p in extra_plugins] + [resolve_plugin(p) for p in plugins or []]
     load_plugins(extra_plugins)  # registered names are known when the cells are pre-validated
     raws: dict[Path, dict] = {}
-    for c in cells:
+    for i, c in enumerate(cells):
+        ticker.tick(i, len(cells))
         if c.base not in raws:
             raws[c.base] = load_raw(c.base)   # ConfigError if missing: the whole sweep is wrong
         raw = copy.deepcopy(raws[c.base])
