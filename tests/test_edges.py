@@ -408,3 +408,145 @@ def test_empty_table_in_a_cell_set_is_kept(tmp_path):
                   '[cells.set]\n"path.params" = {}\n[[cells]]\nlabel = "b"\n')
     cells = load_sweep(sw).cells
     assert cells[0].overrides == {"path.params": {}}
+
+
+# --------------------------------------------------------------------------
+# what was accepted in silence, and lines that misled
+# --------------------------------------------------------------------------
+
+def test_bench_refuses_bad_numbers(tmp_path, capsys):
+    for flags, pattern in ((["--quick", "--duration", "-1"], "--duration: must be a finite number > 0"),
+                           (["--quick", "--duration", "nan"], "--duration: must be a finite number > 0"),
+                           (["--quick", "--duration", "5"], "--quick sets its own episode length"),
+                           (["--quick", "--budget", "-1"], "--budget: must be a number >= 0"),
+                           (["--quick", "--numpy-ships", "-1"], "--numpy-ships: must be >= 0")):
+        assert main(["bench", *flags, "--out", str(tmp_path / "b.jsonl")]) == 2
+        assert pattern in one_line(capsys)
+    assert not (tmp_path / "b.jsonl").exists()
+
+
+def test_start_beyond_the_position_bound_refused_at_load():
+    with pytest.raises(ConfigError, match=r"starts at x = 5 .* beyond sim.position_bound = 4"):
+        load_config(TDC, ["sim.position_bound=4"])
+    with pytest.raises(ConfigError, match=r"initial.nu0: the ship starts at u = 2, beyond sim.velocity_bound = 1"):
+        load_config(TDC, ["sim.velocity_bound=1", "initial.nu0=[2.0, 0.0, 0.0]"])
+
+
+def test_compare_out_into_a_run_folder_refused(simulate_run, tmp_path, capsys):
+    other = tmp_path / "other"
+    assert main(["simulate", TDC, "--out", str(other), *SHORT]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(simulate_run), str(other), "--no-figures", "--out", str(other)]) == 2
+    assert "holds a simulate run; a comparison goes into a folder of its own" in one_line(capsys)
+    assert not (other / "compare.md").exists()
+
+
+def test_long_base_chain_is_one_line(tmp_path):
+    (tmp_path / "c0.toml").write_text(f'base = "{TDC}"\n')
+    for i in range(1, 200):
+        (tmp_path / f"c{i}.toml").write_text(f'base = "c{i - 1}.toml"\n')
+    with pytest.raises(ConfigError, match="chains more than 64 config files"):
+        load_config(tmp_path / "c199.toml")
+
+
+def test_weights_that_are_not_regular_files(tmp_path, capsys):
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for w in ("/dev/zero", str(fifo)):
+        assert main(["evaluate", ACTDC, "--weights", w, "--out", str(tmp_path / "e"), *SHORT]) == 2
+        assert "is not a regular file" in one_line(capsys)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ck") / "t"
+    assert main(["train", ACTDC, "--episodes", "1", "--out", str(out), "--set", "sim.duration=0.04",
+                 "--no-progress"]) == 0
+    return out / "checkpoints" / "final.pt"
+
+
+def test_checkpoint_garbage_fields_and_misfits_refused(checkpoint, tmp_path, capsys):
+    import torch
+    state = torch.load(checkpoint, weights_only=False)
+    for field, value, pattern in (("k_global", "abc", "k_global is 'abc'; expected an integer"),
+                                  ("config_toml", "= = =", "its config_toml is not a TOML config")):
+        bad = tmp_path / f"{field}.pt"
+        torch.save({**state, field: value}, bad)
+        assert main(["evaluate", ACTDC, "--weights", str(bad), "--out", str(tmp_path / "e"), *SHORT]) == 2
+        assert pattern in one_line(capsys)
+    for setting, pattern in (("controller.learner.actor=fixed-pd", "controller.learner.actor = 'network'"),
+                             ("controller.learner.bias=true", "controller.learner.bias = False")):
+        assert main(["evaluate", ACTDC, "--weights", str(checkpoint), "--out", str(tmp_path / "e"),
+                     "--set", setting, *SHORT]) == 2
+        assert pattern in one_line(capsys)
+    assert not (tmp_path / "e").exists()
+
+
+def test_read_only_out_refused_before_the_run(tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        if os.access(ro, os.W_OK):
+            pytest.skip("running as root: permissions are not enforced")
+        t0 = time.perf_counter()
+        assert main(["simulate", ACTDC, "--out", str(ro), "--no-progress"]) == 2
+        assert time.perf_counter() - t0 < 10
+        assert "no permission to write into it" in one_line(capsys)
+    finally:
+        ro.chmod(0o700)
+
+
+def test_full_disk_names_the_file(tmp_path):
+    from acship.runs.atomic import atomic_file
+    with pytest.raises(OSError) as info:
+        with atomic_file(tmp_path / "x.bin") as f:
+            f.write(b"1")
+            raise OSError(28, "No space left on device")
+    assert info.value.filename == str(tmp_path / "x.bin") and info.value.errno == 28
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_plugin_input_of_the_wrong_shape_names_the_controller(tmp_path, capsys, registries_restored):
+    plug = tmp_path / "two.py"
+    plug.write_text(PLUGIN.replace("raises_in_act", "two_inputs").replace(
+        'return self.table["gain"] * obs.eta, {}', "return obs.eta[:, :2], {}"))
+    assert main(["simulate", TDC, "--plugin", str(plug), "--set", "controller.kind=two_inputs",
+                 "--out", str(tmp_path / "o"), *SHORT]) == 2
+    assert "controller 'two_inputs': act() returned U of shape (1, 2)" in one_line(capsys)
+
+
+def test_sweep_metric_that_no_cell_produces_refused(tmp_path, capsys):
+    sw = _sweep_file(tmp_path, '"controller.kp" = [1.0, 2.0]', 'metrics = ["rmse_x_all", "rmse_nope"]\n'
+                     '[set]\n"sim.duration" = 0.1')
+    assert main(["sweep", str(sw), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "metrics: 'rmse_nope' is produced by no cell of the sweep" in one_line(capsys)
+
+
+def test_sweep_resume_with_other_ships_drops_the_old_cells(tmp_path, capsys):
+    sw = _sweep_file(tmp_path, '"controller.kp" = [1.0, 2.0]', '[set]\n"sim.duration" = 0.1')
+    out = tmp_path / "o"
+    assert main(["sweep", str(sw), "--out", str(out), "--no-progress"]) == 0
+    old = {p.name for p in (out / "cells").iterdir()}
+    assert main(["sweep", str(sw), "--out", str(out), "--resume", "--ships", "3"]) == 0
+    new = {p.name for p in (out / "cells").iterdir()}
+    assert len(new) == 2 and not (old & new)
+    assert "2 cell(s) of an earlier plan removed" in capsys.readouterr().err
+
+
+def test_rl_train_refusals(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    rl_cfg = str(ROOT / "research" / "learning" / "rl_case1.toml")
+    assert main(["rl", "train", TDC, "--out", str(tmp_path / "a"), "--no-progress"]) == 2
+    assert "no [rl] table; rl train needs one" in one_line(capsys)
+    assert main(["rl", "train", rl_cfg, "--resume", str(tmp_path), "--out", str(tmp_path / "b"), "--no-progress"]) == 2
+    assert "is a folder; expected an SB3 checkpoint (.zip)" in one_line(capsys)
+    run = tmp_path / "r"
+    assert main(["rl", "train", rl_cfg, "--algo", "ppo", "--steps", "64", "--envs", "2", "--out", str(run),
+                 "--set", "rl.ppo.n_steps=32", "--set", "rl.ppo.batch_size=32", "--set", "sim.duration=0.4",
+                 "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["rl", "train", rl_cfg, "--algo", "ppo", "--mode", "direct", "--resume", str(run / "model_final.zip"),
+                 "--steps", "64", "--envs", "2", "--out", str(tmp_path / "c"), "--no-progress"]) == 2
+    assert "was trained in mode 'residual'" in one_line(capsys)
+    assert not (tmp_path / "c").exists()

@@ -169,8 +169,8 @@ def test_next_step_autoreset_and_truncation_at_the_horizon():
 
 
 def test_divergence_terminates_with_the_penalty_and_same_step_autoreset():
-    # case 1 starts at x = 5 m: a position bound of 4 m is crossed on the first step
-    cfg = {"sim": {"duration": 1.0, "position_bound": 4.0}}
+    # the ships start at rest (nu0 = 0): a velocity bound of 1e-9 m/s is crossed on the first step
+    cfg = {"sim": {"duration": 1.0, "velocity_bound": 1e-9}}
     venv = CyberShip2VectorEnv(2, case="case1", config=cfg, autoreset_mode="SameStep", w_e=0.0, w_u=0.0)
     obs0, info0 = venv.reset(seed=0)
     obs, r, term, trunc, info = venv.step(np.zeros((2, 3), np.float32))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import time
@@ -39,6 +40,16 @@ def _specs(args) -> list[dict]:
 
     quick = bool(getattr(args, "quick", False))
     budget = getattr(args, "budget", None)
+    if budget is not None and not (math.isfinite(budget) and budget >= 0):
+        raise ValueError(f"--budget: must be a number >= 0 (seconds; 0 = no limit), got {budget}")
+    given_duration = float(getattr(args, "duration", 30.0))
+    if not (math.isfinite(given_duration) and given_duration > 0):
+        raise ValueError(f"--duration: must be a finite number > 0 (s), got {given_duration}")
+    if quick and given_duration != 30.0:
+        raise ValueError(f"--duration {given_duration:g}: --quick sets its own episode length "
+                         f"({QUICK['duration']:g} s); pass one of them")
+    if int(getattr(args, "numpy_ships", 2)) < 0:
+        raise ValueError(f"--numpy-ships: must be >= 0 (0 = no NumPy-port row), got {args.numpy_ships}")
     if budget is None:
         budget = QUICK["budget"] if quick else BUDGET_S
     budget = None if budget <= 0 else float(budget)

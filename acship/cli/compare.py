@@ -13,6 +13,14 @@ def cmd_compare(args) -> int:
     formats = parse_formats(args.format)
     comp = compare_runs(args.runs, unpaired=args.unpaired)
     out = Path(args.out) if args.out else default_out(args.runs)
+    from ..errors import ConfigError
+    from ..runs.atomic import run_kind
+    from ..runs.folders import check_out
+
+    check_out(out)
+    kind = run_kind(out)
+    if kind is not None:   # a comparison's files beside a run's would read as part of that run
+        raise ConfigError(f"--out {str(out)!r} holds a {kind} run; a comparison goes into a folder of its own")
     files = write_comparison(comp, out, formats, figures=not args.no_figures)
     print(f"acship compare: {' against '.join(comp.labels)}")
     print(comp.statement)

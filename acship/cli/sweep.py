@@ -23,6 +23,17 @@ def cmd_sweep(args) -> int:
     res = run_sweep(sweep, args.out, backend=args.backend, jobs=args.jobs, address=args.address,
                     resume=args.resume, force=args.force, progress=not getattr(args, "no_progress", False))
     n = len(sweep.cells)
+    status: dict[str, set] = {}
+    for r in res["rows"]:
+        if r.get("status") in ("ok", "missing"):
+            status.setdefault(r["metric"], set()).add(r["status"])
+    never = [m for m, st in status.items() if st == {"missing"}]
+    if never:   # a name no run produces is a typo, not a result
+        from ..errors import ConfigError
+
+        made = sorted(m for m, st in status.items() if "ok" in st)
+        raise ConfigError(f"metrics: {never[0]!r} is produced by no cell of the sweep; produced: "
+                          f"{', '.join(made) or 'none'} (or metrics = '*')")
     print(f"acship sweep: {sweep.name}: {n} cell(s) x {sweep.ships} ship(s); ran {res['ran']}, "
           f"kept {res['skipped']}, failed {res['failed']} in {time.perf_counter() - t0:.1f} s "
           f"-> {Path(args.out) / 'results.csv'}")

@@ -164,7 +164,24 @@ def _evaluate(args, cfg) -> int:
         return _evaluate_into(args, cfg, state, out)
 
 
+#: learner keys that shape what a checkpoint's weights mean: a checkpoint fits only the same values
+SHAPING_KEYS = ("actor", "actor_hidden", "critic_hidden", "bias")
+
+
 def _checkpoint_fits(cfg, state, path) -> None:
+    import tomllib
+
+    text = state.get("config_toml")
+    if isinstance(text, str):   # the checkpoint's own config: its network must be this config's
+        saved = tomllib.loads(text).get("controller", {}).get("learner", {})
+        lc = cfg.controller.learner
+        for key in SHAPING_KEYS:
+            if key in saved and saved[key] != getattr(lc, key):
+                raise ConfigError(f"--weights {str(path)!r} does not fit this config: it was trained with "
+                                  f"controller.learner.{key} = {saved[key]!r}, this config has {getattr(lc, key)!r}")
+    elif cfg.controller.learner.actor == "fixed-pd" and any(str(k).startswith("W_a") for k in state["weights"]):
+        raise ConfigError(f"--weights {str(path)!r}: controller.learner.actor = 'fixed-pd' has no actor network, so "
+                          "the checkpoint's actor weights would be ignored; evaluate with actor = 'network'")
     try:
         controller_from_checkpoint(cfg, state, True)
     except (ConfigError, ValueError, KeyError, TypeError) as exc:

@@ -124,9 +124,16 @@ def read_toml(path: str | Path, what: str = "config file") -> tuple[dict, str]:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
 
 
+#: the longest ``base =`` chain a config may have
+MAX_BASE_DEPTH = 64
+
+
 def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
     path = Path(path)
     here = path.resolve()
+    if len(_chain) >= MAX_BASE_DEPTH:  # deeper than any real chain, and Python's stack
+        raise ConfigError(f"{path}: base = ... chains more than {MAX_BASE_DEPTH} config files (from "
+                          f"{_chain[0].name}); allowed: at most {MAX_BASE_DEPTH}")
     if here in _chain:  # a base = cycle would recurse for ever
         names = " -> ".join(p.name for p in (*_chain, here))
         raise ConfigError(f"{path}: base = ... forms a cycle ({names}); a config may not extend itself")

@@ -144,4 +144,18 @@ def build_path(cfg) -> Path:
 
 @register_check("path")
 def _check_path(cfg) -> None:
-    PATHS.get(cfg.path.kind).from_params(cfg.path.params)  # names a bad key or value
+    path = PATHS.get(cfg.path.kind).from_params(cfg.path.params)  # names a bad key or value
+    # the start eta(0) = eta_d(0) + initial.offset (D11) must lie inside the divergence bound, or
+    # every ship would be "diverged" at its first step
+    eta_d0 = [float(v) for v in path.evaluate(torch.zeros(1, dtype=torch.float64))[0][0]]
+    start = [a + b for a, b in zip(eta_d0, cfg.initial.offset)]
+    bound = cfg.sim.position_bound
+    for name, v in zip(("x", "y", "psi"), start):
+        if not abs(v) <= bound:
+            raise ConfigError(f"initial.offset / path: the ship starts at {name} = {v:.6g} (eta_d(0) + "
+                              f"initial.offset), beyond sim.position_bound = {bound:g}; allowed: a start "
+                              "within the bound")
+    for name, v in zip(("u", "v", "r"), cfg.initial.nu0):
+        if not abs(v) <= cfg.sim.velocity_bound:
+            raise ConfigError(f"initial.nu0: the ship starts at {name} = {v:g}, beyond sim.velocity_bound = "
+                              f"{cfg.sim.velocity_bound:g}; allowed: a start within the bound")

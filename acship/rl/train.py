@@ -36,7 +36,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 from ..config import ConfigError, config_to_dict, config_to_toml, load_raw
 from ..runs.atomic import atomic_write_text
 from ..runs.folders import prepare_out, run_meta
-from .configs import first_difference, is_mixed, load_learning_config, load_mixed_config
+from .configs import first_difference, is_mixed, load_learning_config, load_mixed_config, saved_rl_table
 from .options import parse_rl, split_rl_table
 from .sb3 import TRACKING_TAGS, MixedShipsVecEnv, ShipsVecEnv, TqdmCallback, TrackingCallback, build_model, load_model
 
@@ -94,9 +94,31 @@ def _train_locked(config, out, algo, mode, steps, envs, seed, resume, overrides,
     CONFIG is a learning config, or a mixed one (``[rl] mix = [...]``, docs/RL.md): then the
     ships are split evenly over its parts, each part its own run config (case, TDC gains), and
     one policy is trained on all of them through one :class:`MixedShipsVecEnv`."""
+    try:
+        has_rl = "rl" in load_raw(config) or any(str(o).strip().startswith("rl.") for o in overrides)
+    except ConfigError:
+        has_rl = True   # _load reports the file's problem in its own words
+    if not has_rl and (algo is None or steps is None):
+        raise ConfigError(f"{config}: no [rl] table; rl train needs one (algorithm, steps, environment: "
+                          "docs/RL.md, e.g. research/learning/rl_case1.toml) or --algo and --steps")
     name, parts, rl, mixed = _load(config, overrides, seed, algo, mode, steps, envs)
-    if resume is not None and not Path(resume).is_file():
-        raise ConfigError(f"--resume: {str(resume)!r} does not exist")
+    if resume is not None:
+        rp = Path(resume)
+        if rp.is_dir():
+            raise ConfigError(f"--resume {str(resume)!r} is a folder; expected an SB3 checkpoint (.zip), e.g. "
+                              f"{str(rp / 'model_final.zip')!r}")
+        if not rp.exists():
+            raise ConfigError(f"--resume: {str(resume)!r} does not exist")
+        if not rp.is_file():
+            raise ConfigError(f"--resume {str(resume)!r} is not a regular file; expected an SB3 checkpoint (.zip)")
+        saved = saved_rl_table(rp)
+        was = saved.get("env", {}).get("mode") if isinstance(saved.get("env"), dict) else None
+        if was is not None and was != rl.env.mode:
+            raise ConfigError(f"--mode {rl.env.mode!r}: the checkpoint {str(resume)!r} was trained in mode "
+                              f"{was!r} (its config.toml); resume in the same mode")
+        was_algo = saved.get("algo")
+        if was_algo is not None and was_algo != rl.algo:
+            raise ConfigError(f"--algo {rl.algo!r}: the checkpoint {str(resume)!r} was trained with {was_algo!r}")
     cfg = parts[0][1]                    # the model's seed and threads: the first part's
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)

@@ -34,8 +34,11 @@ def read_checkpoint(path: str | Path, flag: str = "--weights") -> dict:
     if p.is_dir():
         raise ConfigError(f"{flag} {str(p)!r} is a folder; expected a checkpoint (.pt) or its .npz twin "
                           "written by acship train")
-    if not p.is_file():
+    if not p.exists():
         raise ConfigError(f"{flag} {str(p)!r} does not exist")
+    if not p.is_file():
+        raise ConfigError(f"{flag} {str(p)!r} is not a regular file (a device, FIFO or socket); expected a "
+                          "checkpoint (.pt) or its .npz twin written by acship train")
     try:
         state = load_checkpoint(p)
     except ConfigError:
@@ -56,6 +59,23 @@ def read_checkpoint(path: str | Path, flag: str = "--weights") -> dict:
         if not np.isfinite(a).all():
             raise ConfigError(f"{flag} {str(p)!r}: array {name!r} has non-finite values (NaN or inf); "
                               "weights must be finite")
+    k = state.get("k_global", 0)
+    try:
+        k_arr = np.asarray(k)
+    except Exception:   # a foreign object: not a counter
+        k_arr = np.asarray("")
+    if isinstance(k, bool) or k_arr.ndim != 0 or k_arr.dtype.kind not in "iu":
+        raise ConfigError(f"{flag} {str(p)!r}: k_global is {k!r}; expected an integer (the D28 step counter)")
+    if int(k) < 0:
+        raise ConfigError(f"{flag} {str(p)!r}: k_global is {int(k)}; expected an integer >= 0")
+    text = state.get("config_toml")
+    if text is not None:
+        try:
+            if not isinstance(text, str):
+                raise TypeError(f"a {type(text).__name__}")
+            tomllib.loads(text)
+        except (TypeError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigError(f"{flag} {str(p)!r}: its config_toml is not a TOML config ({exc})") from None
     return state
 
 

@@ -45,6 +45,8 @@ def check_out(out: str | Path, flag: str = "--out") -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{flag} {str(out)!r} is a file; expected a folder (created when missing)")
+    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):   # before the run, not after it is computed
+        raise ConfigError(f"{flag} {str(out)!r}: no permission to write into it")
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():

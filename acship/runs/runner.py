@@ -113,6 +113,10 @@ class Runner:
             if k == T:
                 break
             U, info = self.controller.act(k, obs, ref)
+            if k == 0 and (not isinstance(U, torch.Tensor) or tuple(U.shape) != (B, 3)):   # shapes are fixed
+                raise ValueError(f"controller {cfg.controller.kind!r}: act() returned U of shape "
+                                 f"{tuple(getattr(U, 'shape', ()))} ({type(U).__name__}); expected a ({B}, 3) tensor "
+                                 "[X, Y, N] per ship")
             gamma, gamma_tilde = dist(k, nu)
             acc.add_input(k, U)
             rec.step(k, {"U": U, "gamma": gamma, "gamma_tilde": gamma_tilde, **info})

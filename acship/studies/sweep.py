@@ -123,6 +123,23 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         return _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, progress)
 
 
+def drop_other_plans(out: Path, ids: set[str]) -> int:
+    """Remove ``cells/<id>`` and ``tensorboard/<id>`` of cells that are not in this plan (a resume
+    with other --ships or --set values): the folder then holds one sweep's cells only."""
+    import shutil
+
+    n = 0
+    for sub in ("cells", "tensorboard"):
+        root = out / sub
+        if not root.is_dir():
+            continue
+        for d in root.iterdir():
+            if d.is_dir() and not d.name.startswith(".") and d.name not in ids:
+                shutil.rmtree(d, ignore_errors=True)
+                n += sub == "cells"
+    return n
+
+
 def ray_reachable(address: str, timeout: float = 5.0) -> None:
     """A ConfigError naming ``--address`` when nothing answers at its host:port within ``timeout``
     seconds (Ray itself retries for minutes); 'auto' and addresses without a port are Ray's to find."""
@@ -152,6 +169,11 @@ def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, 
         first = sweep.cells[0]
         raise ConfigError(f"every cell of the sweep is invalid; cell {first.cell_id}: {errors[first.cell_id]}")
     prepare_sweep_out(out, resume, force)
+    if resume:
+        dropped = drop_other_plans(out, {c.cell_id for c in sweep.cells})
+        if dropped and progress:
+            _log(f"acship sweep: {dropped} cell(s) of an earlier plan removed (their config is not in this one: "
+                 "changed --ships or --set)")
     atomic_write_text(out / "sweep.toml", sweep.raw_text)
     atomic_write_json(out / "plan.json", _plan_json(sweep))
     wr = SweepWriter(out, sweep)
