@@ -7,7 +7,6 @@ that nothing was written where nothing should be."""
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import textwrap
