@@ -549,3 +549,46 @@ def test_rl_train_refusals(tmp_path, capsys):
                  "--steps", "64", "--envs", "2", "--out", str(tmp_path / "c"), "--no-progress"]) == 2
     assert "was trained in mode 'residual'" in one_line(capsys)
     assert not (tmp_path / "c").exists()
+
+
+# --------------------------------------------------------------------------
+# plugin authors: TensorBoard namespaces, runs that travel without absolute plugin paths
+# --------------------------------------------------------------------------
+
+def test_tensorboard_namespace_outside_the_allowed_set_refused(tmp_path, registries_restored):
+    plug = tmp_path / "ns.py"
+    plug.write_text(PLUGIN.replace("raises_in_act", "own_ns").replace(
+        "class Raises(acship.Controller):", 'class Raises(acship.Controller):\n    tensorboard_scalars = {"s": "mine"}'))
+    load_config(TDC, ["controller.kind=own_ns"], plugins=[str(plug)])   # no TensorBoard: nothing to refuse
+    with pytest.raises(ConfigError, match=r"tensorboard_scalars\['s'\] = 'mine'; allowed namespaces: control, "
+                                          r"disturbance, learner"):
+        load_config(TDC, ["controller.kind=own_ns", "log.tensorboard=true"], plugins=[str(plug)])
+
+
+def test_run_folder_stores_plugins_relative_with_hash_and_reads_without_them(tmp_path, capsys, registries_restored):
+    import hashlib
+    import shutil
+    import tomllib
+
+    import acship
+    home = tmp_path / "lab"
+    (home / "plugins").mkdir(parents=True)
+    plug = home / "plugins" / "pid.py"
+    plug.write_text((ROOT / "examples" / "pid_controller.py").read_text())
+    run = home / "runs" / "pid"
+    assert main(["simulate", TDC, "--plugin", str(plug), "--set", "controller.kind=pid_ff", "--out", str(run),
+                 *SHORT]) == 0
+    saved = tomllib.loads((run / "config.toml").read_text())
+    assert saved["plugins"] == ["../../plugins/pid.py"]
+    assert saved["meta"]["plugin_sha256"] == {"../../plugins/pid.py": hashlib.sha256(plug.read_bytes()).hexdigest()}
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(home, moved)               # run and plugin moved together: the plugin is found
+    assert acship.load_run(moved / "runs" / "pid").cfg.plugins == [str((moved / "plugins" / "pid.py").resolve())]
+    alone = tmp_path / "alone"
+    shutil.copytree(run, alone)                # the run alone: its arrays and metrics still read
+    data = acship.load_run(alone)
+    assert data.cfg.controller.kind == "pid_ff" and data.arrays["eta"].shape[1] == 1
+    capsys.readouterr()
+    assert main(["plot", str(alone), "--plugin", str(plug), "--out", str(tmp_path / "figs")]) == 0
+    assert main(["compare", str(alone), str(moved / "runs" / "pid"), "--no-figures", "--plugin", str(plug),
+                 "--out", str(tmp_path / "cmp")]) == 0

@@ -179,6 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ships", default=None, help="comma-separated ships whose lines are drawn (default: the "
                    "median ship by position RMSE after metrics.t_after)")
     p.add_argument("--format", default="png", help="comma-separated file formats: png, pdf, svg")
+    _plugin(p)
 
     p = _sub(sp, "compare", "a paired table (D31 metrics, 95%% intervals) and overlay figures of saved runs",
              _examples("acship compare runs/c1 runs/c1_ac", "acship compare runs/a runs/b runs/c --out runs/abc",
@@ -190,6 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "metrics.t_after differ, by their means (default: refuse them)")
     p.add_argument("--format", default="png", help="comma-separated figure formats: png, pdf, svg")
     p.add_argument("--no-figures", action="store_true", help="tables only (default: tables and figures)")
+    _plugin(p)
     add_rl_parser(sp)
     for sub_parser in sp.choices.values():   # --debug after the command too (acship simulate ... --debug)
         sub_parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,

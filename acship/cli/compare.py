@@ -10,6 +10,9 @@ from ..studies.runplots import parse_formats
 
 
 def cmd_compare(args) -> int:
+    from .plot import load_cli_plugins
+
+    load_cli_plugins(args)
     formats = parse_formats(args.format)
     comp = compare_runs(args.runs, unpaired=args.unpaired)
     out = Path(args.out) if args.out else default_out(args.runs)

@@ -218,6 +218,16 @@ def per_ship_nanmean(a: np.ndarray, diverged_step=None) -> np.ndarray:
     return m
 
 
+#: the TensorBoard namespaces a controller's ``tensorboard_scalars`` may name (acship.runs.tblog)
+TENSORBOARD_NAMESPACES = ("control", "disturbance", "learner")
+
+
 @register_check("controller")
 def _check_controller(cfg) -> None:
-    CONTROLLERS.get(cfg.controller.kind).check_config(cfg)
+    cls = CONTROLLERS.get(cfg.controller.kind)
+    if cfg.log.tensorboard:   # a tag in another namespace would not be written: refuse it by name
+        for key, space in (getattr(cls, "tensorboard_scalars", None) or {}).items():
+            if space not in TENSORBOARD_NAMESPACES:
+                raise ConfigError(f"controller {cfg.controller.kind!r}: tensorboard_scalars[{key!r}] = {space!r}; "
+                                  f"allowed namespaces: {', '.join(TENSORBOARD_NAMESPACES)}")
+    cls.check_config(cfg)

@@ -96,10 +96,43 @@ def run_meta(cfg, extra: dict | None = None) -> dict:
     return meta
 
 
+def plugin_record(cfg, out: Path) -> tuple[list, dict]:
+    """(plugins, hashes) as a run folder stores them: a file plugin relative to the folder (so a
+    moved or shared pair of run and plugin still finds it) with the SHA-256 of its text, a module
+    name as it is."""
+    import hashlib
+
+    from ..config.plugins import is_file_plugin
+
+    if out.name.startswith(".new.") and out.name.endswith(".tmp"):   # fresh_out's stage: the run's home is above
+        out = out.parent
+    plugins, hashes = [], {}
+    for p in cfg.plugins:
+        if not is_file_plugin(p):
+            plugins.append(p)
+            continue
+        try:
+            rel = os.path.relpath(p, out.resolve())
+        except ValueError:   # another drive (Windows): only the absolute path can name it
+            rel = p
+        plugins.append(rel)
+        try:
+            hashes[rel] = hashlib.sha256(Path(p).read_bytes()).hexdigest()
+        except OSError:
+            hashes[rel] = ""
+    return plugins, hashes
+
+
 def write_run(out: str | Path, result, extra_meta: dict | None = None) -> Path:
+    import dataclasses
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = result.config
+    if cfg.plugins:   # relative to the run folder, with their hashes (runs.saved resolves them back)
+        plugins, hashes = plugin_record(cfg, out)
+        extra_meta = {**(extra_meta or {}), "plugin_sha256": hashes}
+        cfg = dataclasses.replace(cfg, plugins=plugins)
     if cfg.record.trajectories:
         # lean storage (eta_d once, u_tdc only where it differs from U, record.dtype): acship.runs.lean
         atomic_write_npz(out / "trajectory.npz", **pack(result.arrays, cfg.record.dtype))

@@ -81,10 +81,40 @@ def load_config_toml(path: Path) -> RunConfig:
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"{str(path)!r}: not a readable config ({type(exc).__name__}: {exc})") from None
     data.pop("meta", None)
+    plugins = data.get("plugins")
+    if isinstance(plugins, list) and plugins:   # stored relative to the run folder (runs.folders.plugin_record)
+        from ..config.plugins import is_file_plugin, resolve_plugin
+
+        resolved = [resolve_plugin(p, Path(path).parent) if isinstance(p, str) and p.strip() else p
+                    for p in plugins]
+        data["plugins"] = [p for p in resolved if not (isinstance(p, str) and is_file_plugin(p))
+                           or Path(p).is_file()]   # a moved run: what --plugin registered may stand in
+        missing = [p for p in resolved if p not in data["plugins"]]
+    else:
+        missing = []
     try:
         return config_from_dict(data)
     except ConfigError as exc:
+        if missing or plugins:   # reading a run's arrays and metrics never needs its plugins
+            return unchecked_config(data)
         raise ConfigError(f"{str(path)!r}: {exc}") from None
+
+
+def unchecked_config(data: dict, cls=RunConfig):
+    """A config built from a saved run's table as it is, without the registry and range checks:
+    for reading the run (arrays, metrics, figures) where the plugins that defined its parts are not
+    at hand.  Running it again needs them (``--plugin``)."""
+    import dataclasses
+
+    obj = cls()
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        v = data[f.name]
+        if dataclasses.is_dataclass(getattr(obj, f.name)) and isinstance(v, dict):
+            v = unchecked_config(v, type(getattr(obj, f.name)))
+        setattr(obj, f.name, v)
+    return obj
 
 
 def _read_npz(path: Path, text: tuple = ("same_as",)) -> dict:
