@@ -37,3 +37,70 @@ def get_logger(name: str = "acship") -> logging.Logger:
         root.propagate = False
         root._acship_configured = True
     return logging.getLogger(name)
+
+
+class PlainProgress:
+    """A progress report for a stderr that is not a terminal (a log file, a pipe, CI): one plain
+    line every ``every`` seconds (``desc: n/total unit (p %), t s``) instead of a redrawn bar.
+    Offers the part of tqdm's interface acship uses (update, set_postfix_str, write, close)."""
+
+    #: seconds between two lines
+    EVERY = 5.0
+
+    def __init__(self, total=None, desc: str = "", unit: str = "it", every: float | None = None, **_ignored):
+        import time
+
+        self.total, self.desc, self.unit = total, desc, unit
+        self.every = self.EVERY if every is None else every
+        self.n, self.disable, self.postfix = 0, False, ""
+        self._clock = time.monotonic
+        self.t0 = self.last = self._clock()
+        self.printed = False
+
+    def _line(self) -> str:
+        done = f"{self.n}/{self.total}" if self.total else f"{self.n}"
+        pct = f" ({100.0 * self.n / self.total:.0f} %)" if self.total else ""
+        post = f", {self.postfix}" if self.postfix else ""
+        unit = self.unit if self.unit.endswith("s") else self.unit + "s"
+        return f"{self.desc}: {done} {unit}{pct}, {self._clock() - self.t0:.0f} s{post}"
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        now = self._clock()
+        if now - self.last >= self.every:
+            print(self._line(), file=sys.stderr, flush=True)
+            self.last, self.printed = now, True
+
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
+        self.postfix = s
+
+    def write(self, s: str, file=None) -> None:
+        print(s, file=file or sys.stderr, flush=True)
+
+    def refresh(self) -> None:
+        pass
+
+    def close(self) -> None:
+        if self.printed and (self.total is None or self.n < self.total or self.last != self._clock()):
+            print(self._line(), file=sys.stderr, flush=True)
+            self.printed = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def progress_bar(total=None, desc: str = "", unit: str = "it", enabled: bool = True, **tqdm_kw):
+    """A tqdm bar on stderr when it is a terminal; a :class:`PlainProgress` (a line every few
+    seconds) when it is not; a disabled tqdm when ``enabled`` is False (``--quiet``)."""
+    from tqdm import tqdm
+
+    tqdm_kw.pop("disable", None)
+    tqdm_kw.pop("file", None)
+    if not enabled:
+        return tqdm(total=total, desc=desc, unit=unit, disable=True, file=sys.stderr, **tqdm_kw)
+    if sys.stderr.isatty():
+        return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, **tqdm_kw)
+    return PlainProgress(total=total, desc=desc, unit=unit)

@@ -592,3 +592,32 @@ def test_run_folder_stores_plugins_relative_with_hash_and_reads_without_them(tmp
     assert main(["plot", str(alone), "--plugin", str(plug), "--out", str(tmp_path / "figs")]) == 0
     assert main(["compare", str(alone), str(moved / "runs" / "pid"), "--no-figures", "--plugin", str(plug),
                  "--out", str(tmp_path / "cmp")]) == 0
+
+
+# --------------------------------------------------------------------------
+# progress when stderr is not a terminal: plain lines, not a bar and not silence
+# --------------------------------------------------------------------------
+
+def test_plain_progress_lines_when_stderr_is_not_a_terminal(tmp_path, capsys, monkeypatch):
+    from acship.logs import PlainProgress
+    monkeypatch.setattr(PlainProgress, "EVERY", 0.0)
+    # the eager runner (simulate), train's episodes, reproduce's runs each report
+    assert main(["simulate", ACTDC, "--out", str(tmp_path / "s"), "--set", "sim.duration=0.1",
+                 "--set", "controller.learner.implementation=fast"]) == 0
+    err = capsys.readouterr().err
+    assert "case1_actdc (1 ship): 1/5 steps (20 %)" in err and "\r" not in err
+    assert main(["train", ACTDC, "--episodes", "2", "--out", str(tmp_path / "t"), "--set", "sim.duration=0.04"]) == 0
+    assert "acship train: 1/2 episodes (50 %)" in capsys.readouterr().err
+    assert main(["simulate", ACTDC, "--out", str(tmp_path / "q"), "--set", "sim.duration=0.1", "--quiet",
+                 "--set", "controller.learner.implementation=fast"]) == 0
+    assert "steps" not in capsys.readouterr().err
+
+
+def test_plain_progress_in_rl_train(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("stable_baselines3")
+    from acship.logs import PlainProgress
+    monkeypatch.setattr(PlainProgress, "EVERY", 0.0)
+    assert main(["rl", "train", str(ROOT / "research" / "learning" / "rl_case1.toml"), "--algo", "ppo", "--steps",
+                 "64", "--envs", "2", "--out", str(tmp_path / "r"), "--set", "rl.ppo.n_steps=32",
+                 "--set", "rl.ppo.batch_size=32", "--set", "sim.duration=0.4"]) == 0
+    assert "/64 steps" in capsys.readouterr().err

@@ -53,9 +53,9 @@ def _cfg(args):
 def episode_bar(total: int, desc: str, quiet: bool):
     """Progress over episodes on stderr (only on a terminal, none with --quiet); the runner's
     step bar shows inside it."""
-    from tqdm import tqdm
+    from ..logs import progress_bar
 
-    return tqdm(total=total, desc=desc, unit="episode", file=sys.stderr, disable=True if quiet else None)
+    return progress_bar(total=total, desc=desc, unit="episode", enabled=not quiet)
 
 
 def say(bar, line: str) -> None:

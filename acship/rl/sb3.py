@@ -10,8 +10,6 @@ episode's): all ships in one batched call, no subprocesses, no DummyVecEnv loop.
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3 import PPO, SAC
@@ -162,11 +160,10 @@ class TqdmCallback(BaseCallback):
         self.enabled, self.desc, self.bar = enabled, desc, None
 
     def _on_training_start(self) -> None:
-        from tqdm import tqdm
+        from ..logs import progress_bar
 
         total = self.locals["total_timesteps"] - self.model.num_timesteps
-        self.bar = tqdm(total=total, desc=self.desc, unit="step", file=sys.stderr, leave=False,
-                        disable=not (self.enabled and sys.stderr.isatty()))
+        self.bar = progress_bar(total=total, desc=self.desc, unit="step", enabled=self.enabled, leave=False)
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)

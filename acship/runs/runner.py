@@ -95,12 +95,11 @@ class Runner:
 
         bar = None
         if progress:
-            import sys
+            from ..logs import progress_bar
 
-            from tqdm import tqdm
-
-            bar = tqdm(total=T, desc=f"{cfg.name} ({B} ship{'s' if B != 1 else ''})", unit="step", delay=2.0,
-                       leave=False, file=sys.stderr, disable=None)  # disable=None: quiet when not a terminal
+            # a bar on a terminal, a plain line every few seconds elsewhere (a log file, a pipe)
+            bar = progress_bar(total=T, desc=f"{cfg.name} ({B} ship{'s' if B != 1 else ''})", unit="step",
+                               delay=2.0, leave=False)
 
         obs_fields = {}
         for k in range(T + 1):

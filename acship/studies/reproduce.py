@@ -158,10 +158,9 @@ def _reproduce_into(out, runs, ships, seed, device, quick, force, progress, comm
     t_all = time.perf_counter()
     bar = None
     if progress:
-        from tqdm import tqdm
+        from ..logs import progress_bar
 
-        bar = tqdm(total=len(runs), desc="acship reproduce", unit="run", file=sys.stderr,
-                   disable=None)  # quiet when stderr is not a terminal
+        bar = progress_bar(total=len(runs), desc="acship reproduce", unit="run")  # plain lines off a terminal
     try:
         for run in runs:
             name = f"{run['case']}/{run['controller']}"

@@ -196,10 +196,10 @@ def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, 
         _log(f"acship sweep: {skipped} finished cell(s) kept (--resume)")
     by_id = {c.cell_id: c for c in todo}
     n_total, n_done = len(todo), 0
-    from tqdm import tqdm
 
-    bar = tqdm(total=n_total, desc=f"acship sweep {sweep.name}", unit="cell", file=sys.stderr,
-               disable=None if progress else True)
+    from ..logs import progress_bar
+
+    bar = progress_bar(total=n_total, desc=f"acship sweep {sweep.name}", unit="cell", enabled=progress)
 
     def on_result(res: dict) -> None:
         nonlocal n_done
