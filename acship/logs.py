@@ -39,6 +39,30 @@ def get_logger(name: str = "acship") -> logging.Logger:
     return logging.getLogger(name)
 
 
+def _line_out(text: str, file=None) -> None:
+    """One line on stderr, flushed (progress output, as tqdm writes its bar)."""
+    f = file or sys.stderr
+    f.write(text + "\n")
+    f.flush()
+
+
+class Ticker:
+    """A plain progress line on stderr at most every ``every`` seconds (``tick(i, n)``: ``prefix:
+    what: i/n cells``), for the silent stretches of a long loop (building a large sweep's plan)."""
+
+    def __init__(self, what: str, every: float | None = None, on: bool = True, prefix: str = "acship sweep"):
+        import time
+
+        self.what, self.on, self.prefix, self._time = what, on, prefix, time.monotonic
+        self.every = PlainProgress.EVERY if every is None else every
+        self.last = self._time()
+
+    def tick(self, i: int, n: int) -> None:
+        if self.on and self._time() - self.last >= self.every:
+            _line_out(f"{self.prefix}: {self.what}: {i}/{n} cells")
+            self.last = self._time()
+
+
 class PlainProgress:
     """A progress report for a stderr that is not a terminal (a log file, a pipe, CI): one plain
     line every ``every`` seconds (``desc: n/total unit (p %), t s``) instead of a redrawn bar.
@@ -68,21 +92,21 @@ class PlainProgress:
         self.n += n
         now = self._clock()
         if now - self.last >= self.every:
-            print(self._line(), file=sys.stderr, flush=True)
+            _line_out(self._line())
             self.last, self.printed = now, True
 
     def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
         self.postfix = s
 
     def write(self, s: str, file=None) -> None:
-        print(s, file=file or sys.stderr, flush=True)
+        _line_out(s, file)
 
     def refresh(self) -> None:
         pass
 
     def close(self) -> None:
         if self.printed and (self.total is None or self.n < self.total or self.last != self._clock()):
-            print(self._line(), file=sys.stderr, flush=True)
+            _line_out(self._line())
             self.printed = False
 
     def __enter__(self):

@@ -389,10 +389,9 @@ def test_huge_grid_refused_by_count_with_the_flag_that_allows_it(tmp_path, capsy
 
 
 def test_plan_building_prints_progress_lines(tmp_path, capsys, monkeypatch):
+    from acship.logs import PlainProgress
     from acship.studies import sweep_spec
-    monkeypatch.setattr(sweep_spec.Ticker, "__init__", lambda self, what, every=5.0, on=True: (
-        setattr(self, "what", what), setattr(self, "every", 0.0), setattr(self, "on", on),
-        setattr(self, "_time", time.monotonic), setattr(self, "last", 0.0))[0])
+    monkeypatch.setattr(PlainProgress, "EVERY", 0.0)   # the Ticker's interval too
     sweep_spec.load_sweep(_sweep_file(tmp_path, '"controller.kp" = [1.0, 2.0, 3.0]'))
     err = capsys.readouterr().err
     assert "acship sweep: building the plan: 0/3 cells" in err and "2/3 cells" in err
@@ -558,7 +557,8 @@ def test_rl_train_refusals(tmp_path, capsys):
 def test_tensorboard_namespace_outside_the_allowed_set_refused(tmp_path, registries_restored):
     plug = tmp_path / "ns.py"
     plug.write_text(PLUGIN.replace("raises_in_act", "own_ns").replace(
-        "class Raises(acship.Controller):", 'class Raises(acship.Controller):\n    tensorboard_scalars = {"s": "mine"}'))
+        "class Raises(acship.Controller):",
+        'class Raises(acship.Controller):\n    tensorboard_scalars = {"s": "mine"}'))
     load_config(TDC, ["controller.kind=own_ns"], plugins=[str(plug)])   # no TensorBoard: nothing to refuse
     with pytest.raises(ConfigError, match=r"tensorboard_scalars\['s'\] = 'mine'; allowed namespaces: control, "
                                           r"disturbance, learner"):

@@ -195,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_rl_parser(sp)
     for sub_parser in sp.choices.values():   # --debug after the command too (acship simulate ... --debug)
         sub_parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                                help="print the whole traceback of an error (also: ACSHIP_DEBUG=1)")
+                                help="print the whole traceback of an error (also: ACSHIP_DEBUG=1; default: one line)")
     return ap
 
 

@@ -90,8 +90,10 @@ def fresh_out(out: str | Path, force: bool = False, flag: str = "--out"):
 
 
 def run_meta(cfg, extra: dict | None = None) -> dict:
+    from .._version import environment
+
     meta = {"acship_version": __version__, "seed": cfg.seed, "torch_version": torch.__version__,
-            "python": platform.python_version()}
+            "python": platform.python_version(), "environment": environment()}
     meta.update(extra or {})
     return meta
 

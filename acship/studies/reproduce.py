@@ -38,6 +38,7 @@ from pathlib import Path
 
 import torch
 
+from .._version import environment
 from ..config import load_config
 from ..config import preset_path as packaged_preset
 from ..errors import ConfigError, OutputExists
@@ -191,6 +192,7 @@ def _reproduce_into(out, runs, ships, seed, device, quick, force, progress, comm
         "wall_s": wall,
         "platform": f"{platform.machine()} {platform.system()}, torch {torch.__version__}, "
                     f"{torch.get_num_threads()} torch threads, device {device}",
+        "environment": environment(),
     }
     return report_from_runs(out, plan, t_all)
 

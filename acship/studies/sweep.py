@@ -79,7 +79,10 @@ def run_cell(payload: dict) -> dict:
 
 
 def _plan_json(sweep: Sweep) -> dict:
-    return {"name": sweep.name, "description": sweep.description, "ships": sweep.ships, "seed": sweep.seed,
+    from .._version import environment
+
+    return {"environment": environment(), "name": sweep.name, "description": sweep.description,
+            "ships": sweep.ships, "seed": sweep.seed,
             "metrics": sweep.metrics, "columns": sweep.columns,
             "cells": [{"cell_id": c.cell_id, "index": c.index, "label": c.label, "base": str(c.base),
                        "axes": c.axes, "overrides": c.overrides, "spec_hash": c.spec_hash}
@@ -158,7 +161,7 @@ def ray_reachable(address: str, timeout: float = 5.0) -> None:
 
 
 def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, progress) -> dict:
-    from .sweep_spec import Ticker
+    from ..logs import Ticker
 
     ticker = Ticker("checking the cells", on=progress)
     errors = {}
@@ -168,6 +171,10 @@ def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, 
     if sweep.cells and all(errors.values()):  # nothing would run: bad input, not a sweep result
         first = sweep.cells[0]
         raise ConfigError(f"every cell of the sweep is invalid; cell {first.cell_id}: {errors[first.cell_id]}")
+    from ..runs.atomic import run_kind
+
+    if run_kind(out) not in (None, "sweep"):
+        raise ConfigError(f"--out {str(out)!r} holds a {run_kind(out)} run, not a sweep; choose another folder")
     prepare_sweep_out(out, resume, force)
     if resume:
         dropped = drop_other_plans(out, {c.cell_id for c in sweep.cells})

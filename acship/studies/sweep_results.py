@@ -15,7 +15,6 @@ from pathlib import Path
 
 from ..config import config_to_dict
 from ..control.base import per_ship_nanmean
-from ..errors import ConfigError
 from ..runs.atomic import atomic_write_json, atomic_write_text
 from ..runs.metrics import summarize
 from .sweep_spec import (  # noqa: F401
@@ -382,11 +381,6 @@ SWEEP_DIRS = ("cells", "tensorboard", "plots")
 
 
 def prepare_sweep_out(out: Path, resume: bool, force: bool) -> None:
-    from ..runs.atomic import run_kind
-
-    kind = run_kind(out)
-    if kind not in (None, "sweep"):
-        raise ConfigError(f"--out {str(out)!r} holds a {kind} run, not a sweep; choose another folder")
     holds = any((out / f).exists() for f in SWEEP_FILES) or (out / "cells").is_dir()
     if holds and not (resume or force):
         raise RuntimeError(f"--out {str(out)!r} already holds a sweep; pass --resume to finish it "

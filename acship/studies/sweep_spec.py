@@ -15,6 +15,7 @@ from pathlib import Path
 from ..config import ConfigError, RunConfig, load_raw
 from ..config.load import read_toml
 from ..config.plugins import load_plugins, resolve_plugin
+from ..logs import Ticker
 from .sweep_plotspec import PLOT_KEYS, PLOT_KINDS, check_plot_spec  # noqa: F401
 
 SWEEP_KEYS = ("name", "description", "base", "ships", "seed", "threads", "metrics", "set", "grid",
@@ -206,37 +207,17 @@ def _fmt_value(v) -> str:
     return str(v)
 
 
-#: the most cells a sweep may have unless ``--max-cells`` allows more (a grid is easily made huge)
-MAX_CELLS = 10_000
-
-
-class Ticker:
-    """A plain progress line on stderr at most every ``every`` seconds (``tick(i, n)``), for the
-    silent stretches of a large sweep (building and checking its cells)."""
-
-    def __init__(self, what: str, every: float = 5.0, on: bool = True):
-        import time
-
-        self.what, self.every, self.on, self._time = what, every, on, time.monotonic
-        self.last = self._time()
-
-    def tick(self, i: int, n: int) -> None:
-        if self.on and self._time() - self.last >= self.every:
-            import sys
-
-            print(f"acship sweep: {self.what}: {i}/{n} cells", file=sys.stderr, flush=True)
-            self.last = self._time()
+MAX_CELLS = 10_000   #: the most cells a sweep may have unless --max-cells allows more
 
 
 def _count_cells(grid_axes, cells_spec) -> tuple[int, str]:
     """(cells, how they multiply) of a sweep, from the axes' lengths, before any cell is built."""
-    g = [len(a[1]) for a in grid_axes]
-    n_grid = math.prod(g)
+    g, n_grid = [len(a[1]) for a in grid_axes], math.prod(len(a[1]) for a in grid_axes)
     if cells_spec is None:
         return n_grid, " x ".join(map(str, g)) or "1"
-    own = [math.prod(len(a[1]) for a in _axes_from_grid(c.get("grid", {}), f"cells[{i}].grid"))
-           for i, c in enumerate(cells_spec) if isinstance(c, dict)]
-    return sum(own) * n_grid, f"{sum(own)} cell(s) x {' x '.join(map(str, g)) or '1'}"
+    own = sum(math.prod(len(a[1]) for a in _axes_from_grid(c.get("grid", {}), f"cells[{i}].grid"))
+              for i, c in enumerate(cells_spec) if isinstance(c, dict))
+    return own * n_grid, f"{own} cell(s) x {' x '.join(map(str, g)) or '1'}"
 
 
 def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int | None = None,
@@ -244,8 +225,8 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
     """Read and expand a sweep file; a bad file raises ConfigError naming the sweep field.
 
     ``overrides`` (``KEY=VALUE`` strings, as ``--set``) apply to every cell after its own
-    overrides, and ``ships`` replaces the file's: both for quick or resized runs of a study.
-    A sweep of more than ``max_cells`` cells is refused before any is built (``--max-cells``)."""
+    overrides, and ``ships`` replaces the file's: both for quick or resized runs of a study; more
+    than ``max_cells`` cells are refused before any is built (``--max-cells``)."""
     path = Path(path)
     data, text = read_toml(path, "sweep file")  # missing, a folder, not UTF-8, not TOML: one line
     unknown = [k for k in data if k not in SWEEP_KEYS]
@@ -280,10 +261,7 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
 
     grid_axes = _axes_from_grid(data.get("grid", {}), "grid")
     cells_spec = data.get("cells")
-    if isinstance(cells_spec, list):
-        n_cells, how = _count_cells(grid_axes, cells_spec)
-    else:
-        n_cells, how = _count_cells(grid_axes, None)
+    n_cells, how = _count_cells(grid_axes, cells_spec if isinstance(cells_spec, list) else None)
     if n_cells > max_cells:
         raise ConfigError(f"grid: the sweep has {n_cells} cells ({how}); allowed: at most {max_cells} "
                           f"unless --max-cells allows more (e.g. --max-cells {n_cells})")
