@@ -532,6 +532,7 @@ def test_sweep_resume_with_other_ships_drops_the_old_cells(tmp_path, capsys):
     assert "2 cell(s) of an earlier plan removed" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_rl_train_refusals(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
     rl_cfg = str(ROOT / "research" / "learning" / "rl_case1.toml")
@@ -613,6 +614,7 @@ def test_plain_progress_lines_when_stderr_is_not_a_terminal(tmp_path, capsys, mo
     assert "steps" not in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_plain_progress_in_rl_train(tmp_path, capsys, monkeypatch):
     pytest.importorskip("stable_baselines3")
     from acship.logs import PlainProgress

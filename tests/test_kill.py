@@ -26,7 +26,8 @@ from acship.config import preset_path
 from acship.studies import reproduce as rp
 from acship.studies import sweep as sw
 
-pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc for child processes")
+pytestmark = [pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc for child processes"),
+              pytest.mark.slow]   # processes started, signalled and waited for: the slow tier
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),

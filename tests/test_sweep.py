@@ -332,6 +332,7 @@ def test_tensorboard_hparams_hold_columns_and_final_metrics(tiny):
     assert info.hparams["cell"].string_value == r["cell"]
 
 
+@pytest.mark.slow
 def test_local_processes_give_the_same_results(tiny, tmp_path):
     path, out = tiny
     res = sw.run_sweep(sw.load_sweep(path), tmp_path / "jobs", jobs=2, plots=False)
@@ -348,6 +349,7 @@ def ray_local():
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_ray_backend_gives_the_same_results(tiny, tmp_path, ray_local):
     path, out = tiny
     res = sw.run_sweep(sw.load_sweep(path), tmp_path / "ray", backend="ray", plots=False)

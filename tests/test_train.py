@@ -1,6 +1,7 @@
 """acship train / evaluate (issue 3, item 7): checkpoints, save/load, determinism."""
 
 import numpy as np
+import pytest
 import torch
 
 from acship.cli import main
@@ -75,6 +76,7 @@ def _episodes(out):
     return json.loads((out / "episodes.json").read_text())
 
 
+@pytest.mark.slow
 def test_train_and_evaluate_on_the_fused_kernel_equal_the_eager_runner(tmp_path, monkeypatch):
     """Issue 13: `train` and `evaluate` run their episodes in the fused kernel where simulate would;
     the weights, the D28 counter and every episode's metrics equal the eager runner's (the closed-form
