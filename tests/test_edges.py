@@ -623,3 +623,19 @@ def test_plain_progress_in_rl_train(tmp_path, capsys, monkeypatch):
                  "64", "--envs", "2", "--out", str(tmp_path / "r"), "--set", "rl.ppo.n_steps=32",
                  "--set", "rl.ppo.batch_size=32", "--set", "sim.duration=0.4"]) == 0
     assert "/64 steps" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------
+# the machine by default: the kernel on every core, the eager runner on one thread
+# --------------------------------------------------------------------------
+
+def test_default_threads_kernel_all_cores_bit_identical_eager_one(lib):
+    from acship.fused.episode import run_fused
+    from acship.runs.build import cpu_threads
+    cfg = load_config(ACTDC, ["sim.duration=4"], batch=16)
+    assert cfg.threads == 0 and cpu_threads(cfg) == 1
+    default, one, two = run_fused(cfg, lib=lib), run_fused(cfg, lib=lib, threads=1), run_fused(cfg, lib=lib, threads=2)
+    for name in ("eta", "nu", "U", "u_ac"):
+        assert np.array_equal(default.arrays[name], one.arrays[name]), name
+        assert np.array_equal(two.arrays[name], one.arrays[name]), name
+    assert cpu_threads(load_config(ACTDC, ["threads=3"])) == 3

@@ -26,7 +26,7 @@ from ..runs.atomic import (
     require_kind,
     temp_dir,
 )
-from ..runs.build import torch_threads
+from ..runs.build import cpu_threads, torch_threads
 from ..runs.checkpoints import read_checkpoint, train_resume_point
 from ..runs.episodes import (
     EVAL_EPISODE_OFFSET,
@@ -71,7 +71,7 @@ def say(bar, line: str) -> None:
 def _on_threads(args, body) -> int:
     """``body(args, cfg)`` on the config's torch threads (restored after), as simulate runs."""
     cfg = _cfg(args)
-    with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
+    with torch_threads(cpu_threads(cfg)):
         return body(args, cfg)
 
 

@@ -206,9 +206,10 @@ class RunConfig:
     batch: int = opt(1, "Ships simulated at once (B).", "issue 2", lo=1)
     device: str = opt("cpu", "Torch device.", "issue 2", choices=("cpu", "cuda"))
     dtype: str = opt("float64", "Torch dtype.", "D6", choices=("float64", "float32"))
-    threads: int = opt(1, "torch intra-op threads for a CPU run (0 = torch's default). One is fastest for "
-                       "these small per-step tensors on a small machine; batch over ships instead.", "issue 7",
-                       lo=0)
+    threads: int = opt(0, "CPU threads of a run. 0 (default): what is fastest for each path, the fused kernel "
+                       "on every core (OpenMP over ships; its results are bit-identical for any thread count) and "
+                       "the eager runner on one torch thread (these small per-step tensors gain nothing from more; "
+                       "batch over ships instead); n > 0: n threads for either.", "issue 7", lo=0)
     sim: SimConfig = sub(SimConfig, "Time grid and divergence bounds.")
     plant: PlantConfig = sub(PlantConfig, "CyberShip II parameters.")
     disturbance: DisturbanceConfig = sub(DisturbanceConfig, "Gamma of eq. 3, 4, 53.")

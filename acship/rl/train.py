@@ -120,8 +120,7 @@ def _train_locked(config, out, algo, mode, steps, envs, seed, resume, overrides,
         if was_algo is not None and was_algo != rl.algo:
             raise ConfigError(f"--algo {rl.algo!r}: the checkpoint {str(resume)!r} was trained with {was_algo!r}")
     cfg = parts[0][1]                    # the model's seed and threads: the first part's
-    if cfg.threads > 0:
-        torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(cfg.threads if cfg.threads > 0 else 1)   # 0 (auto): one thread, as the eager runner
     n_envs, total = rl.hyper["n_envs"], rl.hyper["n_timesteps"]
     if mixed is None:
         vec = ShipsVecEnv.make(n_envs, config=cfg, **rl.env.to_dict())

@@ -32,6 +32,14 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def cpu_threads(cfg) -> int:
+    """torch intra-op threads of an eager run of ``cfg``: ``cfg.threads``, one for 0 (the default:
+    the eager runner is fastest on one thread), and 0 (leave torch's setting) on CUDA."""
+    if cfg.device != "cpu":
+        return 0
+    return cfg.threads if cfg.threads > 0 else 1
+
+
 @contextlib.contextmanager
 def torch_threads(n: int):
     """torch intra-op threads = n inside the block (0: leave torch's default), restored after."""

@@ -159,7 +159,7 @@ def run_to_folder(cfg, out, force: bool = False, progress: bool = True):
 
 
 def _run_into(cfg, out: Path, progress: bool):
-    from .build import torch_threads
+    from .build import cpu_threads, torch_threads
     from .runner import Simulation
 
     fast = _run_fused_to_folder(cfg, out, progress)
@@ -174,7 +174,7 @@ def _run_into(cfg, out: Path, progress: bool):
             tb_tmp = temp_dir(out, "tensorboard")  # moved into place when the run is whole
             log = RunLogger(tb_tmp, cfg, scalars=sim.controller.tensorboard_scalars)
         try:
-            with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
+            with torch_threads(cpu_threads(cfg)):
                 result = sim.run(progress=progress, log=log)
         finally:
             if log is not None:

@@ -37,7 +37,7 @@ from ..control.base import Reference
 from ..fused.episode import fused_engine, run_fused
 from ..logs import get_logger
 from ..plant.gnc import wrap_angle
-from .build import DTYPES, Parts, build_parts, resolve_device, torch_threads
+from .build import DTYPES, Parts, build_parts, cpu_threads, resolve_device, torch_threads
 from .metrics import MetricsAccumulator, aggregate
 from .divergence import STATE_NAMES, divergence_lines, divergence_reason, format_time  # noqa: F401
 from .recorder import Recorder
@@ -195,5 +195,5 @@ def simulate(cfg: RunConfig, progress: bool = False, controller=None, observer=N
         if lib is not None:
             warn_once(cfg)
             return run_fused(cfg, episode=episode, progress=progress, lib=lib)
-    with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
+    with torch_threads(cpu_threads(cfg)):
         return Simulation(cfg, controller, observer, episode, disturbance).run(progress=progress, log=log)
