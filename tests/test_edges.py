@@ -639,3 +639,29 @@ def test_default_threads_kernel_all_cores_bit_identical_eager_one(lib):
         assert np.array_equal(default.arrays[name], one.arrays[name]), name
         assert np.array_equal(two.arrays[name], one.arrays[name]), name
     assert cpu_threads(load_config(ACTDC, ["threads=3"])) == 3
+
+
+# --------------------------------------------------------------------------
+# acship export: CSV of trajectories and per-ship metrics; the messages authors meet
+# --------------------------------------------------------------------------
+
+def test_export_csv_trajectories_and_metrics_recompute(tmp_path, capsys):
+    import csv
+    run = tmp_path / "run"
+    assert main(["simulate", TDC, "--out", str(run), "--batch", "3", "--set", "sim.duration=1", "--no-progress"]) == 0
+    assert main(["export", str(run), "--format", "csv", "--out", str(tmp_path / "x")]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "x" / "states.csv")))
+    assert len(rows) == 51 * 3 and rows[0].keys() >= {"t", "ship", "x", "y", "psi", "u", "v", "r", "x_d"}
+    inputs = list(csv.DictReader(open(tmp_path / "x" / "inputs.csv")))
+    assert len(inputs) == 50 * 3 and "U_X" in inputs[0]
+    metrics = {int(r["ship"]): r for r in csv.DictReader(open(tmp_path / "x" / "metrics.csv"))}
+    for b in range(3):   # D31: RMSE over the samples k = 0..T, recomputed from the exported states
+        e = np.array([float(r["x_d"]) - float(r["x"]) for r in rows if int(r["ship"]) == b])
+        assert float(metrics[b]["rmse_x_all"]) == pytest.approx(np.sqrt(np.mean(e ** 2)), rel=1e-12)
+    assert main(["export", str(run), "--format", "xlsx"]) == 2
+    assert "--format: 'xlsx' is not allowed" in one_line(capsys)
+
+
+def test_unknown_kind_mentions_plugin():
+    with pytest.raises(ConfigError, match=r"controller.kind: 'nope' is not allowed; .*--plugin FILE"):
+        load_config(TDC, ["controller.kind=nope"])

@@ -192,6 +192,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="png", help="comma-separated figure formats: png, pdf, svg")
     p.add_argument("--no-figures", action="store_true", help="tables only (default: tables and figures)")
     _plugin(p)
+    p = _sub(sp, "export", "a saved run's trajectories and per-ship metrics as CSV files (states, inputs, metrics)",
+             _examples("acship export runs/c1 --format csv", "acship export runs/c1 --out runs/c1_csv"))
+    p.add_argument("run", metavar="RUN", help="run folder (holds config.toml, metrics.json, trajectory.npz)")
+    p.add_argument("--format", default="csv", help="file format: csv")
+    p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: RUN/export)")
     add_rl_parser(sp)
     for sub_parser in sp.choices.values():   # --debug after the command too (acship simulate ... --debug)
         sub_parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
@@ -209,6 +214,7 @@ COMMANDS = {
     "rl": "acship.rl.cli",
     "plot": "acship.cli.plot",
     "compare": "acship.cli.compare",
+    "export": "acship.cli.export",
 }
 
 

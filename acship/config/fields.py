@@ -92,8 +92,10 @@ def _coerce(path: str, value, tp, meta) -> Any:
             raise ConfigError(f"{path}: expected a string, got {value!r}")
         choices = allowed_choices(meta)
         if choices and value not in choices:
+            hint = (" (a name a plugin registers needs the plugin: --plugin FILE, or plugins = [...] in the config)"
+                    if meta.get("registry") else "")
             raise ConfigError(f"{path}: {value!r} is not allowed; allowed values: "
-                              + ", ".join(repr(c) for c in choices))
+                              + ", ".join(repr(c) for c in choices) + hint)
         return value
     if tp is list:
         length = meta.get("length")

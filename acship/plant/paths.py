@@ -1,13 +1,15 @@
 """Reference paths with analytic eta_d, eta_d_dot, eta_d_ddot (D10).
 
 A path is one small dataclass registered by name; the runner evaluates it
-once for the whole time grid.  To add one::
+once for the whole time grid.  To add one, subclass the base (``acship.ReferencePath``, this
+module's :class:`Path`) and give its planar part ``xy(t)``; the heading psi_d = psi0 +
+psi_rate t and the stacking into eta_d come from the base's ``evaluate``::
 
     @register_path("spiral")
     @dataclass
     class Spiral(Path):
         rate: float = 0.1
-        def evaluate(self, t): ...   # returns three (N, 3) tensors
+        def xy(self, t): ...   # ((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,)
 """
 
 from __future__ import annotations
