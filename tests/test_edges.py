@@ -665,3 +665,22 @@ def test_export_csv_trajectories_and_metrics_recompute(tmp_path, capsys):
 def test_unknown_kind_mentions_plugin():
     with pytest.raises(ConfigError, match=r"controller.kind: 'nope' is not allowed; .*--plugin FILE"):
         load_config(TDC, ["controller.kind=nope"])
+
+
+def test_plugin_list_gain_takes_a_scalar_like_built_in_gains(registries_restored):
+    cfg = load_config(TDC, ["controller.kind=pid_ff", "controller.params.kp=3"],
+                      plugins=[str(ROOT / "examples" / "pid_controller.py")])
+    from acship.control.base import CONTROLLERS
+    assert CONTROLLERS.get("pid_ff").parse_params(cfg.controller.params).kp == [3.0, 3.0, 3.0]
+    assert load_config(TDC, ["controller.kp=3"]).controller.kp == [3.0, 3.0, 3.0]
+
+
+def test_errors_json_holds_the_traceback_of_an_invalid_cell(tmp_path, capsys):
+    import json
+    sw = _sweep_file(tmp_path, '"controller.kp" = [1.0, -2.0]', '[set]\n"sim.duration" = 0.1')
+    out = tmp_path / "o"
+    assert main(["sweep", str(sw), "--out", str(out), "--no-progress"]) == 1
+    errors = json.loads((out / "errors.json").read_text())
+    assert len(errors) == 1 and "controller.kp" in errors[0]["error"]
+    assert errors[0]["traceback"].startswith("Traceback (most recent call last)")
+    assert "ConfigError" in errors[0]["traceback"]

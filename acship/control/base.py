@@ -195,6 +195,9 @@ def _typed(path: str, v, default):
             raise ConfigError(f"{path}: expected a string, got {v!r}")
         return v
     if isinstance(default, (list, tuple)):
+        if (default and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in default)
+                and isinstance(v, (int, float)) and not isinstance(v, bool)):
+            v = [type(default[0])(v) if isinstance(default[0], float) else v] * len(default)   # as built-in gains
         if not isinstance(v, list):
             raise ConfigError(f"{path}: expected a list, got {v!r}")
         for i, x in enumerate(v):

@@ -97,10 +97,14 @@ def _log(msg: str, bar=None) -> None:
         print(msg, file=sys.stderr, flush=True)
 
 
+_TRACEBACKS: dict[str, str] = {}   # cell id -> the traceback of its pre-validation error (errors.json)
+
+
 def _pre_validate(c: Cell) -> str | None:
     try:
         config_from_dict(copy.deepcopy(c.raw))
     except ConfigError as exc:
+        _TRACEBACKS[c.cell_id] = traceback.format_exc()
         return f"ConfigError: {str(exc).splitlines()[0]}"
     return None
 
@@ -195,7 +199,7 @@ def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, 
             continue
         err = errors[c.cell_id]
         if err is not None:  # an invalid override: recorded, never dispatched
-            wr.record_failed(c, err)
+            wr.record_failed(c, err, _TRACEBACKS.pop(c.cell_id, ""))
             _log(f"acship sweep: cell {c.cell_id} failed: {err}")
             continue
         todo.append(c)
@@ -244,7 +248,7 @@ def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, 
     finally:
         bar.close()
 
-    rows = wr.write_tables()
+    rows = wr.write_tables(final=True)
     if plots:
         from .sweep_plots import plot_sweep
 

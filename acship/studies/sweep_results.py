@@ -338,7 +338,9 @@ class SweepWriter:
             r["baseline"] = b.cell_id
         return rows
 
-    def write_tables(self) -> list[dict]:
+    def write_tables(self, final: bool = False) -> list[dict]:
+        """results.csv and errors.json from the cells recorded so far (after every cell: a live
+        table); ``final``: the sweep's last call, the one that warns of a baseline that paired none."""
         sw = self.sweep
         rows, errors = [], []
         n_delta = n_ok = 0
@@ -353,7 +355,7 @@ class SweepWriter:
             n_ok += rec["status"] == "ok"
             if rec["status"] != "ok":
                 errors.append({k: rec[k] for k in ("cell_id", "label", "overrides", "error", "traceback")})
-        if sw.baseline and n_ok > 1 and n_delta == 0:
+        if final and sw.baseline and n_ok > 1 and n_delta == 0:
             print(f"acship sweep: warning: [baseline] match = {sw.baseline['match']} with by = "
                   f"{sw.baseline['by']} paired no cell with exactly one baseline cell; no delta_* rows "
                   "were written (set 'by' to the columns a cell and its baseline share)", file=sys.stderr)
