@@ -44,7 +44,8 @@ def _cpu_model() -> str:
 
 def environment() -> dict:
     """What produced a result: python, acship (and its git commit when it runs from a checkout),
-    the versions of :data:`RECORDED_PACKAGES` (None when not installed), the CPU model and count.
+    the versions of :data:`RECORDED_PACKAGES` ('not installed' for a missing one), the CPU model and
+    count (strings and numbers only: it goes into config.toml's [meta]).
     Computed once per process."""
     global _ENVIRONMENT
     if _ENVIRONMENT is None:
@@ -57,8 +58,8 @@ def environment() -> dict:
             try:
                 versions[name] = metadata.version(name)
             except metadata.PackageNotFoundError:
-                versions[name] = None
-        _ENVIRONMENT = {"python": platform.python_version(), "acship": __version__, "acship_commit": _git_commit(),
+                versions[name] = "not installed"   # TOML has no null
+        _ENVIRONMENT = {"python": platform.python_version(), "acship": __version__, "acship_commit": _git_commit() or "",
                         "packages": versions, "cpu": _cpu_model(), "cpus": os.cpu_count(),
                         "platform": platform.platform()}
     return _ENVIRONMENT

@@ -684,3 +684,27 @@ def test_errors_json_holds_the_traceback_of_an_invalid_cell(tmp_path, capsys):
     assert len(errors) == 1 and "controller.kp" in errors[0]["error"]
     assert errors[0]["traceback"].startswith("Traceback (most recent call last)")
     assert "ConfigError" in errors[0]["traceback"]
+
+
+def test_sweep_writes_per_ship_csv_that_recomputes_its_table(tmp_path):
+    import csv
+    sw = _sweep_file(tmp_path, '"controller.kp" = [1.0, 2.0]', 'metrics = ["rmse_x_all"]\n[set]\n"sim.duration" = 0.4')
+    out = tmp_path / "o"
+    assert main(["sweep", str(sw), "--out", str(out), "--no-progress"]) == 0
+    per = list(csv.DictReader(open(out / "per_ship.csv")))
+    assert len(per) == 2 * 2 and set(per[0]) == {"cell", "controller.kp", "metric", "ship", "value"}
+    for row in csv.DictReader(open(out / "results.csv")):
+        if row["metric"] == "rmse_x_all":
+            vals = [float(p["value"]) for p in per if p["cell"] == row["cell"] and p["metric"] == "rmse_x_all"]
+            assert float(row["mean"]) == pytest.approx(np.mean(vals), rel=1e-9)
+            assert float(row["std"]) == pytest.approx(np.std(vals, ddof=1), rel=1e-9)
+
+
+def test_run_folder_records_versions_and_cpu(simulate_run):
+    import json
+    env = json.loads((simulate_run / "metrics.json").read_text())["meta"]["environment"]
+    for pkg in ("torch", "numpy", "gymnasium", "stable-baselines3", "filterpy"):
+        assert pkg in env["packages"]
+    assert env["python"] and env["acship"] and env["cpu"]
+    import tomllib
+    assert tomllib.loads((simulate_run / "config.toml").read_text())["meta"]["environment"]["cpu"] == env["cpu"]

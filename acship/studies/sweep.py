@@ -130,6 +130,28 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         return _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, progress)
 
 
+def write_per_ship(out: Path, sweep: Sweep, records: dict) -> Path:
+    """per_ship.csv: every finished cell's per-ship values of the sweep's metrics (cell, its
+    columns, metric, ship, value), small enough to commit, so that every table of the sweep can
+    be recomputed without running it again."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["cell", *sweep.columns, "metric", "ship", "value"])
+    for c in sweep.cells:
+        rec = records.get(c.cell_id)
+        if rec is None or rec.get("status") != "ok":
+            continue
+        cols = [rec.get("columns", {}).get(k, "") for k in sweep.columns]
+        for m, vals in rec.get("per_ship", {}).items():
+            for b, v in enumerate(vals):
+                w.writerow([c.cell_id, *cols, m, b, "" if v is None or v != v else repr(float(v))])
+    atomic_write_text(out / "per_ship.csv", buf.getvalue())
+    return out / "per_ship.csv"
+
+
 def drop_other_plans(out: Path, ids: set[str]) -> int:
     """Remove ``cells/<id>`` and ``tensorboard/<id>`` of cells that are not in this plan (a resume
     with other --ships or --set values): the folder then holds one sweep's cells only."""
@@ -249,6 +271,7 @@ def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, 
         bar.close()
 
     rows = wr.write_tables(final=True)
+    write_per_ship(out, sweep, wr.records)
     if plots:
         from .sweep_plots import plot_sweep
 

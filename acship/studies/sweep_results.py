@@ -378,7 +378,7 @@ def _clean_stale(out: Path) -> None:
             p.unlink(missing_ok=True)
 
 
-SWEEP_FILES = ("plan.json", "results.csv", "errors.json", "sweep.toml")
+SWEEP_FILES = ("plan.json", "results.csv", "errors.json", "sweep.toml", "per_ship.csv")
 SWEEP_DIRS = ("cells", "tensorboard", "plots")
 
 
