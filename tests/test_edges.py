@@ -708,3 +708,37 @@ def test_run_folder_records_versions_and_cpu(simulate_run):
     assert env["python"] and env["acship"] and env["cpu"]
     import tomllib
     assert tomllib.loads((simulate_run / "config.toml").read_text())["meta"]["environment"]["cpu"] == env["cpu"]
+
+
+# --------------------------------------------------------------------------
+# claims stated as measured: the env against simulate, the float32 kernel's spread
+# --------------------------------------------------------------------------
+
+def test_env_equals_eager_runner_bit_for_bit_and_the_kernel_to_1e_10():
+    gym = pytest.importorskip("gymnasium")
+    from acship.rl import ENV_ID
+    from acship.runs.runner import Simulation, simulate
+    cfg = load_config(TDC, seed=3)           # the seed where the kernel's last bits differ (2.4e-12 in U)
+    env = gym.make(ENV_ID, case="case1")
+    env.reset(seed=3)
+    U = np.array([env.step(np.zeros(3, np.float32))[4]["U"] for _ in range(cfg.steps)])
+    assert np.array_equal(U, Simulation(cfg).run().arrays["U"][:, 0])
+    assert np.max(np.abs(U - simulate(cfg).arrays["U"][:, 0])) < 1e-10
+
+
+@pytest.mark.slow
+def test_float32_kernel_within_tolerance_over_32_ships_and_3_seeds(lib):
+    """The float32 kernel against the float64 one, AC-TDC, both cases, 32 ships x seeds 0-2: the
+    tolerances of tests/test_fused_f32.py hold over the wider sample (measured: W_c2 over time
+    2.6e-3, u_AC 1.8e-4, a margin of about 1.6x)."""
+    from acship.fused.episode import run_fused
+    tol = {"eta": 1e-4, "nu": 1e-4, "U": 1e-2, "u_ac": 3e-4, "J": 2e-3, "W_c2_t": 4e-3, "W_a2_t": 4e-3}
+    for case in (1, 2):
+        for seed in (0, 1, 2):
+            c = load_config(str(preset_path(f"case{case}_actdc")), batch=32, seed=seed)
+            a = run_fused(c, lib=lib)
+            b = run_fused(load_config(str(preset_path(f"case{case}_actdc")), ["dtype=float32"], batch=32, seed=seed),
+                          lib=lib)
+            for k, t in tol.items():
+                d = np.nanmax(np.abs(np.asarray(a.arrays[k], np.float64) - np.asarray(b.arrays[k], np.float64)))
+                assert d < t, (case, seed, k, d)
