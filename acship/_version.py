@@ -59,7 +59,7 @@ def environment() -> dict:
                 versions[name] = metadata.version(name)
             except metadata.PackageNotFoundError:
                 versions[name] = "not installed"   # TOML has no null
-        _ENVIRONMENT = {"python": platform.python_version(), "acship": __version__, "acship_commit": _git_commit() or "",
-                        "packages": versions, "cpu": _cpu_model(), "cpus": os.cpu_count(),
-                        "platform": platform.platform()}
+        _ENVIRONMENT = {"python": platform.python_version(), "acship": __version__,
+                        "acship_commit": _git_commit() or "", "packages": versions, "cpu": _cpu_model(),
+                        "cpus": os.cpu_count(), "platform": platform.platform()}
     return _ENVIRONMENT
