@@ -42,6 +42,7 @@ def test_fast_actdc_is_batch_invariant_over_30_s(case):
 
 
 # auto: the fused kernel (its double and its float instantiation); fast: the eager runner
+@pytest.mark.slow
 @pytest.mark.parametrize("impl,dtype", [("auto", "float64"), ("auto", "float32"), ("fast", "float64")])
 @pytest.mark.parametrize("case", ["case1", "case2"])
 def test_tdc_is_batch_invariant_over_30_s(case, impl, dtype):
@@ -60,6 +61,7 @@ def test_fused_actdc_is_batch_invariant_over_30_s(case, dtype):
     assert all(r.extra["learner_implementation"] == expected_implementation(r.config) for r in runs.values())
 
 
+@pytest.mark.slow
 def test_generic_actdc_is_batch_invariant():
     runs = assert_batch_invariant("case1_actdc", ["sim.duration=1.0", 'controller.learner.implementation="generic"'],
                                   batches=(16, 5, 1), keys=("eta", "nu", "U", "u_ac", "J"))

@@ -106,6 +106,7 @@ def test_clipped_step_rule_plugin_runs_on_the_optimizer_path(tmp_path):
     assert float(step.scale(None, [0.1 * x for x in g])[0]) == 1.0     # ||g|| = 0.5: no clip
 
 
+@pytest.mark.slow
 def test_run_from_python_script():
     p = subprocess.run([sys.executable, str(EX / "run_from_python.py")], capture_output=True, text=True,
                        timeout=300, cwd=str(ROOT.parent))
@@ -113,6 +114,7 @@ def test_run_from_python_script():
     assert "PID + feed-forward" in p.stdout and "generic path" in p.stdout
 
 
+@pytest.mark.slow
 def test_a_sweep_passes_its_plugins_to_every_worker(tmp_path):
     sweep = tmp_path / "s.toml"
     sweep.write_text(f'''name = "pid-gains"

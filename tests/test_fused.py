@@ -121,6 +121,7 @@ def test_full_episode_equals_generic_path(lib, case):
     (1, 5, ("controller.learner.n_c=22", "controller.learner.tol_a=1.0")),   # mixed inner-loop stops (D26)
     (2, 64, ()),
 ])
+@pytest.mark.slow
 def test_full_episode_equals_fast_path(lib, case, batch, sets):
     cfg = config(case, "actdc", *sets, batch=batch, impl="fast")
     ref = simulate(cfg)
@@ -390,6 +391,7 @@ def test_build_failure_returns_none_with_one_warning(monkeypatch, tmp_path, env,
     assert not list(tmp_path.rglob("*.tmp"))            # no half-written library left behind
 
 
+@pytest.mark.slow
 def test_build_compiles_once_into_the_cache(monkeypatch, tmp_path):
     """A fresh cache folder: compiled (atomically: no temporary left), keyed by source, flags,
     compiler and CPU; the kernel's tanh is within 4 ulp of the C library's."""

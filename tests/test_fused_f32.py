@@ -106,6 +106,7 @@ def assert_within_tolerance(got, ref, label: str):
                                            atol=WEIGHTS_TOL, err_msg=f"{label} {fname} {k}")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["actdc", "tdc"])
 @pytest.mark.parametrize("case", [1, 2])
 def test_float32_full_episode_within_tolerance(lib, case, kind):

@@ -103,6 +103,7 @@ def test_mask_hook_zeroes_a_stopped_ship_even_with_a_nan_gradient():
     assert w.grad[0, :, 0].tolist() == [1.0, 2.0, 3.0] and w.grad[1].eq(0).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("impl", ["generic", "fast"])
 def test_checkpoint_round_trip_continues_bit_identically(tmp_path, impl):
     """2 episodes, save, load, 1 more == 3 episodes in one go; the D28 rate comes back from the

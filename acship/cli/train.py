@@ -164,8 +164,9 @@ def _evaluate(args, cfg) -> int:
         return _evaluate_into(args, cfg, state, out)
 
 
-#: learner keys that shape what a checkpoint's weights mean: a checkpoint fits only the same values
-SHAPING_KEYS = ("actor", "actor_hidden", "critic_hidden", "bias")
+#: learner keys that change what a checkpoint's weights mean without changing their shapes (other
+#: hidden sizes are caught by the shapes themselves): a checkpoint fits only the same values
+SHAPING_KEYS = ("actor", "bias")
 
 
 def _checkpoint_fits(cfg, state, path) -> None:
