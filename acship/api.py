@@ -24,6 +24,7 @@ from .config import load_config as _load_config
 from .control.base import CONTROLLERS, Controller, Observation, Reference, register_controller
 from .engine.runner import RunResult
 from .engine.runner import simulate as _simulate
+from .errors import ConfigError
 from .estimation.base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel
 from .io.saved import RunData, load_run
 from .learning.implementations import LEARNERS, register_learner
@@ -84,7 +85,8 @@ def register_frame(name: str, *, replace: bool = False):
 
 
 __all__ = [
-    "CONTROLLERS", "CRITIC_TARGETS", "Controller", "CriticTarget", "DisturbanceFrame", "ESTIMATORS", "Estimator",
+    "CONTROLLERS", "CRITIC_TARGETS", "ConfigError", "Controller", "CriticTarget", "DisturbanceFrame", "ESTIMATORS",
+    "Estimator",
     "FRAMES", "LAYER_RULES", "LEARNERS", "LayerRule", "Observation", "Observer", "PATHS", "REGISTRIES", "Reference",
     "ReferencePath", "Registry", "RunConfig", "RunData", "RunResult", "SENSORS", "STEP_RULES", "SensorModel",
     "StepRule", "load_config", "load_run", "preset_path", "register_controller", "register_critic_target",

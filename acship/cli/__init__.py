@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import traceback
 
 from ..errors import ConfigError
 from .rl import add_parser as add_rl_parser
@@ -88,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "acship plot runs/actdc", "acship compare runs/tdc runs/actdc",
                          "acship COMMAND --help     (every option, its default, examples)"))
     ap.add_argument("--version", action="version", version=f"acship {__version__}")
+    ap.add_argument("--debug", action="store_true", help="on an error, print the whole traceback as well as the "
+                    "one line (also: environment variable ACSHIP_DEBUG=1; default: the one line)")
     sp = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = _sub(sp, "simulate", "one batched closed-loop run from a config, written to a run folder",
@@ -142,6 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="cells run at once (processes, or Ray tasks)")
     p.add_argument("--force", action="store_true", help="start over in a folder that holds a sweep (default: refuse)")
     p.add_argument("--ships", type=int, default=None, help="ships per cell (default: the sweep file's)")
+    p.add_argument("--max-cells", type=int, default=10_000, metavar="N",
+                   help="refuse a sweep of more cells than this (a grid is easily made huge)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field in every cell, after the cell's own overrides (default: none)")
     _plugin(p)
@@ -175,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ships", default=None, help="comma-separated ships whose lines are drawn (default: the "
                    "median ship by position RMSE after metrics.t_after)")
     p.add_argument("--format", default="png", help="comma-separated file formats: png, pdf, svg")
+    _plugin(p)
 
     p = _sub(sp, "compare", "a paired table (D31 metrics, 95%% intervals) and overlay figures of saved runs",
              _examples("acship compare runs/c1 runs/c1_ac", "acship compare runs/a runs/b runs/c --out runs/abc",
@@ -186,7 +193,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "metrics.t_after differ, by their means (default: refuse them)")
     p.add_argument("--format", default="png", help="comma-separated figure formats: png, pdf, svg")
     p.add_argument("--no-figures", action="store_true", help="tables only (default: tables and figures)")
+    _plugin(p)
+    p = _sub(sp, "export", "a saved run's trajectories and per-ship metrics as CSV files (states, inputs, metrics)",
+             _examples("acship export runs/c1 --format csv", "acship export runs/c1 --out runs/c1_csv"))
+    p.add_argument("run", metavar="RUN", help="run folder (holds config.toml, metrics.json, trajectory.npz)")
+    p.add_argument("--format", default="csv", help="file format: csv")
+    p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: RUN/export)")
     add_rl_parser(sp)
+    for sub_parser in sp.choices.values():   # --debug after the command too (acship simulate ... --debug)
+        sub_parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                                help="print the whole traceback of an error (also: ACSHIP_DEBUG=1; default: one line)")
     return ap
 
 
@@ -200,7 +216,14 @@ COMMANDS = {
     "rl": "acship.cli.rl",
     "plot": "acship.cli.plot",
     "compare": "acship.cli.compare",
+    "export": "acship.cli.export",
 }
+
+
+def debug_on(args=None) -> bool:
+    """--debug, or the environment variable ACSHIP_DEBUG set to anything but '', '0' or 'false'."""
+    env = os.environ.get("ACSHIP_DEBUG", "").strip().lower()
+    return bool(getattr(args, "debug", False)) or env not in ("", "0", "false", "no")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -213,8 +236,20 @@ def main(argv: list[str] | None = None) -> int:
         lead = "\n" if sys.stderr.isatty() else ""
         print(f"{lead}acship: interrupted; files already written are complete", file=sys.stderr)
         return 130
-    except (ConfigError, ValueError, RuntimeError, OSError) as exc:
-        print(f"acship {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+    except Exception as exc:
+        from ..config.plugins import plugin_frame
+
+        where = plugin_frame(exc)
+        if where is None and not isinstance(exc, (ConfigError, ValueError, RuntimeError, OSError)):
+            raise   # not the user's input nor their plugin: acship's own fault, with its traceback
+        if debug_on(args):
+            traceback.print_exc()
+        if where is not None:   # the user's code: name its file and line, and the exception
+            text = f"{type(exc).__name__}: {_one_line(exc)} (in plugin {where[0]}, line {where[1]}, in {where[2]}; " \
+                   "--debug prints the traceback)"
+        else:
+            text = _one_line(exc)
+        print(f"acship {args.command}: error: {text}", file=sys.stderr)
         return 2
 
 

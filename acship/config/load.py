@@ -19,7 +19,7 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..logs import get_logger
-from .checks import check_config
+from .checks import check_config, check_size
 from .fields import build_section
 from .plugins import load_plugins, resolve_plugin
 from .schema import RunConfig
@@ -42,10 +42,27 @@ def preset_names() -> list[str]:
     return sorted(p.stem for p in root.glob("*.toml"))
 
 
+def _plain(value, key: str = ""):
+    """``value`` with NumPy scalars as Python numbers (np.int64(2) is the integer 2); a ConfigError
+    naming the key of a table key that is not a string."""
+    if isinstance(value, dict):
+        for k in value:
+            if not isinstance(k, str):
+                where = f" in {key}" if key else ""
+                raise ConfigError(f"config key {k!r}{where}: keys must be strings (TOML names)")
+        return {k: _plain(v, f"{key}.{k}" if key else k) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, key) for v in value] if isinstance(value, list) else value
+    if type(value).__module__ == "numpy" and hasattr(value, "item") and getattr(value, "ndim", 1) == 0:
+        return value.item()
+    return value
+
+
 def config_from_dict(data: dict) -> RunConfig:
     """Build and check a config from a raw dict (what a TOML file holds)."""
     if not isinstance(data, dict):
         raise ConfigError(f"a config must be a table (dict), got {type(data).__name__}")
+    data = _plain(data)
     load_plugins(data.get("plugins", []))  # their registrations first: they add allowed names
     data = legacy_engine(data)
     cfg = build_section(RunConfig, data)
@@ -81,7 +98,9 @@ def validate_config(cfg: RunConfig) -> RunConfig:
     turned back into its dict and loaded again, so the messages are the CLI's."""
     if not isinstance(cfg, RunConfig):
         raise ConfigError(f"expected an acship RunConfig, got {type(cfg).__name__}")
-    return config_from_dict(config_to_dict(cfg))
+    cfg = config_from_dict(config_to_dict(cfg))
+    check_size(cfg)   # a run is about to start: refuse one that cannot fit before anything is allocated
+    return cfg
 
 
 def parse_value(text: str) -> Any:
@@ -130,9 +149,16 @@ def read_toml(path: str | Path, what: str = "config file") -> tuple[dict, str]:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
 
 
+#: the longest ``base =`` chain a config may have
+MAX_BASE_DEPTH = 64
+
+
 def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
     path = Path(path)
     here = path.resolve()
+    if len(_chain) >= MAX_BASE_DEPTH:  # deeper than any real chain, and Python's stack
+        raise ConfigError(f"{path}: base = ... chains more than {MAX_BASE_DEPTH} config files (from "
+                          f"{_chain[0].name}); allowed: at most {MAX_BASE_DEPTH}")
     if here in _chain:  # a base = cycle would recurse for ever
         names = " -> ".join(p.name for p in (*_chain, here))
         raise ConfigError(f"{path}: base = ... forms a cycle ({names}); a config may not extend itself")
@@ -169,6 +195,13 @@ def load_config(path: str | Path | dict | None = None, overrides: list[str] | No
     defaults).  ``overrides`` are ``KEY=VALUE`` strings; ``plugins`` are files (relative to the
     working directory) or module names added to the config's ``plugins``; ``top`` sets top-level
     keys (batch, seed, device) when not None."""
+    if path is not None and not isinstance(path, (str, Path, dict)):
+        raise ConfigError(f"config: expected a TOML file (str or Path), a dict or None, got {type(path).__name__} "
+                          f"{path!r}")
+    if overrides is not None and (isinstance(overrides, str) or not all(isinstance(o, str) for o in overrides)):
+        raise ConfigError(f"overrides: expected a list of 'KEY=VALUE' strings, got {overrides!r}")
+    if plugins is not None and (isinstance(plugins, str) or not all(isinstance(p, str) for p in plugins)):
+        raise ConfigError(f"plugins: expected a list of files or module names, got {plugins!r}")
     if isinstance(path, dict):
         data = copy.deepcopy(path)
         data.pop("meta", None)
@@ -182,7 +215,9 @@ def load_config(path: str | Path | dict | None = None, overrides: list[str] | No
     for k, v in top.items():
         if v is not None:
             data[k] = v
-    return config_from_dict(data)
+    cfg = config_from_dict(data)
+    check_size(cfg)
+    return cfg
 
 
 def config_to_dict(cfg) -> dict:

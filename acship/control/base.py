@@ -195,6 +195,9 @@ def _typed(path: str, v, default):
             raise ConfigError(f"{path}: expected a string, got {v!r}")
         return v
     if isinstance(default, (list, tuple)):
+        if (default and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in default)
+                and isinstance(v, (int, float)) and not isinstance(v, bool)):
+            v = [type(default[0])(v) if isinstance(default[0], float) else v] * len(default)   # as built-in gains
         if not isinstance(v, list):
             raise ConfigError(f"{path}: expected a list, got {v!r}")
         for i, x in enumerate(v):
@@ -218,6 +221,16 @@ def per_ship_nanmean(a: np.ndarray, diverged_step=None) -> np.ndarray:
     return m
 
 
+#: the TensorBoard namespaces a controller's ``tensorboard_scalars`` may name (acship.logging.tblog)
+TENSORBOARD_NAMESPACES = ("control", "disturbance", "learner")
+
+
 @register_check("controller")
 def _check_controller(cfg) -> None:
-    CONTROLLERS.get(cfg.controller.kind).check_config(cfg)
+    cls = CONTROLLERS.get(cfg.controller.kind)
+    if cfg.log.tensorboard:   # a tag in another namespace would not be written: refuse it by name
+        for key, space in (getattr(cls, "tensorboard_scalars", None) or {}).items():
+            if space not in TENSORBOARD_NAMESPACES:
+                raise ConfigError(f"controller {cfg.controller.kind!r}: tensorboard_scalars[{key!r}] = {space!r}; "
+                                  f"allowed namespaces: {', '.join(TENSORBOARD_NAMESPACES)}")
+    cls.check_config(cfg)

@@ -36,7 +36,7 @@ from ..control.base import Reference
 from ..logs import get_logger
 from ..plant.gnc import wrap_angle
 from .backend import choose_backend
-from .build import DTYPES, Parts, build_parts, resolve_device, torch_threads
+from .build import DTYPES, Parts, build_parts, cpu_threads, resolve_device, torch_threads
 from .divergence import STATE_NAMES, diverged_ships, divergence_lines, divergence_reason, format_time  # noqa: F401
 from .fused_backend import run_fused
 from .metrics import MetricsAccumulator, aggregate
@@ -97,14 +97,17 @@ class Runner:
 
         bar = None
         if progress:
-            import sys
+            from ..logs import progress_bar
 
-            from tqdm import tqdm
-
-            bar = tqdm(total=T, desc=f"{cfg.name} ({B} ship{'s' if B != 1 else ''})", unit="step", delay=2.0,
-                       leave=False, file=sys.stderr, disable=None)  # disable=None: quiet when not a terminal
+            # a bar on a terminal, a plain line every few seconds elsewhere (a log file, a pipe)
+            bar = progress_bar(total=T, desc=f"{cfg.name} ({B} ship{'s' if B != 1 else ''})", unit="step",
+                               delay=2.0, leave=False)
 
         def record(k, U, info, gamma, gamma_tilde):
+            if k == 0 and (not isinstance(U, torch.Tensor) or tuple(U.shape) != (B, 3)):   # shapes are fixed
+                raise ValueError(f"controller {cfg.controller.kind!r}: act() returned U of shape "
+                                 f"{tuple(getattr(U, 'shape', ()))} ({type(U).__name__}); expected a ({B}, 3) tensor "
+                                 "[X, Y, N] per ship")
             acc.add_input(k, U)
             rec.step(k, {"U": U, "gamma": gamma, "gamma_tilde": gamma_tilde, **info})
             if log is not None:
@@ -181,5 +184,5 @@ def simulate(cfg: RunConfig, progress: bool = False, controller=None, observer=N
     if backend.fused:
         warn_once(cfg)
         return run_fused(cfg, episode=episode, progress=progress, lib=backend.lib)
-    with torch_threads(cfg.threads if cfg.device == "cpu" else 0):
+    with torch_threads(cpu_threads(cfg)):
         return Simulation(cfg, controller, observer, episode, disturbance).run(progress=progress, log=log)

@@ -1,13 +1,15 @@
 """Reference paths with analytic eta_d, eta_d_dot, eta_d_ddot (D10).
 
 A path is one small dataclass registered by name; the runner evaluates it
-once for the whole time grid.  To add one::
+once for the whole time grid.  To add one, subclass the base (``acship.ReferencePath``, this
+module's :class:`Path`) and give its planar part ``xy(t)``; the heading psi_d = psi0 +
+psi_rate t and the stacking into eta_d come from the base's ``evaluate``::
 
     @register_path("spiral")
     @dataclass
     class Spiral(Path):
         rate: float = 0.1
-        def evaluate(self, t): ...   # returns three (N, 3) tensors
+        def xy(self, t): ...   # ((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,)
 """
 
 from __future__ import annotations
@@ -146,4 +148,18 @@ def build_path(cfg) -> Path:
 
 @register_check("path")
 def _check_path(cfg) -> None:
-    PATHS.get(cfg.path.kind).from_params(cfg.path.params)  # names a bad key or value
+    path = PATHS.get(cfg.path.kind).from_params(cfg.path.params)  # names a bad key or value
+    # the start eta(0) = eta_d(0) + initial.offset (D11) must lie inside the divergence bound, or
+    # every ship would be "diverged" at its first step
+    eta_d0 = [float(v) for v in path.evaluate(torch.zeros(1, dtype=torch.float64))[0][0]]
+    start = [a + b for a, b in zip(eta_d0, cfg.initial.offset)]
+    bound = cfg.sim.position_bound
+    for name, v in zip(("x", "y", "psi"), start):
+        if not abs(v) <= bound:
+            raise ConfigError(f"initial.offset / path: the ship starts at {name} = {v:.6g} (eta_d(0) + "
+                              f"initial.offset), beyond sim.position_bound = {bound:g}; allowed: a start "
+                              "within the bound")
+    for name, v in zip(("u", "v", "r"), cfg.initial.nu0):
+        if not abs(v) <= cfg.sim.velocity_bound:
+            raise ConfigError(f"initial.nu0: the ship starts at {name} = {v:g}, beyond sim.velocity_bound = "
+                              f"{cfg.sim.velocity_bound:g}; allowed: a start within the bound")

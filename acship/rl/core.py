@@ -137,12 +137,16 @@ class ShipBatch:
 
         Returns (obs, reward (B,) float64, terminated, truncated (B,) bool tensors, U).
         A ship that diverges (the engine's divergence test) stays at its last finite state and is
-        terminated.
+        terminated; so does a ship whose action is not finite (NaN, inf): its observation and cost
+        are those of that last state with a zero action, and the termination penalty is subtracted.
         """
+        wild = ~torch.isfinite(a).all(-1)
+        a = torch.where(wild[:, None], torch.zeros_like(a), a)
         self._input.action = a
         out = self.loop.step(self.k, self.eta, self.nu, None, None, self._all)
-        U, bad = out.U, out.bad
-        self.eta, self.nu = out.eta, out.nu
+        U, bad = out.U, out.bad | wild
+        self.eta = torch.where(wild[:, None], self.eta, out.eta)
+        self.nu = torch.where(wild[:, None], self.nu, out.nu)
         self.k = self.k + 1
         self.last_action = a
         self.effort = self.effort + effort_increment(U, self.h)     # D31 effort, h sum ||U||^2

@@ -40,7 +40,7 @@ import traceback
 from pathlib import Path
 
 from ..config import ConfigError, config_from_dict
-from ..io.atomic import atomic_write_json, atomic_write_text
+from ..io.atomic import atomic_write_json, atomic_write_text, out_lock
 from .sweep_results import (  # noqa: F401  (the API tests and scripts use as acship.sweeps.sweep.*)
     SweepWriter,
     _columns_of,
@@ -79,7 +79,10 @@ def run_cell(payload: dict) -> dict:
 
 
 def _plan_json(sweep: Sweep) -> dict:
-    return {"name": sweep.name, "description": sweep.description, "ships": sweep.ships, "seed": sweep.seed,
+    from .._version import environment
+
+    return {"environment": environment(), "name": sweep.name, "description": sweep.description,
+            "ships": sweep.ships, "seed": sweep.seed,
             "metrics": sweep.metrics, "columns": sweep.columns,
             "cells": [{"cell_id": c.cell_id, "index": c.index, "label": c.label, "base": str(c.base),
                        "axes": c.axes, "overrides": c.overrides, "spec_hash": c.spec_hash}
@@ -94,10 +97,14 @@ def _log(msg: str, bar=None) -> None:
         print(msg, file=sys.stderr, flush=True)
 
 
+_TRACEBACKS: dict[str, str] = {}   # cell id -> the traceback of its pre-validation error (errors.json)
+
+
 def _pre_validate(c: Cell) -> str | None:
     try:
         config_from_dict(copy.deepcopy(c.raw))
     except ConfigError as exc:
+        _TRACEBACKS[c.cell_id] = traceback.format_exc()
         return f"ConfigError: {str(exc).splitlines()[0]}"
     return None
 
@@ -114,14 +121,92 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         raise ConfigError(f"--backend: {backend!r} is not allowed; allowed values: 'local', 'ray'")
     if jobs < 1:
         raise ConfigError(f"--jobs: expected an integer >= 1, got {jobs}")
+    if backend == "ray" and address:
+        ray_reachable(address)   # before anything is written: an unreachable cluster leaves no plan.json
     from ..engine.folders import check_out
 
     check_out(out)
-    errors = {c.cell_id: _pre_validate(c) for c in sweep.cells}
+    with out_lock(out):   # held for the whole sweep: a second driver into the folder is refused
+        return _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, progress)
+
+
+def write_per_ship(out: Path, sweep: Sweep, records: dict) -> Path:
+    """per_ship.csv: every finished cell's per-ship values of the sweep's metrics (cell, its
+    columns, metric, ship, value), small enough to commit, so that every table of the sweep can
+    be recomputed without running it again."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["cell", *sweep.columns, "metric", "ship", "value"])
+    for c in sweep.cells:
+        rec = records.get(c.cell_id)
+        if rec is None or rec.get("status") != "ok":
+            continue
+        cols = [rec.get("columns", {}).get(k, "") for k in sweep.columns]
+        for m, vals in rec.get("per_ship", {}).items():
+            for b, v in enumerate(vals):
+                w.writerow([c.cell_id, *cols, m, b, "" if v is None or v != v else repr(float(v))])
+    atomic_write_text(out / "per_ship.csv", buf.getvalue())
+    return out / "per_ship.csv"
+
+
+def drop_other_plans(out: Path, ids: set[str]) -> int:
+    """Remove ``cells/<id>`` and ``tensorboard/<id>`` of cells that are not in this plan (a resume
+    with other --ships or --set values): the folder then holds one sweep's cells only."""
+    import shutil
+
+    n = 0
+    for sub in ("cells", "tensorboard"):
+        root = out / sub
+        if not root.is_dir():
+            continue
+        for d in root.iterdir():
+            if d.is_dir() and not d.name.startswith(".") and d.name not in ids:
+                shutil.rmtree(d, ignore_errors=True)
+                n += sub == "cells"
+    return n
+
+
+def ray_reachable(address: str, timeout: float = 5.0) -> None:
+    """A ConfigError naming ``--address`` when nothing answers at its host:port within ``timeout``
+    seconds (Ray itself retries for minutes); 'auto' and addresses without a port are Ray's to find."""
+    import socket
+
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if address == "auto" or not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        why = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or type(exc).__name__)
+        raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({why} within {timeout:g} s); "
+                          "start one (ray start --head) or leave --address out for a local Ray") from None
+
+
+def _run_sweep_locked(sweep, out, backend, jobs, address, resume, force, plots, progress) -> dict:
+    from ..logs import Ticker
+
+    ticker = Ticker("checking the cells", on=progress)
+    errors = {}
+    for i, c in enumerate(sweep.cells):
+        ticker.tick(i, len(sweep.cells))
+        errors[c.cell_id] = _pre_validate(c)
     if sweep.cells and all(errors.values()):  # nothing would run: bad input, not a sweep result
         first = sweep.cells[0]
         raise ConfigError(f"every cell of the sweep is invalid; cell {first.cell_id}: {errors[first.cell_id]}")
+    from ..io.atomic import run_kind
+
+    if run_kind(out) not in (None, "sweep"):
+        raise ConfigError(f"--out {str(out)!r} holds a {run_kind(out)} run, not a sweep; choose another folder")
     prepare_sweep_out(out, resume, force)
+    if resume:
+        dropped = drop_other_plans(out, {c.cell_id for c in sweep.cells})
+        if dropped and progress:
+            _log(f"acship sweep: {dropped} cell(s) of an earlier plan removed (their config is not in this one: "
+                 "changed --ships or --set)")
     atomic_write_text(out / "sweep.toml", sweep.raw_text)
     atomic_write_json(out / "plan.json", _plan_json(sweep))
     wr = SweepWriter(out, sweep)
@@ -136,7 +221,7 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
             continue
         err = errors[c.cell_id]
         if err is not None:  # an invalid override: recorded, never dispatched
-            wr.record_failed(c, err)
+            wr.record_failed(c, err, _TRACEBACKS.pop(c.cell_id, ""))
             _log(f"acship sweep: cell {c.cell_id} failed: {err}")
             continue
         todo.append(c)
@@ -144,10 +229,10 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
         _log(f"acship sweep: {skipped} finished cell(s) kept (--resume)")
     by_id = {c.cell_id: c for c in todo}
     n_total, n_done = len(todo), 0
-    from tqdm import tqdm
 
-    bar = tqdm(total=n_total, desc=f"acship sweep {sweep.name}", unit="cell", file=sys.stderr,
-               disable=None if progress else True)
+    from ..logs import progress_bar
+
+    bar = progress_bar(total=n_total, desc=f"acship sweep {sweep.name}", unit="cell", enabled=progress)
 
     def on_result(res: dict) -> None:
         nonlocal n_done
@@ -185,7 +270,8 @@ def run_sweep(sweep: Sweep, out: str | Path, backend: str = "local", jobs: int =
     finally:
         bar.close()
 
-    rows = wr.write_tables()
+    rows = wr.write_tables(final=True)
+    write_per_ship(out, sweep, wr.records)
     if plots:
         from .sweep_plots import plot_sweep
 
