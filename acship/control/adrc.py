@@ -62,9 +62,9 @@ class ADRCController(Controller):
         """Bandwidths (rad/s) of the tracking loop and of the ESO, per axis x, y, psi."""
 
         #: w_c, the closed-loop (controller) bandwidth: Kp = w_c^2, Kd = 2 w_c
-        w_c: list = field(default_factory=lambda: [1.0, 1.0, 1.0])
+        w_c: list = field(default_factory=lambda: [2.0, 2.0, 2.0])
         #: w_o, the observer bandwidth (Gao 2003 suggests 3 to 5 times w_c)
-        w_o: list = field(default_factory=lambda: [5.0, 5.0, 5.0])
+        w_o: list = field(default_factory=lambda: [10.0, 10.0, 10.0])
         #: b0 = 1 / (this times diag(M), D1): 1 = the exact diagonal masses
         inertia_scale: float = 1.0
 

@@ -55,7 +55,7 @@ class STSMCController(Controller):
         #: k1, the proportional super-twisting gain (on |s|^(1/2) sgn(s); units of s^(1/2) / s)
         k1: list = field(default_factory=lambda: [1.5, 1.5, 1.5])
         #: k2, the integral super-twisting gain (on int sgn(s); units of an acceleration per s)
-        k2: list = field(default_factory=lambda: [1.1, 1.1, 1.1])
+        k2: list = field(default_factory=lambda: [0.01, 0.01, 0.01])
 
     record_fields = {"s": (3,), "z": (3,)}
     tensorboard_scalars = {"s": "control", "z": "control"}
