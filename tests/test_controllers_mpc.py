@@ -66,7 +66,8 @@ def test_the_ipopt_optimum_matches_scipy_on_the_plants_own_rk4():
                                0.1)
             t = 0.1 * (j + 1)
             err = eta[0].numpy() - (np.array(eta_d) + t * np.array(eta_d_dot) + 0.5 * t * t * np.array(eta_d_ddot))
-            J += err @ (np.array(p.q) * err) + Uj @ (np.array(p.r) * Uj) + (Uj - prev) @ (np.array(p.r_rate) * (Uj - prev))
+            du = Uj - prev
+            J += err @ (np.array(p.q) * err) + Uj @ (np.array(p.r) * Uj) + du @ (np.array(p.r_rate) * du)
             prev = Uj
         return J
 
