@@ -16,7 +16,8 @@ from acship.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 CFG = ROOT / "research/configs"
 KINDS = ["pid", "stsmc", "backstepping", "adrc"]
-SETS = ["sim.duration=4", "disturbance.stochastic_windows=[[0.0, 4.0]]", "disturbance.stochastic_delta=[[0.3, 0.3, 0.3]]"]
+SETS = ["sim.duration=4", "disturbance.stochastic_windows=[[0.0, 4.0]]",
+        "disturbance.stochastic_delta=[[0.3, 0.3, 0.3]]"]
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -15,6 +15,7 @@ import sys
 
 from ..errors import ConfigError
 from ..rl.cli import add_parser as add_rl_parser
+from .tune import add_parser as add_tune_parser
 
 CONFIGS = "research/configs"
 
@@ -185,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="png", help="comma-separated figure formats: png, pdf, svg")
     p.add_argument("--no-figures", action="store_true", help="tables only (default: tables and figures)")
     add_rl_parser(sp)
+    add_tune_parser(sp)
     return ap
 
 
@@ -198,6 +200,7 @@ COMMANDS = {
     "rl": "acship.rl.cli",
     "plot": "acship.cli.plot",
     "compare": "acship.cli.compare",
+    "tune": "acship.cli.tune",
 }
 
 

@@ -1,8 +1,9 @@
 """Nonlinear (vectorial) backstepping for the fully actuated 3-DOF ship (``controller.kind = "backstepping"``).
 
 The MIMO backstepping design for ships of Fossen (2021), Handbook of Marine Craft Hydrodynamics
-and Motion Control, 2nd ed., Ch. 16 (backstepping with eta, nu and R(psi); also Fossen and Strand
-1999, Automatica 35(1)), on the model of eq. 1 (M nu_dot + C(nu) nu + D(nu) nu = tau, eta_dot = R nu):
+and Motion Control, 2nd ed., Ch. 16 (backstepping with eta, nu and R(psi); also Fossen and Strand,
+"Tutorial on nonlinear backstepping: applications to ship control", MIC 20(2), 1999), on the model
+of eq. 1 (M nu_dot + C(nu) nu + D(nu) nu = tau, eta_dot = R nu):
 
     z1 = eta - eta_d  (yaw wrapped, D15)                          z2 = nu - alpha1
     alpha1 = R^T (eta_d_dot - Lambda z1)                          (virtual control, step 1)
