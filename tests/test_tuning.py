@@ -104,3 +104,13 @@ def test_a_space_for_another_controller_or_on_the_evaluation_seed_is_refused(tmp
     err = capsys.readouterr().err.strip().splitlines()
     assert "controller.kind is 'stsmc'" in err[0] and "seed = 0 is the config's seed" in err[1]
     assert not out.exists()
+
+
+@pytest.mark.parametrize("kind", ["tdc", "stsmc", "pid", "backstepping", "adrc", "mpc"])
+def test_each_shipped_space_passes_its_checks_on_its_case_config(kind):
+    from acship.tuning import load_space
+    from acship.tuning.optuna_tuner import check_space
+
+    sp = load_space(ROOT / "research/tuning" / f"{kind}.toml")
+    assert sp.controller == kind and sp.seed != 0
+    check_space(sp, str(ROOT / "research/configs" / f"case1_{kind}.toml"), [], [], 1)
