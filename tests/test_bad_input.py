@@ -97,8 +97,8 @@ CONFIG_FILES = [
      r"config file '.*sub' is a folder; expected a TOML file"),
     ("config missing", {}, ["simulate", "{d}/none.toml"], r"config file '.*none\.toml' does not exist"),
     ("config not TOML", {"c.toml": "sim = [unclosed\n"}, ["simulate", "{d}/c.toml"], r"c\.toml: not valid TOML"),
-    ("unknown controller", {"c.toml": cfg_text('[controller]\nkind = "pid"\n')}, ["simulate", "{d}/c.toml"],
-     r"controller\.kind: 'pid' is not allowed; allowed values: 'tdc', 'actdc'"),
+    ("unknown controller", {"c.toml": cfg_text('[controller]\nkind = "nope"\n')}, ["simulate", "{d}/c.toml"],
+     r"controller\.kind: 'nope' is not allowed; allowed values: 'tdc', 'actdc'"),
     ("inertia not symmetric", {"c.toml": cfg_text(
         "[plant]\ninertia_matrix = [[25.8, 0, 0], [0, 33.8, 1.0], [0, 2.0, 2.76]]\n")},
      ["simulate", "{d}/c.toml"], r"plant\.inertia_matrix: must be symmetric"),
