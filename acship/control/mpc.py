@@ -1,7 +1,8 @@
 """Nonlinear model-predictive control with input limits over the 3-DOF model (``controller.kind = "mpc"``).
 
-At each control step, per ship, the multiple-shooting NLP (Rawlings, Mayne and Diehl, Model
-Predictive Control, 2nd ed. 2017, Sec. 8.5; Fossen 2021, Ch. 16 for the model)
+At each control step, per ship, the multiple-shooting NLP (J. B. Rawlings, D. Q. Mayne, M. M. Diehl,
+Model Predictive Control: Theory, Computation, and Design, 2nd ed. 2017, the direct multiple-shooting
+method of its numerical-optimal-control chapter)
 
     min over U_0..U_(N-1), X_1..X_N
         sum_(j=1..N) (eta_j - eta_r(t_j))^T Q (eta_j - eta_r(t_j))
@@ -13,10 +14,9 @@ is solved with IPOPT through CasADi, and U_0 is applied (held over the control s
 (the plant's own, D1, D3, times ``inertia_scale``, ``damping_scale``) without disturbance, its
 |u|, |v|, |r| of D3 smoothed to sqrt(y^2 + 1e-6) (IPOPT needs a twice-differentiable NLP: with
 the kink at 0 it cycles when a velocity crosses zero); the input limit is on U itself, the input
-the plant takes (D4).  The reference ahead is the
-second-order Taylor extrapolation of what every controller is handed at t_k,
-eta_r(t_k + tau) = eta_d + tau eta_d_dot + tau^2 / 2 eta_d_ddot (no preview of the path beyond
-it); its heading is shifted by a multiple of 2 pi to within pi of the ship's (D15).  nu is
+the plant takes (D4).  The reference ahead is the second-order Taylor extrapolation of what every
+controller is handed at t_k, eta_r(t_k + tau) = eta_d + tau eta_d_dot + tau^2 / 2 eta_d_ddot (no
+preview of the path beyond it); its heading is shifted by a multiple of 2 pi to within pi of the ship's (D15).  nu is
 R(psi)^T eta_dot with eta_dot by D13 (``controller.velocity``).
 
 CasADi over acados: CasADi's wheels are pip-installable with IPOPT bundled and need no code
