@@ -114,3 +114,13 @@ def test_each_shipped_space_passes_its_checks_on_its_case_config(kind):
     sp = load_space(ROOT / "research/tuning" / f"{kind}.toml")
     assert sp.controller == kind and sp.seed != 0
     check_space(sp, str(ROOT / "research/configs" / f"case1_{kind}.toml"), [], [], 1)
+
+
+def test_without_optuna_tune_is_one_line_naming_the_extra(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "optuna", None)          # import optuna now raises ImportError
+    assert tune("--space", space(tmp_path), "--budget", "2", "--out", str(tmp_path / "t")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith("needs the optional extra 'tune' (Optuna): pip install 'acship[tune]'")
+    assert not (tmp_path / "t").exists()

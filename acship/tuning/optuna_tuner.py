@@ -123,8 +123,10 @@ def prepare_out(out: Path, resume: bool, force: bool) -> None:
 def tune(config: str, space: Space, budget: int, out: str | Path, sets: list | None = None,
          plugins: list | None = None, resume: bool = False, force: bool = False, progress: bool = False) -> dict:
     """Run (or resume) the study to ``budget`` trials; write OUT/tuned.toml, trials.csv, best.json."""
-    import optuna
-
+    try:
+        import optuna
+    except ImportError:
+        raise ConfigError("acship tune needs the optional extra 'tune' (Optuna): pip install 'acship[tune]'") from None
     sets, plugins, out = list(sets or []), list(plugins or []), Path(out)
     cfg = check_space(space, config, sets, plugins, budget)
     prepare_out(out, resume, force)
