@@ -17,8 +17,8 @@ else
 fi
 step "[2/4] installing $TORCH_SPEC (the longest step: a large wheel, unless pip has it already)"
 .venv/bin/python -m pip install -q --disable-pip-version-check "$TORCH_SPEC" 2>&1 | grep -v "^WARNING: Location" || true
-step "[3/4] installing acship (editable) with its dev, ray and rl extras: numpy, matplotlib, tensorboard, pytest, ray, gymnasium, stable-baselines3 ..."
-.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,ray,rl]" 2>&1 | grep -v "^WARNING: Location" || true
+step "[3/4] installing acship (editable) with its dev, ray, rl and tune extras: numpy, matplotlib, tensorboard, pytest, ray, gymnasium, stable-baselines3 ..."
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,ray,rl,tune]" 2>&1 | grep -v "^WARNING: Location" || true
 step "[4/4] checking the install"
 .venv/bin/python -c "import acship, torch; print('acship', acship.__version__, 'torch', torch.__version__)"
 step "done: run .venv/bin/acship --help (or source .venv/bin/activate, then acship --help)"

@@ -185,6 +185,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="png", help="comma-separated figure formats: png, pdf, svg")
     p.add_argument("--no-figures", action="store_true", help="tables only (default: tables and figures)")
     add_rl_parser(sp)
+    from .leaderboard import add_parser as add_leaderboard_parser
+    from .tune import add_parser as add_tune_parser
+
+    add_tune_parser(sp, _sub, _examples, _plugin, _quiet)
+    add_leaderboard_parser(sp, _sub, _examples, _plugin, _quiet)
     return ap
 
 
@@ -198,6 +203,8 @@ COMMANDS = {
     "rl": "acship.rl.cli",
     "plot": "acship.cli.plot",
     "compare": "acship.cli.compare",
+    "tune": "acship.cli.tune",
+    "leaderboard": "acship.cli.leaderboard",
 }
 
 

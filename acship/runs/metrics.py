@@ -121,6 +121,7 @@ class MetricsAccumulator:
         return (0, 1) if k >= self.k_after else (0,)
 
     def add_state(self, k: int, e: torch.Tensor) -> None:
+        e = e.detach()  # metrics are read, never differentiated: a run with gains that require grad keeps them out
         a = e.abs()
         for w in self._windows(k):
             self.sq[w] += e * e
@@ -132,6 +133,7 @@ class MetricsAccumulator:
             self.n[w] += 1
 
     def add_input(self, k: int, U: torch.Tensor) -> None:
+        U = U.detach()
         nrm2 = (U * U).sum(-1)
         for w in self._windows(k):
             self.effort[w] += self.h * nrm2

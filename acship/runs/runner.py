@@ -124,7 +124,7 @@ class Runner:
             state = torch.cat([eta_n, nu_n], -1)
             bad = alive & (~torch.isfinite(state).all(-1) | (state.abs() > bounds).any(-1))
             div_step = torch.where(bad, k + 1, div_step)
-            div_state = torch.where(bad[:, None], state, div_state)
+            div_state = torch.where(bad[:, None], state.detach(), div_state)  # read, never differentiated
             alive = alive & ~bad
             self.controller.set_alive(alive)  # from this step on nothing of a diverged ship changes
             a = alive[:, None]

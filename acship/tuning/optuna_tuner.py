@@ -1,0 +1,105 @@
+"""Optuna TPE over a search space: seeded, pruned, resumable from its SQLite storage.
+
+A trial runs the tuning ships seed by seed (:func:`acship.tuning.objective.run_chunks`) and reports
+the running mean cost after each seed; Optuna's MedianPruner stops a trial whose running mean is
+worse than the median of earlier trials at the same seed, and a trial with a diverged ship is
+pruned at once (its cost is undefined).  The budget is ``trials``: a pruned trial counts as a
+whole one, so every controller gets at most ``trials * ships`` ship-episodes.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from .objective import run_chunks
+from .space import Space, apply_values
+
+STUDY_NAME = "acship-tune"
+
+
+def require_optuna():
+    """The optuna module, or a ConfigError naming the extra to install."""
+    try:
+        import optuna
+    except ImportError:
+        raise ConfigError("--method optuna needs Optuna: pip install 'acship[tune]' (the 'tune' extra, "
+                          "optuna>=3.5)") from None
+    return optuna
+
+
+def suggest(trial, space: Space) -> dict:
+    """name -> value of one trial."""
+    out = {}
+    for p in space.params:
+        if p.integer:
+            out[p.name] = trial.suggest_int(p.name, int(math.ceil(p.low)), int(math.floor(p.high)), log=p.log)
+        else:
+            out[p.name] = trial.suggest_float(p.name, p.low, p.high, log=p.log)
+    return out
+
+
+def tune_optuna(cfg_dict: dict, space: Space, budget: int, out: Path, progress: bool = True) -> dict:
+    """Run (or resume) the study in ``out/study.db`` up to ``budget`` finished trials; returns a summary
+    (best value and params, trials complete/pruned, ship-episodes spent, wall time)."""
+    optuna = require_optuna()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = f"sqlite:///{(out / 'study.db').resolve()}"
+    sampler = optuna.samplers.TPESampler(seed=space.sampler_seed)
+    pruner = optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=0)
+    study = optuna.create_study(study_name=STUDY_NAME, storage=storage, sampler=sampler, pruner=pruner,
+                                direction="minimize", load_if_exists=True)
+    done = [t for t in study.trials if t.state.is_finished()]
+    spent = {"ship_episodes": sum(int(t.user_attrs.get("ship_episodes", 0)) for t in done)}
+    t0 = time.perf_counter()
+
+    def objective(trial):
+        values = suggest(trial, space)
+        costs, n = [], 0
+        try:
+            for step, (_seed, c) in enumerate(run_chunks(apply_values(cfg_dict, space, values), space)):
+                n += c.size
+                costs.append(c)
+                if not np.all(np.isfinite(c)):
+                    trial.set_user_attr("diverged", True)
+                    raise optuna.TrialPruned()
+                running = float(np.mean(np.concatenate(costs)))
+                trial.report(running, step)
+                if trial.should_prune():
+                    raise optuna.TrialPruned()
+        finally:
+            trial.set_user_attr("ship_episodes", n)
+            spent["ship_episodes"] += n
+        return running
+
+    def report(study, trial):
+        if not progress:
+            return
+        k = len([t for t in study.trials if t.state.is_finished()])
+        try:
+            best = f"{study.best_value:.5g}"
+        except ValueError:
+            best = "none yet"
+        state = "pruned" if trial.state.name == "PRUNED" else f"cost {trial.value:.5g}"
+        print(f"\rtune: trial {k}/{budget} {state:<18} best {best}  "
+              f"({time.perf_counter() - t0:.0f} s)", end="", file=sys.stderr, flush=True)
+
+    left = budget - len(done)
+    if left > 0:
+        study.optimize(objective, n_trials=left, callbacks=[report], catch=())
+        if progress:
+            print(file=sys.stderr)
+    trials = [t for t in study.trials if t.state.is_finished()]
+    complete = [t for t in trials if t.state.name == "COMPLETE"]
+    if not complete:
+        raise RuntimeError(f"tune: none of {len(trials)} trials finished without a diverged ship; "
+                           "narrow the search space")
+    return {"method": "optuna", "best_value": study.best_value, "best_params": dict(study.best_params),
+            "trials": len(trials), "complete": len(complete), "pruned": len(trials) - len(complete),
+            "ship_episodes": spent["ship_episodes"], "budget_ship_episodes": budget * space.ships,
+            "wall_s": time.perf_counter() - t0}
