@@ -90,8 +90,9 @@ def cmd_tune(args) -> int:
     meta = {"tuned_by": summary["method"], "best_value": summary["best_value"], "space": str(args.space),
             "tuning_seeds": space.seeds, "ship_episodes": summary["ship_episodes"]}
     _write_atomic(out / "tuned.toml", config_to_toml(tuned, extra=meta))
-    print(f"tune: {summary['method']} best cost {summary['best_value']:.5g} after {summary['trials']} "
-          f"trials ({summary['ship_episodes']} ship-episodes, {summary['wall_s']:.1f} s): "
+    unit = "steps" if summary["method"] == "gradient" else "trials"
+    print(f"tune: {summary['method']} best cost {summary['best_value']:.5g} after {summary['trials']} {unit} "
+          f"({summary['ship_episodes']} ship-episodes, {summary['wall_s']:.1f} s): "
           + ", ".join(f"{k} = {v:.5g}" for k, v in summary["best_params"].items()))
     print(f"tune: wrote {out / 'tuned.toml'} and {out / 'tuning.json'}")
     return 0

@@ -145,7 +145,7 @@ class GainVector:
 
     def values(self) -> dict:
         """name -> the gain as a float."""
-        return {p.name: float(self._gain(p)) for p in self.space.params}
+        return {p.name: float(self._gain(p).detach()) for p in self.space.params}
 
     def _gain(self, p):
         t = self.theta[p.name]
@@ -209,7 +209,7 @@ def tune_gradient(cfg_dict: dict, space: Space, budget: int, lr: float = 0.1, du
         for seed, n in zip(space.seeds, space.ships_per_seed()):
             c, _ = episode_cost(cfg_dict, space, gains, seed, n, over)
             (c * n / space.ships).backward()
-            total += float(c) * n / space.ships
+            total += float(c.detach()) * n / space.ships
             spent += n
         history.append({"iteration": it, "cost": total, **gains.values()})
         if not math.isfinite(total) or any(not torch.isfinite(t.grad).all() for t in gains.theta.values()):

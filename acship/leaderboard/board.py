@@ -1,0 +1,193 @@
+"""Score every entry on every scenario on held-out ships, paired, and write the tables.
+
+Each (scenario, entry) is one batched episode of ``ships`` ships on seed :data:`EVAL_SEED` through
+the public API.  Every random stream is drawn per (seed, stream, episode, ship) (D8,
+:mod:`acship.seeding`), so ship b meets the same disturbance and sensor noise under every
+controller: common random numbers, and each comparison is paired per ship
+(:func:`acship.studies.tables.paired_difference`).
+
+Per ship (D31, t_after = metrics.t_after): position RMSE sqrt(rmse_x^2 + rmse_y^2) and yaw RMSE
+after the transient, the maximum position error max_k ||(e_x, e_y)_k|| after it, effort
+h sum ||U||^2 and input total variation sum ||U_k - U_(k-1)|| over the run, time in saturation
+(the run's ``saturated`` array where an actuator model records one, else 0 s: ideal actuation),
+and the solve time per control step (the batched run's wall time / steps, one value per run).
+The rank of an entry is 1 + the number of entries whose paired position-RMSE difference to it is
+resolved lower (95 % interval excluding 0): unresolved differences share a rank.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+
+import numpy as np
+
+from ..studies.tables import paired_difference, summarize, verdict
+from .spec import EVAL_SEED
+
+#: (column, label, unit) of the table, in order; the first is the ranking metric
+METRICS = (
+    ("rmse_pos_after", "position RMSE after t_a", "m"),
+    ("rmse_psi_after", "yaw RMSE after t_a", "rad"),
+    ("max_pos_after", "max position error after t_a", "m"),
+    ("effort_all", "effort h sum ||U||^2", "-"),
+    ("tv_all", "input total variation", "-"),
+    ("saturation_s", "time in saturation", "s"),
+    ("solve_ms", "solve time per step", "ms"),
+)
+RANK_METRIC = METRICS[0][0]
+
+
+def build_config(scenario, entry, ships: int, seed: int = EVAL_SEED):
+    """The run config of an entry on a scenario: base, scenario overrides, entry kind and overrides,
+    then its tuned overrides for the scenario's case; returns (cfg, tuned)."""
+    from ..api import load_config
+
+    tuned_set, tuned = entry.tuned_overrides(scenario.tuned_on)
+    over = [*scenario.set, f'controller.kind="{entry.kind}"', *entry.set, *tuned_set, "record.trajectories=false"]
+    cfg = load_config(scenario.base, over, plugins=entry.plugins or None, batch=ships, seed=seed)
+    cfg.name = f"{scenario.name}-{entry.name}"
+    return cfg, tuned
+
+
+def per_ship(result) -> dict:
+    """The table's per-ship (B,) values of one run (NaN for a diverged ship)."""
+    m = result.per_ship
+    out = {"rmse_pos_after": np.hypot(m["rmse_x_after"], m["rmse_y_after"]),
+           "rmse_psi_after": np.asarray(m["rmse_psi_after"], dtype=np.float64),
+           "effort_all": np.asarray(m["effort_all"], dtype=np.float64),
+           "tv_all": np.asarray(m["tv_all"], dtype=np.float64)}
+    cfg = result.config
+    a = result.arrays
+    B = cfg.batch
+    t = np.asarray(a["t"]) if "t" in a else None
+    if t is not None and "eta" in a and "eta_d" in a:
+        e = np.asarray(a["eta_d"])[..., :2] - np.asarray(a["eta"])[..., :2]
+        after = t >= cfg.metrics.t_after - 1e-9 * cfg.sim.dt
+        with np.errstate(invalid="ignore"):
+            out["max_pos_after"] = np.nanmax(np.hypot(e[after, :, 0], e[after, :, 1]), axis=0)
+    else:
+        out["max_pos_after"] = np.full(B, np.nan)
+    if "saturated" in a:
+        sat = np.asarray(a["saturated"]).reshape(a["saturated"].shape[0], B, -1).any(-1)
+        out["saturation_s"] = sat.sum(0) * cfg.sim.dt
+    else:
+        out["saturation_s"] = np.zeros(B)
+    steps = max(int(round(cfg.sim.duration / cfg.sim.dt)), 1)
+    out["solve_ms"] = np.full(B, 1e3 * result.wall_time / steps)
+    bad = np.isnan(out["rmse_pos_after"])
+    for k in ("max_pos_after", "saturation_s"):
+        out[k] = np.where(bad, np.nan, out[k])
+    return out
+
+
+def score(scenario, entries, ships: int, progress=None) -> dict:
+    """Run every entry on one scenario; returns {"rows": [...], "per_ship": {entry: {metric: (B,)}}}."""
+    runs = {}
+    for entry in entries:
+        cfg, tuned = build_config(scenario, entry, ships)
+        from ..api import simulate
+
+        t0 = time.perf_counter()
+        res = simulate(cfg)
+        runs[entry.name] = {"values": per_ship(res), "tuned": tuned, "diverged": len(res.diverged),
+                            "wall_s": time.perf_counter() - t0, "kind": entry.kind}
+        if progress:
+            progress(f"{scenario.name}: {entry.name} ({runs[entry.name]['wall_s']:.1f} s)")
+    return rank(runs)
+
+
+def rank(runs: dict) -> dict:
+    """Summaries, the paired difference to the best (lowest mean of the rank metric) and the
+    resolved-only rank of each entry in ``runs`` ({name: {"values": {metric: (B,)}, ...}})."""
+    names = list(runs)
+    means = {n: summarize(runs[n]["values"][RANK_METRIC])["mean"] for n in names}
+    finite = [n for n in names if math.isfinite(means[n])]
+    best = min(finite, key=lambda n: means[n]) if finite else None
+    rows = []
+    for n in names:
+        v = runs[n]["values"]
+        better = 0
+        for o in names:
+            if o == n:
+                continue
+            d = paired_difference(v[RANK_METRIC], runs[o]["values"][RANK_METRIC])
+            if verdict(d) == "higher":      # n - o resolved > 0: o is resolved better
+                better += 1
+        diff = (paired_difference(v[RANK_METRIC], runs[best]["values"][RANK_METRIC])
+                if best is not None and n != best else None)
+        rows.append({"name": n, "kind": runs[n]["kind"], "tuned": runs[n]["tuned"],
+                     "diverged": runs[n]["diverged"], "rank": 1 + better,
+                     "summary": {m: summarize(v[m]) for m, _, _ in METRICS},
+                     "diff_to_best": diff, "wall_s": runs[n].get("wall_s", float("nan"))})
+    rows.sort(key=lambda r: (r["rank"], r["summary"][RANK_METRIC]["mean"]
+                             if math.isfinite(r["summary"][RANK_METRIC]["mean"]) else math.inf))
+    return {"rows": rows, "best": best, "per_ship": {n: runs[n]["values"] for n in names}}
+
+
+def _f(x: float) -> str:
+    return "nan" if not math.isfinite(x) else f"{x:.4g}"
+
+
+def _ci(s: dict) -> str:
+    if s["n"] == 0:
+        return "n/a"
+    if not math.isfinite(s["ci_low"]) or s["ci_low"] == s["ci_high"]:
+        return _f(s["mean"])
+    return f"{_f(s['mean'])} [{_f(s['ci_low'])}, {_f(s['ci_high'])}]"
+
+
+def markdown(scenario, board: dict, ships: int) -> str:
+    """The scenario's table: one row an entry, each metric mean [95 % interval], the paired
+    difference to the best on the rank metric, the resolved-only rank."""
+    head = ["rank", "controller", *(f"{lab} ({u})" for _, lab, u in METRICS),
+            "diff. to best, position RMSE (m)", "diverged"]
+    lines = [f"### {scenario.name}", "", scenario.description, "",
+             f"{ships} held-out ships, seed {EVAL_SEED}; mean [95 % interval]; t_a = metrics.t_after.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in board["rows"]:
+        d = r["diff_to_best"]
+        dtxt = "(best)" if d is None else f"{_ci(d)} {verdict(d)}"
+        name = r["name"] + ("" if r["tuned"] else " (untuned)")
+        cells = [str(r["rank"]), name, *(_ci(r["summary"][m]) for m, _, _ in METRICS), dtxt,
+                 f"{r['diverged']}/{ships}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def per_ship_csv(board: dict) -> str:
+    """CSV of every entry's per-ship values: controller, ship, metric columns."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    cols = [m for m, _, _ in METRICS]
+    w.writerow(["controller", "ship", *cols])
+    for name, vals in board["per_ship"].items():
+        for b in range(len(vals[RANK_METRIC])):
+            w.writerow([name, b, *(f"{float(vals[c][b]):.9g}" for c in cols)])
+    return buf.getvalue()
+
+
+def figure(scenario, board: dict, path) -> None:
+    """One figure per scenario: position RMSE after t_a (mean and 95 % interval) and effort, by rank."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = board["rows"]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 0.5 * len(rows) + 1.6))
+    for ax, (m, lab, unit) in zip(axes, (METRICS[0], METRICS[3])):
+        y = np.arange(len(rows))[::-1]
+        mean = [r["summary"][m]["mean"] for r in rows]
+        lo = [r["summary"][m]["mean"] - r["summary"][m]["ci_low"] for r in rows]
+        hi = [r["summary"][m]["ci_high"] - r["summary"][m]["mean"] for r in rows]
+        ax.barh(y, mean, xerr=[lo, hi], color="C0", alpha=0.7, capsize=3)
+        ax.set_yticks(y, [f"{r['rank']}. {r['name']}" for r in rows])
+        ax.set_xlabel(f"{lab} ({unit})")
+    axes[1].set_yticklabels([])
+    fig.suptitle(f"{scenario.name}: mean and 95 % interval over held-out ships")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,142 @@
+"""Leaderboard inputs as data: scenarios (TOML, one a file) and entries (the controllers compared).
+
+A scenario file::
+
+    name = "case1-shifted"
+    description = "case 1 with Delta x 2, eq. 53 x 2 and a 20 % heavier ship"
+    base = "case1_tdc"           # a packaged preset or a config path (relative to this file): ship, sea, path
+    tuned_on = "case1"           # which tuned gains of an entry apply (the case they were tuned on)
+    set = ["disturbance.delta_scale=2"]
+
+An entries file holds ``[[entry]]`` tables::
+
+    [[entry]]
+    name = "tdc-tuned"
+    kind = "tdc"                 # controller.kind; any registered controller
+    set = []                     # overrides of this entry, after the scenario's
+    plugins = []                 # files registering the controller (e.g. examples/pid_controller.py)
+    [entry.tuned]                # tuned_on -> a folder written by acship tune (its tuning.json)
+    case1 = "research/leaderboard/tuned/tdc-case1"
+
+An entry with no tuned folder for a scenario's ``tuned_on`` runs at its defaults and is flagged
+untuned in the table.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..config import preset_path
+from ..config.load import read_toml
+from ..errors import ConfigError
+
+#: the held-out evaluation seed: no tuner may use it (acship.tuning.space.EVAL_SEED)
+EVAL_SEED = 1000
+SCENARIO_DIR = Path("research/leaderboard/scenarios")
+
+
+@dataclass
+class Scenario:
+    """A named condition: a base config plus overrides, and the case whose tuned gains apply."""
+
+    name: str
+    base: str
+    tuned_on: str
+    set: list = field(default_factory=list)
+    description: str = ""
+    source: str = ""
+
+
+@dataclass
+class Entry:
+    """A controller on the leaderboard: its kind, overrides, plugins, tuned folders by case."""
+
+    name: str
+    kind: str
+    set: list = field(default_factory=list)
+    plugins: list = field(default_factory=list)
+    tuned: dict = field(default_factory=dict)
+
+    def tuned_overrides(self, case: str) -> tuple[list, bool]:
+        """(the overrides of the tuned folder for ``case``, whether it was tuned)."""
+        folder = self.tuned.get(case)
+        if folder is None:
+            return [], False
+        path = Path(folder) / "tuning.json"
+        if not path.is_file():
+            raise ConfigError(f"entry {self.name!r}: tuned.{case} = {folder!r} holds no tuning.json "
+                              "(write one with acship tune)")
+        return list(json.loads(path.read_text())["overrides"]), True
+
+
+def _strings(where: str, v) -> list:
+    if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+        raise ConfigError(f"{where}: expected a list of strings, got {v!r}")
+    return v
+
+
+def scenario_path(name_or_path: str, folder: Path = SCENARIO_DIR) -> Path:
+    """A scenario file from a path or a name in ``folder``; a one-line ConfigError if neither exists."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or "/" in name_or_path:
+        if not p.is_file():
+            raise ConfigError(f"scenario {name_or_path!r} does not exist")
+        return p
+    p = folder / f"{name_or_path}.toml"
+    if not p.is_file():
+        known = ", ".join(sorted(x.stem for x in folder.glob("*.toml"))) or "none"
+        raise ConfigError(f"scenario {name_or_path!r} does not exist (no {p}); known: {known}")
+    return p
+
+
+def load_scenario(name_or_path: str, folder: Path = SCENARIO_DIR) -> Scenario:
+    """A checked scenario."""
+    path = scenario_path(name_or_path, folder)
+    data, _ = read_toml(path, "scenario")
+    allowed = {"name", "base", "tuned_on", "set", "description"}
+    for k in data:
+        if k not in allowed:
+            raise ConfigError(f"{path}: unknown key {k!r}; allowed: {', '.join(sorted(allowed))}")
+    for k in ("name", "base", "tuned_on"):
+        if not isinstance(data.get(k), str) or not data[k]:
+            raise ConfigError(f"{path}: {k}: expected a non-empty string")
+    base = data["base"]
+    if base.endswith(".toml"):
+        b = (path.parent / base)
+        if not b.is_file():
+            raise ConfigError(f"{path}: base {base!r} does not exist")
+        base = str(b)
+    else:
+        try:
+            base = str(preset_path(base))
+        except (ConfigError, ValueError, FileNotFoundError) as exc:
+            raise ConfigError(f"{path}: base: {exc}") from None
+    return Scenario(data["name"], base, data["tuned_on"], _strings(f"{path}: set", data.get("set", [])),
+                    str(data.get("description", "")), str(path))
+
+
+def load_entries(path: str | Path) -> list[Entry]:
+    """The checked ``[[entry]]`` list of an entries file."""
+    data, _ = read_toml(path, "entries file")
+    rows = data.get("entry")
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError(f"{path}: expected one or more [[entry]] tables")
+    out, seen = [], set()
+    for i, r in enumerate(rows):
+        where = f"{path}: entry[{i}]"
+        for k in r:
+            if k not in ("name", "kind", "set", "plugins", "tuned"):
+                raise ConfigError(f"{where}: unknown key {k!r}; allowed: kind, name, plugins, set, tuned")
+        if not isinstance(r.get("name"), str) or not isinstance(r.get("kind"), str):
+            raise ConfigError(f"{where}: name and kind must be strings")
+        if r["name"] in seen:
+            raise ConfigError(f"{where}: name {r['name']!r} repeated")
+        seen.add(r["name"])
+        tuned = r.get("tuned", {})
+        if not isinstance(tuned, dict) or not all(isinstance(v, str) for v in tuned.values()):
+            raise ConfigError(f"{where}: tuned: expected a table of case = folder")
+        out.append(Entry(r["name"], r["kind"], _strings(f"{where}.set", r.get("set", [])),
+                         _strings(f"{where}.plugins", r.get("plugins", [])), dict(tuned)))
+    return out
