@@ -6,12 +6,11 @@ import sys
 
 import pytest
 import torch
+from conftest import CONFIGS, ROOT
 
 from acship.cli import main
 from acship.config.load import config_to_dict
 from acship.errors import ConfigError
-
-from conftest import CONFIGS, ROOT
 
 CASE1 = str(CONFIGS / "case1_tdc.toml")
 PID = str(ROOT / "examples" / "pid_controller.py")
