@@ -1,0 +1,83 @@
+"""acship leaderboard: the resolved-only rank, the paired table against per-ship values, bad input."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from acship.cli import main
+from acship.leaderboard.board import rank
+
+from conftest import ROOT
+
+
+def _runs(**values):
+    return {n: {"values": {"rmse_pos_after": np.asarray(v, float), "rmse_psi_after": np.asarray(v, float),
+                           "max_pos_after": np.asarray(v, float), "effort_all": np.asarray(v, float),
+                           "tv_all": np.asarray(v, float), "saturation_s": np.zeros(len(v)),
+                           "solve_ms": np.ones(len(v))},
+                "tuned": True, "diverged": 0, "kind": "x"} for n, v in values.items()}
+
+
+def test_rank_counts_only_resolved_differences():
+    a = [1.0, 2.0, 3.0, 4.0]
+    board = rank(_runs(A=a, B=[x + 1.0 for x in a],                    # B - A = 1 on every ship: resolved
+                       C=[x + d for x, d in zip(a, (0.1, -0.1, 0.1, -0.1))]))   # C - A: mean 0, unresolved
+    r = {row["name"]: row for row in board["rows"]}
+    assert (r["A"]["rank"], r["C"]["rank"], r["B"]["rank"]) == (1, 1, 3)   # B: A and C resolved better
+    assert board["best"] == "A" and r["A"]["diff_to_best"] is None
+    assert r["B"]["diff_to_best"]["mean"] == pytest.approx(1.0)
+    # C - A = (0.1, -0.1, 0.1, -0.1): mean 0, std 0.11547, t_0.975,3 = 3.18245 -> half-width 0.18373
+    d = r["C"]["diff_to_best"]
+    assert d["ci_high"] == pytest.approx(3.182446305 * 0.1154700538 / 2, rel=1e-6)
+
+
+def _entries(tmp_path):
+    p = tmp_path / "entries.toml"
+    p.write_text('[[entry]]\nname = "tdc-paper"\nkind = "tdc"\n\n'
+                 '[[entry]]\nname = "tdc-kp3"\nkind = "tdc"\nset = ["controller.kp=[3.0, 3.0, 3.0]"]\n')
+    return str(p)
+
+
+def test_leaderboard_tables_are_paired_on_heldout_ships(tmp_path):
+    out = tmp_path / "lb"
+    scen = ROOT / "research" / "leaderboard" / "scenarios" / "case1.toml"
+    assert main(["leaderboard", str(scen), "--entries", _entries(tmp_path), "--ships", "3", "--out", str(out),
+                 "-q"]) == 0
+    rows = list(csv.DictReader(open(out / "case1" / "per_ship.csv")))
+    assert len(rows) == 2 * 3 and (out / "case1" / "figure.png").stat().st_size > 0
+    v = {n: np.array([float(r["rmse_pos_after"]) for r in rows if r["controller"] == n])
+         for n in ("tdc-paper", "tdc-kp3")}
+    # common random numbers: the paper TDC's ships are those of a direct run of seed 1000
+    import acship
+
+    res = acship.simulate(acship.load_config("case1_tdc", batch=3, seed=1000))
+    np.testing.assert_allclose(v["tdc-paper"], np.hypot(res.per_ship["rmse_x_after"], res.per_ship["rmse_y_after"]),
+                               rtol=1e-8)
+    for r in rows:   # max ||e|| >= RMS ||e|| over the same window; ideal actuation: no saturation
+        assert float(r["max_pos_after"]) >= float(r["rmse_pos_after"]) and float(r["saturation_s"]) == 0.0
+    worse = max(v, key=lambda n: v[n].mean())
+    best = min(v, key=lambda n: v[n].mean())
+    d = v[worse] - v[best]
+    table = (out / "case1" / "table.md").read_text()
+    assert f"{d.mean():.4g} [" in table     # the paired difference to the best, from the per-ship values
+    assert math.isfinite(d.std(ddof=1))
+
+
+def test_unknown_scenario_one_line_exit_2(tmp_path, capsys):
+    out = tmp_path / "lb"
+    assert main(["leaderboard", "case9", "--out", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "scenario 'case9' does not exist" in err and "known: case1" in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_unknown_entry_and_missing_tuned_folder(tmp_path, capsys):
+    out = tmp_path / "lb"
+    assert main(["leaderboard", "case1", "--only", "nope", "--out", str(out), "-q"]) == 2
+    assert "--only: no entry 'nope'" in capsys.readouterr().err
+    p = tmp_path / "e.toml"
+    p.write_text('[[entry]]\nname = "t"\nkind = "tdc"\n[entry.tuned]\ncase1 = "no/such/folder"\n')
+    assert main(["leaderboard", "case1", "--entries", str(p), "--out", str(out), "-q"]) == 2
+    assert "holds no tuning.json" in capsys.readouterr().err and not out.exists()
