@@ -5,11 +5,10 @@ import math
 
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from acship.cli import main
 from acship.leaderboard.board import rank
-
-from conftest import ROOT
 
 
 def _runs(**values):
