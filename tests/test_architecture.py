@@ -18,7 +18,7 @@ LAYERS = {
     "plant": 2,
     "control": 3, "learning": 3, "estimation": 3,
     "runs": 4, "fused": 4,
-    "studies": 5, "bench": 5, "rl": 5,
+    "studies": 5, "bench": 5, "rl": 5, "tuning": 5, "leaderboard": 5,
     "cli": 6,
     "api": 7, "__init__": 7, "__main__": 7,
 }

@@ -43,7 +43,7 @@ def _write_atomic(path: Path, text: str) -> None:
 def cmd_tune(args) -> int:
     import sys
 
-    from ..api import load_config
+    from ..config import load_config
     from ..config.load import config_to_dict, config_to_toml
     from ..tuning import apply_values, load_space
 
@@ -66,7 +66,10 @@ def cmd_tune(args) -> int:
         raise ConfigError(f"--out {str(out)!r} is a file; expected a folder")
     cfg_dict = config_to_dict(cfg)
     out.mkdir(parents=True, exist_ok=True)
-    progress = not args.no_progress and sys.stderr.isatty()
+    def progress(line: str) -> None:
+        print(f"\rtune: {line}", end="", file=sys.stderr, flush=True)
+
+    progress = progress if not args.no_progress and sys.stderr.isatty() else None
     if args.method == "optuna":
         from ..tuning.optuna_tuner import tune_optuna
 
@@ -75,6 +78,8 @@ def cmd_tune(args) -> int:
         from ..tuning.gradient import tune_gradient
 
         summary = tune_gradient(cfg_dict, space, args.budget, lr=args.lr, duration=args.duration, progress=progress)
+    if progress is not None:
+        print(file=sys.stderr)
     tuned = load_config(apply_values(cfg_dict, space, summary["best_params"]))
     overrides = []
     tuned_dict = config_to_dict(tuned)

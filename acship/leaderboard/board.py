@@ -43,7 +43,7 @@ RANK_METRIC = METRICS[0][0]
 def build_config(scenario, entry, ships: int, seed: int = EVAL_SEED):
     """The run config of an entry on a scenario: base, scenario overrides, entry kind and overrides,
     then its tuned overrides for the scenario's case; returns (cfg, tuned)."""
-    from ..api import load_config
+    from ..config import load_config
 
     tuned_set, tuned = entry.tuned_overrides(scenario.tuned_on)
     over = [*scenario.set, f'controller.kind="{entry.kind}"', *entry.set, *tuned_set, "record.trajectories=false"]
@@ -88,7 +88,7 @@ def score(scenario, entries, ships: int, progress=None) -> dict:
     runs = {}
     for entry in entries:
         cfg, tuned = build_config(scenario, entry, ships)
-        from ..api import simulate
+        from ..runs.runner import simulate
 
         t0 = time.perf_counter()
         res = simulate(cfg)

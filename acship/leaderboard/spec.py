@@ -32,8 +32,6 @@ from ..config import preset_path
 from ..config.load import read_toml
 from ..errors import ConfigError
 
-#: the held-out evaluation seed: no tuner may use it (acship.tuning.space.EVAL_SEED)
-EVAL_SEED = 1000
 SCENARIO_DIR = Path("research/leaderboard/scenarios")
 
 

@@ -25,7 +25,6 @@ where its gains live.
 from __future__ import annotations
 
 import math
-import sys
 import time
 
 import numpy as np
@@ -179,7 +178,9 @@ class GainVector:
 def episode_cost(cfg_dict: dict, space: Space, gains: GainVector, seed: int, ships: int,
                  overrides=()) -> tuple[torch.Tensor, object]:
     """(differentiable cost, RunResult) of one eager episode of ``ships`` ships on ``seed``."""
-    from ..api import CONTROLLERS, load_config, simulate
+    from ..config import load_config
+    from ..control.base import CONTROLLERS
+    from ..runs.runner import simulate
 
     cfg = load_config(cfg_dict, list(overrides), batch=ships, seed=seed)
     inner = CONTROLLERS.get(cfg.controller.kind).from_config(cfg)
@@ -192,7 +193,7 @@ def episode_cost(cfg_dict: dict, space: Space, gains: GainVector, seed: int, shi
 
 
 def tune_gradient(cfg_dict: dict, space: Space, budget: int, lr: float = 0.1, duration: float | None = None,
-                  progress: bool = True) -> dict:
+                  progress=None) -> dict:
     """``budget`` Adam steps, each on ``space.ships`` ships over the tuning seeds (gradients summed
     seed by seed, weighted by ships); returns the best iterate's values and its full-episode cost."""
     from .objective import run_chunks
@@ -216,11 +217,8 @@ def tune_gradient(cfg_dict: dict, space: Space, budget: int, lr: float = 0.1, du
             break
         opt.step()
         gains.project()
-        if progress:
-            print(f"\rtune: step {it + 1}/{budget} cost {total:.5g}  ({time.perf_counter() - t0:.0f} s)",
-                  end="", file=sys.stderr, flush=True)
-    if progress:
-        print(file=sys.stderr)
+        if progress is not None:
+            progress(f"step {it + 1}/{budget} cost {total:.5g}  ({time.perf_counter() - t0:.0f} s)")
     finite = [h for h in history if math.isfinite(h["cost"])]
     if not finite:
         raise RuntimeError("tune: the gradient tuner's first episode diverged; start from other gains")

@@ -40,7 +40,8 @@ def cost_of(metrics: dict, weights: dict) -> np.ndarray:
 def run_chunks(cfg_dict: dict, space, overrides=()):
     """Yield (seed, per-ship cost (b,)) for each tuning seed in turn, so that a caller can report the
     running mean and stop early (pruning).  Every chunk is one batched episode of the public API."""
-    from ..api import load_config, simulate
+    from ..config import load_config
+    from ..runs.runner import simulate
 
     for seed, n in zip(space.seeds, space.ships_per_seed()):
         cfg = load_config(cfg_dict, list(overrides), batch=n, seed=seed)

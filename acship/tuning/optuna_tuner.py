@@ -10,7 +10,6 @@ whole one, so every controller gets at most ``trials * ships`` ship-episodes.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -44,9 +43,10 @@ def suggest(trial, space: Space) -> dict:
     return out
 
 
-def tune_optuna(cfg_dict: dict, space: Space, budget: int, out: Path, progress: bool = True) -> dict:
+def tune_optuna(cfg_dict: dict, space: Space, budget: int, out: Path, progress=None) -> dict:
     """Run (or resume) the study in ``out/study.db`` up to ``budget`` finished trials; returns a summary
-    (best value and params, trials complete/pruned, ship-episodes spent, wall time)."""
+    (best value and params, trials complete/pruned, ship-episodes spent, wall time).  ``progress``, if
+    given, is called with one line after each trial."""
     optuna = require_optuna()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = f"sqlite:///{(out / 'study.db').resolve()}"
@@ -78,7 +78,7 @@ def tune_optuna(cfg_dict: dict, space: Space, budget: int, out: Path, progress: 
         return running
 
     def report(study, trial):
-        if not progress:
+        if progress is None:
             return
         k = len([t for t in study.trials if t.state.is_finished()])
         try:
@@ -86,14 +86,11 @@ def tune_optuna(cfg_dict: dict, space: Space, budget: int, out: Path, progress: 
         except ValueError:
             best = "none yet"
         state = "pruned" if trial.state.name == "PRUNED" else f"cost {trial.value:.5g}"
-        print(f"\rtune: trial {k}/{budget} {state:<18} best {best}  "
-              f"({time.perf_counter() - t0:.0f} s)", end="", file=sys.stderr, flush=True)
+        progress(f"trial {k}/{budget} {state:<18} best {best}  ({time.perf_counter() - t0:.0f} s)")
 
     left = budget - len(done)
     if left > 0:
         study.optimize(objective, n_trials=left, callbacks=[report], catch=())
-        if progress:
-            print(file=sys.stderr)
     trials = [t for t in study.trials if t.state.is_finished()]
     complete = [t for t in trials if t.state.name == "COMPLETE"]
     if not complete:
