@@ -91,12 +91,17 @@ def tune_optuna(cfg_dict: dict, space: Space, budget: int, out: Path, progress=N
     left = budget - len(done)
     if left > 0:
         study.optimize(objective, n_trials=left, callbacks=[report], catch=())
-    trials = [t for t in study.trials if t.state.is_finished()]
+    # the budget is the first `budget` finished trials, also of a study that ran on beyond it
+    trials = sorted((t for t in study.trials if t.state.is_finished()), key=lambda t: t.number)[:budget]
     complete = [t for t in trials if t.state.name == "COMPLETE"]
     if not complete:
         raise RuntimeError(f"tune: none of {len(trials)} trials finished without a diverged ship; "
                            "narrow the search space")
-    return {"method": "optuna", "best_value": study.best_value, "best_params": dict(study.best_params),
+    best = min(complete, key=lambda t: t.value)
+    spent["ship_episodes"] = sum(int(t.user_attrs.get("ship_episodes", 0)) for t in trials)
+    return {"method": "optuna", "best_value": best.value, "best_params": dict(best.params),
+            "best_trial": best.number,
             "trials": len(trials), "complete": len(complete), "pruned": len(trials) - len(complete),
             "ship_episodes": spent["ship_episodes"], "budget_ship_episodes": budget * space.ships,
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": sum((t.datetime_complete - t.datetime_start).total_seconds() for t in trials),
+            "wall_s_this_call": time.perf_counter() - t0}
