@@ -31,6 +31,7 @@ from pathlib import Path
 from ..config import preset_path
 from ..config.load import read_toml
 from ..errors import ConfigError
+from ..tuning.space import EVAL_SEED  # noqa: F401  (re-exported: the held-out seed no tuner may use)
 
 SCENARIO_DIR = Path("research/leaderboard/scenarios")
 
