@@ -12,7 +12,8 @@ from acship.leaderboard.board import rank
 
 
 def _runs(**values):
-    return {n: {"values": {"rmse_pos_after": np.asarray(v, float), "rmse_psi_after": np.asarray(v, float),
+    return {n: {"values": {"cost": np.asarray(v, float), "rmse_pos_after": np.asarray(v, float),
+                           "rmse_psi_after": np.asarray(v, float),
                            "max_pos_after": np.asarray(v, float), "effort_all": np.asarray(v, float),
                            "tv_all": np.asarray(v, float), "saturation_s": np.zeros(len(v)),
                            "solve_ms": np.ones(len(v))},
@@ -48,6 +49,7 @@ def test_leaderboard_tables_are_paired_on_heldout_ships(tmp_path):
     assert len(rows) == 2 * 3 and (out / "case1" / "figure.png").stat().st_size > 0
     v = {n: np.array([float(r["rmse_pos_after"]) for r in rows if r["controller"] == n])
          for n in ("tdc-paper", "tdc-kp3")}
+    cost = {n: np.array([float(r["cost"]) for r in rows if r["controller"] == n]) for n in v}
     # common random numbers: the paper TDC's ships are those of a direct run of seed 1000
     import acship
 
@@ -56,12 +58,16 @@ def test_leaderboard_tables_are_paired_on_heldout_ships(tmp_path):
                                rtol=1e-8)
     for r in rows:   # max ||e|| >= RMS ||e|| over the same window; ideal actuation: no saturation
         assert float(r["max_pos_after"]) >= float(r["rmse_pos_after"]) and float(r["saturation_s"]) == 0.0
-    worse = max(v, key=lambda n: v[n].mean())
-    best = min(v, key=lambda n: v[n].mean())
-    d = v[worse] - v[best]
+    # the default tuning cost, recomputed from the CSV's columns (D31 effort and total variation)
+    tv = {n: np.array([float(r["tv_all"]) for r in rows if r["controller"] == n]) for n in v}
+    eff = {n: np.array([float(r["effort_all"]) for r in rows if r["controller"] == n]) for n in v}
+    for n in v:
+        np.testing.assert_allclose(cost[n], v[n] + 1e-6 * eff[n] + 1e-4 * tv[n], rtol=1e-7)
+    worse = max(v, key=lambda n: cost[n].mean())
+    best = min(v, key=lambda n: cost[n].mean())
     table = (out / "case1" / "table.md").read_text()
-    assert f"{d.mean():.4g} [" in table     # the paired difference to the best, from the per-ship values
-    assert math.isfinite(d.std(ddof=1))
+    for d in (cost[worse] - cost[best], v[worse] - v[best]):   # paired differences to the best, per ship
+        assert f"{d.mean():.4g} [" in table and math.isfinite(d.std(ddof=1))
 
 
 def test_unknown_scenario_one_line_exit_2(tmp_path, capsys):

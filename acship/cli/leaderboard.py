@@ -70,7 +70,7 @@ def cmd_leaderboard(args) -> int:
         md.append(table + f"\n![{s.name}]({s.name}/figure.png)\n")
         summary[s.name] = {"best": board["best"], "wall_s": time.perf_counter() - ts,
                            "rows": [{k: r[k] for k in ("name", "kind", "rank", "tuned", "diverged", "summary",
-                                                        "diff_to_best")} for r in board["rows"]]}
+                                                        "diff_to_best", "diff_pos_to_best")} for r in board["rows"]]}
     wall = time.perf_counter() - t0
     cmd = "acship leaderboard " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["leaderboard"] else ""
     head = (f"# Leaderboard\n\nCommand: `{cmd}`\n\nCompute: {wall:.0f} s for {len(scenarios)} scenarios x "

@@ -11,8 +11,10 @@ after the transient, the maximum position error max_k ||(e_x, e_y)_k|| after it,
 h sum ||U||^2 and input total variation sum ||U_k - U_(k-1)|| over the run, time in saturation
 (the run's ``saturated`` array where an actuator model records one, else 0 s: ideal actuation),
 and the solve time per control step (the batched run's wall time / steps, one value per run).
-The rank of an entry is 1 + the number of entries whose paired position-RMSE difference to it is
-resolved lower (95 % interval excluding 0): unresolved differences share a rank.
+The cost is the default tuning cost (:data:`acship.tuning.DEFAULT_COST`: position RMSE after
+t_a + 1e-6 effort + 1e-4 total variation), the quantity every entry was tuned for.  The rank of an
+entry is 1 + the number of entries whose paired cost difference to it is resolved lower (95 %
+interval excluding 0): unresolved differences share a rank.
 """
 
 from __future__ import annotations
@@ -29,21 +31,25 @@ from .spec import EVAL_SEED
 
 #: (column, label, unit) of the table, in order; the first is the ranking metric
 METRICS = (
+    ("cost", "cost", "-"),
     ("rmse_pos_after", "position RMSE after t_a", "m"),
     ("rmse_psi_after", "yaw RMSE after t_a", "rad"),
     ("max_pos_after", "max position error after t_a", "m"),
-    ("effort_all", "effort h sum ||U||^2", "-"),
+    ("effort_all", "effort h sum U^2", "-"),
     ("tv_all", "input total variation", "-"),
     ("saturation_s", "time in saturation", "s"),
     ("solve_ms", "solve time per step", "ms"),
 )
 RANK_METRIC = METRICS[0][0]
+#: the second paired difference shown: to the same best entry, in position RMSE
+POS_METRIC = "rmse_pos_after"
 
 
 def build_config(scenario, entry, ships: int, seed: int = EVAL_SEED):
     """The run config of an entry on a scenario: base, scenario overrides, entry kind and overrides,
     then its tuned overrides for the scenario's case; returns (cfg, tuned)."""
     from ..config import load_config
+    from ..rl import policy as _policy  # noqa: F401  (registers controller.kind = "policy": an RL residual)
 
     tuned_set, tuned = entry.tuned_overrides(scenario.tuned_on)
     over = [*scenario.set, f'controller.kind="{entry.kind}"', *entry.set, *tuned_set, "record.trajectories=false"]
@@ -77,6 +83,10 @@ def per_ship(result) -> dict:
         out["saturation_s"] = np.zeros(B)
     steps = max(int(round(cfg.sim.duration / cfg.sim.dt)), 1)
     out["solve_ms"] = np.full(B, 1e3 * result.wall_time / steps)
+    from ..tuning.objective import cost_of, per_ship_metrics
+    from ..tuning.space import DEFAULT_COST
+
+    out["cost"] = cost_of(per_ship_metrics(result), DEFAULT_COST)
     bad = np.isnan(out["rmse_pos_after"])
     for k in ("max_pos_after", "saturation_s"):
         out[k] = np.where(bad, np.nan, out[k])
@@ -118,10 +128,12 @@ def rank(runs: dict) -> dict:
                 better += 1
         diff = (paired_difference(v[RANK_METRIC], runs[best]["values"][RANK_METRIC])
                 if best is not None and n != best else None)
+        diff_pos = (paired_difference(v[POS_METRIC], runs[best]["values"][POS_METRIC])
+                    if best is not None and n != best else None)
         rows.append({"name": n, "kind": runs[n]["kind"], "tuned": runs[n]["tuned"],
                      "diverged": runs[n]["diverged"], "rank": 1 + better,
                      "summary": {m: summarize(v[m]) for m, _, _ in METRICS},
-                     "diff_to_best": diff, "wall_s": runs[n].get("wall_s", float("nan"))})
+                     "diff_to_best": diff, "diff_pos_to_best": diff_pos, "wall_s": runs[n].get("wall_s", float("nan"))})
     rows.sort(key=lambda r: (r["rank"], r["summary"][RANK_METRIC]["mean"]
                              if math.isfinite(r["summary"][RANK_METRIC]["mean"]) else math.inf))
     return {"rows": rows, "best": best, "per_ship": {n: runs[n]["values"] for n in names}}
@@ -143,15 +155,17 @@ def markdown(scenario, board: dict, ships: int) -> str:
     """The scenario's table: one row an entry, each metric mean [95 % interval], the paired
     difference to the best on the rank metric, the resolved-only rank."""
     head = ["rank", "controller", *(f"{lab} ({u})" for _, lab, u in METRICS),
-            "diff. to best, position RMSE (m)", "diverged"]
+            "diff. to best: cost", "diff. to best: position RMSE (m)", "diverged"]
     lines = [f"### {scenario.name}", "", scenario.description, "",
-             f"{ships} held-out ships, seed {EVAL_SEED}; mean [95 % interval]; t_a = metrics.t_after.", "",
+             f"{ships} held-out ships, seed {EVAL_SEED}; mean [95 % interval]; t_a = metrics.t_after; cost = "
+             "position RMSE after t_a + 1e-6 effort + 1e-4 total variation (the tuning cost, docs/TUNING.md); "
+             "rank = 1 + the entries resolved lower in cost; diff. = entry - best, paired per ship.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in board["rows"]:
-        d = r["diff_to_best"]
-        dtxt = "(best)" if d is None else f"{_ci(d)} {verdict(d)}"
+        dtxt = ["(best)" if d is None else f"{_ci(d)} {verdict(d)}"
+                for d in (r["diff_to_best"], r["diff_pos_to_best"])]
         name = r["name"] + ("" if r["tuned"] else " (untuned)")
-        cells = [str(r["rank"]), name, *(_ci(r["summary"][m]) for m, _, _ in METRICS), dtxt,
+        cells = [str(r["rank"]), name, *(_ci(r["summary"][m]) for m, _, _ in METRICS), *dtxt,
                  f"{r['diverged']}/{ships}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -170,7 +184,7 @@ def per_ship_csv(board: dict) -> str:
 
 
 def figure(scenario, board: dict, path) -> None:
-    """One figure per scenario: position RMSE after t_a (mean and 95 % interval) and effort, by rank."""
+    """One figure per scenario: cost and position RMSE after t_a (mean and 95 % interval), by rank."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -178,7 +192,7 @@ def figure(scenario, board: dict, path) -> None:
 
     rows = board["rows"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 0.5 * len(rows) + 1.6))
-    for ax, (m, lab, unit) in zip(axes, (METRICS[0], METRICS[3])):
+    for ax, (m, lab, unit) in zip(axes, (METRICS[0], METRICS[1])):
         y = np.arange(len(rows))[::-1]
         mean = [r["summary"][m]["mean"] for r in rows]
         lo = [r["summary"][m]["mean"] - r["summary"][m]["ci_low"] for r in rows]
