@@ -2,6 +2,7 @@
 tuner's derivative against central finite differences."""
 
 import json
+import math
 import sys
 
 import pytest
@@ -158,3 +159,25 @@ def test_gradient_refuses_what_it_cannot_tune(tmp_path, capsys):
 
         check_gradient_space(load_space(_space(tmp_path, '[params."controller.kp"]\nlow = 1\nhigh = 8\nint = true\n'),
                                         _cfg()))
+
+
+def test_gradient_cli_steps_downhill_and_writes_the_tuned_config(tmp_path):
+    """Two Adam steps of 1% (lr 0.01 on log kp, log kd): the first lowers the cost of the 1 s episode
+    (a smooth cost, a step along minus the gradient); the budget in ship-episodes is recorded."""
+    space = _space(tmp_path, '[cost]\nrmse_pos_after = 1.0\neffort_all = 1e-3\n' + KP
+                   + '[params."controller.kd"]\nlow = 0.5\nhigh = 8.0\nlog = true\n',
+                   head="[tuning]\nseeds = [0]\nships = 2\n")
+    out = tmp_path / "g"
+    sets = sum((["--set", s] for s in SHORT), [])
+    assert main(["tune", CASE1, "--space", space, "--budget", "2", "--method", "gradient", "--lr", "0.01",
+                 "--out", str(out), "-q", *sets]) == 0
+    s = json.loads((out / "tuning.json").read_text())
+    h = s["history"]
+    assert len(h) == 2 and s["ship_episodes"] == 4 and s["budget_ship_episodes"] == 4
+    assert h[1]["cost"] < h[0]["cost"]
+    assert h[1]["controller.kp"] == pytest.approx(2.0 * math.exp(0.01), rel=1e-3) or \
+        h[1]["controller.kp"] == pytest.approx(2.0 * math.exp(-0.01), rel=1e-3)    # Adam's first step: lr
+    import acship
+
+    kd = s["best_params"]["controller.kd"]
+    assert acship.load_config(str(out / "tuned.toml")).controller.kd == [pytest.approx(kd)] * 3
