@@ -107,6 +107,8 @@ def test_optuna_budget_resume_and_tuned_config(tmp_path):
     tuned = acship.load_config(str(out / "tuned.toml"))
     assert tuned.controller.kp == [pytest.approx(best["controller.kp"])] * 3
     assert f"controller.kd={json.dumps(tuned.controller.kd)}" in s["overrides"]
+    other = _space(tmp_path, KP)                        # another space: not a resume of this study
+    assert main(["tune", CASE1, "--space", other, "--budget", "6", "--out", str(out), "-q", *sets]) == 2
 
 
 def test_gradient_matches_central_differences(tmp_path):

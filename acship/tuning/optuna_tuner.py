@@ -54,6 +54,17 @@ def tune_optuna(cfg_dict: dict, space: Space, budget: int, out: Path, progress=N
     pruner = optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=0)
     study = optuna.create_study(study_name=STUDY_NAME, storage=storage, sampler=sampler, pruner=pruner,
                                 direction="minimize", load_if_exists=True)
+    # a study resumes only with the search space and config it began with
+    import json
+
+    key = json.dumps({"space": [p.__dict__ for p in space.params], "cost": space.cost, "seeds": space.seeds,
+                      "ships": space.ships, "config": cfg_dict}, sort_keys=True, default=str)
+    have = study.user_attrs.get("setup")
+    if have is None:
+        study.set_user_attr("setup", key)
+    elif have != key:
+        raise ConfigError(f"--out {str(out)!r} holds a study of another config or search space; "
+                          "choose another folder to start a new one")
     done = [t for t in study.trials if t.state.is_finished()]
     spent = {"ship_episodes": sum(int(t.user_attrs.get("ship_episodes", 0)) for t in done)}
     t0 = time.perf_counter()
