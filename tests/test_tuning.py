@@ -147,7 +147,7 @@ def test_gradient_cost_effort_equals_d31(tmp_path):
     sp = load_space(_space(tmp_path, '[cost]\neffort_all = 1.0\n' + KP), cfg)
     d = config_to_dict(cfg)
     c, res = episode_cost(d, sp, GainVector(sp, d), seed=5, ships=3)
-    assert float(c) == pytest.approx(res.per_ship["effort_all"].mean(), rel=1e-12)
+    assert float(c.detach()) == pytest.approx(res.per_ship["effort_all"].mean(), rel=1e-12)
 
 
 def test_gradient_refuses_what_it_cannot_tune(tmp_path, capsys):
