@@ -200,6 +200,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="csv", help="file format: csv")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: RUN/export)")
     add_rl_parser(sp)
+    from .leaderboard import add_parser as add_leaderboard_parser
+    from .tune import add_parser as add_tune_parser
+
+    add_tune_parser(sp, _sub, _examples, _plugin, _quiet)
+    add_leaderboard_parser(sp, _sub, _examples, _plugin, _quiet)
     for sub_parser in sp.choices.values():   # --debug after the command too (acship simulate ... --debug)
         sub_parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                                 help="print the whole traceback of an error (also: ACSHIP_DEBUG=1; default: one line)")
@@ -217,6 +222,8 @@ COMMANDS = {
     "plot": "acship.cli.plot",
     "compare": "acship.cli.compare",
     "export": "acship.cli.export",
+    "tune": "acship.cli.tune",
+    "leaderboard": "acship.cli.leaderboard",
 }
 
 

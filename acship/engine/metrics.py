@@ -122,6 +122,7 @@ class MetricsAccumulator:
 
     def add_state(self, k: int, e: torch.Tensor) -> None:
         """Sample k = 0..T of the tracking error e: (B, 3), yaw wrapped (D15)."""
+        e = e.detach()  # metrics are read, never differentiated: a run with gains that require grad keeps them out
         a = e.abs()
         e2 = squared_error(e)
         for w in self._windows(k):
@@ -135,6 +136,7 @@ class MetricsAccumulator:
 
     def add_input(self, k: int, U: torch.Tensor) -> None:
         """The input U: (B, 3) applied over step k = 0..T-1."""
+        U = U.detach()  # metrics are read, never differentiated
         de = effort_increment(U, self.h)
         for w in self._windows(k):
             self.effort[w] += de

@@ -125,7 +125,7 @@ class Runner:
             out = loop.step(k, eta, nu, obs, ref, alive, record)
             # a diverged ship: its step and the state that crossed are kept for the reason
             div_step = torch.where(out.bad, k + 1, div_step)
-            div_state = torch.where(out.bad[:, None], out.state, div_state)
+            div_state = torch.where(out.bad[:, None], out.state.detach(), div_state)  # read, never differentiated
             eta, nu, alive = out.eta, out.nu, out.alive
             if bar is not None:
                 bar.update(1)
