@@ -3,7 +3,7 @@
 Every random quantity of a run comes from a torch.Generator seeded by
 (run seed, stream name, episode, ship index) through numpy's SeedSequence, so
 ship i of a batch of B draws exactly what ship i of a batch of B + 1 draws
-(issue 2), and different streams (disturbance, sensors, weights) never share
+, and different streams (disturbance, sensors, weights) never share
 numbers.  The loop over ships runs once at set-up, never per step.
 """
 

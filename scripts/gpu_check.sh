@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The GPU check of issue 13, for a lent CUDA machine (one H100: well under 10 minutes).
+# The GPU check of the fused kernel and the eager path, for a lent CUDA machine (one H100: well under 10 minutes).
 #
 #   1. the device tests on CUDA (tests/test_device.py with ACSHIP_TEST_DEVICE=cuda: every ship of a
 #      16-ship CUDA batch against the same ship on the CPU, float64, 1e-10), and the fused-kernel

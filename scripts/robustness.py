@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The measurement-robustness study of issue 5, one command (thin: the work is in acship.studies.robustness.study).
+"""The measurement-robustness study, one command (thin: the work is in acship.studies.robustness.study).
 
     .venv/bin/python scripts/robustness.py [--spec research/robustness/study.toml] [--out research/robustness]
                                            [--ships N] [--quick]

@@ -55,7 +55,7 @@ def registries_restored():
 
 
 def expected_implementation(cfg) -> str:
-    """What ``acship.engine.runner.simulate(cfg)`` runs the learner on (issue 13's ``auto``): the fused
+    """What ``acship.engine.runner.simulate(cfg)`` runs the learner on (``auto``): the fused
     kernel where it applies and builds, else the closed-form ``fast`` path where the rule allows it,
     else ``generic``; a named implementation is taken as named."""
     from acship.engine.backend import choose_backend

@@ -1,4 +1,4 @@
-"""Every bad input is rejected with one line (issue 11): a table of bad inputs across config
+"""Every bad input is rejected with one line: a table of bad inputs across config
 files, ``--set``, command-line flags, weight files, sweep files and the Python API.
 
 Each CLI row asserts exit status 2, exactly one line on stderr that matches the row's
@@ -249,7 +249,7 @@ def test_bad_cli_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, k
 
 
 # --------------------------------------------------------------------------
-# The Python API: the same checks and messages where a config enters (defect 8)
+# The Python API: the same checks and messages where a config enters
 # --------------------------------------------------------------------------
 
 def _zeta5():

@@ -1,4 +1,4 @@
-"""Batch invariance, bit for bit (issue 11, defect 4): ship i of a batch of B is identical to
+"""Batch invariance, bit for bit: ship i of a batch of B is identical to
 ship i of any other batch, on every CPU path.
 
 Each ship draws its own random streams (acship.seeding), so this holds when no kernel's

@@ -1,4 +1,4 @@
-"""`acship simulate` in-process (issue 2, items 7, 9, 10): the three output files and their
+"""`acship simulate` in-process: the three output files and their
 arrays, no overwrite without --force, one-line errors with exit status 2."""
 
 import json

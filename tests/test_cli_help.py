@@ -1,4 +1,4 @@
-"""A CLI that explains itself (issue 12, items 4-6): `python -m acship`, every option's help names
+"""A CLI that explains itself: `python -m acship`, every option's help names
 its default, examples use configs the command accepts, summaries print units and windows, one
 ship gets no 'nan' interval, the interrupt message starts its own line, quick bench judges nothing."""
 

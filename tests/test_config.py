@@ -1,4 +1,4 @@
-"""Typed config (issue 2): presets reproduce D9-D12, documented error messages, --set parsing,
+"""Typed config: presets reproduce D9-D12, documented error messages, --set parsing,
 and the round trip config_to_toml -> load_config."""
 
 import dataclasses

@@ -126,7 +126,7 @@ def test_delta_scale(case1):
 
 
 # --------------------------------------------------------------------------
-# Seeding: ship i of a batch of B is ship i of a batch of B + 1 (issue 2)
+# Seeding: ship i of a batch of B is ship i of a batch of B + 1
 # --------------------------------------------------------------------------
 
 def test_per_ship_streams_do_not_depend_on_batch(case1):

@@ -1,4 +1,4 @@
-"""A diverged ship is frozen whole (issue 11, defect 5).
+"""A diverged ship is frozen whole.
 
 Ship 1 of three is kicked by a huge disturbance at step K0, so it diverges at step K0 + 1.
 From that step on every recorded array of it (states, inputs, J and the learner's
@@ -83,7 +83,7 @@ def test_diverged_tdc_ship_frozen_whole():
 
 def test_divergence_reason_names_the_component_and_bound_and_the_time_is_rounded(capsys):
     """dt = 0.04, kicked at step 200: diverged at step 201, t = 201 * 0.04 = 8.040000000000001 in
-    floating point, printed and stored as 8.04 (defect 10)."""
+    floating point, printed and stored as 8.04."""
     from acship.engine.runner import divergence_reason
 
     assert divergence_reason([0.0, 5.1289, 0, 0, 0, 0], 5.1, 10.0) == "|y| = 5.13 > sim.position_bound = 5.1"

@@ -1,4 +1,4 @@
-"""Sensors and the EKF (issue 5; D6, D8, D13, D15, D30).
+"""Sensors and the EKF (D6, D8, D13, D15, D30).
 
 Every check compares against an independent value: chi-square bounds
 (scipy), filterpy's ExtendedKalmanFilter, central finite differences, the

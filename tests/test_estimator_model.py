@@ -1,4 +1,4 @@
-"""The estimator's model of the ship is its own (issue 11, defect 9): ``[estimator.model]``,
+"""The estimator's model of the ship is its own: ``[estimator.model]``,
 default the nominal paper preset, whatever ``[plant]`` says."""
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""The examples/ plugins (issue 10): each runs from the CLI with --plugin and from Python, and a
+"""The examples/ plugins: each runs from the CLI with --plugin and from Python, and a
 plugin's bad parameter gets the built-in kind of one-line config error."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The fast exact path of the learner and the benchmark (issue 7).
+"""The fast exact path of the learner and the benchmark.
 
 - The fast path (acship/learner/fast.py) against the generic autograd path
   (acship/learner/hdp.py): whole closed-loop runs, both cases, the default
@@ -99,7 +99,7 @@ def test_fast_path_equals_generic_path(case, critic_step, gradient, tol_a):
 def test_auto_picks_fast_for_paper_rule_and_generic_otherwise():
     from conftest import expected_implementation
 
-    paper = run(1, duration=0.04, batch=1)      # the fused kernel where it builds (issue 13), else fast
+    paper = run(1, duration=0.04, batch=1)      # the fused kernel where it builds, else fast
     assert paper.extra["learner_implementation"] == expected_implementation(paper.config) in ("fused", "fast")
     eager = Simulation(paper.config).run()      # step by step, the same rule takes the closed form
     assert eager.extra["learner_implementation"] == "fast"

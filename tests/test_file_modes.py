@@ -1,4 +1,4 @@
-"""Output files get the mode an ordinary open() gives under the user's umask (issue 11, defect 7),
+"""Output files get the mode an ordinary open() gives under the user's umask,
 not mkstemp's 0600, and folders mkdir's mode: 0644 / 0755 under umask 022, 0600 / 0700 under 077."""
 
 import os

@@ -1,4 +1,4 @@
-"""The fused kernel (acship/fused, issue 13) against the runner.
+"""The fused kernel (acship/fused) against the runner.
 
 - Exactness: ``run_fused(cfg)`` against ``simulate(cfg)``: every recorded array, the per-ship
   metrics (D31), the weights files and the weights over time, to 1e-10 (float64).  Full 30 s
@@ -250,7 +250,7 @@ def test_divergence_beyond_bound_matches_runner(lib):
     assert sorted(d["ship"] for d in ref.diverged) == [2, 6] and div[2] != div[6]
     import re
 
-    beyond = r"\|(x|y|psi|u|v|r)\| = \S+ > sim\.position_bound = 5\.08"   # issue 11: the component, the bound
+    beyond = r"\|(x|y|psi|u|v|r)\| = \S+ > sim\.position_bound = 5\.08"   # the component, the bound
     assert all(re.fullmatch(beyond, d["reason"]) for d in ref.diverged), ref.diverged
     assert [(d["ship"], d["step"], d["reason"]) for d in fused.diverged] == \
         [(d["ship"], d["step"], d["reason"]) for d in ref.diverged]
@@ -283,7 +283,7 @@ def test_divergence_not_finite_matches_runner(lib, kind, scale):
     ref, fused = simulate(cfg), run_fused(cfg)
     import re
 
-    nonfinite = r"(x|y|psi|u|v|r) = (nan|inf|-inf) \(not finite\)"   # issue 11: the component that overflowed
+    nonfinite = r"(x|y|psi|u|v|r) = (nan|inf|-inf) \(not finite\)"   # the component that overflowed
     assert ref.diverged and all(re.fullmatch(nonfinite, d["reason"]) for d in ref.diverged), ref.diverged
     assert all(re.fullmatch(nonfinite, d["reason"]) for d in fused.diverged), fused.diverged
     # which component overflows first can differ with the last bit of an explosive growth; ship and step do not

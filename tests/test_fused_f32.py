@@ -1,4 +1,4 @@
-"""The fused kernel in float32 (issue 13, "float32 agreement to a documented tolerance").
+"""The fused kernel in float32 ("float32 agreement to a documented tolerance").
 
 ``dtype = "float32"`` runs the kernel's float instantiation (``fused_run_f32``: every state,
 weight, sum and vector tanh in float).  Its run is held, over full 30 s episodes of both cases,

@@ -1,4 +1,4 @@
-"""A non-editable install runs the main job from any directory (issue 10: presets are package data).
+"""A non-editable install runs the main job from any directory (presets are package data).
 
 `pip install .` (no build isolation, no dependencies: they are the test environment's, made
 visible to the fresh virtual environment by a .pth file) into a new venv, then

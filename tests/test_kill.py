@@ -1,4 +1,4 @@
-"""Killed and interrupted runs (issue 11, defect 6), in real subprocesses.
+"""Killed and interrupted runs, in real subprocesses.
 
 SIGKILL and SIGINT, serial and ``--jobs 2``: no orphan worker, no file that fails to
 parse, an interrupted parallel sweep keeps its finished cells and exits within seconds

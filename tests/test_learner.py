@@ -267,7 +267,7 @@ def test_one_step_equals_closed_form(target, rule, cstep, astep, grad):
 @pytest.mark.parametrize("astep", ["nlms", "plain"])
 @pytest.mark.parametrize("grad", ["exact", "eq47-literal"])
 def test_fast_path_one_step_equals_closed_form(cstep, astep, grad):
-    """The same closed form for the fast path (paper + hdp, issue 7).  Its stored state comes from a
+    """The same closed form for the fast path (paper + hdp).  Its stored state comes from a
     first step with learning off (D27: c(t - h) = [q(t - h); u_AC(t - h)]), not from attributes."""
     W, q, c_any, _ = tiny_example(seed=77)
     q_prev = c_any[:, :12]
@@ -700,7 +700,7 @@ def test_tde_recursion_by_hand(recursion):
 
 
 def test_fixed_pd_actor():
-    """issue 6 (i): u_AC = K (e + e_dot) per axis, from e recomputed from eta and eta_d; no learning."""
+    """Ablation (i), D20: u_AC = K (e + e_dot) per axis, from e recomputed from eta and eta_d; no learning."""
     K = np.array([0.3, 0.5, 0.7])
     res = simulate(case2('controller.learner.actor="fixed-pd"', "controller.learner.fixed_gain=[0.3, 0.5, 0.7]",
                          duration=0.2, batch=2))

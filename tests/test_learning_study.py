@@ -1,4 +1,4 @@
-"""research/learning (issue 14, study 4): the 4d critic target plugin does what its docstring says."""
+"""research/learning (study 4): the 4d critic target plugin does what its docstring says."""
 
 from pathlib import Path
 

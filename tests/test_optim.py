@@ -1,4 +1,4 @@
-"""The learner's torch.optim + hook path (issue 10) against the hand-written step it replaced,
+"""The learner's torch.optim + hook path against the hand-written step it replaced,
 bit for bit, on every combination of layer rule x step rules x renorm x actor gradient x target;
 and the checkpoint round trip through optimizer.state_dict()."""
 

@@ -1,4 +1,4 @@
-"""`acship plot` and `acship compare` (issue 12, items 1, 2): on small saved TDC, AC-TDC and EKF
+"""`acship plot` and `acship compare`: on small saved TDC, AC-TDC and EKF
 runs, the files, the figures' axis labels and legend entries read back from the matplotlib
 objects, no overlapping labels, and the compare table's differences against a numpy / scipy
 recomputation from the trajectory files themselves."""

@@ -1,4 +1,4 @@
-"""`acship reproduce` (issue 4): the quick run end to end, the pairing, the paired 95% interval."""
+"""`acship reproduce`: the quick run end to end, the pairing, the paired 95% interval."""
 
 import math
 import re
@@ -50,7 +50,7 @@ def test_quick_writes_every_figure_and_table(quick_run):
             assert f"{case}/figures/{name}.png" in text
         for ctrl in CTRLS:
             assert (quick_run / case / ctrl / "trajectory.npz").exists()
-        # every run writes TensorBoard events (issue 4, item 5; TDC too, issue 12) and AC-TDC its weights
+        # every run writes TensorBoard events (TDC too) and AC-TDC its weights
         for ctrl in CTRLS:
             assert list((quick_run / case / ctrl / "tensorboard").rglob("events.out.tfevents.*"))
         assert (quick_run / case / "actdc" / "weights_final.npz").exists()
@@ -153,7 +153,7 @@ def test_quick_output_states_no_verdict(quick_run):
     printed = QUICK_STDOUT[0]
     assert "smoke test" in printed and printed.count("not judged") == len(report.CLAIMS)
     assert not VERDICT_WORDS.search(printed), printed
-    # the report opens with one summary figure per case (issue 12, item 8)
+    # the report opens with one summary figure per case
     head = text.split("## Metrics")[0]
     for case in CASES:
         assert f"({case}/figures/summary.png)" in head

@@ -1,4 +1,4 @@
-"""The Gymnasium environments (issue 14, item 1): API, shapes, seeding, autoreset, the
+"""The Gymnasium environments: API, shapes, seeding, autoreset, the
 documented reward and observation recomputed by hand, and residual TDC = the runner's TDC."""
 
 import math

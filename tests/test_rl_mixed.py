@@ -1,4 +1,4 @@
-"""Mixed-case RL training (issue 14, study 4c): `[rl] mix = [...]` puts several learning configs'
+"""Mixed-case RL training (study 4c): `[rl] mix = [...]` puts several learning configs'
 ship batches side by side as one SB3 VecEnv: shapes, seeding (mixed ship j = ship j of the
 single-case env of the same seed), train + resume, the per-part policy configs under simulate,
 and bad input (one line, exit 2, nothing written)."""

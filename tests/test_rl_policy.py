@@ -1,4 +1,4 @@
-"""A trained SB3 policy as a controller (issue 14, item 3): the batch-invariant actor, batch
+"""A trained SB3 policy as a controller: the batch-invariant actor, batch
 invariance and determinism through acship.engine.runner.simulate, and the same trajectory as the env."""
 
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""stable-baselines3 baselines (issue 14, item 2): the `[rl]` table, the native SB3 VecEnv,
+"""stable-baselines3 baselines: the `[rl]` table, the native SB3 VecEnv,
 `acship rl train` (bad input, the run folder, resume) and its policy evaluated by simulate."""
 
 import importlib.util

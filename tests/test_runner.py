@@ -1,4 +1,4 @@
-"""The closed-loop runner (issue 2): batch consistency with per-ship seeds, the zero-order-hold
+"""The closed-loop runner: batch consistency with per-ship seeds, the zero-order-hold
 wiring (D6), the recorded arrays, streamed metrics against a numpy recomputation, divergence."""
 
 import json
@@ -144,7 +144,7 @@ def test_float32_run(case1_b3):
 
 
 # --------------------------------------------------------------------------
-# Divergence (issue 2, item 10)
+# Divergence
 # --------------------------------------------------------------------------
 
 class BlowUp(Controller):
@@ -167,7 +167,7 @@ class BlowUp(Controller):
         return U, info
 
 
-# the reason names the component and the bound it crossed (issue 11)
+# the reason names the component and the bound it crossed
 @pytest.mark.parametrize("value, reason", [(1e9, r"\|x\| = 1\.7\d*e\+37 > sim\.position_bound = 1000"),
                                            (float("nan"), r"x = nan \(not finite\)")])
 def test_diverging_ship_reported_and_others_untouched(tmp_path, capsys, case1_b3_eager, value, reason):

@@ -1,4 +1,4 @@
-"""acship.load_run over every format version (issue 12, item 7): the committed version-1 folder
+"""acship.load_run over every format version: the committed version-1 folder
 (tests/fixtures/run_v1, written before the lean format), and version 2 (eta_d once, u_tdc left
 out where it equals U, optional float32), all read back in one shape; numbers checked against an
 independent recomputation of D31 from the arrays read."""

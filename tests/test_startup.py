@@ -1,4 +1,4 @@
-"""Start-up cost (issue 13): a process that runs one kernel episode and summarises it imports
+"""Start-up cost: a process that runs one kernel episode and summarises it imports
 neither torch._dynamo (built by the first torch.optim.Optimizer) nor scipy (1-3 s each on this
 machine, paid by every sweep worker and every CLI run)."""
 

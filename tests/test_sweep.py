@@ -1,4 +1,4 @@
-"""The sweep runner (issue 6): grid expansion, aggregation, backends, resume, failures, outputs.
+"""The sweep runner: grid expansion, aggregation, backends, resume, failures, outputs.
 
 One tiny sweep (2 x 2 grid of Kp, Kd; 2 ships; 1 s; TDC) is run once per
 module in-process and reused; the other backends and the resume/interrupt

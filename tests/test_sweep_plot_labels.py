@@ -1,4 +1,4 @@
-"""Sweep plots carry units and real intervals (issue 12, item 8): a one-point line plot of a paired
+"""Sweep plots carry units and real intervals: a one-point line plot of a paired
 difference draws its 95% interval (it used to say '95% band' and draw none)."""
 
 import numpy as np

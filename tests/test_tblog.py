@@ -1,4 +1,4 @@
-"""TensorBoard logger (issue 3, item 5 and the TensorBoard test): events read back with
+"""TensorBoard logger: events read back with
 tensorboard's own reader (which checks every record's CRC-32C with its own code)."""
 
 import math

@@ -1,4 +1,4 @@
-"""TensorBoard for every controller (issue 12, item 3): a TDC run logs tracking, control and
+"""TensorBoard for every controller: a TDC run logs tracking, control and
 disturbance scalars under the tags of AC-TDC, and a sweep cell's events (written by the driver
 from the recorded arrays) hold the same tags and values as a RunLogger in the run."""
 

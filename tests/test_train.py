@@ -1,4 +1,4 @@
-"""acship train / evaluate (issue 3, item 7): checkpoints, save/load, determinism."""
+"""acship train / evaluate: checkpoints, save/load, determinism."""
 
 import numpy as np
 import pytest
@@ -36,7 +36,7 @@ def test_train_twice_is_bit_identical_and_weights_only_loadable(tmp_path):
     # the npz twin holds the same numbers
     with np.load(a / "checkpoints" / "episode_0001.npz") as z:
         np.testing.assert_array_equal(z["W_c2"], final["weights"]["W_c2"].numpy())
-    # ... and final.pt has its .npz twin too (issue 12, item 7), loadable by evaluate --weights
+    # ... and final.pt has its .npz twin too, loadable by evaluate --weights
     assert load_checkpoint(a / "checkpoints" / "final.npz")["k_global"] == 30
     with np.load(a / "checkpoints" / "final.npz") as z:
         np.testing.assert_array_equal(z["W_a2"], final["weights"]["W_a2"].numpy())
@@ -101,7 +101,7 @@ def test_train_and_evaluate_on_the_fused_kernel_equal_the_eager_runner(tmp_path,
             f = torch.load(outs["auto"] / "checkpoints" / f"episode_{ep:04d}.pt", weights_only=True)
             e = torch.load(outs["fast"] / "checkpoints" / f"episode_{ep:04d}.pt", weights_only=True)
             assert f["k_global"] == e["k_global"] == 100 * (ep + 1)   # 2 s = 100 control steps (D6)
-            # the D28 schedule state lives in the optimizers' param groups (issue 10): carried too
+            # the D28 schedule state lives in the optimizers' param groups: carried too
             for net in e["optimizer"]:
                 assert f["optimizer"][net]["param_groups"][0]["k"] == e["optimizer"][net]["param_groups"][0]["k"]
             for k in e["weights"]:

@@ -1,4 +1,4 @@
-"""Disturbance windows and other keys that could be silent no-ops (issue 11, defect 1).
+"""Disturbance windows and other keys that could be silent no-ops.
 
 Windows must be finite, 0 <= t0 < t1, disjoint (errors: tests/test_bad_input.py); what a
 user may well mean is a warning naming the key, logged once by the runner: a window past

@@ -1,4 +1,4 @@
-"""``acship compare RUN_A RUN_B [...]``: two or more saved runs side by side (issue 12, item 2).
+"""``acship compare RUN_A RUN_B [...]``: two or more saved runs side by side.
 
 For every D31 metric: the mean over ships and its 95% Student-t interval per run, and the
 difference of each later run against the first.  The difference is paired when the runs share

@@ -1,4 +1,4 @@
-"""The speed benchmark (issue 7, 13): the per-ship NumPy port, the timing harness, the targets.
+"""The speed benchmark: the per-ship NumPy port, the timing harness, the targets.
 
 - :mod:`numpy_port`: one ship at a time in NumPy, the paper's algorithm as a MATLAB port would run it;
 - :mod:`harness`: configurations, each timed in a fresh process (``python -m acship.bench SPEC``);

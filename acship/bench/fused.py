@@ -1,4 +1,4 @@
-"""Fused kernel against the eager fast path and the per-ship NumPy port, in one process (issue 13).
+"""Fused kernel against the eager fast path and the per-ship NumPy port, in one process.
 
     python -m acship.bench.fused [--budget 20] [--quick] [--out bench_fused.json]
 

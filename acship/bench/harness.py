@@ -1,4 +1,4 @@
-"""``acship bench``: how fast acship simulates, against a per-ship NumPy port (issue 7).
+"""``acship bench``: how fast acship simulates, against a per-ship NumPy port.
 
 What is timed (case 1, Table 2 budgets, the default `paper` rule):
 
@@ -45,8 +45,8 @@ BUDGET_S = 30.0
 #: tensors are small; the threads wait on each other), and acship's own tests run on one thread.
 THREADS = 1
 DEFAULT_BATCHES = (1, 64, 1024, 8192)
-CUDA_EXTRA_BATCHES = (65536,)          # the GPU target of issue 7
-GENERIC_BATCH = 1024                   # the generic-path target of issue 7
+CUDA_EXTRA_BATCHES = (65536,)          # the GPU target (docs/PERFORMANCE.md)
+GENERIC_BATCH = 1024                   # the generic-path target (docs/PERFORMANCE.md)
 QUICK = dict(batches=(1, 8), duration=0.2, numpy_duration=0.2, numpy_ships=1, generic_batch=8, budget=20.0)
 PRESETS = {"tdc": "case1_tdc.toml", "actdc": "case1_actdc.toml"}
 DTYPE_NAMES = ("float64", "float32")
@@ -60,7 +60,7 @@ TARGETS = [
     ("AC-TDC, B = 65536, float64, cuda: episode <= 30 s", ("actdc", "fast", "cuda", "float64", 65536), 30.0),
 ]
 SPEEDUP_TARGET = (("actdc", "fast", "cpu", "float64", 1024), 300.0)
-# issue 13: the fused kernel (whole control steps compiled), ratios to the NumPy port in the same run
+# the fused kernel (whole control steps compiled), ratios to the NumPy port in the same run
 TARGETS += [("TDC, B = 1024, float64, cpu, fused: episode <= 1 s", ("tdc", "fused", "cpu", "float64", 1024), 1.0)]
 FUSED_SPEEDUP_TARGETS = [(("actdc", "fused", "cpu", "float64", b), need) for b, need in ((1, 5.0), (64, 200.0),
                                                                                        (1024, 1000.0))]
@@ -94,7 +94,7 @@ def bench_config(controller: str, batch: int, dtype: str = "float64", device: st
 
 
 # ============================================================================
-# Memory: what recording costs, from the array sizes (issue 7, requirement 4)
+# Memory: what recording costs, from the array sizes
 # ============================================================================
 
 def memory_estimate(cfg) -> dict:
@@ -218,7 +218,7 @@ def _timed_run(cfg, budget, sync) -> dict:
 
 
 def _run_fused(spec: dict) -> dict:
-    """One episode in the fused kernel (issue 13), its build timed apart: compile (or cache load)
+    """One episode in the fused kernel, its build timed apart: compile (or cache load)
     first, a short warm-up run, then the timed episode on ``fused_threads`` OpenMP threads."""
     import numpy as np
 

@@ -1,4 +1,4 @@
-"""The per-ship NumPy port of one AC-TDC episode: what acship is measured against (issue 7).
+"""The per-ship NumPy port of one AC-TDC episode: what acship is measured against.
 
 A direct port of the paper's MATLAB would be written so: one ship at a time,
 per-ship NumPy arrays, the critic loop (D25 `nlms`) and the actor loop (D25

@@ -1,4 +1,4 @@
-"""The benchmark's table rows and targets (issue 7, 13)."""
+"""The benchmark's table rows and targets."""
 
 from __future__ import annotations
 

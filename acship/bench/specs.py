@@ -83,7 +83,7 @@ def _specs(args) -> list[dict]:
                 for b in dev_batches:
                     specs.append(dict(controller=ctrl, batch=b, dtype=dt, device=dev, duration=duration,
                                       budget=budget))
-        if dev == "cpu":  # issue 13: the fused kernel beside the eager paths, in each dtype asked for
+        if dev == "cpu":  # the fused kernel beside the eager paths, in each dtype asked for
             for dt in dtypes:
                 for ctrl in ("tdc", "actdc"):
                     for b in dev_batches:

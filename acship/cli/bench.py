@@ -10,7 +10,7 @@ from ..bench.harness import _run_subprocess, bench_config, memory_estimate
 from ..bench.report import HEADER, _fmt, targets_report
 from ..bench.specs import _specs, machine_info
 
-#: what a --quick run says in place of a target's verdict (issue 12, item 5)
+#: what a --quick run says in place of a target's verdict
 QUICK_STATUS = "not judged: --quick is a smoke test, its timings are not results"
 
 
@@ -122,7 +122,7 @@ def cmd_bench(args) -> int:
 
 def _fused_lines(rows: list[dict], quick: bool) -> None:
     """The fused kernel's build time, its 1 -> 2 thread scaling and its ratio to the physical
-    estimate (issue 13, item 5): the tanh count of an AC-TDC ship-step times this machine's
+    estimate: the tanh count of an AC-TDC ship-step times this machine's
     measured tanh rate bounds an episode from below."""
     fused = [r for r in rows if r.get("implementation") == "fused" and "error" not in r]
     if not fused:

@@ -6,7 +6,7 @@ learner's implementation) are registered by that part with
 :func:`register_check`, so this module imports nothing above it and a
 plugin can add its own.
 
-Nothing a user types may be a silent no-op (issue 11): a value that cannot be
+Nothing a user types may be a silent no-op: a value that cannot be
 meant is an error; one a user may well mean (a window cut short by a short
 ``sim.duration`` in a quick run) is a warning naming the key, returned by
 :func:`config_warnings` and logged by the runner.

@@ -94,7 +94,7 @@ _LEGACY_WARNED: set[str] = set()
 
 
 def validate_config(cfg: RunConfig) -> RunConfig:
-    """The loader's checks on a config built or changed in Python (issue 11): the dataclass is
+    """The loader's checks on a config built or changed in Python: the dataclass is
     turned back into its dict and loaded again, so the messages are the CLI's."""
     if not isinstance(cfg, RunConfig):
         raise ConfigError(f"expected an acship RunConfig, got {type(cfg).__name__}")

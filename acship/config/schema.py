@@ -21,9 +21,9 @@ class SimConfig:
                           lo=0.0, lo_open=True)
     substeps: int = opt(1, "RK4 steps per control step (zero-order hold over the step).", "D6", lo=1)
     position_bound: float = opt(1.0e3, "A ship whose |x|, |y| or |psi| exceeds this is marked diverged.",
-                                "issue 2", lo=0.0, lo_open=True)
+                                "", lo=0.0, lo_open=True)
     velocity_bound: float = opt(1.0e3, "A ship whose |u|, |v| or |r| exceeds this is marked diverged.",
-                                "issue 2", lo=0.0, lo_open=True)
+                                "", lo=0.0, lo_open=True)
 
 
 @dataclass
@@ -65,9 +65,9 @@ class InitialConfig:
 @dataclass
 class LearnerConfig:
     actor: str = opt("network", "The AC channel: the HDP actor network, or a fixed non-learning "
-                     "law u_AC = K (e + e_dot) per axis (ablation i).", "D20, issue 6",
+                     "law u_AC = K (e + e_dot) per axis (ablation i).", "D20",
                      choices=("network", "fixed-pd"))
-    fixed_gain: list = opt([1.0, 1.0, 1.0], "K of the fixed-pd actor.", "issue 6", length=3)
+    fixed_gain: list = opt([1.0, 1.0, 1.0], "K of the fixed-pd actor.", "", length=3)
     action_scale: float = opt(1.0, "u_AC = action_scale * a, a in (-1, 1)^3.", "D17", lo=0.0)
     gain: str = opt("inverse", "Gain on u_AC in eq. 23.", "D17", choices=("inverse", "mbar"))
     actor_hidden: list = opt([10], "Actor hidden layer sizes.", "D20")
@@ -104,7 +104,7 @@ class LearnerConfig:
                               "D25, D26", registry="learner_implementation", also=("auto",))
     early_exit: str = opt("auto", "End an inner loop once every ship has stopped: 'auto' on CPU only "
                           "(a free check there; on CUDA it would sync), 'never' runs the full budget.",
-                          "issue 7", choices=("auto", "always", "never"))
+                          "", choices=("auto", "always", "never"))
 
 
 @dataclass
@@ -122,7 +122,7 @@ class ControllerConfig:
     params: dict = opt({}, "The controller's own typed parameters (a registered controller declares them and "
                        "checks them at load; the built-in tdc and actdc take theirs from the keys of this "
                        "section; kind = 'policy': {checkpoint = 'RUN/model_final.zip'} and the keys of "
-                       "docs/RL.md).", "issue 10, 14")
+                       "docs/RL.md).", "")
 
 
 @dataclass
@@ -131,15 +131,15 @@ class SensorConfig:
     sigma_p: float = opt(0.05, "Position noise std on x and y (m).", "D30", lo=0.0)
     sigma_psi_deg: float = opt(1.0, "Heading noise std (deg).", "D30", lo=0.0)
     rate_divisor: int = opt(1, "A new measurement every rate_divisor control steps (held between).",
-                            "issue 5", lo=1)
+                            "", lo=1)
     delay: float = opt(0.0, "Measurement delay in s, rounded to whole control steps d = floor(delay / dt + 1/2): the "
                        "sample of step k - d is reported at step k (the first d steps report the first sample).",
                        "D30", lo=0.0)
     dropout: float = opt(0.0, "Probability that a measurement is lost (the last one is held; the EKF "
-                         "skips its update). The sample at t = 0 is never lost.", "issue 5", lo=0.0, hi=1.0)
+                         "skips its update). The sample at t = 0 is never lost.", "", lo=0.0, hi=1.0)
     heading_wrap: bool = opt(True, "The compass reports psi wrapped to [-pi, pi) (recorded so in z); "
                              "without an estimator the controller sees it unwrapped again (D15).",
-                             "D15, issue 5")
+                             "D15")
     kind: str = opt("gaussian", "Sensor model (a registered sensor).", "D30", registry="sensor")
 
 
@@ -148,53 +148,53 @@ class EstimatorConfig:
     kind: str = opt("none", "State estimator fed to the controller (a registered estimator).", "D30",
                     registry="estimator")
     backend: str = opt("torch", "EKF implementation: batched torch, or filterpy (reference, loops "
-                       "over ships).", "issue 5", choices=("torch", "filterpy"))
+                       "over ships).", "", choices=("torch", "filterpy"))
     process_noise: list = opt([0.3, 0.3, 0.3], "Std of the white acceleration noise driving nu, "
                               "entering like Gamma_tilde (Delta of D8, in the disturbance.frame of D5).",
-                              "D5, D8, issue 5", length=3, lo=0.0)
+                              "D5, D8", length=3, lo=0.0)
     position_process_noise: float = opt(1e-6, "Small extra white-noise std (per sqrt s) on x, y, psi "
-                                        "(keeps P regular).", "issue 5", lo=0.0)
+                                        "(keeps P regular).", "", lo=0.0)
     bias: bool = opt(False, "Augment the state with a random-walk disturbance bias b (Gamma's units and "
-                     "frame, D5); the model is then driven by Gamma = b.", "issue 5")
-    bias_noise: float = opt(0.05, "Std of the bias random walk (per sqrt s).", "issue 5", lo=0.0)
-    bias_p0: float = opt(0.1, "Initial std of the bias.", "issue 5", lo=0.0, lo_open=True)
+                     "frame, D5); the model is then driven by Gamma = b.", "")
+    bias_noise: float = opt(0.05, "Std of the bias random walk (per sqrt s).", "", lo=0.0)
+    bias_p0: float = opt(0.1, "Initial std of the bias.", "", lo=0.0, lo_open=True)
     init: str = opt("measurement", "Initial estimate: 'measurement' eta_hat(0) = z(0) with P_eta(0) = R "
                     "(no update at t = 0); 'truth' the prior eta(0) with P_eta(0) from p0_position, "
                     "p0_heading_deg, then the z(0) update (the recorded eta_hat(0) is that posterior, not "
-                    "eta(0)); nu_hat(0) = initial.nu0 in both.", "D11, issue 5", choices=("measurement", "truth"))
-    p0_position: float = opt(0.01, "Initial std of x, y (m) with init = 'truth'.", "issue 5",
+                    "eta(0)); nu_hat(0) = initial.nu0 in both.", "D11", choices=("measurement", "truth"))
+    p0_position: float = opt(0.01, "Initial std of x, y (m) with init = 'truth'.", "",
                              lo=0.0, lo_open=True)
-    p0_heading_deg: float = opt(0.5, "Initial std of psi (deg) with init = 'truth'.", "issue 5",
+    p0_heading_deg: float = opt(0.5, "Initial std of psi (deg) with init = 'truth'.", "",
                                 lo=0.0, lo_open=True)
-    p0_velocity: float = opt(0.01, "Initial std of u, v (m/s) and r (rad/s).", "issue 5", lo=0.0, lo_open=True)
+    p0_velocity: float = opt(0.01, "Initial std of u, v (m/s) and r (rad/s).", "", lo=0.0, lo_open=True)
     measurement_noise: list = opt([], "Filter's measurement stds [sigma_x (m), sigma_y (m), sigma_psi (deg)]; "
                                   "empty = the sensors' (sensors.sigma_p, sensors.sigma_psi_deg).", "D30",
                                   lo=0.0)
     measurement_floor: float = opt(1e-4, "Lower bound on each filter measurement std (m for x, y; rad for "
                                    "psi), so that a noise-free sensor still gives an invertible S.",
-                                   "issue 5", lo=0.0, lo_open=True)
+                                   "", lo=0.0, lo_open=True)
     model: PlantConfig = sub(PlantConfig, "The ship the filter believes in (its own M and D, same keys as "
                              "[plant]); default the nominal paper preset, whatever [plant] says, so that a "
-                             "model-mismatch study changes the true ship only (issue 11).")
+                             "model-mismatch study changes the true ship only.")
 
 
 @dataclass
 class RecordConfig:
     every: int = opt(1, "Keep every n-th time sample of the per-step arrays (metrics always use "
-                     "every step).", "issue 7", lo=1)
-    ships: list = opt([0, 1, 2, 3], "Ships whose output weights are recorded over time.", "issue 3")
-    trajectories: bool = opt(True, "Write trajectory.npz.", "issue 2")
+                     "every step).", "", lo=1)
+    ships: list = opt([0, 1, 2, 3], "Ships whose output weights are recorded over time.", "")
+    trajectories: bool = opt(True, "Write trajectory.npz.", "")
     dtype: str = opt("auto", "Float dtype of the per-ship arrays in trajectory.npz: 'auto' the run's dtype, "
                      "'float32' halves the file of a float64 run (about 7 significant digits: ample for "
-                     "figures; the metrics are computed during the run, in the run's dtype).", "issue 12",
+                     "figures; the metrics are computed during the run, in the run's dtype).", "",
                      choices=("auto", "float32", "float64"))
 
 
 @dataclass
 class LogConfig:
-    tensorboard: bool = opt(False, "Write TensorBoard events under the run folder.", "issue 3")
-    ship: int = opt(0, "Ship whose per-step scalars and weights are logged.", "issue 3", lo=0)
-    every: int = opt(1, "Log scalars every n control steps.", "issue 3", lo=1)
+    tensorboard: bool = opt(False, "Write TensorBoard events under the run folder.", "")
+    ship: int = opt(0, "Ship whose per-step scalars and weights are logged.", "", lo=0)
+    every: int = opt(1, "Log scalars every n control steps.", "", lo=1)
 
 
 @dataclass
@@ -205,14 +205,14 @@ class MetricsConfig:
 @dataclass
 class RunConfig:
     name: str = opt("run", "A label for the run.")
-    seed: int = opt(0, "Seed of every random stream (noise, weights).", "issue 2", lo=0)
-    batch: int = opt(1, "Ships simulated at once (B).", "issue 2", lo=1)
-    device: str = opt("cpu", "Torch device.", "issue 2", choices=("cpu", "cuda"))
+    seed: int = opt(0, "Seed of every random stream (noise, weights).", "", lo=0)
+    batch: int = opt(1, "Ships simulated at once (B).", "", lo=1)
+    device: str = opt("cpu", "Torch device.", "", choices=("cpu", "cuda"))
     dtype: str = opt("float64", "Torch dtype.", "D6", choices=("float64", "float32"))
     threads: int = opt(0, "CPU threads of a run. 0 (default): what is fastest for each path, the fused kernel "
                        "on every core (OpenMP over ships; its results are bit-identical for any thread count) and "
                        "the eager runner on one torch thread (these small per-step tensors gain nothing from more; "
-                       "batch over ships instead); n > 0: n threads for either.", "issue 7", lo=0)
+                       "batch over ships instead); n > 0: n threads for either.", "", lo=0)
     engine: str = opt("auto", "Backend of the closed loop: 'eager' (torch, every part and option), 'fused' (the "
                       "whole episode in the compiled C++ kernel: CPU, float64/float32, TDC or AC-TDC over the "
                       "truth; refused where it cannot run) or 'auto' (the kernel where it applies, else eager; "
@@ -230,7 +230,7 @@ class RunConfig:
     metrics: MetricsConfig = sub(MetricsConfig, "Metric windows.")
     plugins: list = opt([], "Python files (relative to the config file) or module names imported before the "
                         "config is checked, so that their registered controllers, paths, rules ... are allowed "
-                        "(also --plugin on the command line).", "issue 10")
+                        "(also --plugin on the command line).", "")
 
     @property
     def steps(self) -> int:

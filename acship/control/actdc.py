@@ -6,7 +6,7 @@ The TDC part is :class:`TDCController` unchanged, so every TDC option (D13,
 D16 in particular) is available; D16 `applied` feeds the applied U back into
 the TDE recursion.
 
-A diverged ship is frozen whole (issue 11): the runner's ``set_alive`` mask goes
+A diverged ship is frozen whole: the runner's ``set_alive`` mask goes
 to the learner (``learner.alive``: a dead ship takes no learning step), its
 recorded weights over time are NaN from its divergence step on, like every other
 recorded array, and its weights (``weights_final.npz``, checkpoints) stay those at
@@ -61,7 +61,7 @@ class ACTDCController(Controller):
         self.omega_prev = None
         mbar = self.tdc.mbar
         self.gain = 1.0 / mbar if self.lc.gain == "inverse" else mbar
-        # output weights over time for the recorded ships (issue 3), decimated like the runner
+        # output weights over time for the recorded ships, decimated like the runner
         rec = self.cfg.record
         T = self.cfg.steps
         self._rec_ships = [s for s in rec.ships if s < batch]

@@ -118,7 +118,7 @@ class Controller(ABC):
     def set_alive(self, alive: torch.Tensor) -> None:
         """The runner's (B,) bool device tensor of the ships still alive, handed over after its
         divergence check each step (no host sync).  From a ship's divergence step on nothing of
-        it may change (issue 11): a controller with state that learns freezes that ship's
+        it may change: a controller with state that learns freezes that ship's
         state; the default, for a controller without such state, ignores it."""
 
     # ------------------------------------------------------------ outputs

@@ -1,4 +1,4 @@
-"""Why a ship diverged, in words a user reads (issue 11): shared by the runner and the fused kernel."""
+"""Why a ship diverged, in words a user reads: shared by the runner and the fused kernel."""
 
 from __future__ import annotations
 

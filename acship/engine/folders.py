@@ -1,8 +1,8 @@
-"""Writing a run's folder: trajectory.npz, metrics.json, config.toml (issue 2, 3).
+"""Writing a run's folder: trajectory.npz, metrics.json, config.toml.
 
 Each file is written atomically (temporary file, then rename), so a run
 killed at any moment leaves whole files or none.  TensorBoard events go to a
-temporary folder that is moved to ``tensorboard/`` when the run ends (issue 11);
+temporary folder that is moved to ``tensorboard/`` when the run ends;
 ``config.toml`` is written last, so a folder with it is a whole run.  A folder
 with any output or leftover of a run is refused without ``--force``, which
 clears it first; an error before a run starts leaves no empty folder behind.

@@ -1,4 +1,4 @@
-"""A whole episode in the fused kernel (issue 13): the runner's outputs, from one C++ call.
+"""A whole episode in the fused kernel: the runner's outputs, from one C++ call.
 
 :func:`run_fused` prepares in torch exactly what :class:`acship.runner.Simulation`
 prepares (the reference path, the held stochastic Gamma_tilde of every step
@@ -175,7 +175,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
         gain = np.ones(3)
         rho = np.zeros(T)
 
-    # ---- recorded rows (record.every) and the recorded ships' weights (issue 3)
+    # ---- recorded rows (record.every) and the recorded ships' weights
     every = cfg.record.every
     state_idx, step_idx, state_pos, step_pos = _positions(T, every)
     Ts, Tu = len(state_idx), len(step_idx)

@@ -1,4 +1,4 @@
-"""Per-step arrays of a run, kept on the device until the run ends (issue 2, 7)."""
+"""Per-step arrays of a run, kept on the device until the run ends."""
 
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ class Recorder:
             a = b.detach().cpu().numpy()
             if a.dtype.kind == "f":
                 idx = s_idx if self.kind[n] == "state" else u_idx
-                # samples at or after a ship's divergence step are NaN (issue 2)
+                # samples at or after a ship's divergence step are NaN
                 after = idx[:, None] >= diverged_step[None, :]
                 a[after] = np.nan
             out[n] = a

@@ -1,4 +1,4 @@
-"""The closed-loop runner: B ships, T control steps (issue 2).
+"""The closed-loop runner: B ships, T control steps.
 
 The runner is handed a plant, a disturbance, a reference, a controller and an
 observer (truth, sensors, or an estimator) and knows none of their insides.
@@ -11,14 +11,14 @@ Per control step k (D6, D27):
     observer.after_control(k, U_k)
 
 Divergence (NaN, inf, or a state beyond the configured bounds) is detected
-on the device without a host sync; a diverged ship is frozen whole (issue 11):
+on the device without a host sync; a diverged ship is frozen whole:
 its state stays at its last finite value, the controller is told through
 ``set_alive`` so that nothing of the ship learns on, its later samples are
 NaN in the outputs, and the other ships run on.  The reason names the state
 component and the bound it crossed (``|y| = 5.13 > sim.position_bound = 5.1``).
 
 The config is validated where it enters (``Runner``, ``Simulation``,
-``simulate``: the loader's checks and messages, issue 11), and the config's
+``simulate``: the loader's checks and messages), and the config's
 warnings (windows cut by ``sim.duration``, ...) are logged once per process.
 """
 
@@ -57,7 +57,7 @@ class Runner:
     """One episode of B ships: the loop of D6/D27 over the parts it is handed."""
 
     def __init__(self, cfg: RunConfig, parts: Parts, episode: int = 0):
-        cfg = validate_config(cfg)  # a config built or changed in Python gets the CLI's checks (issue 11)
+        cfg = validate_config(cfg)  # a config built or changed in Python gets the CLI's checks
         self.cfg, self.parts, self.episode = cfg, parts, episode
         self.h, self.T, self.B = cfg.sim.dt, cfg.steps, cfg.batch
         self.dtype, self.device = parts.dtype, parts.device

@@ -1,4 +1,4 @@
-"""What the controller sees: the truth, noisy sensors, or a state estimator (D30, issue 5).
+"""What the controller sees: the truth, noisy sensors, or a state estimator (D30).
 
 - base.py: the Observer ABC, the truth observer, the estimator and sensor registries;
 - sensors.py: position/heading measurements with seeded noise, lower rate, dropouts;

@@ -1,4 +1,4 @@
-"""Extended Kalman filter over [eta, nu] (optionally [eta, nu, b]) for B ships (D30, issue 5).
+"""Extended Kalman filter over [eta, nu] (optionally [eta, nu, b]) for B ships (D30).
 
 Two backends with one interface (``reset``, ``update``, ``predict``, ``x``, ``P``):
 

@@ -1,4 +1,4 @@
-"""Observers the runner calls (issue 5): raw noisy sensors, or sensors plus an EKF (D30).
+"""Observers the runner calls: raw noisy sensors, or sensors plus an EKF (D30).
 
 The runner's observer interface (acship.runner): ``record_fields``, ``reset(eta0, nu0, episode)``,
 ``observe(k, eta, nu) -> (Observation, {field: (B, ...)})`` for k = 0..T with the true state, and
@@ -160,7 +160,7 @@ class NoEstimator(Estimator):
 class EKFEstimator(Estimator):
     """The EKF of D30 over [eta, nu] (optionally with a disturbance bias) on its own model of the
     ship, ``[estimator.model]`` (default the nominal paper preset), not the true plant's ``params``:
-    a model-mismatch study changes the true ship and leaves the filter's belief alone (issue 11)."""
+    a model-mismatch study changes the true ship and leaves the filter's belief alone."""
 
     @classmethod
     def build(cls, cfg, params, sensors, sigma):

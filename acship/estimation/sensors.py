@@ -1,4 +1,4 @@
-"""Position and heading sensors (D30, issue 5).
+"""Position and heading sensors (D30).
 
     z_k = [x_k + sigma_p n_x, y_k + sigma_p n_y, psi_k + sigma_psi n_psi],   n ~ N(0, 1) i.i.d.
 

@@ -1,4 +1,4 @@
-"""Cross-field checks of the [sensors] and [estimator] sections (issue 5).
+"""Cross-field checks of the [sensors] and [estimator] sections.
 
 The config loader checks each field on its own (types, ranges, list lengths).
 These checks span fields, and repeat the per-field ones, so that a config

@@ -1,4 +1,4 @@
-"""The fused compiled control step (issue 13): a whole episode of B ships in one C++ call.
+"""The fused compiled control step: a whole episode of B ships in one C++ call.
 
 - :mod:`acship.fused.build`: ``build()`` compiles ``csrc/fused.cpp`` with g++ at first use into a
   cache folder and loads it with ctypes; None and one warning where it cannot (callers then run

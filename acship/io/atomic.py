@@ -2,7 +2,7 @@
 
 A file written here gets the mode an ordinary ``open()`` would give it under the
 user's umask (0644 under umask 022), not ``mkstemp``'s 0600, so that a lab's shared
-results folder stays readable (issue 11); a temporary folder (TensorBoard events,
+results folder stays readable; a temporary folder (TensorBoard events,
 moved into place when the run ends) gets the mode ``mkdir`` would give it.
 
 A folder "holds a run" when it has any file or folder a run writes, or the

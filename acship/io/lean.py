@@ -1,6 +1,6 @@
-"""The arrays of a run folder's ``trajectory.npz``: what is stored, and how every version reads back (issue 12).
+"""The arrays of a run folder's ``trajectory.npz``: what is stored, and how every version reads back.
 
-Format version 2 (written since issue 12; ``format_version`` = 2 in trajectory.npz and metrics.json):
+Format version 2 (``format_version`` = 2 in trajectory.npz and metrics.json):
 
 - per-ship arrays as (S, B, ...), S the recorded samples (state arrays: T+1 at record.every = 1,
   input arrays: T), B the ships; floats in ``record.dtype`` (``auto``: the run's dtype);

@@ -1,7 +1,7 @@
 """Reading a saved run folder back: config, arrays, per-ship metrics, weights (``acship.load_run``).
 
 :func:`load_run` reads every format the project has written (:mod:`acship.io.lean`: version 1,
-before issue 12, and version 2) and returns the arrays in one shape, the in-memory one of a
+the first format, and version 2) and returns the arrays in one shape, the in-memory one of a
 :class:`~acship.engine.runner.RunResult`:
 
 - state arrays (``eta``, ``nu``, ``eta_d``, an observer's ``z``, ``eta_hat``, ``P_eta`` ...):

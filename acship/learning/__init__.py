@@ -4,7 +4,7 @@
 - :mod:`rules`: the pluggable parts, each a registry: which layers learn, the critic
   target, the step rules, weight renormalisation, the learning-rate schedule;
 - :mod:`hdp`: the generic learner; gradients from torch autograd;
-- :mod:`fast`: the exact closed-form path for the paper's rule (issue 7);
+- :mod:`fast`: the exact closed-form path for the paper's rule;
 - :mod:`implementations`: the registry of implementations and ``auto``'s choice.
 """
 

@@ -1,4 +1,4 @@
-"""The fast exact path for the paper's rule (issue 7).
+"""The fast exact path for the paper's rule.
 
 With input layers frozen (``paper``), no biases, one hidden layer, the held
 ``hdp`` target and no weight renormalisation:
@@ -17,7 +17,7 @@ With input layers frozen (``paper``), no biases, one hidden layer, the held
 
 Tests check this path against the generic autograd path to 1e-10 (float64).
 
-Batch invariance (issue 11): ship i of a batch of B is bit-identical to ship i
+Batch invariance: ship i of a batch of B is bit-identical to ship i
 alone.  So every per-ship product is an elementwise multiply and a sum over one
 ship's own axis (:func:`vecmat`, ``torch.linalg.vecdot``; in the actor loop a
 multiply and a ``sum``), never ``torch.bmm``/``baddbmm``, whose CPU kernel is
@@ -29,7 +29,7 @@ scalar tail, so a ship's result depended on where it sat in the batch (the
 measured 9e-16 .. 1.3e-12 differences came from there: B = 1 and 5 fell in the
 tail, B = 16, 32, 64 in the vector blocks).
 
-Divergence (issue 11): ``self.alive`` (None: every ship; else a (B,) bool tensor the
+Divergence: ``self.alive`` (None: every ship; else a (B,) bool tensor the
 runner hands over each step through ``Controller.set_alive``) masks the learning: a
 diverged ship takes no critic or actor step, and its stored c(t - h), J(t - h) stay.
 """

@@ -125,7 +125,7 @@ class HDPLearner:
 
     # ------------------------------------------------------------ one control step
     def policy(self, q: torch.Tensor) -> torch.Tensor:
-        """u_AC = action_scale * a (D17), or the fixed-pd law (issue 6 i)."""
+        """u_AC = action_scale * a (D17), or the fixed-pd law (ablation i, D20)."""
         if self.lc.actor == "fixed-pd":
             om = q[:, 6:]
             return self.fixed_gain * (om[:, 0::2] + om[:, 1::2])

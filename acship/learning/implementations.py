@@ -1,5 +1,5 @@
 """Learner implementations, a registry: the generic torch.optim + autograd path and the solvers
-beside it (the closed-form ``fast`` path, issue 7), each saying which rules it supports.
+beside it (the closed-form ``fast`` path), each saying which rules it supports.
 
 ``controller.learner.implementation = "auto"`` takes the registered implementation with the
 highest ``speed_rank`` that supports the config's rule (and device); a named one must support

@@ -1,4 +1,4 @@
-"""TensorBoard logging of a run (issue 3, item 5) and of training episodes (issue 3, item 7).
+"""TensorBoard logging of a run and of training episodes.
 
 :class:`RunLogger` is handed to the runner (``simulate(cfg, log=...)``), which calls
 ``step(k, e, U, info)`` once per control step.  For the ship ``cfg.log.ship`` it writes,

@@ -153,7 +153,7 @@ def _derivative_fast(f: _Fast, eta, nu, U, gamma):
     au = u.abs()
     d11u = (f.d11[0] + f.d11[1] * au + f.d11[2] * u * u) * u
     # (B, 4): d22, d23, d32, d33.  Not addmm: on CPU its kernel for B <= 2 rounds differently
-    # from B >= 3, which would break 'ship i of a batch of B equals ship i of B + 1' (issue 2).
+    # from B >= 3, which would break 'ship i of a batch of B equals ship i of B + 1'.
     dv = f.c0 + nu[:, 1:].abs() @ f.C
     vr = nu[:, 1:]
     lat = torch.cat(((dv[:, 0:2] * vr).sum(-1, keepdim=True), (dv[:, 2:4] * vr).sum(-1, keepdim=True)), -1)

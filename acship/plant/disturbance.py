@@ -1,7 +1,7 @@
 """Disturbances Gamma = Gamma_bar + Gamma_tilde (paper eq. 3, 4, 53; D5, D7-D9).
 
 Window membership is by step index (D8): step k is inside [t0, t1) when
-round(t0 / h) <= k < round(t1 / h).  The config checks 0 <= t0 < t1 (issue 11);
+round(t0 / h) <= k < round(t1 / h).  The config checks 0 <= t0 < t1;
 a window past the run is cut at its end before rounding, so no end time, however
 large, overflows the index.
 """

@@ -1,5 +1,5 @@
 """Reinforcement-learning baselines: Gymnasium environments, an SB3 adapter, trained policies
-as controllers (issue 14).  Needs the ``rl`` extra (gymnasium, stable-baselines3) except for
+as controllers.  Needs the ``rl`` extra (gymnasium, stable-baselines3) except for
 this package's light parts (:mod:`._register`, :mod:`.options`).  See docs/RL.md.
 """
 

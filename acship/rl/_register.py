@@ -1,4 +1,4 @@
-"""Gymnasium ids of acship (issue 14).  Light on purpose: ``import acship`` calls
+"""Gymnasium ids of acship.  Light on purpose: ``import acship`` calls
 :func:`register_envs`, so this module imports nothing of torch or of acship's simulation; the
 environment classes are named by entry-point strings and imported only by gymnasium.make.
 """

@@ -1,9 +1,9 @@
-"""The deterministic actor of a trained SB3 policy as a batch-invariant torch function (issue 14).
+"""The deterministic actor of a trained SB3 policy as a batch-invariant torch function.
 
 ``policy.predict(obs, deterministic=True)`` runs its layers through ``nn.Linear`` (addmm),
 whose CPU kernel rounds a one-row batch differently from a larger one (the plant avoids
-addmm for the same reason, issue 2).  A controller must give ship i the same input whether it
-runs alone or in a batch of B (issue 2), so :class:`BatchInvariantActor` takes the policy's
+addmm for the same reason).  A controller must give ship i the same input whether it
+runs alone or in a batch of B, so :class:`BatchInvariantActor` takes the policy's
 own weights and evaluates each affine layer as a broadcast product summed over the input
 dimension: one forward for the whole (B, obs) batch, and row i's result depends on row i only.
 It agrees with ``predict`` to float32 rounding (tests/test_rl_policy.py checks both).

@@ -1,4 +1,4 @@
-"""Finding and loading the configs of the RL parts (issue 14): case presets, learning configs
+"""Finding and loading the configs of the RL parts: case presets, learning configs
 (a run config plus an `[rl]` table), and the saved config of a training run folder.
 """
 

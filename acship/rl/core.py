@@ -1,4 +1,4 @@
-"""The batched ships under the Gymnasium environments (issue 14).
+"""The batched ships under the Gymnasium environments.
 
 :class:`ShipBatch` holds B ships, each at its own step of its own episode, and steps them
 together in one batched torch call per control step: the project's plant (eq. 1, RK4, D6),
@@ -85,7 +85,7 @@ class ShipBatch:
         """Start a new episode for the ships in ``mask`` (seed and episode index per ship)."""
         if not self._started and not mask.all():
             raise ValueError("the first reset must reset every ship")
-        for i in np.nonzero(mask)[0]:   # once per episode, never per step (D8 streams, issue 2)
+        for i in np.nonzero(mask)[0]:   # once per episode, never per step (D8 streams)
             self.seeds[i], self.episodes[i] = int(seeds[i]), int(episodes[i])
             self.noise[:, i] = self.dist.draw(int(seeds[i]), 1, int(episodes[i]))[:, 0]
         m = torch.from_numpy(np.asarray(mask, dtype=bool)).to(self.device)

@@ -1,4 +1,4 @@
-"""Gymnasium environments over the batched ships (issue 14).
+"""Gymnasium environments over the batched ships.
 
 ``gymnasium.make_vec("acship/CyberShip2-v0", num_envs=B, vectorization_mode="vector_entry_point",
 ...)`` gives :class:`CyberShip2VectorEnv`, which steps all B ships in one batched torch call

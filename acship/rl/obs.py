@@ -1,4 +1,4 @@
-"""The observation, the action-to-input map and the cost of the RL parts (issue 14).
+"""The observation, the action-to-input map and the cost of the RL parts.
 
 Functions of tensors only, shared by the environments (through :mod:`acship.rl.core`) and the
 trained-policy controller (:mod:`acship.rl.policy`), so a policy sees in ``acship simulate``

@@ -1,4 +1,4 @@
-"""The `[rl]` table of research/learning/rl_*.toml: environment options and SB3 hyperparameters (issue 14).
+"""The `[rl]` table of research/learning/rl_*.toml: environment options and SB3 hyperparameters.
 
 Pure Python (no torch, no gymnasium), so a bad file fails before anything heavy is imported
 or written.  The table is not part of acship's RunConfig schema: a learning config is a run
@@ -50,23 +50,23 @@ ENV_KEYS: dict[str, Key] = {
                          "u_TDC or the applied U. `applied` by default: with `own` the TDE cancels a "
                          "constant residual, so the policy acts only through its step-to-step change (D16).",
                          "D16", choices=("own", "applied")),
-    "include_u_tdc": Key(True, "bool", "Append R(psi)^T u_TDC / scale_force to the observation.", "issue 14"),
+    "include_u_tdc": Key(True, "bool", "Append R(psi)^T u_TDC / scale_force to the observation.", ""),
     "include_last_action": Key(False, "bool", "Append the previous action a_(k-1) (0 after a reset).",
-                               "issue 14"),
+                               ""),
     "w_e": Key(0.1, "float", "Weight of ||e||^2 + ||e_dot||^2 in the cost (P = 0.1 I of D22).", "D22", lo=0.0),
     "w_u": Key(0.1, "float", "Weight of ||a||^2 in the cost.", "D22", lo=0.0),
     "termination_penalty": Key(100.0, "float", "Subtracted from the reward of the step on which a ship "
                                "diverges (a negative-reward task must not make ending early attractive).",
-                               "issue 14", lo=0.0),
-    "scale_position": Key(1.0, "float", "Observation scale of e (m; rad for e_psi).", "issue 14",
+                               "", lo=0.0),
+    "scale_position": Key(1.0, "float", "Observation scale of e (m; rad for e_psi).", "",
                           lo=0.0, lo_open=True),
-    "scale_velocity": Key(1.0, "float", "Observation scale of e_dot and eta_d_dot (m/s; rad/s).", "issue 14",
+    "scale_velocity": Key(1.0, "float", "Observation scale of e_dot and eta_d_dot (m/s; rad/s).", "",
                           lo=0.0, lo_open=True),
-    "scale_acceleration": Key(1.0, "float", "Observation scale of eta_d_ddot (m/s^2; rad/s^2).", "issue 14",
+    "scale_acceleration": Key(1.0, "float", "Observation scale of eta_d_ddot (m/s^2; rad/s^2).", "",
                               lo=0.0, lo_open=True),
-    "scale_force": Key(50.0, "float", "Observation scale of u_TDC (N; N m).", "issue 14", lo=0.0, lo_open=True),
+    "scale_force": Key(50.0, "float", "Observation scale of u_TDC (N; N m).", "", lo=0.0, lo_open=True),
     "obs_clip": Key(100.0, "float", "The scaled observation is clipped to [-obs_clip, obs_clip] (the Box "
-                    "bounds): only a ship far off its path gets there.", "issue 14", lo=0.0, lo_open=True),
+                    "bounds): only a ship far off its path gets there.", "", lo=0.0, lo_open=True),
 }
 
 # --------------------------------------------------------------------------- algorithms

@@ -1,4 +1,4 @@
-"""A trained SB3 policy as a controller: ``controller.kind = "policy"`` (issue 14).
+"""A trained SB3 policy as a controller: ``controller.kind = "policy"``.
 
 The controller forms, at each control step, the observation the policy was trained on
 (:func:`acship.rl.obs.observation`, from the TDC's e, e_dot and u_TDC, D13-D16), runs one

@@ -1,4 +1,4 @@
-"""stable-baselines3 over the batched ships (issue 14): a native VecEnv, callbacks, model building.
+"""stable-baselines3 over the batched ships: a native VecEnv, callbacks, model building.
 
 :class:`ShipsVecEnv` is an SB3 ``VecEnv`` over one :class:`~acship.rl.env.CyberShip2VectorEnv`
 in ``SAME_STEP`` autoreset (SB3's convention: a finished ship's ``terminal_observation`` and

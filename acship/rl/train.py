@@ -1,4 +1,4 @@
-"""``acship rl train``: SB3 PPO or SAC on the batched ships, written to a run folder (issue 14).
+"""``acship rl train``: SB3 PPO or SAC on the batched ships, written to a run folder.
 
 OUT/
   config.toml           the resolved run config, the resolved `[rl]` table, [meta] (seed, versions)

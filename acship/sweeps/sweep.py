@@ -1,4 +1,4 @@
-"""``acship sweep SWEEP.toml --out DIR``: an ablation grid of batched runs (issue 6).
+"""``acship sweep SWEEP.toml --out DIR``: an ablation grid of batched runs.
 
 A sweep file names a base config, a grid (cartesian product) and/or a list of
 cells of config overrides, and the ships per cell.  A cell is ONE batched run
@@ -22,7 +22,7 @@ rename); a cell's ``done.json`` is written after all its other files, so a
 cell folder without it is half-written and ``--resume`` reruns it.  Only the
 driver process writes; workers (processes or Ray tasks) return results.
 
-Worker processes die with their driver (issue 11): they ignore SIGINT (Ctrl-C
+Worker processes die with their driver: they ignore SIGINT (Ctrl-C
 to the terminal's process group reaches the driver alone, so no worker prints
 a traceback), and each exits as soon as its parent is gone (Linux's parent-death
 signal, and a watchdog thread that polls the parent). On an interrupt the
@@ -72,7 +72,7 @@ def run_cell(payload: dict) -> dict:
         result.per_ship.update(derived_metrics(result.per_ship, result.arrays))
         result.per_ship.update(CONTROLLERS.get(cfg.controller.kind).derived_metrics(cfg, result.arrays))
         return {"cell_id": payload["cell_id"], "status": "ok", "result": result}
-    except Exception as exc:  # a failing cell is recorded and the sweep goes on (issue 6)
+    except Exception as exc:  # a failing cell is recorded and the sweep goes on
         msg = str(exc).splitlines()[0] if str(exc) else ""
         return {"cell_id": payload["cell_id"], "status": "failed",
                 "error": f"{type(exc).__name__}: {msg}", "traceback": traceback.format_exc()}

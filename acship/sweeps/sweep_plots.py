@@ -1,4 +1,4 @@
-"""Plots of a sweep's tidy table, chosen by the grid's shape (issue 6).
+"""Plots of a sweep's tidy table, chosen by the grid's shape.
 
 The axes of a sweep are its result columns that take more than one value.
 ``auto`` picks, per metric:

@@ -1,4 +1,4 @@
-"""The sweep file: parsing, the grid and cells, validation (docs/SWEEP.md; issue 6)."""
+"""The sweep file: parsing, the grid and cells, validation (docs/SWEEP.md)."""
 
 from __future__ import annotations
 

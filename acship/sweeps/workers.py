@@ -1,4 +1,4 @@
-"""Sweep worker processes that die with their driver (issue 11).
+"""Sweep worker processes that die with their driver.
 
 A ``sweep --jobs N`` driver starts N spawned processes.  Killed with SIGKILL it
 cannot stop them, and a busy worker would run on (6 minutes were seen), so each

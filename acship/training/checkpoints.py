@@ -1,4 +1,4 @@
-"""Checked reading of weight files, and where an interrupted ``train`` resumes (issue 11).
+"""Checked reading of weight files, and where an interrupted ``train`` resumes.
 
 :func:`read_checkpoint` wraps :func:`acship.training.episodes.load_checkpoint` so that a
 file that is not a checkpoint, an npz without weight arrays, or weights with NaN

@@ -1,4 +1,4 @@
-"""Figures of saved runs, one code for ``acship plot``, ``acship compare`` and ``acship reproduce`` (issue 4, 12).
+"""Figures of saved runs, one code for ``acship plot``, ``acship compare`` and ``acship reproduce``.
 
 Every function takes labelled runs (:class:`Series`: a label, a :class:`~acship.io.saved.RunData`
 and a colour) and returns a :class:`matplotlib.figure.Figure` (None when the runs lack the

@@ -1,4 +1,4 @@
-"""The standard figures of one saved run folder (``acship plot RUN``, issue 12, item 1).
+"""The standard figures of one saved run folder (``acship plot RUN``).
 
 Any run folder acship writes (``simulate``, ``evaluate``, ``train``'s ``last_episode``, a
 sweep cell, a reproduce run) holds what these need: trajectory.npz, metrics.json and

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The whole ablation set (issue 6 studies a-i, 74 cells of 32 ships, full 30 s episodes), as one
+# The whole ablation set (studies a-i, 74 cells of 32 ships, full 30 s episodes), as one
 # command: every sweep file of this folder into OUT/<study>/, two sweeps side by side (one core
 # each; the studies with cells the fused kernel cannot run, a and b, start first, since each of
 # those cells takes minutes on the eager autograd path while a kernel cell takes about a second).

@@ -1,4 +1,4 @@
-"""Study 4 (issue 14): every paired table and figure of research/learning/README.md, from the run folders.
+"""Study 4: every paired table and figure of research/learning/README.md, from the run folders.
 
     python research/learning/analyse.py [--eval /tmp/learning/eval] [--b /tmp/learning/b] [--rl /tmp/learning/rl]
                                         [--readme research/learning/README.md]

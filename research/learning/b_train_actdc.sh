@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Study 4b (issue 14): the paper's AC-TDC trained over 20 episodes (acship train: each episode a
+# Study 4b: the paper's AC-TDC trained over 20 episodes (acship train: each episode a
 # fresh run of 32 ships with its own noise stream, weights and the D28 schedule carried over),
 # training seed 0, under D16 own/applied x D17 inverse/mbar on both cases; evaluated by evaluate.py b.
 # COMMITTED SIZE: all eight configs (case 1, 2 x D16 own, applied x D17 inverse, mbar), 20 full 30 s

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Study 4c (issue 14): PPO and SAC (stable-baselines3, rl_case{1,2}.toml: the zoo's Pendulum-v1
+# Study 4c: PPO and SAC (stable-baselines3, rl_case{1,2}.toml: the zoo's Pendulum-v1
 # hyperparameters; SAC on 8 ships a step, a documented deviation), residual on the paper's TDC,
 # residual on the best TDC of study 4a (rl_best_case{1,2}.toml, written by tune_tdc.py), and direct;
 # trained on case 1, case 2, or both mixed (rl_mixed.toml, rl_mixed_best.toml: half the ships on

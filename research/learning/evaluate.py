@@ -1,4 +1,4 @@
-"""Held-out evaluation of study 4 (issue 14): every controller on the same ships and noise.
+"""Held-out evaluation of study 4: every controller on the same ships and noise.
 
 Every run here: 32 ships, seed 1000 (never used for tuning or training: the grids of 4a ran on seed 0,
 `acship train` on seed 0's episodes 0..19, RL training on seed 0 through its own env resets), episode

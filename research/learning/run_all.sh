@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Study 4 (issue 14), end to end at the committed sizes: 4a grids -> best TDC -> 4c RL training (two
+# Study 4, end to end at the committed sizes: 4a grids -> best TDC -> 4c RL training (two
 # streams side by side, PPO and SAC, one core each) -> 4b AC-TDC training (fused kernel: seconds a
 # config) -> held-out evaluation (two processes) -> seeds 1, 2 of the closest 4c contenders and their
 # evaluation -> tables, figures and the README's generated blocks.  Run folders under OUT; finished

@@ -1,4 +1,4 @@
-"""Study 4d (issue 14): an HDP critic on the tracking cost only (a plugin: one registered class).
+"""Study 4d: an HDP critic on the tracking cost only (a plugin: one registered class).
 
 The paper's critic (D23 `hdp`, eq. 29) learns J from r = g^T P g, g = [q; u_AC], P = 0.1 I (D22), and
 the actor drives J toward O_d = 0 (eq. 45).  The ||u_AC||^2 part of r makes every use of the AC channel

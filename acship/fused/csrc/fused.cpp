@@ -17,7 +17,7 @@
 //   vector extension).  A block whose ships run out is padded with clones of the last ship;
 //   clones are computed and never written.  Every ship therefore runs through the same vector
 //   instructions whatever B, its lane or its thread: ship i's numbers do not depend on B or on
-//   the thread count, bit for bit (issue 13).  Built with -ffp-contract=off, so the compiler
+//   the thread count, bit for bit.  Built with -ffp-contract=off, so the compiler
 //   fuses no multiply-add on its own; the hot loops fuse them explicitly (fmadd below), the
 //   same instruction for every lane.
 // - A block's whole state (weights, TDC histories, metric sums, ...) lives in the caller's
@@ -508,7 +508,7 @@ inline void put1(T* out, int64_t row, int64_t B, const Lanes<T>& ln, const vec<T
         if (ln.valid[l]) out[row * B + ln.ship[l]] = alive[l] != 0 ? x[l] : NaN<T>;
 }
 
-// output weights over time of the recorded ships (issue 3): after this step's update
+// output weights over time of the recorded ships: after this step's update
 template <typename T>
 void put_weights(const Ctx<T>& c, int64_t row, const Lanes<T>& ln, const vec<T>* S, const vec<T>& alive) {
     if (row < 0 || c.n_wships == 0) return;
@@ -642,7 +642,7 @@ void learner_step(const Ctx<T>& c, vec<T>* S, Scratch<T>& sc, int64_t k, const v
     };
     if (c.actor == 0) {
         policy(u);
-    } else {  // fixed-pd (issue 6 i): u_AC = K (e + e_dot) per axis, q[6:] = omega(t)
+    } else {  // fixed-pd (ablation i, D20): u_AC = K (e + e_dot) per axis, q[6:] = omega(t)
         for (int kk = 0; kk < 3; ++kk) u[kk] = c.fixed_gain[kk] * (omega[2 * kk] + omega[2 * kk + 1]);
     }
     // D22 / eq. 24: r = reward_weight (q^T q + u^T u)
@@ -677,7 +677,7 @@ void learner_step(const Ctx<T>& c, vec<T>* S, Scratch<T>& sc, int64_t k, const v
         V coef = splat<T>(0);
         for (int l = 0; l < W<T>; ++l)
             coef[l] = s[l] > 0 ? (e0[l] - en[l]) / s[l] : T(0);   // w_n = w_0 + phi (e0 - e_n) / s
-        // a diverged lane's weights are frozen (issue 13): it learns nothing more
+        // a diverged lane's weights are frozen: it learns nothing more
         coef = (alive != 0) ? coef : splat<T>(0);
         for (int64_t j = 0; j < Nc; ++j) w[j] += phi[j] * coef;
         n_c_out = ncv;
@@ -904,7 +904,7 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
         put3(c.gam_o, urow, B, ln, G, alive);
         put3(c.gt_o, urow, B, ln, gt, alive);
         put3(c.utdc_o, urow, B, ln, u_tdc, alive);
-        // ---- plant (D6) and divergence (issue 2): non-finite or beyond the bounds -> frozen
+        // ---- plant (D6) and divergence: non-finite or beyond the bounds -> frozen
         V en[3] = {eta[0], eta[1], eta[2]}, nn[3] = {nu[0], nu[1], nu[2]};
         rk4(c, en, nn, U, G);
         for (int l = 0; l < W<T>; ++l) {
@@ -914,7 +914,7 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
                 alive[l] = 0;
                 divs[l] = (T)(k + 1);
                 reason[l] = (T)why;
-                for (int j = 0; j < 3; ++j) {   // the state that crossed, for the reason (issue 11)
+                for (int j = 0; j < 3; ++j) {   // the state that crossed, for the reason
                     S[c.o_dstate + j][l] = en[j][l];
                     S[c.o_dstate + 3 + j][l] = nn[j][l];
                 }

@@ -1,4 +1,4 @@
-"""Figures of ``acship reproduce``: the counterparts of the paper's Figs. 5-16 (issue 4).
+"""Figures of ``acship reproduce``: the counterparts of the paper's Figs. 5-16.
 
 Every function takes the two saved runs of one case (``{"tdc": RunData, "actdc": RunData}``,
 see :mod:`acship.studies.reproduce.report`) and writes PNG and PDF.  The drawing is the one of

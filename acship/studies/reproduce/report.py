@@ -1,4 +1,4 @@
-"""The reproduction's numbers and words: metrics table, paired differences, report.md (issue 4).
+"""The reproduction's numbers and words: metrics table, paired differences, report.md.
 
 Everything here reads saved run folders (``trajectory.npz``, ``metrics.json``,
 ``config.toml``, written by :func:`acship.outputs.write_run`), so a report can
@@ -236,7 +236,7 @@ def config_summary(run: RunData) -> str:
     return "; ".join(parts)
 
 
-#: what a --quick run says in place of every verdict (issue 12, item 5): its numbers are not results
+#: what a --quick run says in place of every verdict: its numbers are not results
 QUICK_VERDICT = "not judged: --quick is a smoke test of the code path, its numbers are not results"
 
 

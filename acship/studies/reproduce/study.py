@@ -1,4 +1,4 @@
-"""``acship reproduce``: the paper's two case studies, TDC against AC-TDC (issue 4).
+"""``acship reproduce``: the paper's two case studies, TDC against AC-TDC.
 
 For case 1 (Sect. 4: circle path, two-stage stochastic disturbance) and case 2
 (Sect. 5: sine path, deterministic plus stochastic disturbance, mistuned
@@ -22,7 +22,7 @@ Layout of ``--out``::
 QUICK_DURATION is set, ``sim.duration`` (one ``--set``-style override, listed
 in the report); the code path is the default run's.
 
-``--resume`` (issue 11) keeps every run folder that is whole (its config.toml,
+``--resume`` keeps every run folder that is whole (its config.toml,
 written last, exists) and holds the planned config, reruns the others, and then
 makes the figures and the report from the saved folders, so an interrupted
 reproduction ends where an uninterrupted one ends.
@@ -54,7 +54,7 @@ QUICK_SHIPS = 4
 #: windows, and brings the whole quick run (AC-TDC included) under a minute on 2 cores.
 QUICK_DURATION: float | None = 12.0
 #: overrides every run gets: TensorBoard events, so that `tensorboard --logdir OUT` overlays TDC and AC-TDC
-#: under the same tags (issue 4, item 5; issue 12, item 3).
+#: under the same tags.
 RUN_OVERRIDES = ("log.tensorboard=true",)
 
 
@@ -219,7 +219,7 @@ def report_from_runs(out: str | Path, plan: dict, t_start: float | None = None) 
         figures[case] = [(cap, p.relative_to(out).as_posix()) for _, cap, p in made]
         notes[case] = nts
     summaries = {}
-    for case in plan["cases"]:  # the report opens with these (issue 12, item 8)
+    for case in plan["cases"]:  # the report opens with these
         t_after = loaded[case]["tdc"].cfg.metrics.t_after
         path = plots.plot_summary(case, report.case_table(loaded[case]), t_after, out / case / "figures")
         summaries[case] = path.relative_to(out).as_posix()

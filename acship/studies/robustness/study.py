@@ -1,4 +1,4 @@
-"""The measurement-robustness study (issue 5, item 5; D30, D31).
+"""The measurement-robustness study (D30, D31).
 
 For each preset (TDC and AC-TDC on both cases) and each observer (raw noisy
 sensors, sensors plus the EKF, or ``ekf-mismatch``: the EKF on its nominal model
@@ -45,7 +45,7 @@ from ...plant.cybership2 import ShipParams
 from ...plant.disturbance import Disturbance
 
 #: the true ship of the mismatch case: 25 % heavier than nominal (a loaded ship, D1's inertia_scale),
-#: while the EKF keeps its own nominal model ([estimator.model], issue 11)
+#: while the EKF keeps its own nominal model ([estimator.model])
 MISMATCH = ("plant.inertia_scale=1.25",)
 OBSERVERS = {
     "raw": ["sensors.enabled=true"],
