@@ -183,3 +183,24 @@ def test_gradient_cli_steps_downhill_and_writes_the_tuned_config(tmp_path):
 
     kd = s["best_params"]["controller.kd"]
     assert acship.load_config(str(out / "tuned.toml")).controller.kd == [pytest.approx(kd)] * 3
+
+
+@pytest.mark.parametrize("space", sorted((ROOT / "research/leaderboard/spaces").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_committed_space_loads_against_its_controller(space):
+    """Each search space of the leaderboard names only keys its controller declares, with ranges its
+    controller accepts at both ends (a mistyped key or an inverted range fails here, not mid-tuning)."""
+    import tomllib
+
+    from acship import load_config
+    from acship.tuning.space import apply_values, load_space
+
+    kind = tomllib.loads(space.read_text())["controller"]
+    cfg_file = {"tdc": "case1_tdc.toml", "pid_ff": "../../examples/pid.toml"}.get(kind, f"case1_{kind}.toml")
+    plugins = ["examples/pid_controller.py"] if kind == "pid_ff" else None
+    cfg = load_config(ROOT / "research/configs" / cfg_file, plugins=plugins)
+    sp = load_space(space, cfg)
+    assert sp.params, space
+    for end in ("low", "high"):
+        values = {p.name: getattr(p, end) for p in sp.params}
+        d = apply_values(config_to_dict(cfg), sp, values)
+        load_config(d, plugins=plugins)      # the controller accepts every end of every range
