@@ -182,7 +182,7 @@ def test_ppo_smoke_train_then_simulate_the_policy_then_resume(tmp_path, capsys):
     assert tomllib.loads((out2 / "config.toml").read_text())["meta"]["resume"].endswith("rl_model_2048_steps.zip")
     rc, _, err = run_cli(["rl", "train", str(LEARN1), "--algo", "sac", "--steps", "10", "--out", str(tmp_path / "x"),
                           "--resume", str(out / "model_final.zip"), *common], capsys)
-    assert rc == 2 and "--resume: cannot load" in err and err.count("\n") == 1
+    assert rc == 2 and "--algo 'sac'" in err and "trained with 'ppo'" in err and err.count("\n") == 1
 
 
 @needs_rl
