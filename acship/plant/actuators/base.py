@@ -25,9 +25,8 @@ from abc import ABC, abstractmethod
 
 import torch
 
-from ...errors import ConfigError
 from ...registry import Registry
-from .params import parse_params
+from .params import parse_part_params
 
 
 class Actuator(ABC):
@@ -47,12 +46,7 @@ class Actuator(ABC):
     @classmethod
     def parse(cls, data, key: str = "actuators.params"):
         """``data`` (a dict, or an instance of ``Params``) as ``cls.Params``, checked key by key."""
-        if cls.Params is None:
-            if data:
-                raise ConfigError(f"unknown key '{key}.{next(iter(data))}' for actuator {cls.kind!r}, "
-                                  "which takes no parameters")
-            return None
-        return parse_params(cls.Params, data, key, f"actuator {cls.kind!r}")
+        return parse_part_params(cls, data, key, "actuator")
 
     @abstractmethod
     def reset(self, batch: int, dtype: torch.dtype, device) -> None:

@@ -49,6 +49,17 @@ def parse_params(cls, data: dict | None, key: str, owner: str):
     return obj
 
 
+def parse_part_params(cls, data, key: str, what: str):
+    """A registered part's ``cls.Params`` from ``data`` (:func:`parse_params`); a part that declares no
+    ``Params`` takes no keys.  ``what`` names the kind of part in messages (``actuator``, ``sea model``)."""
+    if cls.Params is None:
+        if data:
+            raise ConfigError(f"unknown key '{key}.{next(iter(data))}' for {what} {cls.kind!r}, "
+                              "which takes no parameters")
+        return None
+    return parse_params(cls.Params, data, key, f"{what} {cls.kind!r}")
+
+
 def check_limits(key: str, name: str, values, allow_zero: bool = False) -> None:
     """Each of ``values`` > 0 (>= 0 with ``allow_zero``); inf (the default: no limit) allowed."""
     for i, v in enumerate(values):

@@ -36,7 +36,7 @@ import torch
 from ...config.fields import opt
 from ...errors import ConfigError
 from ...registry import Registry
-from ..actuators.params import parse_params
+from ..actuators.params import parse_part_params
 
 
 class SeaModel(ABC):
@@ -55,12 +55,7 @@ class SeaModel(ABC):
     @classmethod
     def parse(cls, data, key: str = "sea.params"):
         """``data`` as ``cls.Params``, checked key by key (one-line ConfigError naming the key)."""
-        if cls.Params is None:
-            if data:
-                raise ConfigError(f"unknown key '{key}.{next(iter(data))}' for sea model {cls.kind!r}, "
-                                  "which takes no parameters")
-            return None
-        return parse_params(cls.Params, data, key, f"sea model {cls.kind!r}")
+        return parse_part_params(cls, data, key, "sea model")
 
     @abstractmethod
     def reset(self, batch: int, steps: int, h: float, seed: int, episode: int, dtype, device) -> None:
