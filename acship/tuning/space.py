@@ -29,6 +29,7 @@ from pathlib import Path
 from ..config.load import config_to_dict, read_toml
 from ..control.base import CONTROLLERS
 from ..errors import ConfigError
+from ..sweeps.sweep_spec import get_dotted, set_dotted  # the --set rule for dotted keys, written once
 
 #: the first seed reserved for evaluation: tuning seeds must lie below it
 EVAL_SEED = 1000
@@ -75,30 +76,13 @@ class Space:
         return [n + (i < r) for i in range(len(self.seeds))]
 
 
-def _get(d: dict, key: str):
-    node = d
-    for p in key.split("."):
-        if not isinstance(node, dict) or p not in node:
-            return _MISSING
-        node = node[p]
-    return node
-
-
 _MISSING = object()
-
-
-def _set(d: dict, key: str, value) -> None:
-    parts = key.split(".")
-    node = d
-    for p in parts[:-1]:
-        node = node.setdefault(p, {})
-    node[parts[-1]] = value
 
 
 def current_value(cfg_dict: dict, key: str, where: str):
     """The value ``key`` holds in a config dict (a ``controller.params.<k>`` key not set: the declared
     default of the controller's Params); a ConfigError naming ``where`` if the key does not exist."""
-    v = _get(cfg_dict, key)
+    v = get_dotted(cfg_dict, key, _MISSING)
     if v is not _MISSING:
         return v
     if key.startswith("controller.params."):
@@ -131,7 +115,7 @@ def apply_values(cfg_dict: dict, space: Space, values: dict) -> dict:
             else:
                 cur[p.index] = v
             v = cur
-        _set(out, p.key, v)
+        set_dotted(out, p.key, v)
     return out
 
 
