@@ -49,6 +49,34 @@ class DisturbanceConfig:
 
 
 @dataclass
+class ActuatorsConfig:
+    kind: str = opt("ideal", "Actuator model between controller and plant (a registered actuator): 'ideal' applies "
+                    "the controller's force exactly (eq. 1, tau = U), 'limits' saturates, rate-limits and lags it "
+                    "per axis, 'cybership2' allocates it to CyberShip II's propellers, rudders and bow thruster "
+                    "(docs/ACTUATORS.md).", "D4, D6, D16", registry="actuator")
+    params: dict = opt({}, "The actuator model's parameters (its Params; e.g. limits: {max = [X, Y, N], "
+                       "rate_max = [...], time_constant = [...]}); checked at load.", "")
+
+
+@dataclass
+class SeaConfig:
+    kind: str = opt("paper", "Environment model added to the paper's Gamma (a registered sea model): 'paper' adds "
+                    "nothing beyond [disturbance] (eq. 53 and the Wiener windows); 'current', 'wind', 'waves' or "
+                    "'composite' add a body-frame force and/or a current entering through the relative velocity "
+                    "(docs/SEA.md).", "D5-D9", registry="sea")
+    params: dict = opt({}, "The sea model's parameters (its Params; composite: {parts = [{kind, params}, ...]}); "
+                       "checked at load.", "")
+
+
+@dataclass
+class VesselConfig:
+    kind: str = opt("cybership2", "The ship (a registered vessel). The closed-loop engine steps CyberShip II, whose "
+                    "parameters are the [plant] section's; a controller that needs full actuation refuses an "
+                    "underactuated vessel (docs/VESSELS.md).", "D1-D3", registry="vessel")
+    params: dict = opt({}, "The vessel's parameters (empty for cybership2: [plant] holds them).", "")
+
+
+@dataclass
 class PathConfig:
     kind: str = opt("circle", "Reference path, a registered name; built in: `circle` (case 1), "
                     "`sine` (case 2), `line`, `figure8`.", "D10", registry="path")
@@ -228,6 +256,9 @@ class RunConfig:
     record: RecordConfig = sub(RecordConfig, "What is recorded.")
     log: LogConfig = sub(LogConfig, "TensorBoard logging.")
     metrics: MetricsConfig = sub(MetricsConfig, "Metric windows.")
+    actuators: ActuatorsConfig = sub(ActuatorsConfig, "Actuators between controller and plant.")
+    sea: SeaConfig = sub(SeaConfig, "Current, wind and waves beside the paper's disturbance.")
+    vessel: VesselConfig = sub(VesselConfig, "The vessel model.")
     plugins: list = opt([], "Python files (relative to the config file) or module names imported before the "
                         "config is checked, so that their registered controllers, paths, rules ... are allowed "
                         "(also --plugin on the command line).", "")

@@ -106,6 +106,10 @@ class ACTDCController(Controller):
         info["weights"] = {self._out_name("a"): wa.detach(), self._out_name("c"): wc.detach()}
         return U, info
 
+    def applied(self, k, U_applied, saturated) -> None:
+        """D16 `applied`: the TDC part remembers the input the actuators delivered."""
+        self.tdc.applied(k, U_applied, saturated)
+
     def set_alive(self, alive) -> None:
         self._alive = alive
         if self.learner is not None:

@@ -83,6 +83,10 @@ class Controller(ABC):
     #: optional dataclass of the controller's own parameters (``[controller.params]``)
     Params: type | None = None
 
+    #: True for a controller that needs an independent force in surge, sway and yaw (a fully actuated
+    #: vessel, :func:`acship.plant.vessels.require_full_actuation`)
+    needs_full_actuation: bool = True
+
     # ------------------------------------------------------------ construction
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed: int = 0) -> "Controller":
@@ -120,6 +124,11 @@ class Controller(ABC):
         divergence check each step (no host sync).  From a ship's divergence step on nothing of
         it may change: a controller with state that learns freezes that ship's
         state; the default, for a controller without such state, ignores it."""
+
+    def applied(self, k: int, U_applied: torch.Tensor, saturated: torch.Tensor) -> None:
+        """What the actuators delivered at step k, after :meth:`act`: ``U_applied``: (B, 3) in the inertial
+        frame (D4), ``saturated``: (B,) bool, the demand was cut (for anti-windup).  Called only where an
+        actuator model other than ``ideal`` runs; the default ignores it."""
 
     # ------------------------------------------------------------ outputs
     def metrics_extra(self) -> dict:

@@ -4,7 +4,9 @@
     eta_ddot(t-h) = (eta(t) - 2 eta(t-h) + eta(t-2h)) / h^2                               (eq. 18)
 
 u_prev is the controller's own previous u_TDC (D16 `own`) or the previously
-applied U (D16 `applied`).
+applied U (D16 `applied`): the controller's U where the actuators are ideal, and the force the
+actuators delivered, U_app = R(psi) tau_applied, where an actuator model runs (handed over by
+:meth:`TDCController.applied` after the step's :meth:`act`).
 """
 
 from __future__ import annotations
@@ -82,6 +84,11 @@ class TDCController(Controller):
         """Advance the histories once U is known (D16 picks which input is remembered)."""
         self.u_prev = u_tdc if self.tde_recursion == "own" else U_applied
         self.eta_2, self.eta_1 = self.eta_1, self._eta_now
+
+    def applied(self, k, U_applied, saturated):
+        """D16 `applied`: the input the actuators delivered is the next step's u(t - h)."""
+        if self.tde_recursion == "applied":
+            self.u_prev = U_applied
 
     def act(self, k, obs, ref):
         u, _, _ = self.tdc(obs, ref)

@@ -8,7 +8,8 @@ The top-level key ``engine`` names it (docs/ENGINE.md):
   AC-TDC over the truth, the learner's ``fast`` closed forms.  Where it cannot run, the run is refused
   with one line naming ``engine`` and the reason.
 - ``"auto"``: the kernel where it applies, else the eager engine.  A kernel that cannot be built (no
-  compiler, a failed build) gives one warning naming why, and the eager engine runs.
+  compiler, a failed build) gives one warning naming why, and the eager engine runs; so does a config
+  whose actuators or sea the kernel does not model (:func:`kernel_supports`).
 
 :func:`choose_backend` is the only function that decides; the runner, run folders, training episodes,
 sweeps and the benchmark ask it.
@@ -41,11 +42,35 @@ class Backend:
         return self.name == "fused"
 
 
+#: the actuator and sea models the kernel computes (docs/ENGINE.md's step table)
+KERNEL_ACTUATORS = ("ideal",)
+KERNEL_SEAS = ("paper",)
+
+
+def kernel_supports(cfg) -> tuple[bool, str]:
+    """(True, "") when the kernel models ``cfg``'s actuators and sea (``actuators.kind`` in
+    :data:`KERNEL_ACTUATORS`, ``sea.kind`` in :data:`KERNEL_SEAS`); else (False, why).  The one predicate
+    of the world around the ship that the backend choice asks."""
+    if cfg.actuators.kind not in KERNEL_ACTUATORS:
+        return False, (f"actuators.kind = {cfg.actuators.kind!r} runs on the eager engine (the kernel models "
+                       f"{', '.join(repr(a) for a in KERNEL_ACTUATORS)})")
+    if cfg.sea.kind not in KERNEL_SEAS:
+        return False, (f"sea.kind = {cfg.sea.kind!r} runs on the eager engine (the kernel models "
+                       f"{', '.join(repr(a) for a in KERNEL_SEAS)})")
+    return True, ""
+
+
+_WARNED_WORLD: set[str] = set()
+
+
 def kernel_applies(cfg) -> tuple[bool, str]:
     """(True, "") when the fused kernel computes what the eager engine computes for ``cfg``;
     else (False, why).  Static: it does not build the kernel."""
     from .fused_backend import fused_supported
 
+    ok, why = kernel_supports(cfg)
+    if not ok:
+        return False, why
     if cfg.controller.kind == "actdc" and cfg.controller.learner.implementation == "generic":
         return False, ("controller.learner.implementation = 'generic' (torch.optim + autograd) has no kernel; "
                        "the kernel computes the 'fast' closed forms")
@@ -88,6 +113,9 @@ def choose_backend(cfg, handed_in: str = "") -> Backend:
     if not ok:
         if want == "fused":
             raise ConfigError(f"engine: 'fused' is not possible here ({why}); use 'auto' or 'eager'")
+        if not kernel_supports(cfg)[0] and why not in _WARNED_WORLD:
+            _WARNED_WORLD.add(why)
+            warnings.warn(f"engine = 'auto': {why}", stacklevel=2)
         return Backend("eager", why=why)
     lib, why = _load_kernel(quiet=want == "fused")
     if lib is None:

@@ -2,7 +2,9 @@
 
 :func:`build_parts` turns a validated :class:`~acship.config.RunConfig` into a
 :class:`Parts`: the plant, the disturbance factory, the reference path, the
-controller and the observer.  The runner (:mod:`acship.engine.runner`) is handed
+controller, the observer, and the actuator and sea models (``actuators``, ``sea``; None where
+they are the defaults, ``ideal`` and ``paper``, so that a default run takes exactly the path it
+took without them).  The runner (:mod:`acship.engine.runner`) is handed
 the parts and knows none of their insides.  Global torch state (the number of
 intra-op threads) is set only inside :func:`torch_threads`, which restores it.
 """
@@ -19,9 +21,13 @@ from ..control.base import Controller, build_controller
 from ..errors import ConfigError
 from ..estimation import build_observer
 from ..estimation.base import Observer
+from ..config.checks import register_check
+from ..plant.actuators import ACTUATORS, Actuator
 from ..plant.cybership2 import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import Path, build_path
+from ..plant.sea import SEA_MODELS, SeaModel
+from ..plant.vessels import VESSELS, require_full_actuation
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
@@ -56,7 +62,8 @@ def torch_threads(n: int):
 @dataclass
 class Parts:
     """Everything a run is made of.  ``disturbance(dcfg, T, h, B, seed, dtype, device, episode)``
-    is called once per episode (a study may share or reshape the noise across ships)."""
+    is called once per episode (a study may share or reshape the noise across ships).  ``actuator`` and
+    ``sea``: the models of ``[actuators]`` and ``[sea]``, or None for the defaults (``ideal``, ``paper``)."""
 
     params: ShipParams
     plant: CyberShip2
@@ -66,6 +73,28 @@ class Parts:
     observer: Observer
     dtype: torch.dtype
     device: torch.device
+    actuator: Actuator | None = None
+    sea: SeaModel | None = None
+
+
+def build_actuator(cfg) -> Actuator | None:
+    """The actuator model of ``cfg.actuators``, or None for ``ideal`` (the engine's exact path)."""
+    if cfg.actuators.kind == "ideal":
+        return None
+    return ACTUATORS.get(cfg.actuators.kind)(cfg.actuators.params)
+
+
+def build_sea(cfg) -> SeaModel | None:
+    """The sea model of ``cfg.sea``, or None for ``paper`` (nothing beyond ``[disturbance]``)."""
+    if cfg.sea.kind == "paper":
+        return None
+    cls = SEA_MODELS.get(cfg.sea.kind)
+    return cls(cls.parse(cfg.sea.params, "sea.params"))
+
+
+def world_is_default(cfg) -> bool:
+    """True when ``cfg`` has the ideal actuators and the paper's sea (the engine's exact default path)."""
+    return cfg.actuators.kind == "ideal" and cfg.sea.kind == "paper"
 
 
 def build_parts(cfg, controller: Controller | None = None, observer: Observer | None = None,
@@ -80,4 +109,39 @@ def build_parts(cfg, controller: Controller | None = None, observer: Observer | 
         controller = build_controller(cfg, params, cfg.seed)
     if observer is None:
         observer = build_observer(cfg, params)
-    return Parts(params, plant, disturbance or Disturbance, path, controller, observer, dtype, device)
+    return Parts(params, plant, disturbance or Disturbance, path, controller, observer, dtype, device,
+                 build_actuator(cfg), build_sea(cfg))
+
+
+#: the vessels the closed-loop engine steps (CyberShip II's plant of eq. 1, D1-D6)
+ENGINE_VESSELS = ("cybership2",)
+
+
+@register_check("actuators-sea-vessel")
+def _check_world(cfg) -> None:
+    """``[actuators]``, ``[sea]`` and ``[vessel]`` at load: each kind registered, each params table parsed by
+    the model's own Params (one line naming the key), a controller that needs full actuation on a fully
+    actuated vessel, and a vessel the engine steps."""
+    ACTUATORS.get(cfg.actuators.kind).parse(cfg.actuators.params, "actuators.params")
+    if cfg.actuators.kind == "cybership2" and cfg.actuators.params.get("allocation") == "qp":
+        from ..plant.actuators.allocation import _osqp
+
+        _osqp()
+    if cfg.sea.kind == "paper":
+        if cfg.sea.params:
+            raise ConfigError(f"unknown key 'sea.params.{next(iter(cfg.sea.params))}' for sea model 'paper', "
+                              "which takes its settings from [disturbance]")
+    else:
+        SEA_MODELS.get(cfg.sea.kind).parse(cfg.sea.params, "sea.params")
+    cls = VESSELS.get(cfg.vessel.kind)
+    from ..control.base import CONTROLLERS
+
+    if getattr(CONTROLLERS.get(cfg.controller.kind), "needs_full_actuation", True):
+        require_full_actuation(cfg.vessel.kind, cfg.controller.kind)
+    if cfg.vessel.kind not in ENGINE_VESSELS:
+        raise ConfigError(f"vessel.kind: {cfg.vessel.kind!r} ({cls.__name__}) is a registered vessel model, but the "
+                          "closed-loop engine steps CyberShip II only; allowed here: "
+                          + ", ".join(repr(v) for v in ENGINE_VESSELS))
+    if cfg.vessel.params:
+        raise ConfigError(f"unknown key 'vessel.params.{next(iter(cfg.vessel.params))}' for vessel 'cybership2' in "
+                          "the engine, whose parameters are the [plant] section's (plant.inertia, plant.damping, ...)")

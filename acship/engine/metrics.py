@@ -4,6 +4,12 @@ Per ship and axis, over the samples t_0..t_T and over those with
 t_k >= t_after: RMSE, max |e|, IAE (trapezoidal rule); control effort
 h sum_k ||U_k||^2 and total variation sum_k ||U_k - U_(k-1)||_2.  Across
 ships: mean, standard deviation and a 95% Student-t interval.
+
+Where an actuator model runs (docs/ACTUATORS.md), :class:`ActuationAccumulator` adds per ship
+``saturation_{all,after}``, the share of the control steps k (all of 0..T-1, and those with
+t_k >= t_after) at which the actuators cut the demand, and ``tv_applied_{all,after}``, the total
+variation sum_k ||U_app,k - U_app,k-1||_2 of the applied inertial input U_app = R(psi) tau_applied
+(the same windows as ``tv``).
 """
 
 from __future__ import annotations
@@ -149,6 +155,43 @@ class MetricsAccumulator:
         host = lambda v: v.detach().cpu().numpy()  # noqa: E731
         return per_ship_metrics(host(self.sq), host(self.iae), host(self.mx), host(self.effort), host(self.tv),
                                 self.n, diverged)
+
+
+class ActuationAccumulator:
+    """Streams the actuation metrics of the module docstring on the run's device (no per-step host sync).
+
+    ``add(k, U_applied, saturated)`` for k = 0..T-1 with U_applied: (B, 3), saturated: (B,) bool."""
+
+    def __init__(self, steps: int, h: float, t_after: float, batch: int, dtype, device):
+        self.k_after = int(math.ceil(t_after / h - 1e-9))
+        self.T = steps
+        self.sat = torch.zeros(2, batch, dtype=dtype, device=device)
+        self.tv = torch.zeros(2, batch, dtype=dtype, device=device)
+        self.n = [0, 0]
+        self.u_prev = None
+
+    def add(self, k: int, U_applied: torch.Tensor, saturated: torch.Tensor) -> None:
+        """Step k's applied input and saturation flag."""
+        U = U_applied.detach()
+        s = saturated.to(self.sat.dtype)
+        for w in ((0, 1) if k >= self.k_after else (0,)):
+            self.sat[w] += s
+            self.n[w] += 1
+            if self.u_prev is not None and (w == 0 or k > self.k_after):
+                self.tv[w] += (U - self.u_prev).norm(dim=-1)
+        self.u_prev = U
+
+    def result(self, diverged: np.ndarray) -> dict:
+        """{'saturation_all', 'saturation_after', 'tv_applied_all', 'tv_applied_after'}: (B,) float64 each,
+        NaN for a diverged ship (and for a window without samples)."""
+        sat, tv = self.sat.detach().cpu().double().numpy(), self.tv.detach().cpu().double().numpy()
+        out = {}
+        for w, tag in ((0, "all"), (1, "after")):
+            share = sat[w] / self.n[w] if self.n[w] else np.full_like(sat[w], np.nan)
+            tvw = tv[w].copy() if self.n[w] else np.full_like(tv[w], np.nan)
+            share[diverged], tvw[diverged] = np.nan, np.nan
+            out[f"saturation_{tag}"], out[f"tv_applied_{tag}"] = share, tvw
+        return out
 
 
 def squared_error(e: torch.Tensor) -> torch.Tensor:

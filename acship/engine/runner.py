@@ -7,8 +7,15 @@ Per control step k (D6, D27):
     obs_k  = observer.observe(k, eta_k, nu_k)
     U_k    = controller.act(k, obs_k, ref_k)
     Gamma_k = disturbance(k, nu_k)                 (held over the step)
+    actuators and sea (where not the defaults: acship.engine.step)
     eta_{k+1}, nu_{k+1} = RK4(eta_k, nu_k, U_k, Gamma_k)
     observer.after_control(k, U_k)
+
+Where an actuator model runs, the run also records ``tau_demand``, ``tau_applied``, ``U_applied``
+(T, B, 3), ``saturated`` (T, B; 1.0 where the demand was cut) and the actuator's commands, and its
+metrics add the share of time in saturation and the total variation of the applied input
+(:class:`~acship.engine.metrics.ActuationAccumulator`); where a sea model runs, ``tau_env``,
+``current_body`` and the sea's own fields.
 
 Divergence (NaN, inf, or a state beyond the configured bounds) is detected
 on the device without a host sync; a diverged ship is frozen whole:
@@ -39,7 +46,7 @@ from .backend import choose_backend
 from .build import DTYPES, Parts, build_parts, cpu_threads, resolve_device, torch_threads
 from .divergence import STATE_NAMES, diverged_ships, divergence_lines, divergence_reason, format_time  # noqa: F401
 from .fused_backend import run_fused
-from .metrics import MetricsAccumulator, aggregate
+from .metrics import ActuationAccumulator, MetricsAccumulator, aggregate
 from .recorder import Recorder
 from .result import RunResult
 from .step import ClosedLoop, divergence_bounds
@@ -64,6 +71,7 @@ class Runner:
         self.plant, self.path = parts.plant, parts.path
         self.controller, self.observer = parts.controller, parts.observer
         self.disturbance_factory = parts.disturbance
+        self.actuator, self.sea = parts.actuator, parts.sea
 
     def reference(self):
         t = torch.arange(self.T + 1, dtype=torch.float64) * self.h
@@ -80,11 +88,20 @@ class Runner:
         eta = eta.clone()
         self.controller.reset(B, dt, dev, self.episode)
         self.observer.reset(eta, nu, self.episode)
+        world = {}
+        if self.actuator is not None:
+            self.actuator.reset(B, dt, dev)
+            world.update({"tau_demand": (3,), "tau_applied": (3,), "U_applied": (3,), "saturated": (),
+                          **self.actuator.record_fields})
+        if self.sea is not None:
+            self.sea.reset(B, T, h, cfg.seed, self.episode, dt, dev)
+            world.update({"tau_env": (3,), "current_body": (3,), **self.sea.record_fields})
 
-        step_fields = {"U": (3,), "gamma": (3,), "gamma_tilde": (3,), **self.controller.record_fields}
+        step_fields = {"U": (3,), "gamma": (3,), "gamma_tilde": (3,), **self.controller.record_fields, **world}
         state_fields = {"eta": (3,), "nu": (3,), **self.observer.record_fields}
         rec = Recorder(T, B, cfg.record.every, dt, dev, step_fields, state_fields)
         acc = MetricsAccumulator(T, h, cfg.metrics.t_after, B, dt, dev)
+        act_acc = ActuationAccumulator(T, h, cfg.metrics.t_after, B, dt, dev) if self.actuator is not None else None
 
         alive = torch.ones(B, dtype=torch.bool, device=dev)
         self.controller.set_alive(alive)
@@ -92,7 +109,7 @@ class Runner:
         div_state = torch.zeros(B, 6, dtype=dt, device=dev)  # [eta, nu] that crossed (for the reason)
         pos_b, vel_b = cfg.sim.position_bound, cfg.sim.velocity_bound
         loop = ClosedLoop(self.plant, self.controller, self.observer, dist, h,
-                          divergence_bounds(pos_b, vel_b, dt, dev))
+                          divergence_bounds(pos_b, vel_b, dt, dev), self.actuator, self.sea)
         on_cpu = dev.type == "cpu"
 
         bar = None
@@ -103,13 +120,18 @@ class Runner:
             bar = progress_bar(total=T, desc=f"{cfg.name} ({B} ship{'s' if B != 1 else ''})", unit="step",
                                delay=2.0, leave=False)
 
-        def record(k, U, info, gamma, gamma_tilde):
+        def record(k, U, info, gamma, gamma_tilde, extra=None):
             if k == 0 and (not isinstance(U, torch.Tensor) or tuple(U.shape) != (B, 3)):   # shapes are fixed
                 raise ValueError(f"controller {cfg.controller.kind!r}: act() returned U of shape "
                                  f"{tuple(getattr(U, 'shape', ()))} ({type(U).__name__}); expected a ({B}, 3) tensor "
                                  "[X, Y, N] per ship")
             acc.add_input(k, U)
-            rec.step(k, {"U": U, "gamma": gamma, "gamma_tilde": gamma_tilde, **info})
+            if extra is None:
+                rec.step(k, {"U": U, "gamma": gamma, "gamma_tilde": gamma_tilde, **info})
+            else:
+                rec.step(k, {"U": U, "gamma": gamma, "gamma_tilde": gamma_tilde, **info, **extra})
+                if act_acc is not None:
+                    act_acc.add(k, extra["U_applied"], extra["saturated"])
             if log is not None:
                 log.step(k, e, U, {**info, "gamma": gamma, "gamma_tilde": gamma_tilde})  # disturbance/ tags
 
@@ -146,6 +168,8 @@ class Runner:
         arrays["eta_d"] = np.broadcast_to(path[:, None, :], (path.shape[0], B, 3))
         arrays["diverged_step"] = np.where(diverged_mask, div_np, -1)
         per_ship = acc.result(diverged_mask)
+        if act_acc is not None:
+            per_ship.update(act_acc.result(diverged_mask))
         per_ship.update(self.controller.metrics_extra())
         wall = time.perf_counter() - t0
         extra = self.controller.extras()

@@ -3,6 +3,19 @@
     M nu_dot + C(nu) nu + D(nu) nu = tau + tau_env,   eta_dot = R(psi) nu
 
 All functions take a leading ship dimension: ``eta, nu: (B, 3)``.
+
+Beside the paper's inputs (the inertial U of D4 and the held Gamma of D5) the plant takes, where an
+actuator or sea model runs, a body-frame force ``tau_body`` (B, 3) held over the step (the actuators'
+delivered force, which turns with the hull, plus the sea's force) and an ocean current held in NED
+over the step, ``current`` = V_c^n (B, 2).  With a current the model is the relative-velocity form
+(Fossen 2021, Sec. 10.3, Property 10.1, an irrotational current constant in NED):
+
+    nu_c = R(psi)^T [V_c^n; 0],   nu_r = nu - nu_c,
+    M nu_r_dot + C(nu_r) nu_r + D(nu_r) nu_r = tau + tau_env,
+    nu_dot = nu_r_dot + nu_c_dot,  nu_c_dot = [r v_c, -r u_c, 0],   eta_dot = R(psi) nu,
+
+each RK4 stage rotating V_c^n with its own psi.  Without either (the default) the step is the code
+path of eq. 1 alone, operation for operation.
 """
 
 from __future__ import annotations
@@ -138,6 +151,7 @@ class _Fast:
         self.C = params.damping[1:, 1:].T.contiguous()          # (2, 4)
         self.Minv_T = params.Minv.T.contiguous()
         self.M_T = params.M.T.contiguous()
+        self.M, self.D = params.M, params.damping
         self.frame = FRAMES.get(frame)()
 
 
@@ -161,6 +175,45 @@ def _derivative_fast(f: _Fast, eta, nu, U, gamma):
     nu_dot = (tau - cd) @ f.Minv_T
     eta_dot = torch.cat((c * u - s * v, s * u + c * v, r), -1)
     return eta_dot, nu_dot
+
+
+def _derivative_world(f: _Fast, eta, nu, U, gamma, tau_b, Vc):
+    """(eta_dot, nu_dot) with a held body force ``tau_b`` (B, 3) or None and a NED current ``Vc`` (B, 2) or None
+    (module docstring); U, gamma as in :func:`_derivative_fast`."""
+    psi = eta[:, 2:3]
+    c, s = torch.cos(psi), torch.sin(psi)
+    tau = f.frame.tau(c, s, U, gamma, f.M_T)
+    if tau_b is not None:
+        tau = tau + tau_b
+    if Vc is None:
+        nu_r, acc = nu, None
+    else:
+        uc = c * Vc[:, 0:1] + s * Vc[:, 1:2]               # nu_c = R(psi)^T V_c^n
+        vc = c * Vc[:, 1:2] - s * Vc[:, 0:1]
+        nu_r = nu - torch.cat((uc, vc, torch.zeros_like(uc)), -1)
+        r = nu[:, 2:3]
+        acc = torch.cat((r * vc, -r * uc, torch.zeros_like(uc)), -1)
+    cd = coriolis_times(f.M, nu_r) + damping_times(f.D, nu_r)
+    nu_dot = (tau - cd) @ f.Minv_T
+    if acc is not None:
+        nu_dot = nu_dot + acc
+    u, v, r = nu[:, 0:1], nu[:, 1:2], nu[:, 2:3]
+    eta_dot = torch.cat((c * u - s * v, s * u + c * v, r), -1)
+    return eta_dot, nu_dot
+
+
+def _rk4_world(f: _Fast, eta, nu, U, gamma, h: float, substeps: int, tau_b, Vc):
+    """:func:`_rk4` with the held body force and NED current of :func:`_derivative_world`."""
+    dt = h / substeps
+    d = _derivative_world
+    for _ in range(substeps):
+        k1e, k1n = d(f, eta, nu, U, gamma, tau_b, Vc)
+        k2e, k2n = d(f, eta + (0.5 * dt) * k1e, nu + (0.5 * dt) * k1n, U, gamma, tau_b, Vc)
+        k3e, k3n = d(f, eta + (0.5 * dt) * k2e, nu + (0.5 * dt) * k2n, U, gamma, tau_b, Vc)
+        k4e, k4n = d(f, eta + dt * k3e, nu + dt * k3n, U, gamma, tau_b, Vc)
+        eta = eta + (dt / 6.0) * (k1e + 2.0 * (k2e + k3e) + k4e)
+        nu = nu + (dt / 6.0) * (k1n + 2.0 * (k2n + k3n) + k4n)
+    return eta, nu
 
 
 def derivative(params: ShipParams, frame: str, eta: torch.Tensor, nu: torch.Tensor,
@@ -201,8 +254,12 @@ class CyberShip2:
         self.params, self.frame, self.substeps = params, frame, substeps
         self._fast = _Fast(params, frame)
 
-    def step(self, eta, nu, U, gamma, h):
-        return _rk4(self._fast, eta, nu, U, gamma, h, self.substeps)
+    def step(self, eta, nu, U, gamma, h, tau_body=None, current=None):
+        """One control step (D6): U (B, 3) inertial and gamma held; ``tau_body`` (B, 3) a held body-frame force
+        and ``current`` (B, 2) a held NED current V_c^n, each None by default (the path of eq. 1 alone)."""
+        if tau_body is None and current is None:
+            return _rk4(self._fast, eta, nu, U, gamma, h, self.substeps)
+        return _rk4_world(self._fast, eta, nu, U, gamma, h, self.substeps, tau_body, current)
 
 
 @register_check("plant")
