@@ -17,11 +17,11 @@ from typing import Any, Callable
 
 import torch
 
+from ..config.checks import register_check
 from ..control.base import Controller, build_controller
 from ..errors import ConfigError
 from ..estimation import build_observer
 from ..estimation.base import Observer
-from ..config.checks import register_check
 from ..plant.actuators import ACTUATORS, Actuator
 from ..plant.cybership2 import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
