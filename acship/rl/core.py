@@ -21,13 +21,14 @@ import torch
 
 from ..control.base import Observation, Reference
 from ..control.tdc import TDCController
-from ..engine.build import DTYPES, resolve_device
+from ..engine.build import DTYPES, build_actuator, build_sea, resolve_device
 from ..engine.metrics import effort_increment, rmse_from_sums, squared_error
 from ..engine.step import ClosedLoop, divergence_bounds
 from ..estimation.base import TruthObserver
 from ..plant import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import build_path
+from ..plant.sea.base import PerShipSea
 from .obs import input_from_action, observation, residual_gain, stage_cost
 from .options import EnvOptions
 
@@ -64,8 +65,14 @@ class ShipBatch:
         self.dist.stochastic = torch.zeros(self.T, B, 3, dtype=dt, device=dev)
         self.noise = self.dist.stochastic
         self._input = _ActionInput(self)
+        # the config's actuators and sea (None: ideal, paper), each ship reset in its own episode
+        self.actuator, sea = build_actuator(cfg), build_sea(cfg)
+        if self.actuator is not None:
+            self.actuator.reset(B, dt, dev)
+        self.sea = PerShipSea(sea, B, self.T, self.h, dt, dev) if sea is not None else None
         self.loop = ClosedLoop(self.plant, self._input, TruthObserver(), self.dist, self.h,
-                               divergence_bounds(cfg.sim.position_bound, cfg.sim.velocity_bound, dt, dev))
+                               divergence_bounds(cfg.sim.position_bound, cfg.sim.velocity_bound, dt, dev),
+                               self.actuator, self.sea)
         self._all = torch.ones(B, dtype=torch.bool, device=dev)   # the loop's freeze is the env's termination
         self.eta0 = self.eta_d[0] + torch.tensor(cfg.initial.offset, dtype=dt, device=dev)   # D11
         self.nu0 = torch.tensor(cfg.initial.nu0, dtype=dt, device=dev)
@@ -88,7 +95,11 @@ class ShipBatch:
         for i in np.nonzero(mask)[0]:   # once per episode, never per step (D8 streams)
             self.seeds[i], self.episodes[i] = int(seeds[i]), int(episodes[i])
             self.noise[:, i] = self.dist.draw(int(seeds[i]), 1, int(episodes[i]))[:, 0]
+            if self.sea is not None:
+                self.sea.reset_ship(int(i), int(seeds[i]), int(episodes[i]))
         m = torch.from_numpy(np.asarray(mask, dtype=bool)).to(self.device)
+        if self.actuator is not None:
+            self.actuator.reset_ships(m, self.B, self.dtype, self.device)
         m3 = m[:, None]
         self.eta = torch.where(m3, self.eta0, self.eta)
         self.nu = torch.where(m3, self.nu0, self.nu)
@@ -181,6 +192,10 @@ class _ActionInput:
         U = input_from_action(self.action, b.u_tdc, b.eta[:, 2], b.gain, b.opts)
         b.tdc.commit(b.u_tdc, U)
         return U, {}
+
+    def applied(self, k, U_applied, saturated) -> None:
+        """D16 `applied`: u_TDC's memory takes the input the actuators delivered."""
+        self.batch.tdc.applied(k, U_applied, saturated)
 
     def set_alive(self, alive) -> None:
         """The env resets a diverged ship itself (termination), so nothing is frozen here."""

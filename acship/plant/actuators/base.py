@@ -56,6 +56,19 @@ class Actuator(ABC):
     def apply(self, k: int, tau_demand: torch.Tensor, nu: torch.Tensor, h: float):
         """(tau_applied: (B, 3), info) for step k of length h; tau_demand, nu: (B, 3), body frame."""
 
+    def reset_ships(self, mask: torch.Tensor, batch: int, dtype: torch.dtype, device) -> None:
+        """Put the ships in ``mask`` ((B,) bool) at rest, the others as they are (ships each in their own
+        episode, the Gymnasium batch): the state of a fresh :meth:`reset` where ``mask``, else the old.
+        Every per-ship tensor attribute (leading dimension B) is taken from the fresh reset where ``mask``;
+        the parameters a reset makes are the same for every ship, so taking them anew changes nothing."""
+        old = {n: v for n, v in vars(self).items() if isinstance(v, torch.Tensor)}
+        self.reset(batch, dtype, device)
+        for n, v in old.items():
+            new = getattr(self, n)
+            if isinstance(new, torch.Tensor) and new.shape == v.shape and v.dim() >= 1 and v.shape[0] == batch:
+                m = mask.view(-1, *([1] * (v.dim() - 1)))
+                setattr(self, n, torch.where(m, new, v))
+
 
 ACTUATORS = Registry("actuator", "actuators.kind", Actuator)
 

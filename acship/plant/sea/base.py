@@ -83,6 +83,65 @@ def build_sea(kind: str, params: dict | None = None, key: str = "sea.params") ->
     return cls(cls.parse(params, key))
 
 
+class PerShipSea:
+    """A sea model of B ships each at its own step of its own episode (the Gymnasium batch).
+
+    Ship i's sea is the model's draw for ``batch = 1``, seed s_i, episode n_i (:meth:`reset_ship`), so a
+    ship meets the sea of a one-ship run of the runner, whatever B is.  The draws are kept side by side as
+    the model's (T+1, B, ...) episode arrays; at a step the arrays are gathered at each ship's own step k_i
+    and the model is asked at step 0 of the gathered copy (one batched call, no loop over ships)."""
+
+    def __init__(self, model: SeaModel, batch: int, steps: int, h: float, dtype, device):
+        self.model, self.B, self.T, self.h, self.dtype, self.device = model, batch, steps, h, dtype, device
+        model.reset(batch, steps, h, 0, 0, dtype, device)
+        self._ships = torch.arange(batch, device=device)
+
+    @staticmethod
+    def _models(m):
+        return [m] + [x for sub in getattr(m, "models", []) for x in PerShipSea._models(sub)]
+
+    def _arrays(self, m):
+        return {n: v for n, v in vars(m).items()
+                if isinstance(v, torch.Tensor) and v.dim() >= 2 and v.shape[0] == self.T + 1 and v.shape[1] == self.B}
+
+    def reset_ship(self, i: int, seed: int, episode: int) -> None:
+        """Ship i's sea for its new episode (once per episode, never per step)."""
+        one = type(self.model)(self.model.params, self.model.stream)
+        one.reset(1, self.T, self.h, seed, episode, self.dtype, self.device)
+        for mine, its in zip(self._models(self.model), self._models(one)):
+            for n, v in self._arrays(mine).items():
+                v[:, i] = getattr(its, n)[:, 0]
+
+    def _at(self, k: torch.Tensor):
+        """A shallow copy of the model whose episode arrays hold, at step 0, each ship's step k_i."""
+        import copy
+
+        k = k.clamp(max=self.T)
+        top = copy.copy(self.model)
+        stack = [(top, self.model)]
+        while stack:
+            cp, orig = stack.pop()
+            for n, v in self._arrays(orig).items():
+                setattr(cp, n, v[k, self._ships][None])
+            subs = getattr(orig, "models", None)
+            if subs:
+                cp.models = [copy.copy(x) for x in subs]
+                stack.extend(zip(cp.models, subs))
+        return top
+
+    def force(self, k: torch.Tensor, eta: torch.Tensor, nu: torch.Tensor) -> torch.Tensor:
+        """tau_env: (B, 3) at each ship's own step k: (B,)."""
+        return self._at(k).force(0, eta, nu)
+
+    def current(self, k: torch.Tensor, eta: torch.Tensor) -> torch.Tensor:
+        """nu_c: (B, 3) at each ship's own step k: (B,)."""
+        return self._at(k).current(0, eta)
+
+    def record(self, k) -> dict:
+        """No per-step records in the Gymnasium batch."""
+        return {}
+
+
 def ned_to_body_current(psi: torch.Tensor, speed: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
     """nu_c: (B, 3) = R(psi)^T [V_c cos beta_c, V_c sin beta_c, 0] = [V_c cos(beta_c - psi), V_c sin(beta_c - psi), 0]
     (Fossen 2021 Sec. 10.3): speed V_c (m/s) and direction beta_c (rad, the NED direction the water
