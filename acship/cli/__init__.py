@@ -131,6 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: refuse)")
     p.add_argument("--resume", action="store_true", help="keep the whole runs of an interrupted reproduction "
                    "and run the rest (default: refuse a folder that holds one)")
+    p.add_argument("--scenario", default=None, metavar="NAME",
+                   help="run the paper's comparison (paper TDC, AC-TDC, the grid-tuned TDC) on a packaged scenario "
+                   "instead: case1_cs2act, case2_cs2act or seastate_cs2act (docs/SCENARIOS.md; default: the "
+                   "paper's two cases)")
     _quiet(p)
 
     p = _sub(sp, "sweep", "an ablation grid of batched runs (docs/SWEEP.md)",
