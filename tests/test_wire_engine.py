@@ -286,3 +286,36 @@ def test_gym_vector_env_with_actuators_and_sea_equals_the_runner():
         want = res.arrays["eta"][1:len(etas) + 1, 0]
         got = np.array([e[i] for e in etas])
         np.testing.assert_allclose(got[:len(want) - 1], want[:len(want) - 1], rtol=0, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- scenarios
+def test_seastate_preset_is_the_froude_scaled_full_scale_sea():
+    """lam = 76 m / 1.255 m; Hs / lam, Tp / sqrt(lam), wind and current / sqrt(lam), Harris L / lam
+    (Froude scaling, docs/SEA.md), each as the preset states it (rounded, within 0.1 %)."""
+    lam = 76.0 / 1.255
+    cfg = load_config(preset_path("seastate_cs2act"))
+    parts = {p["kind"]: p["params"] for p in cfg.sea.params["parts"]}
+    want = {("waves", "Hs"): 2.5 / lam, ("waves", "Tp"): 8.0 / math.sqrt(lam),
+            ("wind", "speed"): 10.0 / math.sqrt(lam), ("current", "speed"): 0.5 / math.sqrt(lam),
+            ("wind", "length_scale"): 1800.0 / lam}
+    for (kind, key), v in want.items():
+        assert parts[kind][key] == pytest.approx(v, rel=1e-3), (kind, key, v)
+    assert cfg.actuators.kind == "cybership2" and not cfg.disturbance.stochastic_windows
+
+
+def test_scenario_study_pairs_the_controllers(tmp_path):
+    from acship.studies.reproduce.scenario import run_scenario
+
+    facts = run_scenario("case1-cs2act", tmp_path / "sc", ships=2, seed=3, duration=0.4, command="test",
+                         overrides=["metrics.t_after=0.2"])
+    rows = {(r["controller"], r["world"]): r for r in facts["rows"]}
+    assert len(rows) == 8
+    # D16: with ideal actuation TDC's own u_TDC is the applied U, so `applied` is the same run: difference 0
+    d = rows[("tdc_applied", "ideal")]["d_rmse_pos_after"]
+    assert d["mean"] == 0.0 and d["ci_low"] == 0.0 and d["ci_high"] == 0.0
+    # under CyberShip II's actuators the paper's demand saturates at every step; ideal never does
+    for c in ("tdc", "actdc", "tuned_tdc", "tdc_applied"):
+        assert rows[(c, "actuators")]["saturation_after"]["mean"] == 1.0
+        assert rows[(c, "ideal")]["saturation_after"]["n"] == 0
+    text = (tmp_path / "sc" / "scenario.md").read_text()
+    assert "| grid-tuned TDC | CyberShip II's |" in text and "Command: `test`" in text

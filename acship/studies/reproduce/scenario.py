@@ -70,14 +70,16 @@ def _controller(case: str, which: str):
     return load_config(path).controller
 
 
-def plan(name: str, ships: int, seed: int, duration: float | None = None) -> list[dict]:
+def plan(name: str, ships: int, seed: int, duration: float | None = None, overrides=()) -> list[dict]:
     """The runs of scenario ``name``: {'controller', 'world', 'config'} per controller and world, each
-    config validated (a ConfigError before anything is written)."""
+    config validated (a ConfigError before anything is written); ``overrides``: ``--set``-style settings
+    applied to the scenario's preset."""
     key = scenario_name(name)
     case = SCENARIOS[key]
     sets = [f"batch={ships}", f"seed={seed}", "record.trajectories=false"]
     if duration is not None:
         sets.append(f"sim.duration={duration}")
+    sets += list(overrides)
     base = load_config(packaged_preset(key), sets)
     runs = []
     for ctrl in CONTROLLERS:
@@ -103,13 +105,13 @@ def _per_ship(res) -> dict:
 
 
 def run_scenario(name: str, out: str | Path, ships: int = 16, seed: int = 0, duration: float | None = None,
-                 force: bool = False, command: str = "", progress: bool = False) -> dict:
+                 force: bool = False, command: str = "", progress: bool = False, overrides=()) -> dict:
     """Run scenario ``name`` (module docstring) and write ``scenario.json`` and ``scenario.md`` into ``out``."""
     from ...engine.runner import simulate
 
     if isinstance(ships, bool) or not isinstance(ships, int) or ships < 2:
         raise ConfigError(f"--ships: needs an integer >= 2 (a 95% interval over ships needs two), got {ships!r}")
-    runs = plan(name, ships, seed, duration)
+    runs = plan(name, ships, seed, duration, overrides)
     out = Path(out)
     if (out / "scenario.json").exists() and not force:
         raise OutputExists(f"--out {str(out)!r} already holds a scenario study; pass --force to overwrite it")
