@@ -135,3 +135,7 @@ class PolicyController(Controller):
         self.tdc.commit(u_tdc, U)                          # D16: `own` or `applied`, as in training
         self.last_action = a
         return U, {"u_tdc": u_tdc, "action": a}
+
+    def applied(self, k, U_applied, saturated):
+        """D16 `applied`: the TDC part remembers the input the actuators delivered, as in training."""
+        self.tdc.applied(k, U_applied, saturated)
