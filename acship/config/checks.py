@@ -147,6 +147,11 @@ def _step_counts(cfg) -> None:
 #: U, Gamma, Gamma_tilde (18), a learning controller's u_tdc, u_ac, J, e_c, e_a, step counts, rates
 #: (13), an estimator's eta_hat, nu_hat and variances (12)
 _RECORDED_PER_SHIP = 43
+#: and where an actuator model runs: tau_demand, tau_applied, U_applied, saturated (10) and the built-in
+#: models' commands (CyberShip II's n, delta, f: 10); where a sea model runs: tau_env, current_body (6) and
+#: the built-in models' fields (a composite of current, wind and waves: 9)
+_RECORDED_ACTUATED = 20
+_RECORDED_SEA = 15
 
 
 def available_memory() -> int | None:
@@ -179,7 +184,12 @@ def memory_estimate(cfg) -> dict[str, int]:
     learns = cfg.controller.kind not in ("tdc", "policy")
     shipped = len([s for s in cfg.record.ships if s < B]) if learns else 0
     w_t = shipped * (ln.actor_hidden[-1] * 3 + ln.critic_hidden[-1]) if learns else 0
-    records = 2 * item * samples * B * _RECORDED_PER_SHIP
+    per_ship = _RECORDED_PER_SHIP
+    if cfg.actuators.kind != "ideal":
+        per_ship += _RECORDED_ACTUATED
+    if cfg.sea.kind != "paper":
+        per_ship += _RECORDED_SEA
+    records = 2 * item * samples * B * per_ship
     weights_t = 2 * item * samples * w_t
     noise = item * T * B * 3 * (int(bool(cfg.disturbance.stochastic_windows)) + 1)
     weights = 0
