@@ -319,3 +319,41 @@ def test_scenario_study_pairs_the_controllers(tmp_path):
         assert rows[(c, "ideal")]["saturation_after"]["n"] == 0
     text = (tmp_path / "sc" / "scenario.md").read_text()
     assert "| grid-tuned TDC | CyberShip II's |" in text and "Command: `test`" in text
+
+
+def test_actuator_reset_ships_rests_only_the_masked_ships():
+    from acship.plant.actuators import build_actuator
+
+    act = build_actuator("limits", {"rate_max": [1.0, 1.0, 1.0], "time_constant": [0.2, 0.2, 0.2]})
+    act.reset(3, torch.float64, "cpu")
+    nu = torch.zeros(3, 3, dtype=torch.float64)
+    for k in range(3):
+        act.apply(k, torch.full((3, 3), 5.0, dtype=torch.float64), nu, 0.1)
+    r_before, x_before = act.r.clone(), act.x.clone()
+    act.reset_ships(torch.tensor([True, False, True]), 3, torch.float64, "cpu")
+    assert (act.r[[0, 2]] == 0).all() and (act.x[[0, 2]] == 0).all()
+    assert torch.equal(act.r[1], r_before[1]) and torch.equal(act.x[1], x_before[1])
+    torch.testing.assert_close(r_before[1], torch.full((3,), 0.3, dtype=torch.float64), rtol=0, atol=1e-15)  # 3 h rate
+
+
+def test_per_ship_sea_is_each_ships_own_one_ship_sea_at_its_own_step():
+    from acship.plant.sea import build_sea
+    from acship.plant.sea.base import PerShipSea
+
+    params = {"parts": [{"kind": "current", "params": {"speed": 0.05, "speed_sigma": 0.02, "speed_mu": 0.2}},
+                        {"kind": "waves", "params": {"Hs": 0.04, "Tp": 1.0, "gain": [30.0, 3.0, 1.0],
+                                                     "drift_sigma": [0.01, 0.01, 0.0]}},
+                        {"kind": "wind", "params": {"speed": 1.0}}]}
+    T, h, dt = 40, 0.02, torch.float64
+    seeds, episodes, k = [4, 9, 2], [0, 3, 1], torch.tensor([0, 17, 40])
+    batch = PerShipSea(build_sea("composite", params), 3, T, h, dt, "cpu")
+    for i in range(3):
+        batch.reset_ship(i, seeds[i], episodes[i])
+    g = torch.Generator().manual_seed(0)
+    eta, nu = torch.randn(3, 3, generator=g, dtype=dt), torch.randn(3, 3, generator=g, dtype=dt)
+    f, c = batch.force(k, eta, nu), batch.current(k, eta)
+    for i in range(3):
+        one = build_sea("composite", params)
+        one.reset(1, T, h, seeds[i], episodes[i], dt, "cpu")
+        assert torch.equal(f[i], one.force(int(k[i]), eta[i:i + 1], nu[i:i + 1])[0])
+        assert torch.equal(c[i], one.current(int(k[i]), eta[i:i + 1])[0])
