@@ -38,6 +38,7 @@ import torch
 
 from ..fused.abi import FLOAT_PARAMS, INT_PARAMS, POINTERS, AbiMismatch  # the kernel's argument lists, described once
 from ..fused.abi import check as check_abi
+from ..fused.actuation import actuator_values, kernel_actuator, split_records
 from ..fused.build import FusedUnavailableWarning, build
 from ..learning.fast import fast_path_supported
 from ..learning.hdp import initial_networks
@@ -55,7 +56,7 @@ DISTURBANCE_FRAMES = ("paper-eq1", "inertial-force", "body-force")
 LOG = get_logger("acship.fused")
 
 METRIC_NAMES = ("rmse", "iae", "max_abs")   # the order of MetricsAccumulator.result
-PER_WINDOW = 11                              # csrc: M_SQ 0..2, M_IAE 3..5, M_MAX 6..8, M_EFFORT 9, M_TV 10
+PER_WINDOW = 13      # csrc: M_SQ 0..2, M_IAE 3..5, M_MAX 6..8, M_EFFORT 9, M_TV 10, M_SAT 11, M_TV_APPLIED 12
 KINDS = {"tdc": 0, "actdc": 1}
 AC_FIELDS = ("u_ac", "J", "e_c", "e_a", "n_critic_steps", "n_actor_steps", "rho_c", "rho_a")
 #: per run dtype: its torch and numpy dtypes and the kernel's entry points (run, ships per block,
@@ -85,7 +86,24 @@ def fused_supported(cfg) -> tuple[bool, str]:
         ok, why = fast_path_supported(cfg.controller.learner)
         if not ok:
             return False, why
+    a = getattr(cfg, "actuators", None)
+    if a is not None and getattr(a, "kind", "ideal") != "ideal":
+        ok, why = kernel_actuator(a.kind, actuator_of(cfg)[1])
+        if not ok:
+            return False, why
     return True, ""
+
+
+def actuator_of(cfg) -> tuple[str, object]:
+    """(kind, parsed Params or None) of the config's actuator (``actuators.kind``, default ``ideal``)."""
+    a = getattr(cfg, "actuators", None)
+    kind = getattr(a, "kind", "ideal") if a is not None else "ideal"
+    if kind == "ideal":
+        return kind, None
+    from ..plant.actuators import ACTUATORS
+
+    cls = ACTUATORS.get(kind)
+    return kind, cls.parse(getattr(a, "params", None) or {})
 
 
 def _check_abi(lib) -> None:
@@ -94,6 +112,21 @@ def _check_abi(lib) -> None:
         check_abi(lib, getattr(lib, "acship_build_info", {}).get("path", "the kernel library"))
     except AbiMismatch as exc:
         raise FusedUnavailable(f"run_fused: {exc}") from None
+
+
+def actuation_metrics(sat, tv_applied, n_steps, diverged: np.ndarray) -> dict:
+    """Per ship, from the kernel's sums per window (``all``, ``after``): the share of control steps in
+    saturation and the total variation of the applied input U_app (LOOP step 4); NaN for a diverged ship."""
+    out = {}
+    for w, tag in ((0, "all"), (1, "after")):
+        share = np.asarray(sat[w], dtype=np.float64) / max(n_steps[w], 1)
+        tv = np.asarray(tv_applied[w], dtype=np.float64).copy()
+        if n_steps[w] == 0:
+            share = np.full_like(share, np.nan)
+        share[diverged] = np.nan
+        tv[diverged] = np.nan
+        out[f"saturation_{tag}"], out[f"tv_applied_{tag}"] = share, tv
+    return out
 
 
 def _positions(T: int, every: int):
@@ -193,6 +226,16 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
             out[name] = np.empty((Tu, B), npdt)
     Wa_t = np.empty((Tu, len(uniq), Na, 3), npdt) if actdc else None
     Wc_t = np.empty((Tu, len(uniq), Nc), npdt) if actdc else None
+    act_kind, act_params = actuator_of(cfg)
+    act_ints, act_floats = actuator_values(act_kind, act_params)
+    actuated = act_kind != "ideal"
+    if actuated:                                           # LOOP step 4: demand, applied force, flag, commands
+        for name in ("tau_demand", "tau_applied"):
+            out[name] = np.empty((Tu, B, 3), npdt)
+        sat_rows = np.empty((Tu, B), npdt)
+        act_rec = np.empty((Tu, B, act_ints["n_act_rec"]), npdt)
+    else:
+        sat_rows = act_rec = None
     metrics = np.empty((B, 2 * PER_WINDOW), npdt)          # D31 sums in the run's dtype, as MetricsAccumulator
     div_step = np.empty(B, dtype=np.int64)
     reason = np.empty(B, dtype=np.int64)
@@ -215,6 +258,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
         "n_c": lc.n_c if actdc else 0, "n_a": lc.n_a if actdc else 0, "k_after": k_after,
         "n_weight_ships": len(uniq),
         "g_tilde_stride_k": g_tilde.strides[0] // item, "g_tilde_stride_b": g_tilde.strides[1] // item,
+        **act_ints,
     }
     ip = np.array([codes[n] for n in INT_PARAMS], dtype=np.int64)
     fvals = {
@@ -225,7 +269,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
         "action_scale": lc.action_scale if actdc else 0.0, "nlms_eps": lc.nlms_eps if actdc else 0.0,
         "tol_c": lc.tol_c if actdc else 0.0, "tol_a": lc.tol_a if actdc else 0.0, "zeta": lc.zeta if actdc else 0.0,
         "reward_weight": lc.reward_weight if actdc else 0.0, "deterministic_scale": dist.det_scale,
-        "eta0": eta0, "nu0": cfg.initial.nu0,
+        "eta0": eta0, "nu0": cfg.initial.nu0, **act_floats,
     }
     dp = np.concatenate([np.asarray(fvals[n], dtype=np.float64).reshape(size) for n, size in FLOAT_PARAMS])
     arrays_in = {"eta_d": eta_d, "eta_d_dot": eta_d_dot, "eta_d_ddot": eta_d_ddot, "g_tilde": g_tilde,
@@ -233,7 +277,8 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
                  "W_a1": Wa1, "W_a2": Wa2, "W_c1": Wc1, "W_c2": Wc2, "wslot": wslot, "W_a_t": Wa_t, "W_c_t": Wc_t,
                  **{n: out.get(n) for n in ("eta", "nu", "U", "gamma", "gamma_tilde", "u_tdc", *AC_FIELDS)},
                  "metrics": metrics, "diverged_step": div_step, "reason": reason,
-                 "div_state": div_state, "blob": blob}
+                 "div_state": div_state, "blob": blob, "tau_demand": out.get("tau_demand"),
+                 "tau_applied": out.get("tau_applied"), "saturated": sat_rows, "act_rec": act_rec}
     ptrs = (ctypes.c_void_p * len(POINTERS))(*[_ptr(arrays_in[n]) for n in POINTERS])
 
     # ---- run: one call, or chunks of control steps (the kernel carries the state in `blob`)
@@ -264,6 +309,9 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     n_win = [T + 1, max(0, T - k_after + 1)]
     per_ship = per_ship_metrics(*sums, np.stack([m[:, 9] for m in win]), np.stack([m[:, 10] for m in win]),
                                 n_win, diverged_mask)
+    if actuated:
+        per_ship.update(actuation_metrics([m[:, 11] for m in win], [m[:, 12] for m in win],
+                                          [T, max(0, T - k_after)], diverged_mask))
 
     # ---- arrays, in the runner's order
     arrays = dict(out)
@@ -273,6 +321,9 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     arrays["eta_d"] = np.empty((Ts, B, 3), npdt)       # eta_d over ships (a broadcast copy beats repeat)
     arrays["eta_d"][:] = eta_d[arrays["step_index"]][:, None, :]
     arrays["diverged_step"] = np.where(diverged_mask, div_step, -1)
+    if actuated:
+        arrays["saturated"] = sat_rows == 1                 # NaN (a diverged ship's later rows): False
+        arrays.update(split_records(act_kind, act_rec))
     extra = {}
     if actdc:
         inv = [uniq.index(s) for s in rec_ships]

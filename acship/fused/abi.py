@@ -17,7 +17,7 @@ from __future__ import annotations
 import ctypes
 
 #: the one ABI version; raise it when the meaning of an argument changes without its name changing
-ABI_VERSION = 3
+ABI_VERSION = 4
 
 #: integer parameters (int64): (name, meaning)
 INT_TABLE = (
@@ -44,6 +44,8 @@ INT_TABLE = (
     ("n_weight_ships", "ships whose weights are recorded over time"),
     ("g_tilde_stride_k", "Gamma_tilde stride between steps, in elements"),
     ("g_tilde_stride_b", "Gamma_tilde stride between ships, in elements"),
+    ("actuator", "0 ideal, 1 limits, 2 cybership2 (pinv allocation)"),
+    ("n_act_rec", "recorded command values per ship and step: 0 ideal, 3 limits, 10 cybership2"),
 )
 
 #: float parameters (float64 whatever the run's dtype): (name, values, meaning)
@@ -68,6 +70,16 @@ FLOAT_TABLE = (
     ("deterministic_scale", 1, "scale of Gamma_bar, eq. 53 (D7)"),
     ("eta0", 3, "initial position (D11)"),
     ("nu0", 3, "initial velocity"),
+    ("act_max", 3, "limits: largest |tau| per axis (inf: none)"),
+    ("act_rate_max", 3, "limits: largest |d tau / dt| per axis (inf: none)"),
+    ("act_time_constant", 3, "limits: lag time constant per axis (0: no lag)"),
+    ("cs2_thrust", 5, "cybership2: T_nn+, T_nu+, T_nn-, T_nu-, T_n3n3"),
+    ("cs2_lift", 4, "cybership2: L_d+, L_dd+, L_d-, L_dd-"),
+    ("cs2_slip", 2, "cybership2: k_u, 8 / (pi rho D_p^2)"),
+    ("cs2_bounds", 5, "cybership2: n_max, n3_max, n_rate_max (inf: none), delta_max (rad), delta_rate (rad/s)"),
+    ("cs2_Bc", 15, "cybership2: B_c (3, 5), row-major"),
+    ("cs2_pinv", 15, "cybership2: (B_w^+)^T (3, 5), row-major: f = tau (B_w^+)^T"),
+    ("cs2_tol", 2, "cybership2: rtol, atol of the saturated flag"),
 )
 
 #: pointers: (name, what it points to; T is the run's scalar type)
@@ -101,11 +113,15 @@ POINTER_TABLE = (
     ("n_actor_steps", "(Tu, B) T"),
     ("rho_c", "(Tu, B) T"),
     ("rho_a", "(Tu, B) T"),
-    ("metrics", "(B, 22) T: D31 sums"),
+    ("metrics", "(B, 26) T: D31 sums, saturated steps and applied TV per window"),
     ("diverged_step", "(B,) int64"),
     ("reason", "(B,) int64: 1 not finite, 2 beyond a bound"),
     ("div_state", "(B, 6) T: [eta, nu] that crossed"),
     ("blob", "(n_blocks * block size) T: the carried state"),
+    ("tau_demand", "(Tu, B, 3) T: R(psi)^T U, with an actuator (else unused)"),
+    ("tau_applied", "(Tu, B, 3) T: the actuator's force, held in the body frame"),
+    ("saturated", "(Tu, B) T: 1 where the actuator flagged the ship, else 0"),
+    ("act_rec", "(Tu, B, n_act_rec) T: the actuator's recorded commands, or null"),
 )
 
 #: the names in order, as episode.py builds its arrays from them

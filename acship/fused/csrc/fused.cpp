@@ -124,14 +124,18 @@ template <typename T> constexpr T NaN = std::numeric_limits<T>::quiet_NaN();
     X(I_VELOCITY, velocity) X(I_TDE, tde) X(I_FRAME, frame) X(I_ACTOR, actor) X(I_CSTEP, critic_step) \
     X(I_ASTEP, actor_step) X(I_AGRAD, actor_gradient) X(I_LEARNING, learning) X(I_SUBSTEPS, substeps) \
     X(I_THREADS, threads) X(I_NC_CAP, n_c) X(I_NA_CAP, n_a) X(I_K_AFTER, k_after) \
-    X(I_N_WSHIPS, n_weight_ships) X(I_GT_STRIDE_K, g_tilde_stride_k) X(I_GT_STRIDE_B, g_tilde_stride_b)
+    X(I_N_WSHIPS, n_weight_ships) X(I_GT_STRIDE_K, g_tilde_stride_k) X(I_GT_STRIDE_B, g_tilde_stride_b) \
+    X(I_ACTUATOR, actuator) X(I_N_ACT_REC, n_act_rec)
 // Float parameters (float64 for either T): (enum constant, name, values); an n-vector takes n slots.
 #define ACSHIP_DPARAMS(X) \
     X(D_H, h, 1) X(D_POS_BOUND, position_bound, 1) X(D_VEL_BOUND, velocity_bound, 1) X(D_MBAR, mbar, 3) \
     X(D_KP, kp, 3) X(D_KD, kd, 3) X(D_GAIN, gain, 3) X(D_FIXED_GAIN, fixed_gain, 3) X(D_M, M, 9) \
     X(D_MINV, Minv, 9) X(D_DAMP, damping, 15) X(D_SCALE, action_scale, 1) X(D_NLMS_EPS, nlms_eps, 1) \
     X(D_TOL_C, tol_c, 1) X(D_TOL_A, tol_a, 1) X(D_ZETA, zeta, 1) X(D_REWARD_W, reward_weight, 1) \
-    X(D_DET_SCALE, deterministic_scale, 1) X(D_ETA0, eta0, 3) X(D_NU0, nu0, 3)
+    X(D_DET_SCALE, deterministic_scale, 1) X(D_ETA0, eta0, 3) X(D_NU0, nu0, 3) X(D_ACT_MAX, act_max, 3) \
+    X(D_ACT_RATE, act_rate_max, 3) X(D_ACT_TC, act_time_constant, 3) X(D_CS2_THRUST, cs2_thrust, 5) \
+    X(D_CS2_LIFT, cs2_lift, 4) X(D_CS2_SLIP, cs2_slip, 2) X(D_CS2_BOUNDS, cs2_bounds, 5) X(D_CS2_BC, cs2_Bc, 15) \
+    X(D_CS2_PINV, cs2_pinv, 15) X(D_CS2_TOL, cs2_tol, 2)
 // Pointers (shapes and dtypes: abi.py POINTER_TABLE).  W_a2 and W_c2 are read at k0 = 0 and get the
 // final (or frozen) weights; every output entry of a valid ship is written (see the top).
 #define ACSHIP_PPARAMS(X) \
@@ -141,7 +145,8 @@ template <typename T> constexpr T NaN = std::numeric_limits<T>::quiet_NaN();
     X(P_WC_T, W_c_t) X(P_ETA, eta) X(P_NU, nu) X(P_U, U) X(P_GAMMA, gamma) X(P_GAMMA_TILDE, gamma_tilde) \
     X(P_U_TDC, u_tdc) X(P_U_AC, u_ac) X(P_J, J) X(P_E_C, e_c) X(P_E_A, e_a) X(P_N_C, n_critic_steps) \
     X(P_N_A, n_actor_steps) X(P_RHO_C, rho_c) X(P_RHO_A, rho_a) X(P_METRICS, metrics) \
-    X(P_DIV_STEP, diverged_step) X(P_REASON, reason) X(P_DIV_STATE, div_state) X(P_BLOB, blob)
+    X(P_DIV_STEP, diverged_step) X(P_REASON, reason) X(P_DIV_STATE, div_state) X(P_BLOB, blob) \
+    X(P_TAU_DEMAND, tau_demand) X(P_TAU_APPLIED, tau_applied) X(P_SATURATED, saturated) X(P_ACT_REC, act_rec)
 
 #define ACSHIP_ENUM2(e, name) e,
 #define ACSHIP_ENUM3(e, name, n) e, e##_LAST_ = e + (n) - 1,
@@ -149,8 +154,11 @@ enum IParam { ACSHIP_IPARAMS(ACSHIP_ENUM2) I_COUNT };
 enum DParam { ACSHIP_DPARAMS(ACSHIP_ENUM3) D_COUNT };
 enum PParam { ACSHIP_PPARAMS(ACSHIP_ENUM2) P_COUNT };
 
-// D31 sums per ship in P_METRICS: window w (0: all samples, 1: t >= t_after) at w * 11 +
-enum { M_SQ = 0, M_IAE = 3, M_MAX = 6, M_EFFORT = 9, M_TV = 10, M_PER_WINDOW = 11 };
+// D31 sums per ship in P_METRICS: window w (0: all samples, 1: t >= t_after) at w * 13 +; with an
+// actuator, the steps in saturation and the total variation of the applied U (LOOP: record, metrics)
+enum { M_SQ = 0, M_IAE = 3, M_MAX = 6, M_EFFORT = 9, M_TV = 10, M_SAT = 11, M_TV_APPLIED = 12, M_PER_WINDOW = 13 };
+// actuator kinds (I_ACTUATOR): the demand applied exactly, the limits model, CyberShip II's actuators
+enum { ACT_IDEAL = 0, ACT_LIMITS = 1, ACT_CS2 = 2 };
 
 // ------------------------------------------------------------------ vector helpers
 template <typename T> inline vec<T> splat(T x) { return vec<T>{} + x; }
@@ -373,12 +381,32 @@ template <typename T> inline T wrap(T x) {
     return m - pi;
 }
 
+// ------------------------------------------------------------------ actuator parameters
+// The actuator between controller and plant (LOOP: acship/plant/actuators/): `limits` (limits.py)
+// and CyberShip II's propellers, rudders and bow thruster with the clipped weighted pseudo-inverse
+// allocation (cybership2.py, Skjetne, Smogeli and Fossen 2004; Fossen 2021 Sec. 11.2.2).  Each value
+// is rounded to T once; a constant the Python model forms from parameters (exp(-h / T_i), the rate
+// steps, the lift peak) is formed in double first, as Python forms it, then rounded.
+template <typename T> struct ActParams {
+    // limits: bound, rate step rate_max h, lag a = exp(-h / T_i), impulse factor g = (T_i / h)(1 - a)
+    T max[3], rate_h[3], lag_a[3], lag_g[3];
+    // cybership2: thrust T_nn+, T_nu+, T_nn-, T_nu-, T_n3n3 and the branch slopes T_nu+ / T_nn+,
+    // T_nu- / T_nn-; 4 T_nn+-, 2 T_nn+-
+    T Tnn_p, Tnu_p, Tnn_m, Tnu_m, Tn3, up_slope, lo_slope, four_nn_p, four_nn_m, two_nn_p, two_nn_m;
+    // rudder lift L_d+, L_dd+, L_d-, L_dd- and 4 L_dd, 2 L_dd, L_d^2, the lift peaks (delta*, g*) per sign
+    T Ld[2], Ldd[2], four_ldd[2], two_ldd[2], ld_sq[2], d_star[2], g_star[2];
+    T k_u, c_slip, n_max, n3_max, n_rate_h, delta_max, delta_step, T3_max, Bc[15], pinv[15], rtol, atol;
+    bool n_rate_limited;
+};
+
 // ------------------------------------------------------------------ context
 template <typename T> struct Ctx {
     int64_t B, steps, k0, k1, Na, Nc, kind, velocity, tde, frame, actor, cstep, astep, agrad, learning;
-    int64_t substeps, threads, nc_cap, na_cap, k_after, n_wships, gt_sk, gt_sb;
+    int64_t substeps, threads, nc_cap, na_cap, k_after, n_wships, gt_sk, gt_sb, act, n_act_rec;
     T h, pos_b, vel_b, mbar[3], kp[3], kd[3], gain[3], fixed_gain[3], M[9], Minv[9], damp[15];
     T scale, nlms_eps, tol_c, tol_a, zeta, reward_w, det_scale, eta0[3], nu0[3];
+    // the actuator (ActParams below): its parameters and the constants formed from them in double
+    ActParams<T> ap;
     // formed in double, then rounded (see the top): h^2 (eq. 18), the RK4 step and stage weights
     T h2, dt, half_dt, sixth_dt;
     double h_d, scale_d;            // h and action_scale unrounded: t_k = k h (eq. 53), the actor step
@@ -388,13 +416,14 @@ template <typename T> struct Ctx {
     const int64_t *state_pos, *step_pos, *wslot;
     const T *Wa1, *Wc1;
     T *Wa2, *Wc2, *Wa_t, *Wc_t, *eta_o, *nu_o, *U_o, *gam_o, *gt_o, *utdc_o, *uac_o;
-    T *J_o, *ec_o, *ea_o, *nc_o, *na_o, *rhoc_o, *rhoa_o, *metrics;
+    T *J_o, *ec_o, *ea_o, *nc_o, *na_o, *rhoc_o, *rhoa_o, *metrics, *taud_o, *taua_o, *sat_o, *actrec_o;
     int64_t *div_o, *reason_o;
     T* divstate_o;
     T* blob;
     // block layout, in vectors (W values each)
     int64_t o_eta, o_nu, o_eta1, o_eta2, o_uprev, o_omp, o_cprev, o_wa1, o_wa2, o_wc1, o_wc2;
-    int64_t o_msq, o_miae, o_mmax, o_meff, o_mtv, o_muprev, o_alive, o_div, o_reason, o_dstate, n_vec;
+    int64_t o_msq, o_miae, o_mmax, o_meff, o_mtv, o_muprev, o_alive, o_div, o_reason, o_dstate;
+    int64_t o_act, o_msat, o_mtva, o_muaprev, n_vec;
 };
 
 template <typename T> void layout(Ctx<T>& c) {
@@ -406,21 +435,34 @@ template <typename T> void layout(Ctx<T>& c) {
     c.o_msq = take(6); c.o_miae = take(6); c.o_mmax = take(6); c.o_meff = take(2); c.o_mtv = take(2);
     c.o_muprev = take(3); c.o_alive = take(1); c.o_div = take(1); c.o_reason = take(1);
     c.o_dstate = take(6);
+    c.o_act = take(6); c.o_msat = take(2); c.o_mtva = take(2); c.o_muaprev = take(3);
     c.n_vec = o;
 }
 
 // ------------------------------------------------------------------ plant (eq. 1, D1-D6)
 // (eta_dot, nu_dot) as plant.py's _derivative_fast: tau = R^T U + tau_env (D4, D5), C(nu) nu (D2),
 // D(nu) nu (D3 / eq. 52), nu_dot = M^-1 (tau - C nu - D nu).
+// With an actuator (tb not null) the input is tb, a body-frame force held over the step (thrusters
+// turn with the hull; LOOP step 2): tau = tb + the Gamma term of the frame.
 template <typename T>
 inline void derivative(const Ctx<T>& c, const vec<T>* eta, const vec<T>* nu, const vec<T>* U, const vec<T>* G,
-                       vec<T>* ke, vec<T>* kn) {
+                       vec<T>* ke, vec<T>* kn, const vec<T>* tb = nullptr) {
     typedef vec<T> V;
     V cs = splat<T>(0), sn = splat<T>(0);
     for (int l = 0; l < W<T>; ++l) { cs[l] = std::cos(eta[2][l]); sn[l] = std::sin(eta[2][l]); }
     const V u = nu[0], v = nu[1], r = nu[2];
     V tau[3];
-    if (c.frame == 0) {            // paper-eq1: R^T U + M R^T Gamma
+    if (tb != nullptr) {           // body input tb + the frame's Gamma term (D5)
+        if (c.frame == 0) {
+            const V rg0 = cs * G[0] + sn * G[1], rg1 = cs * G[1] - sn * G[0], rg2 = G[2];
+            for (int i = 0; i < 3; ++i)
+                tau[i] = tb[i] + (rg0 * c.M[3 * i] + rg1 * c.M[3 * i + 1] + rg2 * c.M[3 * i + 2]);
+        } else if (c.frame == 1) {
+            tau[0] = tb[0] + (cs * G[0] + sn * G[1]); tau[1] = tb[1] + (cs * G[1] - sn * G[0]); tau[2] = tb[2] + G[2];
+        } else {
+            for (int i = 0; i < 3; ++i) tau[i] = tb[i] + G[i];
+        }
+    } else if (c.frame == 0) {     // paper-eq1: R^T U + M R^T Gamma
         const V ru0 = cs * U[0] + sn * U[1], ru1 = cs * U[1] - sn * U[0];
         const V rg0 = cs * G[0] + sn * G[1], rg1 = cs * G[1] - sn * G[0], rg2 = G[2];
         const V ru[3] = {ru0, ru1, U[2]};
@@ -447,22 +489,176 @@ inline void derivative(const Ctx<T>& c, const vec<T>* eta, const vec<T>* nu, con
 }
 
 // classical RK4 over one control step, U and Gamma held (D6), `substeps` steps of h / substeps
-template <typename T> inline void rk4(const Ctx<T>& c, vec<T>* eta, vec<T>* nu, const vec<T>* U, const vec<T>* G) {
+template <typename T>
+inline void rk4(const Ctx<T>& c, vec<T>* eta, vec<T>* nu, const vec<T>* U, const vec<T>* G, const vec<T>* tb = nullptr) {
     typedef vec<T> V;
     const T dt = c.dt, half = c.half_dt, sixth = c.sixth_dt;
     for (int64_t sub = 0; sub < c.substeps; ++sub) {
         V k1e[3], k1n[3], k2e[3], k2n[3], k3e[3], k3n[3], k4e[3], k4n[3], te[3], tn[3];
-        derivative(c, eta, nu, U, G, k1e, k1n);
+        derivative(c, eta, nu, U, G, k1e, k1n, tb);
         for (int i = 0; i < 3; ++i) { te[i] = eta[i] + half * k1e[i]; tn[i] = nu[i] + half * k1n[i]; }
-        derivative(c, te, tn, U, G, k2e, k2n);
+        derivative(c, te, tn, U, G, k2e, k2n, tb);
         for (int i = 0; i < 3; ++i) { te[i] = eta[i] + half * k2e[i]; tn[i] = nu[i] + half * k2n[i]; }
-        derivative(c, te, tn, U, G, k3e, k3n);
+        derivative(c, te, tn, U, G, k3e, k3n, tb);
         for (int i = 0; i < 3; ++i) { te[i] = eta[i] + dt * k3e[i]; tn[i] = nu[i] + dt * k3n[i]; }
-        derivative(c, te, tn, U, G, k4e, k4n);
+        derivative(c, te, tn, U, G, k4e, k4n, tb);
         for (int i = 0; i < 3; ++i) {
             eta[i] = eta[i] + sixth * (k1e[i] + 2.0 * (k2e[i] + k3e[i]) + k4e[i]);
             nu[i] = nu[i] + sixth * (k1n[i] + 2.0 * (k2n[i] + k3n[i]) + k4n[i]);
         }
+    }
+}
+
+// ------------------------------------------------------------------ actuators (LOOP step 2)
+// One lane at a time, in T, operation for operation as the Python models (acship/plant/actuators/
+// limits.py, cybership2.py) compute each ship.  torch.minimum / maximum / clamp keep a NaN, so
+// does clampv; sqrt of a non-positive value is 0 there (safe_sqrt), so it is here.
+template <typename T> inline T clampv(T x, T lo, T hi) { return x < lo ? lo : (x > hi ? hi : x); }
+template <typename T> inline T min_keep_nan(T x, T hi) { return x > hi ? hi : x; }
+template <typename T> inline T ssqrt(T x) { return x > 0 ? std::sqrt(x) : T(0); }
+template <typename T> inline T sgn(T x) { return x > 0 ? T(1) : (x < 0 ? T(-1) : (x == 0 ? T(0) : x)); }
+
+// limits.py Limits.apply: saturation, rate limit, exact first-order lag per axis (Franklin, Powell and
+// Workman, Digital Control of Dynamic Systems, Sec. 4.3.3).  st: r (3), x (3) in and out; rec: x.
+// Returns the saturated flag (a bound or the rate limit cut the demand on some axis).
+template <typename T> inline bool limits_apply(const ActParams<T>& a, T* st, const T* tau_d, T* tau, T* rec) {
+    bool sat = false;
+    for (int j = 0; j < 3; ++j) {
+        const T cj = clampv(tau_d[j], -a.max[j], a.max[j]);
+        const T step = a.rate_h[j];
+        const T dc = cj - st[j];
+        const T r = st[j] + clampv(dc, -step, step);
+        sat = sat || std::fabs(tau_d[j]) > a.max[j] || std::fabs(dc) > step;
+        const T dx = st[3 + j] - r;
+        tau[j] = r + dx * a.lag_g[j];
+        st[3 + j] = r + dx * a.lag_a[j];
+        st[j] = r;
+        rec[j] = st[3 + j];
+    }
+    return sat;
+}
+
+// cybership2.py: propeller thrust T(n, u) on its branch, its inverse, the bow thruster and its
+// inverse, the slipstream at a rudder and the rudder lift and its inverse (Skjetne et al. 2004)
+template <typename T> inline T cs2_thrust(const ActParams<T>& a, T n, T u) {
+    const T an = std::fabs(n);
+    const T hi = a.Tnn_p * an * n - a.Tnu_p * an * u;
+    const T lo = a.Tnn_m * an * n - a.Tnu_m * an * u;
+    T n_up = a.up_slope * u;
+    n_up = n_up < 0 ? T(0) : n_up;
+    T n_lo = a.lo_slope * u;
+    n_lo = n_lo > 0 ? T(0) : n_lo;
+    return n >= n_up ? hi : (n <= n_lo ? lo : T(0));
+}
+template <typename T> inline T cs2_speed(const ActParams<T>& a, T f, T u) {
+    const T bp = a.Tnu_p * u, bm = a.Tnu_m * u;
+    const T n_pos = (bp + ssqrt(bp * bp + a.four_nn_p * f)) / a.two_nn_p;
+    const T n_neg = (bm - ssqrt(bm * bm - a.four_nn_m * f)) / a.two_nn_m;
+    return f > 0 ? n_pos : (f < 0 ? n_neg : T(0));
+}
+template <typename T> inline T cs2_bow(const ActParams<T>& a, T n3) { return a.Tn3 * std::fabs(n3) * n3; }
+template <typename T> inline T cs2_bow_speed(const ActParams<T>& a, T f) { return sgn(f) * ssqrt(std::fabs(f) / a.Tn3); }
+template <typename T> inline T cs2_inflow(const ActParams<T>& a, T thrust, T u) {
+    const T slip = u + a.k_u * (ssqrt(a.c_slip * thrust + u * u) - u);
+    return u >= 0 ? slip : u;
+}
+template <typename T> inline T cs2_lift(const ActParams<T>& a, T delta, T ur) {
+    const T q = std::fabs(ur) * ur;
+    const T pos = (a.Ld[0] * delta - a.Ldd[0] * std::fabs(delta) * delta) * q;
+    const T neg = (a.Ld[1] * delta - a.Ldd[1] * std::fabs(delta) * delta) * q;
+    return ur >= 0 ? pos : neg;
+}
+template <typename T> inline T cs2_angle(const ActParams<T>& a, T L, T ur) {   // rudder_angle
+    const T q = std::fabs(ur) * ur;
+    const T safe = q == 0 ? T(1) : q;
+    const T g = q == 0 ? T(0) : L / safe;
+    T out[2];
+    for (int s = 0; s < 2; ++s) {
+        const T ga = min_keep_nan(std::fabs(g), a.g_star[s]);
+        const T d = (a.Ld[s] - ssqrt(a.ld_sq[s] - a.four_ldd[s] * ga)) / a.two_ldd[s];
+        out[s] = sgn(g) * min_keep_nan(d, a.d_star[s]);
+    }
+    return ur >= 0 ? out[0] : out[1];
+}
+
+// The allocation (CyberShip2Actuators.box and the 'pinv' branch of apply): the box lo <= f <= hi of
+// f = [T1, T2, T3, L1, L2] at surge speed u and shaft speeds n (the rudders' slipstream), and
+// f = clip(B_w^+ tau, lo, hi) (Fossen 2021 Sec. 11.2.2; pinv holds (B_w^+)^T row-major, (3, 5)).
+template <typename T> inline void cs2_allocate(const ActParams<T>& a, T u, const T* n, const T* tau, T* f, T* lo,
+                                               T* hi) {
+    const T Tp = cs2_thrust(a, a.n_max, u), Tm = cs2_thrust(a, -a.n_max, u), T3 = a.T3_max;
+    T Lmax[2];
+    for (int i = 0; i < 2; ++i) {
+        const T ur = cs2_inflow(a, cs2_thrust(a, n[i], u), u);
+        Lmax[i] = ur >= 0 ? a.g_star[0] * ur * ur : a.g_star[1] * ur * ur;
+    }
+    const T l[5] = {Tm, Tm, -T3, -Lmax[0], -Lmax[1]}, h[5] = {Tp, Tp, T3, Lmax[0], Lmax[1]};
+    for (int j = 0; j < 5; ++j) {
+        const T x = tau[0] * a.pinv[j] + tau[1] * a.pinv[5 + j] + tau[2] * a.pinv[10 + j];
+        lo[j] = l[j];
+        hi[j] = h[j];
+        f[j] = min_keep_nan(x < l[j] ? l[j] : x, h[j]);
+    }
+}
+
+// CyberShip2Actuators.apply ('pinv'): allocate, invert each force to its command, the shaft-speed
+// and angle rates and bounds, the forces the commands reached.  st: n (3), delta (2) in and out;
+// rec: n (3), delta (2), f applied (5).  Returns the saturated flag (demand_met with rtol, atol).
+template <typename T> inline bool cs2_apply(const ActParams<T>& a, T* st, const T* tau_d, T u, T* tau, T* rec) {
+    T f[5], lo[5], hi[5];
+    cs2_allocate(a, u, st, tau_d, f, lo, hi);
+    const T ncmd[3] = {cs2_speed(a, f[0], u), cs2_speed(a, f[1], u), cs2_bow_speed(a, f[2])};
+    const T nlim[3] = {a.n_max, a.n_max, a.n3_max};
+    T n[3];
+    for (int j = 0; j < 3; ++j) {
+        T dn = ncmd[j] - st[j];
+        if (a.n_rate_limited) dn = clampv(dn, -a.n_rate_h, a.n_rate_h);
+        n[j] = clampv(st[j] + dn, -nlim[j], nlim[j]);
+    }
+    T fa[5];
+    fa[0] = cs2_thrust(a, n[0], u);
+    fa[1] = cs2_thrust(a, n[1], u);
+    fa[2] = cs2_bow(a, n[2]);
+    for (int i = 0; i < 2; ++i) {
+        const T ur = cs2_inflow(a, fa[i], u);
+        const T d_cmd = cs2_angle(a, f[3 + i], ur);
+        const T d_old = st[3 + i];
+        const T delta = clampv(d_old + clampv(d_cmd - d_old, -a.delta_step, a.delta_step), -a.delta_max, a.delta_max);
+        fa[3 + i] = cs2_lift(a, delta, ur);
+        st[3 + i] = delta;
+    }
+    bool sat = false;
+    for (int i = 0; i < 3; ++i) {
+        const T* b = a.Bc + 5 * i;
+        tau[i] = fa[0] * b[0] + fa[1] * b[1] + fa[2] * b[2] + fa[3] * b[3] + fa[4] * b[4];
+        sat = sat || !(std::fabs(tau[i] - tau_d[i]) <= a.atol + a.rtol * std::fabs(tau_d[i]));
+    }
+    for (int j = 0; j < 3; ++j) { st[j] = n[j]; rec[j] = n[j]; }
+    rec[3] = st[3]; rec[4] = st[4];
+    for (int j = 0; j < 5; ++j) rec[5 + j] = fa[j];
+    return sat;
+}
+
+// The actuated input of control step k for the block's lanes (LOOP step 2): tau_dem = R(psi_k)^T U
+// (D4, the true heading), the actuator's tau_app (held in the body frame over the step) and
+// U_app = R(psi_k) tau_app; sat 1 where the actuator flagged the ship, rec its recorded commands.
+// The actuator's state (limits: r, x; cybership2: n, delta) lives in the block at o_act.
+template <typename T>
+inline void actuate(const Ctx<T>& c, vec<T>* S, const vec<T>* eta, const vec<T>* nu, const vec<T>* U, vec<T>* tau_d,
+                    vec<T>* tau_a, vec<T>* U_a, vec<T>& sat, vec<T>* rec) {
+    for (int l = 0; l < W<T>; ++l) {
+        const T cs = std::cos(eta[2][l]), sn = std::sin(eta[2][l]);
+        const T td[3] = {cs * U[0][l] + sn * U[1][l], -sn * U[0][l] + cs * U[1][l], U[2][l]};
+        T st[6], ta[3], rc[10] = {};
+        for (int i = 0; i < 6; ++i) st[i] = S[c.o_act + i][l];
+        const bool s = c.act == ACT_LIMITS ? limits_apply(c.ap, st, td, ta, rc) : cs2_apply(c.ap, st, td, nu[0][l], ta, rc);
+        for (int i = 0; i < 6; ++i) S[c.o_act + i][l] = st[i];
+        for (int j = 0; j < 3; ++j) { tau_d[j][l] = td[j]; tau_a[j][l] = ta[j]; }
+        U_a[0][l] = cs * ta[0] - sn * ta[1];
+        U_a[1][l] = sn * ta[0] + cs * ta[1];
+        U_a[2][l] = ta[2];
+        sat[l] = s ? T(1) : T(0);
+        for (int i = 0; i < c.n_act_rec; ++i) rec[i][l] = rc[i];
     }
 }
 
@@ -566,6 +762,36 @@ template <typename T> inline void metrics_input(const Ctx<T>& c, vec<T>* S, int6
         if (k > 0 && (w == 0 || k > c.k_after)) S[c.o_mtv + w] += tv;
     }
     for (int j = 0; j < 3; ++j) S[c.o_muprev + j] = U[j];
+}
+
+// With an actuator: saturated steps per window and the total variation ||U_app,k - U_app,(k-1)|| of
+// the applied input (LOOP step 4), summed as metrics_input sums the demand's
+template <typename T>
+inline void metrics_applied(const Ctx<T>& c, vec<T>* S, int64_t k, const vec<T>* Ua, const vec<T>& sat) {
+    vec<T> tv = splat<T>(0);
+    if (k > 0) {
+        const vec<T> d0 = Ua[0] - S[c.o_muaprev], d1 = Ua[1] - S[c.o_muaprev + 1], d2 = Ua[2] - S[c.o_muaprev + 2];
+        const vec<T> sq = d0 * d0 + d1 * d1 + d2 * d2;
+        for (int l = 0; l < W<T>; ++l) tv[l] = std::sqrt(sq[l]);
+    }
+    for (int w = 0; w < 2; ++w) {
+        if (w == 1 && k < c.k_after) break;
+        S[c.o_msat + w] += sat;
+        if (k > 0 && (w == 0 || k > c.k_after)) S[c.o_mtva + w] += tv;
+    }
+    for (int j = 0; j < 3; ++j) S[c.o_muaprev + j] = Ua[j];
+}
+
+// n values per ship of a recorded step (the actuator's commands)
+template <typename T>
+inline void putn(T* out, int64_t row, int64_t B, int64_t n, const Lanes<T>& ln, const vec<T>* x, const vec<T>& alive) {
+    if (row < 0 || out == nullptr) return;
+    for (int l = 0; l < W<T>; ++l) {
+        if (!ln.valid[l]) continue;
+        T* p = out + (row * B + ln.ship[l]) * n;
+        const bool ok = alive[l] != 0;
+        for (int j = 0; j < n; ++j) p[j] = ok ? x[j][l] : NaN<T>;
+    }
 }
 
 // ------------------------------------------------------------------ one block
@@ -803,7 +1029,8 @@ inline void tdc_law(const Ctx<T>& c, bool first, const vec<T>* eta, const vec<T>
 template <typename T>
 inline void tdc_commit(const Ctx<T>& c, const vec<T>* eta, const vec<T>* u_tdc, const vec<T>* U, vec<T>* uprev,
                        vec<T>* eta1, vec<T>* eta2) {
-    const bool own = c.tde == 0 || c.kind == 0;
+    // TDC alone applies its own u_TDC unless an actuator stands between (then U is U_app)
+    const bool own = c.tde == 0 || (c.kind == 0 && c.act == ACT_IDEAL);
     for (int j = 0; j < 3; ++j) {
         uprev[j] = own ? u_tdc[j] : U[j];
         eta2[j] = eta1[j];
@@ -894,7 +1121,12 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
         } else {
             for (int j = 0; j < 3; ++j) U[j] = u_tdc[j];
         }
-        tdc_commit(c, eta, u_tdc, U, uprev, eta1, eta2);
+        // ---- the actuator (LOOP step 2): tau_dem = R^T U, tau_app held in the body frame, and the
+        // controller told U_app = R tau_app (D16 'applied')
+        const bool actuated = c.act != ACT_IDEAL;
+        V tau_d[3], tau_a[3], U_a[3], sat = splat<T>(0), arec[10];
+        if (actuated) actuate(c, S, eta, nu, U, tau_d, tau_a, U_a, sat, arec);
+        tdc_commit(c, eta, u_tdc, actuated ? U_a : U, uprev, eta1, eta2);
         // ---- disturbance, evaluated once at t_k from nu_k and held (eq. 3, 4, 53; D6-D8)
         V gt[3] = {splat<T>(0), splat<T>(0), splat<T>(0)}, G[3];
         load_gt(c, ln, k, gt);
@@ -904,9 +1136,16 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
         put3(c.gam_o, urow, B, ln, G, alive);
         put3(c.gt_o, urow, B, ln, gt, alive);
         put3(c.utdc_o, urow, B, ln, u_tdc, alive);
+        if (actuated) {
+            metrics_applied(c, S, k, U_a, sat);
+            put3(c.taud_o, urow, B, ln, tau_d, alive);
+            put3(c.taua_o, urow, B, ln, tau_a, alive);
+            put1(c.sat_o, urow, B, ln, sat, alive);
+            putn(c.actrec_o, urow, B, c.n_act_rec, ln, arec, alive);
+        }
         // ---- plant (D6) and divergence: non-finite or beyond the bounds -> frozen
         V en[3] = {eta[0], eta[1], eta[2]}, nn[3] = {nu[0], nu[1], nu[2]};
-        rk4(c, en, nn, U, G);
+        rk4(c, en, nn, U, G, actuated ? tau_a : nullptr);
         for (int l = 0; l < W<T>; ++l) {
             if (alive[l] == 0) continue;
             const int why = divergence(c, en, nn, l);
@@ -933,6 +1172,14 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
         put3(c.gam_o, urow, B, ln, eta, alive);
         put3(c.gt_o, urow, B, ln, eta, alive);
         put3(c.utdc_o, urow, B, ln, eta, alive);
+        if (c.act != ACT_IDEAL) {
+            V nan10[10];
+            for (int i = 0; i < 10; ++i) nan10[i] = nanv;
+            put3(c.taud_o, urow, B, ln, eta, alive);
+            put3(c.taua_o, urow, B, ln, eta, alive);
+            put1(c.sat_o, urow, B, ln, nanv, alive);
+            putn(c.actrec_o, urow, B, c.n_act_rec, ln, nan10, alive);
+        }
         if (c.kind == 1) {
             put3(c.uac_o, urow, B, ln, eta, alive);
             for (T* o : {c.J_o, c.ec_o, c.ea_o, c.nc_o, c.na_o, c.rhoc_o, c.rhoa_o}) put1(o, urow, B, ln, nanv, alive);
@@ -962,6 +1209,8 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
             }
             m[w * M_PER_WINDOW + M_EFFORT] = S[c.o_meff + w][l];
             m[w * M_PER_WINDOW + M_TV] = S[c.o_mtv + w][l];
+            m[w * M_PER_WINDOW + M_SAT] = S[c.o_msat + w][l];
+            m[w * M_PER_WINDOW + M_TV_APPLIED] = S[c.o_mtva + w][l];
         }
         c.div_o[b] = (int64_t)divs[l];
         c.reason_o[b] = (int64_t)reason[l];
@@ -989,6 +1238,42 @@ inline int64_t default_threads() {
 #endif
 }
 
+// The actuator's parameters (D_ACT_*, D_CS2_*) for control step h, as limits.py and cybership2.py
+// form them: the lag's exp(-h / T_i) and (T_i / h)(1 - a) (T_i = 0: no lag, both 0), the rate steps
+// rate h, the lift peaks of _lift_peak, each in double, then rounded to T.
+template <typename T> void unpack_actuator(ActParams<T>& a, double h, const double* dp) {
+    for (int j = 0; j < 3; ++j) {
+        const double tc = dp[D_ACT_TC + j];
+        const double ea = tc > 0 ? std::exp(-h / tc) : 0.0;
+        a.max[j] = (T)dp[D_ACT_MAX + j];
+        a.rate_h[j] = (T)(dp[D_ACT_RATE + j] * h);
+        a.lag_a[j] = (T)ea;
+        a.lag_g[j] = (T)(tc > 0 ? (tc / h) * (1.0 - ea) : 0.0);
+    }
+    const double* th = dp + D_CS2_THRUST;
+    a.Tnn_p = (T)th[0]; a.Tnu_p = (T)th[1]; a.Tnn_m = (T)th[2]; a.Tnu_m = (T)th[3]; a.Tn3 = (T)th[4];
+    const bool cs2 = th[0] > 0 && th[2] > 0;     // zero for the other kinds: nothing divides by them
+    a.up_slope = (T)(cs2 ? th[1] / th[0] : 0.0); a.lo_slope = (T)(cs2 ? th[3] / th[2] : 0.0);
+    a.four_nn_p = (T)(4.0 * th[0]); a.four_nn_m = (T)(4.0 * th[2]);
+    a.two_nn_p = (T)(2.0 * th[0]); a.two_nn_m = (T)(2.0 * th[2]);
+    const double* bd = dp + D_CS2_BOUNDS;
+    const double dmax = bd[3];
+    for (int s = 0; s < 2; ++s) {                 // s = 0: u_rud >= 0 (L+), 1: u_rud < 0 (L-)
+        const double Ld = dp[D_CS2_LIFT + 2 * s], Ldd = dp[D_CS2_LIFT + 2 * s + 1];
+        const double d = Ldd > 0 ? std::min(dmax, Ld / (2.0 * Ldd)) : 0.0;
+        a.Ld[s] = (T)Ld; a.Ldd[s] = (T)Ldd; a.four_ldd[s] = (T)(4.0 * Ldd); a.two_ldd[s] = (T)(2.0 * Ldd);
+        a.ld_sq[s] = (T)(Ld * Ld); a.d_star[s] = (T)d; a.g_star[s] = (T)(Ld * d - Ldd * d * d);
+    }
+    a.k_u = (T)dp[D_CS2_SLIP]; a.c_slip = (T)dp[D_CS2_SLIP + 1];
+    a.n_max = (T)bd[0]; a.n3_max = (T)bd[1];
+    a.n_rate_limited = std::isfinite(bd[2]);
+    a.n_rate_h = (T)(bd[2] * h);
+    a.delta_max = (T)dmax; a.delta_step = (T)(bd[4] * h);
+    a.T3_max = (T)(th[4] * (bd[1] * bd[1]));
+    for (int i = 0; i < 15; ++i) { a.Bc[i] = (T)dp[D_CS2_BC + i]; a.pinv[i] = (T)dp[D_CS2_PINV + i]; }
+    a.rtol = (T)dp[D_CS2_TOL]; a.atol = (T)dp[D_CS2_TOL + 1];
+}
+
 // The integer and float parameters (IParam, DParam) into the context; T values rounded once.
 template <typename T> void unpack_params(Ctx<T>& c, const int64_t* ip, const double* dp) {
     c.B = ip[I_B]; c.steps = ip[I_T]; c.k0 = ip[I_K0]; c.k1 = ip[I_K1]; c.Na = ip[I_NA]; c.Nc = ip[I_NC];
@@ -997,6 +1282,7 @@ template <typename T> void unpack_params(Ctx<T>& c, const int64_t* ip, const dou
     c.learning = ip[I_LEARNING]; c.substeps = ip[I_SUBSTEPS]; c.threads = ip[I_THREADS];
     c.nc_cap = ip[I_NC_CAP]; c.na_cap = ip[I_NA_CAP]; c.k_after = ip[I_K_AFTER]; c.n_wships = ip[I_N_WSHIPS];
     c.gt_sk = ip[I_GT_STRIDE_K]; c.gt_sb = ip[I_GT_STRIDE_B];
+    c.act = ip[I_ACTUATOR]; c.n_act_rec = ip[I_N_ACT_REC];
     c.h = (T)dp[D_H]; c.pos_b = (T)dp[D_POS_BOUND]; c.vel_b = (T)dp[D_VEL_BOUND];
     for (int j = 0; j < 3; ++j) {
         c.mbar[j] = (T)dp[D_MBAR + j]; c.kp[j] = (T)dp[D_KP + j]; c.kd[j] = (T)dp[D_KD + j];
@@ -1010,6 +1296,7 @@ template <typename T> void unpack_params(Ctx<T>& c, const int64_t* ip, const dou
     const double h = dp[D_H], dt = h / (double)c.substeps;
     c.h_d = h; c.scale_d = dp[D_SCALE];
     c.h2 = (T)(h * h); c.dt = (T)dt; c.half_dt = (T)(0.5 * dt); c.sixth_dt = (T)(dt / 6.0);
+    unpack_actuator(c.ap, h, dp);
 }
 
 // Run control steps [k0, k1) of an episode for every ship.  Returns 0, or a negative code:
@@ -1021,7 +1308,8 @@ template <typename T> int run(const int64_t* ip, const double* dp, void* const* 
     // step counts are carried in T lanes (the divergence step, the inner steps): exact below 2^24 in float
     const int64_t max_steps = sizeof(T) < sizeof(double) ? (int64_t)1 << 24 : (int64_t)1 << 53;
     if (c.B < 1 || c.steps < 1 || c.k0 < 0 || c.k1 > c.steps || c.k0 > c.k1 || c.Na < 1 || c.Nc < 1
-        || c.substeps < 1 || c.steps >= max_steps || c.nc_cap >= max_steps || c.na_cap >= max_steps)
+        || c.substeps < 1 || c.steps >= max_steps || c.nc_cap >= max_steps || c.na_cap >= max_steps
+        || c.act < ACT_IDEAL || c.act > ACT_CS2 || c.n_act_rec < 0 || c.n_act_rec > 10)
         return -1;
     c.eta_d = (const T*)pp[P_ETA_D]; c.eta_d_dot = (const T*)pp[P_ETA_D_DOT];
     c.eta_d_ddot = (const T*)pp[P_ETA_D_DDOT]; c.g_tilde = (const T*)pp[P_G_TILDE];
@@ -1037,6 +1325,9 @@ template <typename T> int run(const int64_t* ip, const double* dp, void* const* 
     c.rhoc_o = (T*)pp[P_RHO_C]; c.rhoa_o = (T*)pp[P_RHO_A]; c.metrics = (T*)pp[P_METRICS];
     c.div_o = (int64_t*)pp[P_DIV_STEP]; c.reason_o = (int64_t*)pp[P_REASON];
     c.divstate_o = (T*)pp[P_DIV_STATE]; c.blob = (T*)pp[P_BLOB];
+    c.taud_o = (T*)pp[P_TAU_DEMAND]; c.taua_o = (T*)pp[P_TAU_APPLIED]; c.sat_o = (T*)pp[P_SATURATED];
+    c.actrec_o = (T*)pp[P_ACT_REC];
+    if (c.act != ACT_IDEAL && (!c.taud_o || !c.taua_o || !c.sat_o)) return -1;
     layout(c);
     const int64_t n_blocks = (c.B + W<T> - 1) / W<T>;
     const int64_t stride = c.n_vec * W<T>;
@@ -1256,6 +1547,60 @@ void fused_golden_gamma(const int64_t* ip, const double* dp, int64_t n, int64_t 
         g_store(G, n, i0, 3, out);
     }
     std::free(mask);
+}
+
+// the plant derivative and one RK4 control step with a body-frame input tb held over the step (an
+// actuator's tau_app, LOOP step 2) and the frame's Gamma: eta, nu, tb, G (n, 3)
+void fused_golden_derivative_body(const int64_t* ip, const double* dp, int64_t n, const double* eta,
+                                  const double* nu, const double* tb, const double* G, double* eta_dot,
+                                  double* nu_dot) {
+    const Ctx<double> c = g_ctx(ip, dp);
+    for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+        GV e[3], v[3], t[3], g[3], ke[3], kn[3];
+        g_load(eta, n, i0, 3, e); g_load(nu, n, i0, 3, v); g_load(tb, n, i0, 3, t); g_load(G, n, i0, 3, g);
+        derivative(c, e, v, t, g, ke, kn, t);
+        g_store(eta_dot, n, i0, 3, ke); g_store(nu_dot, n, i0, 3, kn);
+    }
+}
+void fused_golden_rk4_body(const int64_t* ip, const double* dp, int64_t n, const double* eta, const double* nu,
+                           const double* tb, const double* G, double* eta_out, double* nu_out) {
+    const Ctx<double> c = g_ctx(ip, dp);
+    for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+        GV e[3], v[3], t[3], g[3];
+        g_load(eta, n, i0, 3, e); g_load(nu, n, i0, 3, v); g_load(tb, n, i0, 3, t); g_load(G, n, i0, 3, g);
+        rk4(c, e, v, t, g, t);
+        g_store(eta_out, n, i0, 3, e); g_store(nu_out, n, i0, 3, v);
+    }
+}
+
+// One actuator step (ip's actuator, limits or cybership2) from the inertial demand U at heading
+// eta[2] and body velocity nu (n, 3): state (n, 6) in and out (limits r, x; cybership2 n, delta, 0),
+// tau_demand, tau_applied, U_applied (n, 3), saturated (n,) 0 or 1, rec (n, 10) the recorded
+// commands (the first n_act_rec).  Returns 0, or -1 for the ideal kind.
+int fused_golden_actuator(const int64_t* ip, const double* dp, int64_t n, const double* U, const double* eta,
+                          const double* nu, double* state, double* tau_d, double* tau_a, double* U_a, double* sat,
+                          double* rec) {
+    Ctx<double> c = g_ctx(ip, dp);
+    if (c.act != ACT_LIMITS && c.act != ACT_CS2) return -1;
+    c.o_act = 0;
+    for (int64_t i0 = 0; i0 < n; i0 += W<double>) {
+        GV S[6], e[3], v[3], u[3], td[3], ta[3], ua[3], s, r[10];
+        g_load(state, n, i0, 6, S); g_load(eta, n, i0, 3, e); g_load(nu, n, i0, 3, v); g_load(U, n, i0, 3, u);
+        for (int i = 0; i < 10; ++i) r[i] = splat(0.0);
+        actuate(c, S, e, v, u, td, ta, ua, s, r);
+        g_store(state, n, i0, 6, S); g_store(tau_d, n, i0, 3, td); g_store(tau_a, n, i0, 3, ta);
+        g_store(U_a, n, i0, 3, ua); g_store(sat, n, i0, 1, &s); g_store(rec, n, i0, 10, r);
+    }
+    return 0;
+}
+
+// CyberShip II's allocation alone: the box (lo, hi) and the clipped pseudo-inverse f (n, 5) for a
+// body demand tau (n, 3) at surge speed u (n,) and shaft speeds nstate (n, 3)
+void fused_golden_allocation(const int64_t* ip, const double* dp, int64_t n, const double* tau, const double* u,
+                             const double* nstate, double* f, double* lo, double* hi) {
+    const Ctx<double> c = g_ctx(ip, dp);
+    for (int64_t i = 0; i < n; ++i)
+        cs2_allocate(c.ap, u[i], nstate + 3 * i, tau + 3 * i, f + 5 * i, lo + 5 * i, hi + 5 * i);
 }
 
 // the divergence test on the state after a plant step: eta, nu (n, 3) -> code (n,) 0, 1 or 2
