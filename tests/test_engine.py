@@ -144,12 +144,11 @@ def test_tensorboard_and_recording_on_the_kernel_without_a_config_copy(tmp_path)
 
 
 def test_bench_env_steps_rows_put_both_backends_side_by_side():
-    from acship.bench.envsteps import KERNEL_NA, env_steps_lines, env_steps_rows
+    from acship.bench.envsteps import env_steps_lines, env_steps_rows
 
     rows = env_steps_rows((1, 4), steps=2)
     assert [(r["batch"], r["engine"]) for r in rows] == [(1, "eager"), (1, "fused"), (4, "eager"), (4, "fused")]
-    assert all(r["env_steps_per_s"] > 0 for r in rows if r["engine"] == "eager")
-    assert all(r["status"] == KERNEL_NA for r in rows if r["engine"] == "fused")
+    assert all(r["env_steps_per_s"] > 0 for r in rows)                 # the kernel column measured too
     assert len(env_steps_lines(rows)) == 4
 
 

@@ -97,6 +97,28 @@ def choose_backend(cfg, handed_in: str = "") -> Backend:
     return Backend("fused", lib=lib)
 
 
+def choose_env_backend(cfg, opts) -> Backend:
+    """The backend that steps the Gymnasium vector env's ships (acship.rl.core.ShipBatch) for ``cfg``
+    and the env options ``opts``: the kernel's per-step entry point (``fused_env_step``) where it
+    applies and builds, else the eager engine; ``engine`` decides as for a run (module docstring)."""
+    from .fused_backend import env_kernel_supported
+
+    want = cfg.engine
+    if want == "eager":
+        return Backend("eager", why="engine = 'eager'")
+    ok, why = env_kernel_supported(cfg, opts)
+    if not ok:
+        if want == "fused":
+            raise ConfigError(f"engine: 'fused' is not possible for the vector env ({why}); use 'auto' or 'eager'")
+        return Backend("eager", why=why)
+    lib, why = _load_kernel(quiet=want == "fused")
+    if lib is None:
+        if want == "fused":
+            raise ConfigError(f"engine: 'fused' cannot run here ({why}); use 'auto' or 'eager'")
+        return Backend("eager", why=why)
+    return Backend("fused", lib=lib)
+
+
 def runs_eagerly(cfg) -> bool:
     """True when ``cfg`` runs on the eager engine for a reason found in the config alone (no build):
     a sweep's estimate of which cells are slow."""

@@ -46,6 +46,8 @@ INT_TABLE = (
     ("g_tilde_stride_b", "Gamma_tilde stride between ships, in elements"),
     ("actuator", "0 ideal, 1 limits, 2 cybership2 (pinv allocation)"),
     ("n_act_rec", "recorded command values per ship and step: 0 ideal, 3 limits, 10 cybership2"),
+    ("env_mode", "vector env: 0 residual, 1 direct"),
+    ("env_action_frame", "vector env: 0 inertial, 1 body (the action rotated by R(psi))"),
 )
 
 #: float parameters (float64 whatever the run's dtype): (name, values, meaning)
@@ -80,6 +82,7 @@ FLOAT_TABLE = (
     ("cs2_Bc", 15, "cybership2: B_c (3, 5), row-major"),
     ("cs2_pinv", 15, "cybership2: (B_w^+)^T (3, 5), row-major: f = tau (B_w^+)^T"),
     ("cs2_tol", 2, "cybership2: rtol, atol of the saturated flag"),
+    ("action_scale_direct", 1, "vector env, direct mode: U = action_scale_direct a (D4)"),
 )
 
 #: pointers: (name, what it points to; T is the run's scalar type)
@@ -124,13 +127,43 @@ POINTER_TABLE = (
     ("act_rec", "(Tu, B, n_act_rec) T: the actuator's recorded commands, or null"),
 )
 
+#: pointers of ``fused_env_step`` / ``fused_env_step_f32``, one control step of the vector env's ships
+#: (acship/rl/core.py); the integer and float parameters are the tables above.  T: the env's dtype
+ENV_POINTER_TABLE = (
+    ("eta_d", "(T+1, 3) T: reference (D10)"),
+    ("eta_d_dot", "(T+1, 3) T"),
+    ("eta_d_ddot", "(T+1, 3) T"),
+    ("g_tilde", "(T, B, 3) T: each ship's Gamma_tilde (D8), strides g_tilde_stride_k, _b"),
+    ("det_mask", "(T,) uint8: eq. 53 window at step k (D8)"),
+    ("k", "(B,) int64: each ship's control step"),
+    ("action", "(B, 3) T: the actions"),
+    ("eta", "(B, 3) T"),
+    ("nu", "(B, 3) T"),
+    ("eta_1", "(B, 3) T: eta(t - h), TDC's history"),
+    ("eta_2", "(B, 3) T: eta(t - 2h)"),
+    ("u_prev", "(B, 3) T: TDC's u(t - h) (D16)"),
+    ("u_tdc", "(B, 3) T: u_TDC at the current state"),
+    ("eta_out", "(B, 3) T: the state after the step (kept where bad)"),
+    ("nu_out", "(B, 3) T"),
+    ("eta_1_out", "(B, 3) T"),
+    ("eta_2_out", "(B, 3) T"),
+    ("u_prev_out", "(B, 3) T"),
+    ("U_out", "(B, 3) T: the input applied"),
+    ("u_tdc_out", "(B, 3) T: u_TDC at the new state and step"),
+    ("e_out", "(B, 3) T: e at the new state (eq. 5, D15)"),
+    ("e_dot_out", "(B, 3) T: e_dot (eq. 6, D13)"),
+    ("action_out", "(B, 3) T: the action, 0 where it was not finite"),
+    ("bad_out", "(B,) bool: diverged, or the action was not finite"),
+)
+
 #: the names in order, as episode.py builds its arrays from them
 INT_PARAMS = tuple(name for name, _ in INT_TABLE)
 FLOAT_PARAMS = tuple((name, size) for name, size, _ in FLOAT_TABLE)
 POINTERS = tuple(name for name, _ in POINTER_TABLE)
+ENV_POINTERS = tuple(name for name, _ in ENV_POINTER_TABLE)
 #: ``fused_abi_names(which)``: which list the kernel reports, and how its entries read
 LISTS = {"integer parameters": (0, INT_PARAMS), "float parameters": (1, tuple(f"{n}:{s}" for n, s in FLOAT_PARAMS)),
-         "pointers": (2, POINTERS)}
+         "pointers": (2, POINTERS), "env step pointers": (3, ENV_POINTERS)}
 
 
 class AbiMismatch(OSError):

@@ -217,9 +217,10 @@ def _load(path: Path) -> ctypes.CDLL:
     check_abi(lib, str(path))                  # AbiMismatch (an OSError) names the first entry that differs
     i64, vp = ctypes.c_int64, ctypes.c_void_p
     for suffix in ("", "_f32"):                 # the float64 and the float32 instantiation
-        run = getattr(lib, "fused_run" + suffix)
-        run.argtypes = [vp, vp, vp]
-        run.restype = ctypes.c_int
+        for name in ("fused_run", "fused_env_step"):
+            run = getattr(lib, name + suffix)
+            run.argtypes = [vp, vp, vp]
+            run.restype = ctypes.c_int
         getattr(lib, "fused_block_width" + suffix).restype = ctypes.c_int
         tanh = getattr(lib, "fused_tanh" + suffix)
         tanh.argtypes = [i64, vp, vp]

@@ -21,6 +21,7 @@ import torch
 
 from ..control.base import Observation, Reference
 from ..control.tdc import TDCController
+from ..engine.backend import choose_env_backend
 from ..engine.build import DTYPES, resolve_device
 from ..engine.metrics import effort_increment, rmse_from_sums, squared_error
 from ..engine.step import ClosedLoop, divergence_bounds
@@ -41,10 +42,16 @@ class ShipBatch:
     Ship i's episode n with seed s_i draws the disturbance noise of ``simulate`` with
     ``seed = s_i``, ``batch = 1``, ``episode = n`` (ship 0's stream, D8), so that a ship
     equals a one-ship run of the runner, whatever B is.
+
+    The control step runs on the backend :func:`acship.engine.backend.choose_env_backend` picks
+    (``engine``): the kernel's per-step entry point (``backend == "fused"``), one C++ call per step
+    for every ship, or the engine's :class:`~acship.engine.step.ClosedLoop` in torch; the two agree
+    to round-off (tests/test_kernel_env.py).
     """
 
-    def __init__(self, cfg, opts: EnvOptions, batch: int):
-        """cfg: a validated RunConfig (plant, disturbance, path, TDC gains, sim bounds)."""
+    def __init__(self, cfg, opts: EnvOptions, batch: int, engine: str | None = None):
+        """cfg: a validated RunConfig (plant, disturbance, path, TDC gains, sim bounds); ``engine``:
+        'auto', 'eager' or 'fused' in place of the config's ``engine`` (None: the config's)."""
         if batch < 1:
             raise ValueError(f"num_envs: must be >= 1, got {batch}")
         self.cfg, self.opts, self.B = cfg, opts, batch
@@ -79,6 +86,13 @@ class ShipBatch:
         self.n_samples = torch.zeros(B, dtype=torch.long, device=dev)
         self.ret = torch.zeros(B, dtype=torch.float64, device=dev)
         self._started = False
+        chosen = choose_env_backend(cfg if engine is None else _with_engine(cfg, engine), opts)
+        self.backend = chosen.name
+        self._kernel = None
+        if chosen.fused:
+            from ..engine.fused_backend import FusedEnvStep
+
+            self._kernel = FusedEnvStep(chosen.lib, self)
 
     # ------------------------------------------------------------ episodes
     def reset(self, mask: np.ndarray, seeds: np.ndarray, episodes: np.ndarray) -> None:
@@ -140,6 +154,8 @@ class ShipBatch:
         terminated; so does a ship whose action is not finite (NaN, inf): its observation and cost
         are those of that last state with a zero action, and the termination penalty is subtracted.
         """
+        if self._kernel is not None:
+            return self._step_kernel(a)
         wild = ~torch.isfinite(a).all(-1)
         a = torch.where(wild[:, None], torch.zeros_like(a), a)
         self._input.action = a
@@ -157,6 +173,24 @@ class ShipBatch:
         self.ret = self.ret + reward
         return obs, reward, bad, (self.k >= self.T) & ~bad, U
 
+    def _step_kernel(self, a: torch.Tensor):
+        """:meth:`step` with the control step in the kernel (:class:`acship.engine.fused_backend.FusedEnvStep`):
+        the same state, observation, cost and returns."""
+        eta, nu, eta_1, eta_2, u_prev, U, u_tdc, e, e_dot, a, bad = self._kernel.step(self, a)
+        tdc = self.tdc
+        self.eta, self.nu = eta, nu
+        tdc.eta_1, tdc.eta_2, tdc.u_prev, tdc._eta_now = eta_1, eta_2, u_prev, eta
+        self.k = self.k + 1
+        self.last_action = a
+        self.effort = self.effort + effort_increment(U, self.h)     # D31 effort, h sum ||U||^2
+        self.u_tdc, self.e, self.e_dot = u_tdc, e, e_dot             # TDC at the new state (observe())
+        obs = observation(e, e_dot, eta[:, 2], self.reference(self.k), u_tdc, a, self.opts)
+        self.accumulate()
+        cost = stage_cost(e, e_dot, a, self.opts).to(torch.float64)
+        reward = -cost - self.opts.termination_penalty * bad.to(torch.float64)
+        self.ret = self.ret + reward
+        return obs, reward, bad, (self.k >= self.T) & ~bad, U
+
     def episode_stats(self, diverged: torch.Tensor) -> dict:
         """Per-ship numpy summaries of the episodes now ending (tracking/* tags)."""
         n = self.n_samples.clamp(min=1)[:, None].to(self.dtype)
@@ -165,6 +199,13 @@ class ShipBatch:
                 "rmse_pos": np.sqrt(rmse[:, 0] ** 2 + rmse[:, 1] ** 2),
                 "effort": self.effort.double().cpu().numpy(), "return": self.ret.cpu().numpy(),
                 "length": self.k.cpu().numpy().copy(), "diverged": diverged.cpu().numpy().copy()}
+
+
+def _with_engine(cfg, engine: str):
+    """``cfg`` with its top-level ``engine`` replaced (a frozen dataclass copy)."""
+    import dataclasses
+
+    return dataclasses.replace(cfg, engine=engine)
 
 
 class _ActionInput:

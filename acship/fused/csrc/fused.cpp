@@ -125,7 +125,7 @@ template <typename T> constexpr T NaN = std::numeric_limits<T>::quiet_NaN();
     X(I_ASTEP, actor_step) X(I_AGRAD, actor_gradient) X(I_LEARNING, learning) X(I_SUBSTEPS, substeps) \
     X(I_THREADS, threads) X(I_NC_CAP, n_c) X(I_NA_CAP, n_a) X(I_K_AFTER, k_after) \
     X(I_N_WSHIPS, n_weight_ships) X(I_GT_STRIDE_K, g_tilde_stride_k) X(I_GT_STRIDE_B, g_tilde_stride_b) \
-    X(I_ACTUATOR, actuator) X(I_N_ACT_REC, n_act_rec)
+    X(I_ACTUATOR, actuator) X(I_N_ACT_REC, n_act_rec) X(I_ENV_MODE, env_mode) X(I_ENV_FRAME, env_action_frame)
 // Float parameters (float64 for either T): (enum constant, name, values); an n-vector takes n slots.
 #define ACSHIP_DPARAMS(X) \
     X(D_H, h, 1) X(D_POS_BOUND, position_bound, 1) X(D_VEL_BOUND, velocity_bound, 1) X(D_MBAR, mbar, 3) \
@@ -135,7 +135,7 @@ template <typename T> constexpr T NaN = std::numeric_limits<T>::quiet_NaN();
     X(D_DET_SCALE, deterministic_scale, 1) X(D_ETA0, eta0, 3) X(D_NU0, nu0, 3) X(D_ACT_MAX, act_max, 3) \
     X(D_ACT_RATE, act_rate_max, 3) X(D_ACT_TC, act_time_constant, 3) X(D_CS2_THRUST, cs2_thrust, 5) \
     X(D_CS2_LIFT, cs2_lift, 4) X(D_CS2_SLIP, cs2_slip, 2) X(D_CS2_BOUNDS, cs2_bounds, 5) X(D_CS2_BC, cs2_Bc, 15) \
-    X(D_CS2_PINV, cs2_pinv, 15) X(D_CS2_TOL, cs2_tol, 2)
+    X(D_CS2_PINV, cs2_pinv, 15) X(D_CS2_TOL, cs2_tol, 2) X(D_SCALE_DIRECT, action_scale_direct, 1)
 // Pointers (shapes and dtypes: abi.py POINTER_TABLE).  W_a2 and W_c2 are read at k0 = 0 and get the
 // final (or frozen) weights; every output entry of a valid ship is written (see the top).
 #define ACSHIP_PPARAMS(X) \
@@ -148,11 +148,22 @@ template <typename T> constexpr T NaN = std::numeric_limits<T>::quiet_NaN();
     X(P_DIV_STEP, diverged_step) X(P_REASON, reason) X(P_DIV_STATE, div_state) X(P_BLOB, blob) \
     X(P_TAU_DEMAND, tau_demand) X(P_TAU_APPLIED, tau_applied) X(P_SATURATED, saturated) X(P_ACT_REC, act_rec)
 
+// Pointers of fused_env_step, one control step of the vector env's ships (each at its own step k_i):
+// inputs, then the outputs (fresh arrays, shapes and dtypes: abi.py ENV_POINTER_TABLE).
+#define ACSHIP_EPARAMS(X) \
+    X(E_ETA_D, eta_d) X(E_ETA_D_DOT, eta_d_dot) X(E_ETA_D_DDOT, eta_d_ddot) X(E_G_TILDE, g_tilde) \
+    X(E_DET_MASK, det_mask) X(E_K, k) X(E_ACTION, action) X(E_ETA, eta) X(E_NU, nu) X(E_ETA1, eta_1) \
+    X(E_ETA2, eta_2) X(E_UPREV, u_prev) X(E_UTDC, u_tdc) X(E_ETA_OUT, eta_out) X(E_NU_OUT, nu_out) \
+    X(E_ETA1_OUT, eta_1_out) X(E_ETA2_OUT, eta_2_out) X(E_UPREV_OUT, u_prev_out) X(E_U_OUT, U_out) \
+    X(E_UTDC_OUT, u_tdc_out) X(E_E_OUT, e_out) X(E_EDOT_OUT, e_dot_out) X(E_ACTION_OUT, action_out) \
+    X(E_BAD_OUT, bad_out)
+
 #define ACSHIP_ENUM2(e, name) e,
 #define ACSHIP_ENUM3(e, name, n) e, e##_LAST_ = e + (n) - 1,
 enum IParam { ACSHIP_IPARAMS(ACSHIP_ENUM2) I_COUNT };
 enum DParam { ACSHIP_DPARAMS(ACSHIP_ENUM3) D_COUNT };
 enum PParam { ACSHIP_PPARAMS(ACSHIP_ENUM2) P_COUNT };
+enum EParam { ACSHIP_EPARAMS(ACSHIP_ENUM2) E_COUNT };
 
 // D31 sums per ship in P_METRICS: window w (0: all samples, 1: t >= t_after) at w * 13 +; with an
 // actuator, the steps in saturation and the total variation of the applied U (LOOP: record, metrics)
@@ -402,9 +413,9 @@ template <typename T> struct ActParams {
 // ------------------------------------------------------------------ context
 template <typename T> struct Ctx {
     int64_t B, steps, k0, k1, Na, Nc, kind, velocity, tde, frame, actor, cstep, astep, agrad, learning;
-    int64_t substeps, threads, nc_cap, na_cap, k_after, n_wships, gt_sk, gt_sb, act, n_act_rec;
+    int64_t substeps, threads, nc_cap, na_cap, k_after, n_wships, gt_sk, gt_sb, act, n_act_rec, env_mode, env_frame;
     T h, pos_b, vel_b, mbar[3], kp[3], kd[3], gain[3], fixed_gain[3], M[9], Minv[9], damp[15];
-    T scale, nlms_eps, tol_c, tol_a, zeta, reward_w, det_scale, eta0[3], nu0[3];
+    T scale, nlms_eps, tol_c, tol_a, zeta, reward_w, det_scale, eta0[3], nu0[3], scale_direct;
     // the actuator (ActParams below): its parameters and the constants formed from them in double
     ActParams<T> ap;
     // formed in double, then rounded (see the top): h^2 (eq. 18), the RK4 step and stage weights
@@ -999,9 +1010,11 @@ template <typename T> inline void load_gt(const Ctx<T>& c, const Lanes<T>& ln, i
 // TDC at control step k (eq. 5-6, 17-18; D13-D15; control/tdc.py TDCController.tdc): the
 // tracking errors e, e_dot and u_TDC from eta(t), nu(t), the histories eta(t-h), eta(t-2h), u_prev
 // and the reference at t_k (ed, edd, eddd: eta_d, eta_d_dot, eta_d_ddot, 3 values each).
-template <typename T>
+// The reference is one value for every lane (R = T, a run: every ship at step k) or one per lane
+// (R = vec<T>, the vector env: each ship at its own step).
+template <typename T, typename R>
 inline void tdc_law(const Ctx<T>& c, bool first, const vec<T>* eta, const vec<T>* nu, vec<T>* eta1, vec<T>* eta2,
-                    const vec<T>* uprev, const T* ed, const T* edd, const T* eddd, vec<T>* e, vec<T>* e_dot,
+                    const vec<T>* uprev, const R* ed, const R* edd, const R* eddd, vec<T>* e, vec<T>* e_dot,
                     vec<T>* u_tdc) {
     typedef vec<T> V;
     if (first)  // D14: missing past samples equal eta(0)
@@ -1282,7 +1295,8 @@ template <typename T> void unpack_params(Ctx<T>& c, const int64_t* ip, const dou
     c.learning = ip[I_LEARNING]; c.substeps = ip[I_SUBSTEPS]; c.threads = ip[I_THREADS];
     c.nc_cap = ip[I_NC_CAP]; c.na_cap = ip[I_NA_CAP]; c.k_after = ip[I_K_AFTER]; c.n_wships = ip[I_N_WSHIPS];
     c.gt_sk = ip[I_GT_STRIDE_K]; c.gt_sb = ip[I_GT_STRIDE_B];
-    c.act = ip[I_ACTUATOR]; c.n_act_rec = ip[I_N_ACT_REC];
+    c.act = ip[I_ACTUATOR]; c.n_act_rec = ip[I_N_ACT_REC]; c.env_mode = ip[I_ENV_MODE]; c.env_frame = ip[I_ENV_FRAME];
+    c.scale_direct = (T)dp[D_SCALE_DIRECT];
     c.h = (T)dp[D_H]; c.pos_b = (T)dp[D_POS_BOUND]; c.vel_b = (T)dp[D_VEL_BOUND];
     for (int j = 0; j < 3; ++j) {
         c.mbar[j] = (T)dp[D_MBAR + j]; c.kp[j] = (T)dp[D_KP + j]; c.kd[j] = (T)dp[D_KD + j];
@@ -1372,6 +1386,117 @@ template <typename T> int run(const int64_t* ip, const double* dp, void* const* 
     return status.load();
 }
 
+// ------------------------------------------------------------------ the vector env's control step
+// One control step of the Gymnasium vector env's B ships (acship/rl/core.py ShipBatch.step), each at
+// its own step k_i of its own episode, the per-ship state in the caller's arrays (EParam):
+//   a      <- 0 where not finite (the env terminates that ship)
+//   a      <- R(psi) a                              (action_frame = body)
+//   U       = u_TDC + G (action_scale a)             residual (eq. 23, D17)
+//           = action_scale_direct a                  direct (D4)
+//   D16:    u_prev <- u_TDC (own) or U (applied); eta(t-2h) <- eta(t-h) <- eta
+//   Gamma   at t_(k_i) from nu, noise row min(k_i, T - 1) (eq. 3, 4, 53; D6-D8)
+//   RK4 of eq. 1 (D6); a ship whose state crossed (divergence) or whose action was not finite keeps
+//   its state, and bad_out = 1
+//   TDC at the new state and k_i + 1 (reference row min(k_i + 1, T)): u_TDC, e, e_dot for the next
+//   observation (eq. 5, 6, 17, 18; D13, D15).
+// Returns 0, or -1 bad sizes.
+template <typename T> int env_step(const int64_t* ip, const double* dp, void* const* pp) {
+    typedef vec<T> V;
+    Ctx<T> c{};
+    unpack_params(c, ip, dp);
+    if (c.B < 1 || c.steps < 1 || c.substeps < 1 || c.env_mode < 0 || c.env_mode > 1) return -1;
+    for (int i = 0; i < E_COUNT; ++i)
+        if (pp[i] == nullptr) return -1;
+    const T* eta_d = (const T*)pp[E_ETA_D];
+    const T* eta_d_dot = (const T*)pp[E_ETA_D_DOT];
+    const T* eta_d_ddot = (const T*)pp[E_ETA_D_DDOT];
+    c.g_tilde = (const T*)pp[E_G_TILDE];
+    c.det_mask = (const uint8_t*)pp[E_DET_MASK];
+    const int64_t* kk = (const int64_t*)pp[E_K];
+    const T* in[7] = {(const T*)pp[E_ACTION], (const T*)pp[E_ETA], (const T*)pp[E_NU], (const T*)pp[E_ETA1],
+                      (const T*)pp[E_ETA2], (const T*)pp[E_UPREV], (const T*)pp[E_UTDC]};
+    T* outp[10] = {(T*)pp[E_ETA_OUT], (T*)pp[E_NU_OUT], (T*)pp[E_ETA1_OUT], (T*)pp[E_ETA2_OUT],
+                   (T*)pp[E_UPREV_OUT], (T*)pp[E_U_OUT], (T*)pp[E_UTDC_OUT], (T*)pp[E_E_OUT],
+                   (T*)pp[E_EDOT_OUT], (T*)pp[E_ACTION_OUT]};
+    uint8_t* bad_o = (uint8_t*)pp[E_BAD_OUT];
+    const int64_t B = c.B, T_ = c.steps;
+    for (int64_t i0 = 0; i0 < B; i0 += W<T>) {
+        int64_t ship[W<T>], k[W<T>];
+        for (int l = 0; l < W<T>; ++l) { ship[l] = std::min(i0 + l, B - 1); k[l] = kk[ship[l]]; }
+        V x[7][3];                               // a, eta, nu, eta1, eta2, u_prev, u_tdc
+        for (int v = 0; v < 7; ++v)
+            for (int l = 0; l < W<T>; ++l)
+                for (int j = 0; j < 3; ++j) x[v][j][l] = in[v][ship[l] * 3 + j];
+        V* a = x[0];
+        V* eta = x[1];
+        V* nu = x[2];
+        V* utdc = x[6];
+        bool wild[W<T>];
+        for (int l = 0; l < W<T>; ++l) {
+            wild[l] = !(std::isfinite(a[0][l]) && std::isfinite(a[1][l]) && std::isfinite(a[2][l]));
+            if (wild[l]) for (int j = 0; j < 3; ++j) a[j][l] = T(0);
+        }
+        const V a_clean[3] = {a[0], a[1], a[2]};
+        V ai[3] = {a[0], a[1], a[2]};
+        if (c.env_frame == 1) {                  // body_to_inertial(psi, a)
+            for (int l = 0; l < W<T>; ++l) {
+                const T cs = std::cos(eta[2][l]), sn = std::sin(eta[2][l]);
+                ai[0][l] = cs * a[0][l] - sn * a[1][l];
+                ai[1][l] = sn * a[0][l] + cs * a[1][l];
+            }
+        }
+        V U[3];
+        for (int j = 0; j < 3; ++j)
+            U[j] = c.env_mode == 1 ? c.scale_direct * ai[j] : utdc[j] + c.gain[j] * (c.scale * ai[j]);
+        V up_n[3], e1_n[3], e2_n[3];
+        for (int j = 0; j < 3; ++j) {            // D16 (TDCController.commit)
+            up_n[j] = c.tde == 0 ? utdc[j] : U[j];
+            e2_n[j] = x[3][j];
+            e1_n[j] = eta[j];
+        }
+        V gt[3], G[3];                           // Disturbance._per_ship
+        for (int l = 0; l < W<T>; ++l) {
+            const int64_t kd = std::min(k[l], T_ - 1);
+            const T* g = c.g_tilde + kd * c.gt_sk + ship[l] * c.gt_sb;
+            for (int j = 0; j < 3; ++j) gt[j][l] = g[j];
+            if (c.det_mask[kd] && c.det_scale > 0) {
+                const T st = T(0.01) * std::sin((T)((double)kd * c.h_d));
+                const T uu = nu[0][l], vv = nu[1][l], rr = nu[2][l];
+                const T det[3] = {T(0.1) * (vv * vv * vv) + T(0.06) * uu + st, uu * rr + T(0.1) * uu + st,
+                                  T(0.4) * uu * rr + vv * vv + st};             // eq. 53 (D7)
+                for (int j = 0; j < 3; ++j) G[j][l] = gt[j][l] + c.det_scale * det[j];
+            } else {
+                for (int j = 0; j < 3; ++j) G[j][l] = gt[j][l];
+            }
+        }
+        V en[3] = {eta[0], eta[1], eta[2]}, nn[3] = {nu[0], nu[1], nu[2]};
+        rk4(c, en, nn, U, G);
+        uint8_t bad[W<T>];
+        for (int l = 0; l < W<T>; ++l) {
+            const bool crossed = divergence(c, en, nn, l) != 0;
+            bad[l] = (crossed || wild[l]) ? 1 : 0;
+            if (bad[l]) for (int j = 0; j < 3; ++j) { en[j][l] = eta[j][l]; nn[j][l] = nu[j][l]; }
+        }
+        V rd[3], rdd[3], rddd[3];                // the reference at k_i + 1 (ShipBatch.reference)
+        for (int l = 0; l < W<T>; ++l) {
+            const int64_t kr = std::min(k[l] + 1, T_);
+            for (int j = 0; j < 3; ++j) {
+                rd[j][l] = eta_d[kr * 3 + j]; rdd[j][l] = eta_d_dot[kr * 3 + j]; rddd[j][l] = eta_d_ddot[kr * 3 + j];
+            }
+        }
+        V e[3], ed[3], ut[3];
+        tdc_law(c, false, en, nn, e1_n, e2_n, up_n, rd, rdd, rddd, e, ed, ut);
+        const V* res[10] = {en, nn, e1_n, e2_n, up_n, U, ut, e, ed, a_clean};
+        for (int l = 0; l < W<T> && i0 + l < B; ++l) {
+            const int64_t b = i0 + l;
+            for (int v = 0; v < 10; ++v)
+                for (int j = 0; j < 3; ++j) outp[v][b * 3 + j] = res[v][j][l];
+            bad_o[b] = bad[l];
+        }
+    }
+    return 0;
+}
+
 // vtanh over an array (tests: its accuracy against std::tanh; bench: its cost per element)
 template <typename T> void tanh_array(int64_t n, const T* x, T* y) {
     typedef vec<T> V;
@@ -1405,6 +1530,7 @@ const char* fused_abi_names(int which) {
         case 0: return ACSHIP_IPARAMS(ACSHIP_NAME2);
         case 1: return ACSHIP_DPARAMS(ACSHIP_NAME3);
         case 2: return ACSHIP_PPARAMS(ACSHIP_NAME2);
+        case 3: return ACSHIP_EPARAMS(ACSHIP_NAME2);
         default: return "";
     }
 }
@@ -1420,6 +1546,10 @@ int64_t fused_block_floats(int64_t Na, int64_t Nc) { return block_size<float>(Na
 // PParam in that type).  Returns 0, or a negative code: -1 bad sizes, -2 out of memory.
 int fused_run(const int64_t* ip, const double* dp, void* const* pp) { return run<double>(ip, dp, pp); }
 int fused_run_f32(const int64_t* ip, const double* dp, void* const* pp) { return run<float>(ip, dp, pp); }
+
+// One control step of the vector env's ships (env_step above), in double or in float.
+int fused_env_step(const int64_t* ip, const double* dp, void* const* pp) { return env_step<double>(ip, dp, pp); }
+int fused_env_step_f32(const int64_t* ip, const double* dp, void* const* pp) { return env_step<float>(ip, dp, pp); }
 
 void fused_tanh(int64_t n, const double* x, double* y) { tanh_array(n, x, y); }
 void fused_tanh_f32(int64_t n, const float* x, float* y) { tanh_array(n, x, y); }
