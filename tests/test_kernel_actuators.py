@@ -210,3 +210,56 @@ def test_kernel_actuator_predicate():
     ok, why = kernel_actuator("thrusters9", None)
     assert not ok and "actuators.kind" in why
     assert math.isinf(build_actuator("limits", {}).params.max[0])
+
+
+# --------------------------------------------------------------------------- whole episodes
+EPISODE_ACTUATORS = {
+    "limits": ['actuators.kind="limits"',
+               "actuators.params={max=[30.0, 25.0, 6.0], rate_max=[300.0, 250.0, 60.0], "
+               "time_constant=[0.1, 0.0, 0.2]}"],
+    "cybership2": ['actuators.kind="cybership2"', "actuators.params={n_rate_max=20.0, delta_rate_deg=30.0}"],
+}
+EPISODE_TOL = 1e-10
+#: CyberShip II's inputs and commands: the rudder angle inverts the lift on its monotone branch,
+#: delta = (L_d - sqrt(L_d^2 - 4 L_dd g)) / (2 L_dd), whose discriminant is 0 at the lift peak where a
+#: saturated rudder sits, so a last-bit difference e upstream (a cos, a matmul's order) becomes about
+#: sqrt(e) in delta there and reaches the applied force and, through D16's 'applied', the demand; the
+#: states and the metrics stay within EPISODE_TOL
+CS2_INPUT_TOL = 1e-8
+
+
+def _episode(case: str, sets: list, engine: str):
+    from acship.config import load_config
+    from acship.engine.runner import simulate
+
+    return simulate(load_config(f"research/configs/{case}.toml", sets + [f'engine="{engine}"'], batch=3, seed=4))
+
+
+@pytest.mark.parametrize("tde", ["own", "applied"])
+@pytest.mark.parametrize("case", ["case1_tdc", "case2_actdc"])
+@pytest.mark.parametrize("actuator", list(EPISODE_ACTUATORS))
+def test_kernel_episode_with_actuators_equals_eager(lib, actuator, case, tde):
+    """An 8 s episode (400 steps; the noise from 6 s on) of 3 ships with the actuator on, TDC and AC-TDC,
+    each D16 recursion: the states and every per-ship metric (D31, the saturation share, the applied
+    input's TV) to 1e-10; the inputs and commands (U, tau_demand, tau_applied, U_applied, saturated, the
+    actuator's record fields) to 1e-10 for limits, CS2_INPUT_TOL for CyberShip II's."""
+    sets = EPISODE_ACTUATORS[actuator] + ["sim.duration=8.0", f"controller.tde_recursion='{tde}'"]
+    eager = _episode(case, sets, "eager")
+    fused = _episode(case, sets, "fused")
+    assert fused.extra.get("learner_implementation", "fused") == "fused"
+    names = ["eta", "nu", "U", "u_tdc", "tau_demand", "tau_applied", "U_applied", "saturated"]
+    names += [n for n, _ in RECORD_FIELDS[actuator]]
+    for name in names:
+        got, want = np.asarray(fused.arrays[name], dtype=np.float64), np.asarray(eager.arrays[name], dtype=np.float64)
+        tol = EPISODE_TOL if name in ("eta", "nu") or actuator == "limits" else CS2_INPUT_TOL
+        close(got, want, tol)
+    for key, want in eager.per_ship.items():
+        if key in fused.per_ship:
+            close(fused.per_ship[key], want, EPISODE_TOL)
+    for key in ("saturation_all", "saturation_after", "tv_applied_all", "tv_applied_after"):
+        assert key in fused.per_ship
+    sat = eager.per_ship["saturation_all"]
+    assert (sat > 0).all()                                 # the actuator cut the demand
+    if actuator == "limits":
+        assert (sat < 1).all()                             # ... not always (CyberShip II's: the paper's
+                                                           # demand is beyond its thrusters, always cut)

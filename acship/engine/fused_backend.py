@@ -230,7 +230,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     act_ints, act_floats = actuator_values(act_kind, act_params)
     actuated = act_kind != "ideal"
     if actuated:                                           # LOOP step 4: demand, applied force, flag, commands
-        for name in ("tau_demand", "tau_applied"):
+        for name in ("tau_demand", "tau_applied", "U_applied"):
             out[name] = np.empty((Tu, B, 3), npdt)
         sat_rows = np.empty((Tu, B), npdt)
         act_rec = np.empty((Tu, B, act_ints["n_act_rec"]), npdt)
@@ -258,7 +258,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
         "n_c": lc.n_c if actdc else 0, "n_a": lc.n_a if actdc else 0, "k_after": k_after,
         "n_weight_ships": len(uniq),
         "g_tilde_stride_k": g_tilde.strides[0] // item, "g_tilde_stride_b": g_tilde.strides[1] // item,
-        **act_ints,
+        **act_ints, "env_mode": 0, "env_action_frame": 0,      # the vector env's step only
     }
     ip = np.array([codes[n] for n in INT_PARAMS], dtype=np.int64)
     fvals = {
@@ -269,7 +269,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
         "action_scale": lc.action_scale if actdc else 0.0, "nlms_eps": lc.nlms_eps if actdc else 0.0,
         "tol_c": lc.tol_c if actdc else 0.0, "tol_a": lc.tol_a if actdc else 0.0, "zeta": lc.zeta if actdc else 0.0,
         "reward_weight": lc.reward_weight if actdc else 0.0, "deterministic_scale": dist.det_scale,
-        "eta0": eta0, "nu0": cfg.initial.nu0, **act_floats,
+        "eta0": eta0, "nu0": cfg.initial.nu0, **act_floats, "action_scale_direct": 0.0,
     }
     dp = np.concatenate([np.asarray(fvals[n], dtype=np.float64).reshape(size) for n, size in FLOAT_PARAMS])
     arrays_in = {"eta_d": eta_d, "eta_d_dot": eta_d_dot, "eta_d_ddot": eta_d_ddot, "g_tilde": g_tilde,
@@ -278,7 +278,8 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
                  **{n: out.get(n) for n in ("eta", "nu", "U", "gamma", "gamma_tilde", "u_tdc", *AC_FIELDS)},
                  "metrics": metrics, "diverged_step": div_step, "reason": reason,
                  "div_state": div_state, "blob": blob, "tau_demand": out.get("tau_demand"),
-                 "tau_applied": out.get("tau_applied"), "saturated": sat_rows, "act_rec": act_rec}
+                 "tau_applied": out.get("tau_applied"), "saturated": sat_rows, "act_rec": act_rec,
+                 "U_applied": out.get("U_applied")}
     ptrs = (ctypes.c_void_p * len(POINTERS))(*[_ptr(arrays_in[n]) for n in POINTERS])
 
     # ---- run: one call, or chunks of control steps (the kernel carries the state in `blob`)
@@ -322,7 +323,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     arrays["eta_d"][:] = eta_d[arrays["step_index"]][:, None, :]
     arrays["diverged_step"] = np.where(diverged_mask, div_step, -1)
     if actuated:
-        arrays["saturated"] = sat_rows == 1                 # NaN (a diverged ship's later rows): False
+        arrays["saturated"] = sat_rows                      # 1.0 where cut, 0.0, NaN once diverged (as recorded)
         arrays.update(split_records(act_kind, act_rec))
     extra = {}
     if actdc:

@@ -125,6 +125,7 @@ POINTER_TABLE = (
     ("tau_applied", "(Tu, B, 3) T: the actuator's force, held in the body frame"),
     ("saturated", "(Tu, B) T: 1 where the actuator flagged the ship, else 0"),
     ("act_rec", "(Tu, B, n_act_rec) T: the actuator's recorded commands, or null"),
+    ("U_applied", "(Tu, B, 3) T: R(psi) tau_applied, what the controller is told (D16 'applied')"),
 )
 
 #: pointers of ``fused_env_step`` / ``fused_env_step_f32``, one control step of the vector env's ships

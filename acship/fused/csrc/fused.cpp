@@ -146,7 +146,8 @@ template <typename T> constexpr T NaN = std::numeric_limits<T>::quiet_NaN();
     X(P_U_TDC, u_tdc) X(P_U_AC, u_ac) X(P_J, J) X(P_E_C, e_c) X(P_E_A, e_a) X(P_N_C, n_critic_steps) \
     X(P_N_A, n_actor_steps) X(P_RHO_C, rho_c) X(P_RHO_A, rho_a) X(P_METRICS, metrics) \
     X(P_DIV_STEP, diverged_step) X(P_REASON, reason) X(P_DIV_STATE, div_state) X(P_BLOB, blob) \
-    X(P_TAU_DEMAND, tau_demand) X(P_TAU_APPLIED, tau_applied) X(P_SATURATED, saturated) X(P_ACT_REC, act_rec)
+    X(P_TAU_DEMAND, tau_demand) X(P_TAU_APPLIED, tau_applied) X(P_SATURATED, saturated) X(P_ACT_REC, act_rec) \
+    X(P_U_APPLIED, U_applied)
 
 // Pointers of fused_env_step, one control step of the vector env's ships (each at its own step k_i):
 // inputs, then the outputs (fresh arrays, shapes and dtypes: abi.py ENV_POINTER_TABLE).
@@ -427,7 +428,7 @@ template <typename T> struct Ctx {
     const int64_t *state_pos, *step_pos, *wslot;
     const T *Wa1, *Wc1;
     T *Wa2, *Wc2, *Wa_t, *Wc_t, *eta_o, *nu_o, *U_o, *gam_o, *gt_o, *utdc_o, *uac_o;
-    T *J_o, *ec_o, *ea_o, *nc_o, *na_o, *rhoc_o, *rhoa_o, *metrics, *taud_o, *taua_o, *sat_o, *actrec_o;
+    T *J_o, *ec_o, *ea_o, *nc_o, *na_o, *rhoc_o, *rhoa_o, *metrics, *taud_o, *taua_o, *sat_o, *actrec_o, *uapp_o;
     int64_t *div_o, *reason_o;
     T* divstate_o;
     T* blob;
@@ -1153,6 +1154,7 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
             metrics_applied(c, S, k, U_a, sat);
             put3(c.taud_o, urow, B, ln, tau_d, alive);
             put3(c.taua_o, urow, B, ln, tau_a, alive);
+            put3(c.uapp_o, urow, B, ln, U_a, alive);
             put1(c.sat_o, urow, B, ln, sat, alive);
             putn(c.actrec_o, urow, B, c.n_act_rec, ln, arec, alive);
         }
@@ -1190,6 +1192,7 @@ template <typename T> void run_block(const Ctx<T>& c, int64_t blk, vec<T>* S, Sc
             for (int i = 0; i < 10; ++i) nan10[i] = nanv;
             put3(c.taud_o, urow, B, ln, eta, alive);
             put3(c.taua_o, urow, B, ln, eta, alive);
+            put3(c.uapp_o, urow, B, ln, eta, alive);
             put1(c.sat_o, urow, B, ln, nanv, alive);
             putn(c.actrec_o, urow, B, c.n_act_rec, ln, nan10, alive);
         }
@@ -1340,8 +1343,8 @@ template <typename T> int run(const int64_t* ip, const double* dp, void* const* 
     c.div_o = (int64_t*)pp[P_DIV_STEP]; c.reason_o = (int64_t*)pp[P_REASON];
     c.divstate_o = (T*)pp[P_DIV_STATE]; c.blob = (T*)pp[P_BLOB];
     c.taud_o = (T*)pp[P_TAU_DEMAND]; c.taua_o = (T*)pp[P_TAU_APPLIED]; c.sat_o = (T*)pp[P_SATURATED];
-    c.actrec_o = (T*)pp[P_ACT_REC];
-    if (c.act != ACT_IDEAL && (!c.taud_o || !c.taua_o || !c.sat_o)) return -1;
+    c.actrec_o = (T*)pp[P_ACT_REC]; c.uapp_o = (T*)pp[P_U_APPLIED];
+    if (c.act != ACT_IDEAL && (!c.taud_o || !c.taua_o || !c.sat_o || !c.uapp_o)) return -1;
     layout(c);
     const int64_t n_blocks = (c.B + W<T> - 1) / W<T>;
     const int64_t stride = c.n_vec * W<T>;
