@@ -4,7 +4,7 @@ One row per (B, engine): ``acship/CyberShip2-v0`` with B ships stepped together 
 over TDC, case 1), the wall time of ``steps`` calls of ``env.step`` after a short warm-up, one
 torch thread.  An env-step is one control step of one ship, so B * steps / wall is the rate.  The
 ``eager`` rows step the engine's torch ClosedLoop, the ``fused`` rows the kernel's per-step entry
-point (``fused_env_step``, acship.engine.fused_backend.FusedEnvStep); a row that cannot run says why.
+point (``fused_env_step``, acship.engine.fused_env.FusedEnvStep); a row that cannot run says why.
 """
 
 from __future__ import annotations

@@ -133,7 +133,7 @@ def choose_env_backend(cfg, opts) -> Backend:
     """The backend that steps the Gymnasium vector env's ships (acship.rl.core.ShipBatch) for ``cfg``
     and the env options ``opts``: the kernel's per-step entry point (``fused_env_step``) where it
     applies and builds, else the eager engine; ``engine`` decides as for a run (module docstring)."""
-    from .fused_backend import env_kernel_supported
+    from .fused_env import env_kernel_supported
 
     want = cfg.engine
     if want == "eager":

@@ -97,7 +97,7 @@ class ShipBatch:
         self.backend = chosen.name
         self._kernel = None
         if chosen.fused:
-            from ..engine.fused_backend import FusedEnvStep
+            from ..engine.fused_env import FusedEnvStep
 
             self._kernel = FusedEnvStep(chosen.lib, self)
 
@@ -185,7 +185,7 @@ class ShipBatch:
         return obs, reward, bad, (self.k >= self.T) & ~bad, U
 
     def _step_kernel(self, a: torch.Tensor):
-        """:meth:`step` with the control step in the kernel (:class:`acship.engine.fused_backend.FusedEnvStep`):
+        """:meth:`step` with the control step in the kernel (:class:`acship.engine.fused_env.FusedEnvStep`):
         the same state, observation, cost and returns."""
         eta, nu, eta_1, eta_2, u_prev, U, u_tdc, e, e_dot, a, bad = self._kernel.step(self, a)
         tdc = self.tdc
