@@ -8,9 +8,10 @@
 - eager rows: one TDC episode on the eager engine with ``sea.kind`` ``paper``, ``current``,
   ``wind``, ``waves`` and ``composite`` (the kernel models the paper's sea only), on one torch thread.
 
-Each row gives the wall time, ship-steps per second and the ratio to the row's baseline (actuators
-off; the paper's sea); compare rows within one run only (the machine is shared: the load average is
-printed).  ``--json FILE`` writes the rows as JSON lines.
+Each row gives the process CPU time (one thread: what the episode costs, robust to a shared machine's
+time-slicing), the wall time, ship-steps per CPU second and the CPU-time ratio to the row's baseline
+(actuators off; the paper's sea); compare rows within one run only (the load average is printed).
+``--json FILE`` writes the rows as JSON lines.
 """
 
 from __future__ import annotations
@@ -59,14 +60,15 @@ def kernel_rows(batch: int, duration: float, repeat: int) -> list[dict]:
         base = None
         for kind, sets in ACTUATORS.items():
             cfg = _config(case, sets, batch, duration, "fused")
-            best = float("inf")
+            best, wall = float("inf"), float("inf")
             for _ in range(repeat):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 res = run_fused(cfg, lib=lib, threads=1)
-                best = min(best, time.perf_counter() - t0)
+                best = min(best, time.process_time() - c0)
+                wall = min(wall, time.perf_counter() - t0)
             base = best if base is None else base
             row = {"kind": "actuation", "engine": "fused", "controller": ctrl, "actuator": kind, "batch": batch,
-                   "steps": cfg.steps, "wall_s": best, "ship_steps_per_s": batch * cfg.steps / best,
+                   "steps": cfg.steps, "cpu_s": best, "wall_s": wall, "ship_steps_per_s": batch * cfg.steps / best,
                    "x_ideal": best / base, "saturation_all": float(res.per_ship.get("saturation_all", [0.0]).mean())
                    if "saturation_all" in res.per_ship else 0.0, "load": os.getloadavg()[0]}
             rows.append(row)
@@ -83,13 +85,13 @@ def sea_rows(batch: int, duration: float) -> list[dict]:
     rows, base = [], None
     for kind, sets in SEAS.items():
         cfg = _config("case1_tdc", sets, batch, duration, "eager")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         simulate(cfg)
-        wall = time.perf_counter() - t0
-        base = wall if base is None else base
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        base = cpu if base is None else base
         rows.append({"kind": "sea", "engine": "eager", "controller": "tdc", "sea": kind, "batch": batch,
-                     "steps": cfg.steps, "wall_s": wall, "ship_steps_per_s": batch * cfg.steps / wall,
-                     "x_paper": wall / base, "load": os.getloadavg()[0]})
+                     "steps": cfg.steps, "cpu_s": cpu, "wall_s": wall, "ship_steps_per_s": batch * cfg.steps / cpu,
+                     "x_paper": cpu / base, "load": os.getloadavg()[0]})
     return rows
 
 
@@ -99,15 +101,16 @@ def lines(rows: list[dict]) -> list[str]:
     k = [r for r in rows if r["kind"] == "actuation"]
     if k:
         out += [f"fused kernel, case 1, B = {k[0]['batch']}, {k[0]['steps']} steps, 1 thread:",
-                "| controller | actuators | wall s | ship-steps/s | x ideal | saturated share |",
-                "| --- | --- | ---: | ---: | ---: | ---: |"]
-        out += [f"| {r['controller']} | {r['actuator']} | {r['wall_s']:.3f} | {r['ship_steps_per_s']:.4g} | "
-                f"{r['x_ideal']:.2f}x | {r['saturation_all']:.2f} |" for r in k]
+                "| controller | actuators | CPU s | wall s | ship-steps per CPU s | x ideal | saturated share |",
+                "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+        out += [f"| {r['controller']} | {r['actuator']} | {r['cpu_s']:.3f} | {r['wall_s']:.3f} | "
+                f"{r['ship_steps_per_s']:.4g} | {r['x_ideal']:.2f}x | {r['saturation_all']:.2f} |" for r in k]
     s = [r for r in rows if r["kind"] == "sea"]
     if s:
         out += ["", f"eager engine, TDC, case 1, B = {s[0]['batch']}, {s[0]['steps']} steps, 1 torch thread:",
-                "| sea | wall s | ship-steps/s | x paper |", "| --- | ---: | ---: | ---: |"]
-        out += [f"| {r['sea']} | {r['wall_s']:.3f} | {r['ship_steps_per_s']:.4g} | {r['x_paper']:.2f}x |" for r in s]
+                "| sea | CPU s | wall s | ship-steps per CPU s | x paper |", "| --- | ---: | ---: | ---: | ---: |"]
+        out += [f"| {r['sea']} | {r['cpu_s']:.3f} | {r['wall_s']:.3f} | {r['ship_steps_per_s']:.4g} | "
+                f"{r['x_paper']:.2f}x |" for r in s]
     loads = [r["load"] for r in rows]
     if loads:
         out.append(f"(load average {min(loads):.1f}-{max(loads):.1f})")
