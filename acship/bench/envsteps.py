@@ -2,7 +2,8 @@
 
 One row per (B, engine): ``acship/CyberShip2-v0`` with B ships stepped together (residual mode
 over TDC, case 1), the wall time of ``steps`` calls of ``env.step`` after a short warm-up, one
-torch thread.  An env-step is one control step of one ship, so B * steps / wall is the rate.  The
+torch thread.  An env-step is one control step of one ship, so B * steps / wall is the rate (and
+B * steps / CPU time the rate per CPU second, which a shared machine's time-slicing does not distort).  The
 ``eager`` rows step the engine's torch ClosedLoop, the ``fused`` rows the kernel's per-step entry
 point (``fused_env_step``, acship.engine.fused_env.FusedEnvStep); a row that cannot run says why.
 """
@@ -34,14 +35,15 @@ def env_steps_row(batch: int, steps: int = 50, warmup: int = 3, mode: str = "res
         a = np.random.default_rng(0).uniform(-1, 1, (batch, 3)).astype(np.float32)
         for _ in range(warmup):
             env.step(a)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(steps):
             env.step(a)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         torch.set_num_threads(prev)
     return {"kind": "env_steps", "engine": engine, "batch": batch, "mode": mode, "steps": steps,
-            "wall_s": wall, "step_ms": 1e3 * wall / steps, "env_steps_per_s": batch * steps / wall}
+            "wall_s": wall, "step_ms": 1e3 * wall / steps, "env_steps_per_s": batch * steps / wall,
+            "cpu_s": cpu, "env_steps_per_cpu_s": batch * steps / max(cpu, 1e-9)}
 
 
 def env_steps_rows(batches=ENV_BATCHES, steps: int = 50) -> list[dict]:
