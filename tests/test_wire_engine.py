@@ -64,15 +64,17 @@ def test_auto_falls_back_with_one_warning_and_fused_refuses():
     from acship.engine.backend import choose_backend, kernel_supports
     from acship.errors import ConfigError
 
-    cfg = load_config(preset_path("case1_tdc"), SHORT + LIMITS)
+    qp = ['actuators.kind="cybership2"', 'actuators.params={allocation="qp"}']   # the kernel allocates with pinv
+    cfg = load_config(preset_path("case1_tdc"), SHORT + qp)
     assert kernel_supports(cfg)[0] is False
     assert kernel_supports(load_config(preset_path("case1_tdc"), SHORT))[0] is True
+    assert kernel_supports(load_config(preset_path("case1_tdc"), SHORT + LIMITS))[0] is True
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         assert choose_backend(cfg).name == "eager"
-    assert len(caught) == 1 and "actuators.kind = 'limits'" in str(caught[0].message)
-    with pytest.raises(ConfigError, match=r"^engine: 'fused' is not possible here \(actuators.kind"):
-        load_config(preset_path("case1_tdc"), SHORT + LIMITS + ['engine="fused"'])
+    assert len(caught) == 1 and "actuators.params.allocation = 'qp'" in str(caught[0].message)
+    with pytest.raises(ConfigError, match=r"^engine: 'fused' is not possible here \(actuators.params.allocation"):
+        load_config(preset_path("case1_tdc"), SHORT + qp + ['engine="fused"'])
     with pytest.raises(ConfigError, match=r"^engine: 'fused' is not possible here \(sea.kind"):
         load_config(preset_path("case1_tdc"), SHORT + CURRENT + ['engine="fused"'])
 

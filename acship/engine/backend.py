@@ -42,8 +42,9 @@ class Backend:
         return self.name == "fused"
 
 
-#: the actuator and sea models the kernel computes (docs/ENGINE.md's step table)
-KERNEL_ACTUATORS = ("ideal",)
+#: the actuator and sea models the kernel computes (docs/ENGINE.md's step table; cybership2 with its
+#: 'pinv' allocation, acship.fused.actuation)
+KERNEL_ACTUATORS = ("ideal", "limits", "cybership2")
 KERNEL_SEAS = ("paper",)
 
 
@@ -54,6 +55,9 @@ def kernel_supports(cfg) -> tuple[bool, str]:
     if cfg.actuators.kind not in KERNEL_ACTUATORS:
         return False, (f"actuators.kind = {cfg.actuators.kind!r} runs on the eager engine (the kernel models "
                        f"{', '.join(repr(a) for a in KERNEL_ACTUATORS)})")
+    if cfg.actuators.kind == "cybership2" and cfg.actuators.params.get("allocation", "pinv") != "pinv":
+        return False, ("actuators.params.allocation = 'qp' (the OSQP box-constrained QP) runs on the eager engine "
+                       "(the kernel allocates with 'pinv')")
     if cfg.sea.kind not in KERNEL_SEAS:
         return False, (f"sea.kind = {cfg.sea.kind!r} runs on the eager engine (the kernel models "
                        f"{', '.join(repr(a) for a in KERNEL_SEAS)})")
@@ -116,6 +120,28 @@ def choose_backend(cfg, handed_in: str = "") -> Backend:
         if not kernel_supports(cfg)[0] and why not in _WARNED_WORLD:
             _WARNED_WORLD.add(why)
             warnings.warn(f"engine = 'auto': {why}", stacklevel=2)
+        return Backend("eager", why=why)
+    lib, why = _load_kernel(quiet=want == "fused")
+    if lib is None:
+        if want == "fused":
+            raise ConfigError(f"engine: 'fused' cannot run here ({why}); use 'auto' or 'eager'")
+        return Backend("eager", why=why)
+    return Backend("fused", lib=lib)
+
+
+def choose_env_backend(cfg, opts) -> Backend:
+    """The backend that steps the Gymnasium vector env's ships (acship.rl.core.ShipBatch) for ``cfg``
+    and the env options ``opts``: the kernel's per-step entry point (``fused_env_step``) where it
+    applies and builds, else the eager engine; ``engine`` decides as for a run (module docstring)."""
+    from .fused_env import env_kernel_supported
+
+    want = cfg.engine
+    if want == "eager":
+        return Backend("eager", why="engine = 'eager'")
+    ok, why = env_kernel_supported(cfg, opts)
+    if not ok:
+        if want == "fused":
+            raise ConfigError(f"engine: 'fused' is not possible for the vector env ({why}); use 'auto' or 'eager'")
         return Backend("eager", why=why)
     lib, why = _load_kernel(quiet=want == "fused")
     if lib is None:
