@@ -36,6 +36,8 @@ from .registry import REGISTRIES, Registry
 
 # controller.kind = "policy" (a trained SB3 policy, docs/RL.md): named now, acship.rl imported at first use
 CONTROLLERS.register_lazy("policy", "acship.rl.policy")
+# controller.kind = "apg" (a policy trained through the plant, docs/APG.md): acship.apg imported at first use
+CONTROLLERS.register_lazy("apg", "acship.apg.policy")
 
 
 def load_config(path_or_dict: str | Path | dict | None = None, overrides: list[str] | None = None,

@@ -26,7 +26,7 @@ LAYERS = {
     "engine": 6,
     "training": 7, "viz": 7,
     "analysis": 8,
-    "sweeps": 9, "studies": 9, "bench": 9, "rl": 9, "tuning": 9, "leaderboard": 9,
+    "sweeps": 9, "studies": 9, "bench": 9, "rl": 9, "apg": 9, "tuning": 9, "leaderboard": 9,
     "cli": 10,
     "api": 11, "__init__": 11, "__main__": 11,
 }

@@ -16,6 +16,7 @@ import sys
 import traceback
 
 from ..errors import ConfigError
+from .apg import add_parser as add_apg_parser
 from .rl import add_parser as add_rl_parser
 
 CONFIGS = "research/configs"
@@ -200,6 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="csv", help="file format: csv")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: RUN/export)")
     add_rl_parser(sp)
+    add_apg_parser(sp, _sub, _examples, _quiet)
     from .leaderboard import add_parser as add_leaderboard_parser
     from .tune import add_parser as add_tune_parser
 
@@ -219,6 +221,7 @@ COMMANDS = {
     "sweep": "acship.cli.sweep",
     "bench": "acship.cli.bench",
     "rl": "acship.cli.rl",
+    "apg": "acship.cli.apg",
     "plot": "acship.cli.plot",
     "compare": "acship.cli.compare",
     "export": "acship.cli.export",

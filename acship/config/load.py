@@ -170,6 +170,11 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
     data.pop("meta", None)
     if isinstance(data.get("plugins"), list):  # files relative to the config that names them
         data["plugins"] = [resolve_plugin(p, path.parent) for p in data["plugins"]]
+    c = data.get("controller")
+    ck = c.get("params") if isinstance(c, dict) and c.get("kind") == "apg" else None
+    if isinstance(ck, dict) and isinstance(ck.get("checkpoint"), str) and ck["checkpoint"] \
+            and not Path(ck["checkpoint"]).is_absolute():   # an APG policy file, relative to the config naming it
+        ck["checkpoint"] = str(path.parent / ck["checkpoint"])
     base = data.pop("base", None)
     if base is not None:  # a config may extend another (path relative to itself)
         parent = load_raw(path.parent / base, (*_chain, here))
