@@ -182,3 +182,68 @@ def test_the_leaderboard_builds_an_apg_entry(tmp_path):
     cfg, tuned = build_config(load_scenario("case1", ROOT / "research" / "leaderboard" / "scenarios"), entry, 2)
     assert not tuned and cfg.controller.kind == "apg"
     assert simulate(cfg).per_ship["rmse_x_all"].shape == (2,)
+
+
+# ---------------------------------------------------------------------------- resume
+def test_resume_is_bit_identical(tmp_path):
+    """2 iterations, then --resume to 3, give the weights, Adam states and history of 3 in one go."""
+    path = tiny_config(tmp_path, duration=0.4, ships=2, horizon=10)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["apg", "train", str(path), "--out", str(a), "--iterations", "3", "-q"]) == 0
+    assert main(["apg", "train", str(path), "--out", str(b), "--iterations", "2", "-q"]) == 0
+    assert main(["apg", "train", str(path), "--out", str(b), "--iterations", "3", "--resume", "-q"]) == 0
+    sa = torch.load(a / "checkpoints" / "iter_0002.pt", weights_only=True)
+    sb = torch.load(b / "checkpoints" / "iter_0002.pt", weights_only=True)
+    for net in ("policy", "critic"):
+        for k in sa[net]:
+            assert torch.equal(sa[net][k], sb[net][k]), (net, k)
+    for k, v in sa["opt_policy"]["state"].items():
+        assert torch.equal(v["exp_avg_sq"], sb["opt_policy"]["state"][k]["exp_avg_sq"])
+    drop = lambda h: [{k: v for k, v in r.items() if k != "wall_s"} for r in h]  # noqa: E731
+    assert drop(json.loads((a / "history.json").read_text())) == drop(json.loads((b / "history.json").read_text()))
+    pa = torch.load(a / "policy.pt", weights_only=True)["weights"]
+    pb = torch.load(b / "policy.pt", weights_only=True)["weights"]
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+    # another config is refused, naming the folder; the run stays as it was
+    before = (b / "policy.pt").read_bytes()
+    assert main(["apg", "train", str(path), "--out", str(b), "--iterations", "4", "--resume",
+                 "--set", "apg.lr=0.5", "-q"]) == 2
+    assert (b / "policy.pt").read_bytes() == before
+
+
+# ---------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("over,match", [
+    ("apg.horizon=0", "apg.horizon: 0 is out of range"),
+    ("apg.horizon=21", "apg.horizon: 21 is not allowed; allowed 1 <= horizon <= 20"),
+    ("apg.hidden=[0]", "apg.hidden"),
+    ("apg.env.mode='both'", "apg.env.mode"),
+    ("apg.nope=1", "unknown key 'apg.nope'"),
+    ("controller.kind='pid'", "controller.kind: 'pid'; an APG policy is trained on the base law 'tdc'"),
+])
+def test_bad_training_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, over, match):
+    path = tiny_config(tmp_path, duration=0.4)
+    out = tmp_path / "out"
+    assert main(["apg", "train", str(path), "--out", str(out), "--set", over]) == 2
+    err = capsys.readouterr().err.strip()
+    assert match in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_a_checkpoint_of_another_observation_size_is_refused(tmp_path, capsys):
+    """A policy trained with u_TDC in its observation (17 inputs) under a config without it (14): one line
+    naming controller.params.checkpoint and the file, exit 2, nothing written."""
+    write_policy(tmp_path / "p.pt", tiny_config(tmp_path), 1.0)
+    (tmp_path / "bad.txt").write_text("not a policy")
+    cases = [("{checkpoint = 'p.pt', include_u_tdc = false}", "takes observations of size 17, this config's "
+              "observation has size 14"),
+             ("{checkpoint = 'bad.txt'}", "is not an APG policy file"),
+             ("{checkpoint = 'missing.pt'}", "does not exist"),
+             ("{}", "needs the path of a policy file")]
+    for params, match in cases:
+        cfg = tmp_path / "pol.toml"
+        cfg.write_text(f'base = "{CASE1.as_posix()}"\n[controller]\nkind = "apg"\nparams = {params}\n')
+        out = tmp_path / "run"
+        assert main(["simulate", str(cfg), "--out", str(out), "-q"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "controller.params" in err and match in err and len(err.splitlines()) == 1, err
+        assert not out.exists()

@@ -189,12 +189,22 @@ def _resume_point(out: Path, trainer: Trainer, want: dict) -> int:
             continue
         saved = tomllib.loads(state["config_toml"])
         saved.pop("meta", None)
-        if saved != want:
+        if _without_iterations(saved) != _without_iterations(want):
             raise ConfigError(f"--resume: {str(out)!r} was trained with another config (see checkpoints/{p.name}); "
                               "pass the same config and --set values, or --force to start over")
+        if it + 1 > want["apg"]["iterations"]:
+            raise ConfigError(f"--iterations: {str(out)!r} already holds {it + 1} iteration(s); allowed: "
+                              f"--iterations >= {it + 1} with --resume")
         trainer.load(state)
         return it + 1
     return 0
+
+
+def _without_iterations(d: dict) -> dict:
+    """A resolved config less apg.iterations (a resume may train on for longer)."""
+    d = copy.deepcopy(d)
+    d.get("apg", {}).pop("iterations", None)
+    return d
 
 
 def train(config, out, iterations: int | None = None, overrides=(), seed: int | None = None,
