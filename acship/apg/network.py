@@ -54,6 +54,7 @@ class MLP(nn.Module):
         return self.weights[0].shape[1]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, n_in) -> (B, n_out)."""
         n = len(self.weights)
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             x = linear_rows(x, w, b)

@@ -85,12 +85,14 @@ class APGPolicyController(Controller):
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
+        """The policy of ``controller.params.checkpoint`` on the config's TDC gains, frozen (no graph)."""
         _, state, opts = policy_settings(cfg.controller.params)
         net = policy_from_state(state)
         net.requires_grad_(False)    # evaluation: no graph is built
         return cls(cfg, net, opts)
 
     def reset(self, batch, dtype, device, episode=0):
+        """Start an episode: the TDC's start-up (D14), a_(-1) = 0, the network on the run's dtype and device."""
         self.tdc.reset(batch, dtype, device)
         p = next(self.policy.parameters())
         if p.dtype != dtype or p.device != torch.device(device):
@@ -107,6 +109,7 @@ class APGPolicyController(Controller):
         return observation(e, e_dot, psi, ref, u_tdc, self.last_action, self.opts), u_tdc, psi
 
     def act(self, k, obs, ref):
+        """U_k: (B, 3) from a = policy(x_k) on the TDC's u_TDC (eq. 23, D17) or alone (D4)."""
         x, u_tdc, psi = self.observe(obs, ref)
         a = self.policy(x)
         U = input_from_action(a, u_tdc, psi, self.gain, self.opts)

@@ -51,6 +51,7 @@ def add_parser(sp, sub, examples, quiet) -> None:
 
 
 def cmd_apg(args) -> int:
+    """``acship apg train`` or ``acship apg gradients``."""
     if args.apg_command == "train":
         return _train(args)
     return _gradients(args)
