@@ -203,6 +203,16 @@ class MetricsConfig:
 
 
 @dataclass
+class RandomiseConfig:
+    kind: str = opt("none", "Domain randomisation of the true ship, per ship and episode (a registered randomiser): "
+                    "'none' the nominal [plant] ship; 'uniform' factors on mass, yaw inertia, added mass, damping and "
+                    "actuator lags drawn from [randomise.params] (docs/RANDOMISATION.md).", "D1, D3",
+                    registry="randomiser")
+    params: dict = opt({}, "The randomiser's ranges, e.g. {mass = [0.8, 1.2], added_mass = [0.5, 1.5]} "
+                       "(docs/RANDOMISATION.md).", "D1, D3")
+
+
+@dataclass
 class RunConfig:
     name: str = opt("run", "A label for the run.")
     seed: int = opt(0, "Seed of every random stream (noise, weights).", "", lo=0)
@@ -231,6 +241,7 @@ class RunConfig:
     plugins: list = opt([], "Python files (relative to the config file) or module names imported before the "
                         "config is checked, so that their registered controllers, paths, rules ... are allowed "
                         "(also --plugin on the command line).", "")
+    randomise: RandomiseConfig = sub(RandomiseConfig, "Domain randomisation of the true ship.")
 
     @property
     def steps(self) -> int:

@@ -46,6 +46,9 @@ def kernel_applies(cfg) -> tuple[bool, str]:
     else (False, why).  Static: it does not build the kernel."""
     from .fused_backend import fused_supported
 
+    if cfg.randomise.kind != "none":
+        return False, (f"randomise.kind = {cfg.randomise.kind!r} gives every ship its own plant parameters; "
+                       "the kernel has one ship model for the batch")
     if cfg.controller.kind == "actdc" and cfg.controller.learner.implementation == "generic":
         return False, ("controller.learner.implementation = 'generic' (torch.optim + autograd) has no kernel; "
                        "the kernel computes the 'fast' closed forms")

@@ -22,6 +22,7 @@ from ..estimation.base import Observer
 from ..plant.cybership2 import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import Path, build_path
+from ..plant.randomise import randomised, randomised_plant
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
@@ -75,6 +76,8 @@ def build_parts(cfg, controller: Controller | None = None, observer: Observer | 
     device = resolve_device(cfg.device)
     params = ShipParams.from_config(cfg.plant, dtype, device)
     plant = CyberShip2(params, cfg.disturbance.frame, cfg.sim.substeps)
+    if randomised(cfg):   # per-ship parameters, drawn as each episode starts (docs/RANDOMISATION.md)
+        plant = randomised_plant(cfg, params)
     path = build_path(cfg.path)
     if controller is None:
         controller = build_controller(cfg, params, cfg.seed)

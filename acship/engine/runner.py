@@ -79,6 +79,8 @@ class Runner:
         nu = torch.tensor(cfg.initial.nu0, dtype=dt, device=dev).expand(B, 3).clone()
         eta = eta.clone()
         self.controller.reset(B, dt, dev, self.episode)
+        if hasattr(self.plant, "reset"):   # a plant drawn per ship and episode (acship.plant.randomise)
+            self.plant.reset(B, cfg.seed, self.episode)
         self.observer.reset(eta, nu, self.episode)
 
         step_fields = {"U": (3,), "gamma": (3,), "gamma_tilde": (3,), **self.controller.record_fields}

@@ -9,7 +9,7 @@
 - :mod:`sea`: current, wind, waves and the paper's disturbance as sea models (docs/SEA.md), a registry.
 """
 
-from . import actuators, guidance, sea, vessels  # noqa: F401  (registries: actuators, sea, vessels, guidance)
+from . import actuators, guidance, randomise, sea, vessels  # noqa: F401  (their registries)
 from .cybership2 import CyberShip2, ShipParams, derivative, rk4_step
 from .disturbance import Disturbance
 from .frames import FRAMES, DisturbanceFrame

@@ -28,6 +28,7 @@ from ..estimation.base import TruthObserver
 from ..plant import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import build_path
+from ..plant.randomise import randomised, randomised_plant
 from .obs import input_from_action, observation, residual_gain, stage_cost
 from .options import EnvOptions
 
@@ -53,6 +54,8 @@ class ShipBatch:
         dt, dev, B = self.dtype, self.device, batch
         self.params = ShipParams.from_config(cfg.plant, dt, dev)
         self.plant = CyberShip2(self.params, cfg.disturbance.frame, cfg.sim.substeps)
+        if randomised(cfg):   # per-ship parameters, redrawn at each ship's reset (docs/RANDOMISATION.md)
+            self.plant = randomised_plant(cfg, self.params)
         t = torch.arange(self.T + 1, dtype=torch.float64) * self.h   # as Simulation.reference
         self.eta_d, self.eta_d_dot, self.eta_d_ddot = (x.to(dev, dt) for x in build_path(cfg.path).evaluate(t))
         c = cfg.controller
@@ -88,6 +91,8 @@ class ShipBatch:
         for i in np.nonzero(mask)[0]:   # once per episode, never per step (D8 streams)
             self.seeds[i], self.episodes[i] = int(seeds[i]), int(episodes[i])
             self.noise[:, i] = self.dist.draw(int(seeds[i]), 1, int(episodes[i]))[:, 0]
+        if hasattr(self.plant, "redraw"):   # ship i's plant as a one-ship run with seed s_i in episode n
+            self.plant.redraw(mask, seeds, episodes)
         m = torch.from_numpy(np.asarray(mask, dtype=bool)).to(self.device)
         m3 = m[:, None]
         self.eta = torch.where(m3, self.eta0, self.eta)
