@@ -251,3 +251,27 @@ def test_bad_ranges_are_one_line_exit_2_and_write_nothing(tmp_path, capsys, sets
 
     assert re.search(pattern, err[0]), err[0]
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_apg_training_episodes_redraw_the_ships_and_differentiate_through_them():
+    """The APG rollout (acship apg train) builds episode e's ships from the draws of (seed, e), and the
+    episode cost's gradient reaches the policy through the randomised plant."""
+    from acship.apg.policy import APGPolicyController
+    from acship.apg.rollout import Rollout
+    from acship.apg.train import Trainer, load_training_config
+
+    sets = ['randomise.kind="uniform"', "sim.duration=0.1", "apg.ships=2", "apg.horizon=5", "apg.output_init=0.1"]
+    cfg, st = load_training_config(ROOT / "research" / "apg" / "apg_case1.toml", sets)
+    tr = Trainer(cfg, st)
+    costs = []
+    for e in (0, 1):
+        roll = Rollout(cfg, APGPolicyController(cfg, tr.policy, st.env), e, tr.weights)
+        assert isinstance(roll.loop.plant, RandomisedCyberShip2)
+        assert torch.equal(roll.loop.plant.u, draw_uniforms(cfg.seed, 2, episode=e))
+        c = sum(roll.step().sum() for _ in range(5))
+        costs.append(float(c.detach()))
+        tr.policy.zero_grad()
+        c.backward()
+        g = torch.cat([p.grad.flatten() for p in tr.policy.parameters() if p.grad is not None])
+        assert torch.isfinite(g).all() and float(g.abs().max()) > 0
+    assert costs[0] != costs[1]

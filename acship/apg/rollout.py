@@ -28,7 +28,10 @@ from ..plant.gnc import wrap_angle
 def episode_parts(cfg, controller, episode: int) -> Parts:
     """The parts of training episode ``episode`` of ``cfg`` around ``controller`` (the plant, the
     disturbance factory, the path, the observer): the hook for per-episode ships."""
-    return build_parts(cfg, controller=controller)
+    parts = build_parts(cfg, controller=controller)
+    if hasattr(parts.plant, "reset"):   # a randomised plant: episode ``episode``'s ships (acship.plant.randomise)
+        parts.plant.reset(cfg.batch, cfg.seed, episode)
+    return parts
 
 
 def tracking_error(eta_d: torch.Tensor, eta: torch.Tensor) -> torch.Tensor:
