@@ -275,3 +275,38 @@ def test_apg_training_episodes_redraw_the_ships_and_differentiate_through_them()
         g = torch.cat([p.grad.flatten() for p in tr.policy.parameters() if p.grad is not None])
         assert torch.isfinite(g).all() and float(g.abs().max()) > 0
     assert costs[0] != costs[1]
+
+
+def test_body_force_and_current_per_ship_equal_the_nominal_plant_of_that_ship():
+    """With a held body force and NED current (actuators and sea on), ship b's RK4 step equals
+    cybership2.CyberShip2 built on ship b's parameters (relative velocity, Fossen 2021 Sec. 10.3)."""
+    cfg = cfg_of(UNIFORM, batch=5)
+    plant = randomised_plant(cfg, ShipParams.from_config(cfg.plant, torch.float64, "cpu"))
+    plant.reset(5, seed=9)
+    gen = torch.Generator().manual_seed(2)
+    eta, nu, U, gamma = random_state(5, gen)
+    tau_b = torch.randn(5, 3, generator=gen, dtype=torch.float64)
+    Vc = 0.2 * torch.randn(5, 2, generator=gen, dtype=torch.float64)
+    got = plant.step(eta, nu, U, gamma, 0.05, tau_b, Vc)
+    for b in range(5):
+        one = CyberShip2(plant.params.ship(b)).step(eta[b:b + 1], nu[b:b + 1], U[b:b + 1], gamma[b:b + 1], 0.05,
+                                                    tau_b[b:b + 1], Vc[b:b + 1])
+        for g, w in zip(got, one):
+            torch.testing.assert_close(g[b:b + 1], w, rtol=1e-13, atol=1e-13)
+
+
+def test_actuator_lag_factor_equals_the_limits_actuator_with_scaled_time_constants():
+    """time_constant factor [2, 2] on T = [0.3, 0.4, 0.5] s (other factors 1): the run equals the nominal plant
+    with the limits actuator's T = [0.6, 0.8, 1.0] s (an independent route: the actuator's own lag)."""
+    ones = [f"randomise.params.{k}=[1, 1]" for k in ("mass", "inertia", "added_mass", "damping")]
+    act = ['actuators.kind="limits"', "actuators.params.max=[5, 5, 2]"]
+    a = Simulation(cfg_of([*act, "actuators.params.time_constant=[0.3, 0.4, 0.5]", *UNIFORM, *ones,
+                           "randomise.params.time_constant=[2, 2]"], batch=2)).run()
+    b = Simulation(cfg_of([*act, "actuators.params.time_constant=[0.6, 0.8, 1.0]"], batch=2)).run()
+    np.testing.assert_allclose(a.arrays["tau_applied"], b.arrays["tau_applied"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a.arrays["eta"], b.arrays["eta"], rtol=1e-11, atol=1e-11)
+    c = Simulation(cfg_of([*act, "actuators.params.time_constant=[0.3, 0.4, 0.5]"], batch=2)).run()
+    assert not np.allclose(a.arrays["tau_applied"], c.arrays["tau_applied"], atol=1e-6)
+    # drawn per ship: two ships of a range get two lags
+    d = Simulation(cfg_of([*act, "actuators.params.time_constant=[0.3, 0.4, 0.5]", *UNIFORM], batch=2)).run()
+    assert not np.allclose(d.arrays["tau_applied"][:, 0], d.arrays["tau_applied"][:, 1], atol=1e-6)

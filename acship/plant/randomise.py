@@ -241,7 +241,7 @@ class RandomisedCyberShip2:
         self.dtype, self.device = nominal.M.dtype, nominal.M.device
         self.M_RB, self.M_A = split_inertia(nominal.M, inertia_scale)
         self.D0 = nominal.damping.double().cpu()
-        self.u = None
+        self.u, self.draws = None, 0
 
     # ------------------------------------------------------------ draws
     def reset(self, batch: int, seed: int, episode: int = 0) -> None:
@@ -257,7 +257,7 @@ class RandomisedCyberShip2:
         self._set(u)
 
     def _set(self, u: torch.Tensor) -> None:
-        self.u = u
+        self.u, self.draws = u, self.draws + 1
         f = self.factors = self.randomiser.factors(u)
         self.params = PerShipParams(ship_inertia(self.M_RB, self.M_A, f), self.D0[None] * f.damping[:, :, None],
                                     self.dtype, self.device)
@@ -271,43 +271,88 @@ class RandomisedCyberShip2:
         self._MT = _PerShipMT(self._m11, self._m22, self._m23, self._m33)
 
     # ------------------------------------------------------------ dynamics
-    def derivative(self, eta: torch.Tensor, nu: torch.Tensor, U: torch.Tensor, gamma: torch.Tensor):
-        """(eta_dot, nu_dot): (B, 3) each, eq. 1 with ship b's M_b and D_b (D2, D3 expanded; D4, D5 as the frame)."""
+    def derivative(self, eta: torch.Tensor, nu: torch.Tensor, U: torch.Tensor, gamma: torch.Tensor,
+                   tau_body: torch.Tensor | None = None, current: torch.Tensor | None = None):
+        """(eta_dot, nu_dot): (B, 3) each, eq. 1 with ship b's M_b and D_b (D2, D3 expanded; D4, D5 as the frame).
+
+        ``tau_body`` (B, 3): a held body-frame force added to tau; ``current`` (B, 2): a held NED current V_c^n,
+        entering as the relative velocity nu_r = nu - R(psi)^T [V_c^n; 0] in C and D, with nu_dot = nu_r_dot +
+        [r v_c, -r u_c, 0] (Fossen 2021, Sec. 10.3, as :mod:`acship.plant.cybership2` writes it)."""
         psi = eta[:, 2:3]
         c, s = torch.cos(psi), torch.sin(psi)
-        u, v, r = nu[:, 0:1], nu[:, 1:2], nu[:, 2:3]
         tau = self.frame.tau(c, s, U, gamma, self._MT)
-        a = self._m22 * v + self._m23 * r                    # C(nu) nu, D2
+        if tau_body is not None:
+            tau = tau + tau_body
+        u, v, r = nu[:, 0:1], nu[:, 1:2], nu[:, 2:3]
+        if current is not None:
+            uc = c * current[:, 0:1] + s * current[:, 1:2]          # nu_c = R(psi)^T V_c^n
+            vc = c * current[:, 1:2] - s * current[:, 0:1]
+            u, v = u - uc, v - vc
+        a = self._m22 * v + self._m23 * r                    # C(nu_r) nu_r, D2
         b = self._m11 * u
         au, av, ar = u.abs(), v.abs(), r.abs()
         k = self._k
-        d11 = k[0][0] + k[0][1] * au + k[0][2] * u * u      # D(nu), D3
+        d11 = k[0][0] + k[0][1] * au + k[0][2] * u * u      # D(nu_r) nu_r, D3
         d22, d23, d32, d33 = (k[j][0] + k[j][1] * av + k[j][2] * ar for j in range(1, 5))
         x0 = tau[:, 0:1] - (d11 * u - a * r)
         x1 = tau[:, 1:2] - (b * r + d22 * v + d23 * r)
         x2 = tau[:, 2:3] - (a * u - b * v + d32 * v + d33 * r)
         nu_dot = torch.cat((self._i11 * x0, self._i22 * x1 + self._i23 * x2, self._i23 * x1 + self._i33 * x2), -1)
+        if current is not None:
+            nu_dot = nu_dot + torch.cat((r * vc, -r * uc, torch.zeros_like(uc)), -1)
+        u, v = nu[:, 0:1], nu[:, 1:2]
         eta_dot = torch.cat((c * u - s * v, s * u + c * v, r), -1)
         return eta_dot, nu_dot
 
-    def step(self, eta, nu, U, gamma, h):
-        """Advance one control step of length h with U and Gamma held (D6): classical RK4, ``substeps`` steps."""
+    def step(self, eta, nu, U, gamma, h, tau_body=None, current=None):
+        """Advance one control step of length h with U, Gamma, ``tau_body`` and ``current`` held (D6): classical
+        RK4, ``substeps`` steps, every stage rotating the current with its own psi."""
         dt = h / self.substeps
         f = self.derivative
         for _ in range(self.substeps):
-            k1e, k1n = f(eta, nu, U, gamma)
-            k2e, k2n = f(eta + (0.5 * dt) * k1e, nu + (0.5 * dt) * k1n, U, gamma)
-            k3e, k3n = f(eta + (0.5 * dt) * k2e, nu + (0.5 * dt) * k2n, U, gamma)
-            k4e, k4n = f(eta + dt * k3e, nu + dt * k3n, U, gamma)
+            k1e, k1n = f(eta, nu, U, gamma, tau_body, current)
+            k2e, k2n = f(eta + (0.5 * dt) * k1e, nu + (0.5 * dt) * k1n, U, gamma, tau_body, current)
+            k3e, k3n = f(eta + (0.5 * dt) * k2e, nu + (0.5 * dt) * k2n, U, gamma, tau_body, current)
+            k4e, k4n = f(eta + dt * k3e, nu + dt * k3n, U, gamma, tau_body, current)
             eta = eta + (dt / 6.0) * (k1e + 2.0 * (k2e + k3e) + k4e)
             nu = nu + (dt / 6.0) * (k1n + 2.0 * (k2n + k3n) + k4n)
         return eta, nu
 
+    # ------------------------------------------------------------ actuator lags
+    def attach_actuator(self, actuator) -> None:
+        """Give a ``limits`` actuator the current ships' lag time constants T_b = T s_T,b per axis: its exact
+        zero-order-hold coefficients a = exp(-h / T_b), g = (T_b / h)(1 - a) (0 for T_b = 0) become (B, 3),
+        recomputed after every draw.  Other actuators have no lag to randomise and are left as they are."""
+        from .actuators.limits import Limits
 
-def randomised_plant(cfg, params: ShipParams) -> RandomisedCyberShip2:
-    """The randomised plant of ``cfg`` around the nominal ``params`` (``ShipParams.from_config(cfg.plant)``)."""
-    return RandomisedCyberShip2(params, build_randomiser(cfg.randomise), cfg.disturbance.frame, cfg.sim.substeps,
-                                cfg.plant.inertia_scale)
+        if not isinstance(actuator, Limits):
+            return
+        T0 = torch.tensor(actuator.params.time_constant, dtype=torch.float64)
+        plant, cache = self, {}
+
+        def coefficients(h: float, like: torch.Tensor):
+            key = (h, plant.draws, like.dtype, like.device)
+            if cache.get("key") != key:
+                T = T0 * plant.factors.time_constant                           # (B, 3)
+                lag = T > 0
+                safe = torch.where(lag, T, torch.ones_like(T))
+                a = torch.where(lag, torch.exp(-h / safe), torch.zeros_like(T))
+                g = torch.where(lag, (safe / h) * (1.0 - a), torch.zeros_like(T))
+                cache.update(key=key, a=a.to(like.device, like.dtype), g=g.to(like.device, like.dtype))
+            return cache["a"], cache["g"]
+
+        actuator._coefficients = coefficients
+
+
+def randomised_plant(cfg, params: ShipParams, actuator=None) -> RandomisedCyberShip2:
+    """The randomised plant of ``cfg`` around the nominal ``params`` (``ShipParams.from_config(cfg.plant)``);
+    a ``limits`` ``actuator`` of the run gets the ships' lag time constants
+    (:meth:`~RandomisedCyberShip2.attach_actuator`)."""
+    plant = RandomisedCyberShip2(params, build_randomiser(cfg.randomise), cfg.disturbance.frame, cfg.sim.substeps,
+                                 cfg.plant.inertia_scale)
+    if actuator is not None:
+        plant.attach_actuator(actuator)
+    return plant
 
 
 # --------------------------------------------------------------------------- checks
