@@ -136,10 +136,12 @@ class UniformRandomisation(Randomiser):
     Params = UniformParams
 
     def ranges(self):
+        """Each range of ``[randomise.params]`` as (lo, hi)."""
         p = self.params
         return {k: (float(getattr(p, k)[0]), float(getattr(p, k)[1])) for k in RANGES}
 
     def damping_per_entry(self):
+        """``damping_draw = 'per-entry'``."""
         return self.params.damping_draw == "per-entry"
 
 
