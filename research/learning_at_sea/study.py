@@ -1,0 +1,342 @@
+"""The learning-at-sea study: does any learner beat the best classical controller on a realistic ship?
+
+One plan, two sizes (``study.toml``): ``quick`` runs every training path and every evaluation once at toy
+budgets (CI; it reaches no verdict and says so), ``full`` is the study.  Steps, each rerun-safe (a run whose
+output exists is kept):
+
+1. **baseline**: every classical entry of the leaderboard (research/leaderboard/entries.toml, the entries whose
+   controller does not learn) on every scenario, on the held-out ships; the best per scenario is the one of
+   lowest mean leaderboard cost (docs/TUNING.md), as the leaderboard ranks them.
+2. **train**: every learner x {without, with domain randomisation} x training seed on every scenario it is
+   planned for: AC-TDC (``acship train``), PPO and SAC residual and direct (``acship rl train``), APG residual and
+   direct (``acship apg train``).  A learner trains in the scenario's world less what it cannot know or its
+   trainer cannot model (:func:`training_set`); with randomisation it adds ``randomise.kind = "uniform"`` at the
+   default ranges (docs/RANDOMISATION.md).
+3. **evaluate**: every trained learner on its scenario's held-out ships (seed 1000, episode 10000, the same
+   ships and noise as the baseline: paired), through ``simulate`` with the scenario's whole world.
+4. **analyse**: per scenario and learner the paired difference to the scenario's best classical controller in
+   position RMSE after t_a, effort and input total variation (mean and 95% Student-t interval over ships);
+   "beats" = resolved lower position RMSE on every scenario at no resolved higher effort and no resolved higher
+   total variation.  ``quick`` writes the tables and no verdict.
+
+Tuning and training use seeds 0, 1, 2 (the leaderboard's tuning used 0 and 1); the evaluation seed 1000 is
+used by nothing else.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent.parent
+SCENARIOS = HERE / "scenarios"
+EVAL_SEED = 1000
+EVAL_EPISODE = 10_000
+#: the training configs of each learner family (their [rl] / [apg] tables and base cases)
+RL_CONFIG = ROOT / "research" / "learning" / "rl_case1.toml"
+APG_CONFIG = ROOT / "research" / "apg" / "apg_case1.toml"
+ACTDC_PRESET = "case1_actdc"
+DR = ['randomise.kind="uniform"']
+#: the metrics of the verdict: (key of acship.leaderboard.board.per_ship, label)
+VERDICT_METRICS = (("rmse_pos_after", "position RMSE after t_a (m)"), ("effort_all", "effort"),
+                   ("tv_all", "input total variation"))
+
+
+@dataclass
+class Mode:
+    """The budgets of one size of the study (``study.toml``)."""
+
+    name: str
+    ships: int
+    duration: float
+    t_after: float
+    scenarios: list
+    train_scenarios: list
+    seeds: list
+    learners: list
+    baseline_entries: list
+    actdc_episodes: int
+    actdc_ships: int
+    rl_steps: dict
+    rl_envs: dict
+    rl_set: list = field(default_factory=list)
+    apg_iterations: int = 1
+    apg_set: list = field(default_factory=list)
+    verdict: bool = False
+
+
+def load_mode(name: str, path: Path = HERE / "study.toml") -> Mode:
+    """The ``[mode.NAME]`` table of ``study.toml`` as a :class:`Mode`."""
+    data = tomllib.loads(path.read_text())["mode"]
+    if name not in data:
+        raise SystemExit(f"--mode: {name!r} is not a mode of {path}; allowed: {', '.join(data)}")
+    return Mode(name=name, **data[name])
+
+
+# --------------------------------------------------------------------------- configs
+def scenario(name: str):
+    """A scenario of research/learning_at_sea/scenarios/ (the leaderboard's format and loader)."""
+    from acship.leaderboard.spec import load_scenario
+
+    return load_scenario(name, SCENARIOS)
+
+
+def window(mode: Mode) -> list:
+    """The episode length and metric window of the mode."""
+    return [f"sim.duration={mode.duration}", f"metrics.t_after={mode.t_after}"]
+
+
+#: the scenario keys a learner's trainer does not model, so that it trains without them (and meets them at
+#: evaluation): the PPO/SAC environment (acship.rl.core.ShipBatch) observes the true state, refuses sensors and
+#: steps ideal actuators in the paper's sea; the APG rollout (acship.apg.rollout) steps ideal actuators in the
+#: paper's sea; AC-TDC trains on the runner, which models everything
+UNMODELLED = {"actdc": (), "ppo": ("sensors.", "estimator.", "actuators.", "sea."),
+              "sac": ("sensors.", "estimator.", "actuators.", "sea."), "apg": ("actuators.", "sea.")}
+
+
+def training_set(sc, learner: str) -> list:
+    """The scenario's overrides a learner trains under: all but the true ship's shift (``randomise.*``: the model
+    a learner is given is the nominal one; the shift is what it meets at evaluation) and the keys its trainer
+    does not model (:data:`UNMODELLED`)."""
+    drop = ("randomise.",) + UNMODELLED[learner.split("-")[0]]
+    return [s for s in sc.set if not s.startswith(drop)]
+
+
+def run_name(learner: str, dr: bool, seed: int) -> str:
+    """``<learner>-<dr|nodr>-s<seed>``."""
+    return f"{learner}-{'dr' if dr else 'nodr'}-s{seed}"
+
+
+# --------------------------------------------------------------------------- steps
+def baseline(mode: Mode, out: Path, log) -> dict:
+    """Step 1: the classical entries on every scenario; {scenario: {entry: per-ship values}}."""
+    from acship.control.base import CONTROLLERS
+    from acship.leaderboard.board import build_config
+    from acship.leaderboard.spec import load_entries
+
+    entries = [e for e in load_entries(ROOT / "research" / "leaderboard" / "entries.toml")
+               if e.name in mode.baseline_entries]
+    res = {}
+    for sc_name in mode.scenarios:
+        sc = scenario(sc_name)
+        sc.set = [*sc.set, *window(mode)]
+        res[sc_name] = {}
+        for e in entries:
+            e.plugins = [str(ROOT / p) for p in e.plugins]
+            e.tuned = {k: str(ROOT / v) for k, v in e.tuned.items()}
+            if e.plugins:
+                from acship.config.plugins import load_plugins
+
+                load_plugins(e.plugins)
+            if CONTROLLERS.get(e.kind).learns:
+                continue
+            cfg, _ = build_config(sc, e, mode.ships, EVAL_SEED)
+            res[sc_name][e.name] = evaluate(cfg, out / "eval" / sc_name / e.name, log)
+    return res
+
+
+def evaluate(cfg, folder: Path, log, controller=None) -> dict:
+    """One held-out run (seed 1000, episode 10000); its per-ship values, cached in ``folder/values.json``."""
+    from acship.engine.runner import simulate
+    from acship.leaderboard.board import per_ship
+
+    f = folder / "values.json"
+    if f.exists():
+        return {k: np.asarray(v, dtype=float) for k, v in json.loads(f.read_text())["values"].items()}
+    t0 = time.perf_counter()
+    res = simulate(cfg, controller=controller, episode=EVAL_EPISODE)
+    wall = time.perf_counter() - t0
+    vals = per_ship(res)
+    folder.mkdir(parents=True, exist_ok=True)
+    f.write_text(json.dumps({"wall_s": wall, "ship_steps": cfg.batch * cfg.steps,
+                             "values": {k: np.asarray(v, dtype=float).tolist() for k, v in vals.items()}}))
+    log(f"evaluated {folder.relative_to(folder.parents[2])}: {wall:.1f} s")
+    return vals
+
+
+def train(mode: Mode, learner: str, sc, dr: bool, seed: int, folder: Path, log) -> dict:
+    """Step 2: one training run into ``folder``; returns {"wall_s", "ship_steps", "policy"} (cached)."""
+    done = folder / "study_train.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    sets = [*training_set(sc, learner), *window(mode), *(DR if dr else [])]
+    t0 = time.perf_counter()
+    if learner == "actdc":
+        from acship.cli import main
+
+        argv = ["train", sc.base.replace("case1_tdc", ACTDC_PRESET), "--episodes", str(mode.actdc_episodes),
+                "--out", str(folder), "--no-progress", "--force", "--set", f"batch={mode.actdc_ships}",
+                "--set", f"seed={seed}"]
+        for s in sets:
+            argv += ["--set", s]
+        if main(argv) != 0:
+            raise RuntimeError(f"acship train failed for {folder}")
+        steps = mode.actdc_episodes * mode.actdc_ships * _steps(mode)
+        policy = str(folder / "checkpoints" / "final.pt")
+    elif learner.startswith(("ppo", "sac")):
+        from acship.rl.train import train as rl_train
+
+        algo, kind = learner.split("-")
+        n = mode.rl_steps[algo]
+        rl_train(RL_CONFIG, folder, algo=algo, mode=kind, steps=n, envs=mode.rl_envs[algo], seed=seed,
+                 overrides=[*sets, *mode.rl_set], force=True, progress=False)
+        steps, policy = n, str(folder / "policy.toml")
+    elif learner.startswith("apg"):
+        from acship.apg.train import train as apg_train
+
+        kind = learner.split("-")[1]
+        apg_train(APG_CONFIG, folder, iterations=mode.apg_iterations, seed=seed, force=True,
+                  overrides=[*sets, f'apg.env.mode="{kind}"', *mode.apg_set])
+        cfg_apg = tomllib.loads((folder / "config.toml").read_text())
+        steps = mode.apg_iterations * int(cfg_apg["apg"]["ships"]) * _steps(mode)
+        policy = str(folder / "policy.toml")
+    else:
+        raise SystemExit(f"study.toml: learner {learner!r} is not one of actdc, ppo-*, sac-*, apg-*")
+    info = {"wall_s": time.perf_counter() - t0, "ship_steps": int(steps), "policy": policy}
+    done.write_text(json.dumps(info))
+    log(f"trained {folder.name} on {sc.name}: {info['wall_s']:.1f} s, {steps} ship-steps")
+    return info
+
+
+def _steps(mode: Mode) -> int:
+    return int(round(mode.duration / 0.02))
+
+
+def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log) -> dict:
+    """Step 3: a trained learner on the scenario's held-out ships, in the scenario's whole world."""
+    import acship
+    from acship.training.episodes import controller_from_checkpoint, load_checkpoint
+
+    over = [*sc.set, *window(mode), "record.trajectories=false"]
+    if learner == "actdc":
+        cfg = acship.load_config(sc.base.replace("case1_tdc", ACTDC_PRESET), over, batch=mode.ships, seed=EVAL_SEED)
+        ctl = controller_from_checkpoint(cfg, load_checkpoint(info["policy"]), frozen=True)
+        return evaluate(cfg, folder, log, controller=ctl)
+    cfg = acship.load_config(info["policy"], over, batch=mode.ships, seed=EVAL_SEED)
+    return evaluate(cfg, folder, log)
+
+
+# --------------------------------------------------------------------------- analysis
+def paired(a: np.ndarray, b: np.ndarray) -> dict:
+    """Mean of a - b over ships and its 95% Student-t interval (NaN ships dropped in pairs)."""
+    from scipy import stats
+
+    d = np.asarray(a, float) - np.asarray(b, float)
+    d = d[np.isfinite(d)]
+    n = d.size
+    if n < 2:
+        return {"mean": float(d.mean()) if n else math.nan, "lo": math.nan, "hi": math.nan, "n": n}
+    m, se = float(d.mean()), float(d.std(ddof=1) / math.sqrt(n))
+    q = float(stats.t.ppf(0.975, n - 1))
+    return {"mean": m, "lo": m - q * se, "hi": m + q * se, "n": n}
+
+
+def best_classical(base: dict) -> str:
+    """The entry of lowest mean leaderboard cost (the leaderboard's rank 1)."""
+    return min(base, key=lambda e: float(np.nanmean(base[e]["cost"])))
+
+
+def _fmt(x: float) -> str:
+    return "nan" if not math.isfinite(x) else f"{x:.4g}"
+
+
+def _mean_ci(x) -> str:
+    """Mean [95% Student-t interval] of the finite values of x."""
+    p = paired(np.asarray(x, float), np.zeros(len(x)))
+    return f"{_fmt(p['mean'])} [{_fmt(p['lo'])}, {_fmt(p['hi'])}]"
+
+
+def tables(mode: Mode, base: dict, learned: dict, compute: dict) -> str:
+    """The markdown tables: per scenario each learner's paired differences to the best classical controller,
+    and the compute of every training run.  No verdict column unless ``mode.verdict``."""
+    lines = [f"# Learning at sea: tables ({mode.name} mode)", ""]
+    if not mode.verdict:
+        lines += ["**Quick mode: toy budgets that exercise every path. These numbers answer nothing; no verdict "
+                  "is drawn from them.**", ""]
+    for sc_name in mode.scenarios:
+        if not base.get(sc_name):
+            continue
+        best = best_classical(base[sc_name])
+        lines += [f"## {sc_name}", "", f"{mode.ships} held-out ships, seed {EVAL_SEED}, episode {EVAL_EPISODE}; "
+                  "mean [95% interval] over ships.", "",
+                  "| classical controller | cost | " + " | ".join(lbl for _, lbl in VERDICT_METRICS) + " |",
+                  "|---|---|" + "---|" * len(VERDICT_METRICS)]
+        for name, vals in sorted(base[sc_name].items(), key=lambda kv: float(np.nanmean(kv[1]["cost"]))):
+            cells = [_mean_ci(vals[k]) for k in ("cost", *(k for k, _ in VERDICT_METRICS))]
+            lines.append(f"| {name}{' (best)' if name == best else ''} | " + " | ".join(cells) + " |")
+        lines.append("")
+        if not learned.get(sc_name):
+            lines += ["No learner was trained on this scenario in this mode.", ""]
+            continue
+        lines += [f"Learners against the best classical controller, **{best}** (lowest mean cost): each cell the "
+                  f"mean of (learner - {best}) per ship [95% interval]; negative is lower.", "",
+                  "| learner | " + " | ".join(lbl for _, lbl in VERDICT_METRICS) + " |",
+                  "|---|" + "---|" * len(VERDICT_METRICS)]
+        for name, vals in sorted(learned.get(sc_name, {}).items()):
+            cells = []
+            for key, _ in VERDICT_METRICS:
+                p = paired(vals[key], base[sc_name][best][key])
+                cells.append(f"{_fmt(p['mean'])} [{_fmt(p['lo'])}, {_fmt(p['hi'])}]")
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += ["## Compute", "", "| scenario | run | training ship-steps | training wall (s) |", "|---|---|---|---|"]
+    for (sc_name, name), c in sorted(compute.items()):
+        lines.append(f"| {sc_name} | {name} | {c['ship_steps']} | {c['wall_s']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def verdict(mode: Mode, base: dict, learned: dict) -> dict:
+    """{learner run: True/False}: resolved lower position RMSE on every scenario at no resolved higher effort
+    and total variation, against each scenario's best classical controller.  Full mode only."""
+    if not mode.verdict:
+        raise RuntimeError("a quick run reaches no verdict")
+    names = set.intersection(*(set(learned.get(s, {})) for s in mode.scenarios)) if mode.scenarios else set()
+    out = {}
+    for name in sorted(names):
+        ok = True
+        for s in mode.scenarios:
+            best = best_classical(base[s])
+            pos = paired(learned[s][name]["rmse_pos_after"], base[s][best]["rmse_pos_after"])
+            eff = paired(learned[s][name]["effort_all"], base[s][best]["effort_all"])
+            tv = paired(learned[s][name]["tv_all"], base[s][best]["tv_all"])
+            ok &= pos["hi"] < 0 and not eff["lo"] > 0 and not tv["lo"] > 0
+        out[name] = bool(ok)
+    return out
+
+
+# --------------------------------------------------------------------------- the study
+def run(mode_name: str, out: Path, log=None, baseline_only: bool = False) -> dict:
+    """The whole study at ``mode_name``'s budgets into ``out``; returns what ran (and the verdict in full mode,
+    when every learner ran: never with ``baseline_only``, which runs step 1 alone)."""
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    mode = load_mode(mode_name)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    base = baseline(mode, out, log)
+    learned, compute = {}, {}
+    for sc_name in ([] if baseline_only else mode.train_scenarios):
+        sc = scenario(sc_name)
+        for learner in mode.learners:
+            for dr in (False, True):
+                for seed in mode.seeds:
+                    name = run_name(learner, dr, seed)
+                    info = train(mode, learner, sc, dr, seed, out / "train" / sc_name / name, log)
+                    compute[(sc_name, name)] = info
+                    vals = evaluate_learner(mode, learner, sc, info, out / "eval" / sc_name / name, log)
+                    learned.setdefault(sc_name, {})[name] = vals
+    text = tables(mode, base, learned, compute)
+    (out / "tables.md").write_text(text)
+    summary = {"mode": mode.name, "wall_s": time.perf_counter() - t0, "scenarios": mode.scenarios,
+               "trained": sorted(f"{s}/{n}" for s, n in compute), "tables": str(out / "tables.md")}
+    if mode.verdict and not baseline_only:
+        summary["verdict"] = verdict(mode, base, learned)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary

@@ -1,0 +1,44 @@
+"""The learning-at-sea study (research/learning_at_sea/README.md) in one command.
+
+    python scripts/learning_at_sea.py --quick --out /tmp/las-quick   every path once at toy budgets; no verdict
+    python scripts/learning_at_sea.py --full --out /tmp/las          the study at research/learning_at_sea/study.toml's
+                                                                     budgets (rerun-safe: finished runs are kept)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "research" / "learning_at_sea"))
+sys.path.insert(0, str(ROOT))
+
+
+def main(argv=None) -> int:
+    """Run the study at the chosen size and print what ran (and, in full mode only, the verdict)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    size = ap.add_mutually_exclusive_group(required=True)
+    size.add_argument("--quick", action="store_true", help="toy budgets, every path once (CI); no verdict")
+    size.add_argument("--full", action="store_true", help="the study's budgets (study.toml [mode.full])")
+    ap.add_argument("--out", required=True, help="output folder (runs, tables.md, summary.json)")
+    ap.add_argument("--baseline-only", action="store_true",
+                    help="run step 1 alone (the classical controllers on every scenario); no verdict")
+    args = ap.parse_args(argv)
+    import study
+
+    summary = study.run("quick" if args.quick else "full", Path(args.out), baseline_only=args.baseline_only)
+    print(f"learning at sea ({summary['mode']}): {len(summary['trained'])} training runs, "
+          f"{summary['wall_s']:.1f} s; tables: {summary['tables']}")
+    if "verdict" in summary:
+        print(json.dumps(summary["verdict"], indent=1))
+    else:
+        print("no verdict: " + ("step 1 alone ran" if args.baseline_only else
+                                "quick mode (toy budgets exercise the paths; they answer nothing)"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
