@@ -1,0 +1,130 @@
+"""The learning-at-sea study scaffold (research/learning_at_sea/): its statistics by hand, the "beats" rule,
+what each learner trains under, the scenarios, and the quick mode end to end (it reaches no verdict)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+HERE = ROOT / "research" / "learning_at_sea"
+
+
+def _load(name, path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod          # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
+
+
+study = _load("learning_at_sea_study", HERE / "study.py")
+
+
+def test_paired_interval_by_hand_and_against_scipy():
+    """d = [1, 2, 3, 4]: mean 2.5, s = sqrt(5/3), se = s / 2, t_0.975(3) = 3.182446305 (tables)."""
+    from scipy import stats
+
+    a, b = np.array([2.0, 4.0, 6.0, 8.0]), np.array([1.0, 2.0, 3.0, 4.0])
+    p = study.paired(a, b)
+    se = math.sqrt(5 / 3) / 2
+    assert p["n"] == 4 and p["mean"] == pytest.approx(2.5, abs=1e-15)
+    assert p["lo"] == pytest.approx(2.5 - 3.182446305 * se, abs=1e-8)
+    assert p["hi"] == pytest.approx(2.5 + 3.182446305 * se, abs=1e-8)
+    ci = stats.ttest_rel(a, b).confidence_interval(0.95)
+    assert (p["lo"], p["hi"]) == pytest.approx((ci.low, ci.high), abs=1e-12)
+    # a diverged ship (NaN) drops out of the pair
+    assert study.paired(np.array([2.0, np.nan, 6.0, 8.0]), b)["n"] == 3
+
+
+def _vals(pos, eff, tv, cost=0.0):
+    n = len(pos)
+    return {"rmse_pos_after": np.asarray(pos, float), "effort_all": np.asarray(eff, float),
+            "tv_all": np.asarray(tv, float), "cost": np.full(n, cost)}
+
+
+def test_beats_rule():
+    """Resolved lower position RMSE on every scenario, effort and TV not resolved higher."""
+    mode = study.load_mode("full")
+    mode.scenarios = ["s1", "s2"]
+    ref = _vals([1.0, 1.1, 0.9, 1.0], [10, 11, 9, 10], [5, 5, 5, 5])
+    base = {s: {"best": ref, "worse": _vals([2, 2, 2, 2], [1, 1, 1, 1], [1, 1, 1, 1], cost=9.0)} for s in ("s1", "s2")}
+    better = _vals([0.5, 0.62, 0.41, 0.5], [10.1, 10.9, 9.1, 9.9], [5.1, 4.9, 5.0, 5.0])
+    worse_effort = _vals([0.5, 0.62, 0.41, 0.5], [12, 13, 11, 12.2], [5, 5, 5, 5])
+    worse_tv = _vals([0.5, 0.62, 0.41, 0.5], [10, 11, 9, 10], [6, 6.1, 6.2, 6])
+    unresolved = _vals([0.5, 1.6, 0.3, 1.4], [10, 11, 9, 10], [5, 5, 5, 5])
+    learned = {"s1": {"a": better, "b": better, "c": worse_effort, "d": worse_tv, "e": better},
+               "s2": {"a": better, "b": unresolved, "c": better, "d": better}}
+    assert study.best_classical(base["s1"]) == "best"
+    assert study.verdict(mode, base, learned) == {"a": True, "b": False, "c": False, "d": False}
+
+
+def test_quick_mode_refuses_a_verdict():
+    mode = study.load_mode("quick")
+    assert not mode.verdict
+    with pytest.raises(RuntimeError, match="no verdict"):
+        study.verdict(mode, {}, {})
+    text = study.tables(mode, {}, {}, {})
+    assert "no verdict is drawn" in text
+
+
+def test_what_each_learner_trains_under():
+    """The true ship's shift is never trained on; PPO/SAC drop sensors (their env refuses them), and PPO/SAC/APG
+    drop actuators and sea (their trainers step ideal actuators in the paper's sea); AC-TDC keeps everything."""
+    shifted, ekf, sea = (study.scenario(n) for n in ("shifted-model", "sensors-ekf", "sea-state"))
+    for learner in ("actdc", "ppo-residual", "sac-direct", "apg-residual"):
+        assert study.training_set(shifted, learner) == []
+    assert study.training_set(ekf, "actdc") == ekf.set == study.training_set(ekf, "apg-direct")
+    assert study.training_set(ekf, "ppo-direct") == []
+    assert study.training_set(sea, "actdc") == sea.set
+    kept = study.training_set(sea, "sac-residual")
+    assert kept == study.training_set(sea, "apg-residual") and kept
+    assert not any(s.startswith(("actuators.", "sea.")) for s in kept)
+
+
+@pytest.mark.parametrize("name", ["cs2-actuators", "sea-state", "sensors-ekf", "shifted-model"])
+def test_scenarios_load(name):
+    from acship.config import load_config
+
+    sc = study.scenario(name)
+    cfg = load_config(sc.base, sc.set)
+    assert sc.name == name and cfg.name
+    if name == "shifted-model":
+        import torch
+
+        from acship.engine.build import build_parts
+
+        plant = build_parts(cfg).plant
+        plant.reset(1, 0)
+        M = plant.params.M[0]      # the paper preset: m = 23.8, m x_g = 1.0115, I_z = 1.76, M_A = diag(2, 10, 1)
+        hand = torch.tensor([[23.8 * 1.2 + 1.4, 0, 0], [0, 23.8 * 1.2 + 7.0, 1.0115 * 1.2],
+                             [0, 1.0115 * 1.2, 1.76 * 1.2 + 0.7]], dtype=torch.float64)
+        torch.testing.assert_close(M, hand, rtol=1e-14, atol=1e-13)
+
+
+@pytest.mark.slow
+def test_quick_run_trains_every_learner_and_reaches_no_verdict(tmp_path, capsys):
+    script = _load("learning_at_sea_script", ROOT / "scripts" / "learning_at_sea.py")
+    assert script.main(["--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "no verdict" in out and "beats" not in out and "True" not in out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert "verdict" not in summary
+    mode = study.load_mode("quick")
+    want = {f"{s}/{study.run_name(lr, dr, seed)}" for s in mode.train_scenarios for lr in mode.learners
+            for dr in (False, True) for seed in mode.seeds}
+    assert set(summary["trained"]) == want and len(want) == 14
+    for run in want:
+        s, name = run.split("/")
+        vals = json.loads((tmp_path / "eval" / s / name / "values.json").read_text())["values"]
+        assert len(vals["rmse_pos_after"]) == mode.ships and all(map(math.isfinite, vals["rmse_pos_after"]))
+    text = (tmp_path / "tables.md").read_text()
+    assert "no verdict is drawn" in text
+    for s in mode.scenarios:
+        assert f"## {s}" in text
