@@ -26,17 +26,20 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="output folder (runs, tables.md, summary.json)")
     ap.add_argument("--baseline-only", action="store_true",
                     help="run step 1 alone (the classical controllers on every scenario); no verdict")
+    ap.add_argument("--learners", nargs="+", help="train only these learners (a partial run; no verdict)")
+    ap.add_argument("--scenarios", nargs="+", help="train only on these scenarios (a partial run; no verdict)")
     args = ap.parse_args(argv)
     import study
 
-    summary = study.run("quick" if args.quick else "full", Path(args.out), baseline_only=args.baseline_only)
+    summary = study.run("quick" if args.quick else "full", Path(args.out), baseline_only=args.baseline_only,
+                        learners=args.learners, train_scenarios=args.scenarios)
     print(f"learning at sea ({summary['mode']}): {len(summary['trained'])} training runs, "
           f"{summary['wall_s']:.1f} s; tables: {summary['tables']}")
     if "verdict" in summary:
         print(json.dumps(summary["verdict"], indent=1))
     else:
-        print("no verdict: " + ("step 1 alone ran" if args.baseline_only else
-                                "quick mode (toy budgets exercise the paths; they answer nothing)"))
+        print("no verdict: " + ("quick mode (toy budgets exercise the paths; they answer nothing)" if args.quick
+                                else "a partial run"))
     return 0
 
 

@@ -75,17 +75,26 @@ def test_quick_mode_refuses_a_verdict():
 
 
 def test_what_each_learner_trains_under():
-    """The true ship's shift is never trained on; PPO/SAC drop sensors (their env refuses them), and PPO/SAC/APG
-    drop actuators and sea (their trainers step ideal actuators in the paper's sea); AC-TDC keeps everything."""
-    shifted, ekf, sea = (study.scenario(n) for n in ("shifted-model", "sensors-ekf", "sea-state"))
+    """The true ship's shift is never trained on; PPO/SAC train on the true state (their env refuses sensors), APG
+    on ideal actuators in the paper's sea (its rollout models neither); AC-TDC in the whole world; randomisation
+    comes last.  Checked on the resolved training configs."""
+    from acship.config import load_config
+
+    def trained(name, learner, dr=False):
+        sc = study.scenario(name)
+        return load_config(sc.base, study.training_set(sc, learner, dr))
+
     for learner in ("actdc", "ppo-residual", "sac-direct", "apg-residual"):
-        assert study.training_set(shifted, learner) == []
-    assert study.training_set(ekf, "actdc") == ekf.set == study.training_set(ekf, "apg-direct")
-    assert study.training_set(ekf, "ppo-direct") == []
-    assert study.training_set(sea, "actdc") == sea.set
-    kept = study.training_set(sea, "sac-residual")
-    assert kept == study.training_set(sea, "apg-residual") and kept
-    assert not any(s.startswith(("actuators.", "sea.")) for s in kept)
+        assert trained("shifted-model", learner).randomise.kind == "none"
+        r = trained("shifted-model", learner, dr=True).randomise
+        assert r.kind == "uniform" and r.params == {}       # the default ranges, not the scenario's shift
+    assert trained("sensors-ekf", "actdc").sensors.enabled and trained("sensors-ekf", "apg-direct").sensors.enabled
+    ppo = trained("sensors-ekf", "ppo-direct")
+    assert not ppo.sensors.enabled and ppo.estimator.kind == "none"
+    assert trained("sea-state", "actdc").sea.kind == "composite" == trained("sea-state", "sac-residual").sea.kind
+    assert trained("sea-state", "sac-residual").actuators.kind == "cybership2"
+    apg = trained("sea-state", "apg-residual")
+    assert apg.sea.kind == "paper" and apg.actuators.kind == "ideal" and apg.path.kind == "line"
 
 
 @pytest.mark.parametrize("name", ["cs2-actuators", "sea-state", "sensors-ekf", "shifted-model"])
@@ -95,6 +104,8 @@ def test_scenarios_load(name):
     sc = study.scenario(name)
     cfg = load_config(sc.base, sc.set)
     assert sc.name == name and cfg.name
+    world = {"cs2-actuators": ("cybership2", "paper"), "sea-state": ("cybership2", "composite")}
+    assert (cfg.actuators.kind, cfg.sea.kind) == world.get(name, ("ideal", "paper"))
     if name == "shifted-model":
         import torch
 
@@ -124,6 +135,12 @@ def test_quick_run_trains_every_learner_and_reaches_no_verdict(tmp_path, capsys)
         s, name = run.split("/")
         vals = json.loads((tmp_path / "eval" / s / name / "values.json").read_text())["values"]
         assert len(vals["rmse_pos_after"]) == mode.ships and all(map(math.isfinite, vals["rmse_pos_after"]))
+    import tomllib
+
+    for name in ("ppo-residual-dr-s0", "apg-direct-nodr-s0", "actdc-dr-s0"):   # evaluated on the scenario's ship
+        cfg = tomllib.loads((tmp_path / "eval" / "shifted-model" / name / "config.toml").read_text())
+        assert cfg["randomise"]["params"]["mass"] == [1.2, 1.2] and cfg["batch"] == mode.ships
+        assert cfg["controller"]["kind"] == {"ppo": "policy", "apg": "apg", "actdc": "actdc"}[name.split("-")[0]]
     text = (tmp_path / "tables.md").read_text()
     assert "no verdict is drawn" in text
     for s in mode.scenarios:

@@ -43,8 +43,9 @@ EVAL_EPISODE = 10_000
 #: the training configs of each learner family (their [rl] / [apg] tables and base cases)
 RL_CONFIG = ROOT / "research" / "learning" / "rl_case1.toml"
 APG_CONFIG = ROOT / "research" / "apg" / "apg_case1.toml"
-ACTDC_PRESET = "case1_actdc"
-DR = ['randomise.kind="uniform"']
+#: AC-TDC on a scenario: its config with the paper's learner (Table 2; D16 own, D17 inverse, the first study's
+#: best AC-TDC configs, research/learning/README.md 4b)
+ACTDC = ['controller.kind="actdc"']
 #: the metrics of the verdict: (key of acship.leaderboard.board.per_ship, label)
 VERDICT_METRICS = (("rmse_pos_after", "position RMSE after t_a (m)"), ("effort_all", "effort"),
                    ("tv_all", "input total variation"))
@@ -94,20 +95,39 @@ def window(mode: Mode) -> list:
     return [f"sim.duration={mode.duration}", f"metrics.t_after={mode.t_after}"]
 
 
-#: the scenario keys a learner's trainer does not model, so that it trains without them (and meets them at
-#: evaluation): the PPO/SAC environment (acship.rl.core.ShipBatch) observes the true state, refuses sensors and
-#: steps ideal actuators in the paper's sea; the APG rollout (acship.apg.rollout) steps ideal actuators in the
-#: paper's sea; AC-TDC trains on the runner, which models everything
-UNMODELLED = {"actdc": (), "ppo": ("sensors.", "estimator.", "actuators.", "sea."),
-              "sac": ("sensors.", "estimator.", "actuators.", "sea."), "apg": ("actuators.", "sea.")}
+#: what a learner's trainer does not model, reset for its training (it meets these at evaluation): the PPO/SAC
+#: environment (acship.rl.core.ShipBatch) observes the true state and refuses sensors; the APG rollout
+#: (acship.apg.rollout) steps ideal actuators in the paper's sea; AC-TDC trains on the runner, which models all
+UNMODELLED = {
+    "actdc": [],
+    "ppo": ["sensors.enabled=false", 'estimator.kind="none"'],
+    "sac": ["sensors.enabled=false", 'estimator.kind="none"'],
+    "apg": ['actuators.kind="ideal"', "actuators.params={}", 'sea.kind="paper"', "sea.params={}"],
+}
+#: the true ship's shift is never trained on: a learner is given the nominal model, and meets the shift
+NOMINAL = ['randomise.kind="none"', "randomise.params={}"]
+DR = ['randomise.kind="uniform"', "randomise.params={}"]
 
 
-def training_set(sc, learner: str) -> list:
-    """The scenario's overrides a learner trains under: all but the true ship's shift (``randomise.*``: the model
-    a learner is given is the nominal one; the shift is what it meets at evaluation) and the keys its trainer
-    does not model (:data:`UNMODELLED`)."""
-    drop = ("randomise.",) + UNMODELLED[learner.split("-")[0]]
-    return [s for s in sc.set if not s.startswith(drop)]
+def training_set(sc, learner: str, dr: bool = False) -> list:
+    """The overrides a learner trains under, after the scenario's own: the shift reset (:data:`NOMINAL`), what
+    its trainer does not model reset (:data:`UNMODELLED`), and with ``dr`` the default randomisation."""
+    return [*sc.set, *NOMINAL, *UNMODELLED[learner.split("-")[0]], *(DR if dr else [])]
+
+
+def learning_config(sc, learner: str, folder: Path) -> Path:
+    """The training config file of a PPO/SAC or APG learner on a scenario: ``base =`` the scenario's config and
+    the ``[rl]`` / ``[apg]`` table of research/learning/rl_case1.toml / research/apg/apg_case1.toml."""
+    import tomli_w
+
+    src = APG_CONFIG if learner.startswith("apg") else RL_CONFIG
+    table = "apg" if learner.startswith("apg") else "rl"
+    data = {"base": str(Path(sc.base).resolve()), "name": f"{sc.name}-{learner}",
+            table: tomllib.loads(src.read_text())[table]}
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{sc.name}-{table}.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
 
 
 def run_name(learner: str, dr: bool, seed: int) -> str:
@@ -156,6 +176,9 @@ def evaluate(cfg, folder: Path, log, controller=None) -> dict:
     wall = time.perf_counter() - t0
     vals = per_ship(res)
     folder.mkdir(parents=True, exist_ok=True)
+    from acship.config.load import config_to_toml
+
+    (folder / "config.toml").write_text(config_to_toml(cfg))
     f.write_text(json.dumps({"wall_s": wall, "ship_steps": cfg.batch * cfg.steps,
                              "values": {k: np.asarray(v, dtype=float).tolist() for k, v in vals.items()}}))
     log(f"evaluated {folder.relative_to(folder.parents[2])}: {wall:.1f} s")
@@ -167,12 +190,13 @@ def train(mode: Mode, learner: str, sc, dr: bool, seed: int, folder: Path, log) 
     done = folder / "study_train.json"
     if done.exists():
         return json.loads(done.read_text())
-    sets = [*training_set(sc, learner), *window(mode), *(DR if dr else [])]
+    sets = [*training_set(sc, learner, dr), *window(mode)]
     t0 = time.perf_counter()
     if learner == "actdc":
         from acship.cli import main
 
-        argv = ["train", sc.base.replace("case1_tdc", ACTDC_PRESET), "--episodes", str(mode.actdc_episodes),
+        sets = [*ACTDC, *sets]
+        argv = ["train", sc.base, "--episodes", str(mode.actdc_episodes),
                 "--out", str(folder), "--no-progress", "--force", "--set", f"batch={mode.actdc_ships}",
                 "--set", f"seed={seed}"]
         for s in sets:
@@ -186,14 +210,16 @@ def train(mode: Mode, learner: str, sc, dr: bool, seed: int, folder: Path, log) 
 
         algo, kind = learner.split("-")
         n = mode.rl_steps[algo]
-        rl_train(RL_CONFIG, folder, algo=algo, mode=kind, steps=n, envs=mode.rl_envs[algo], seed=seed,
+        config = learning_config(sc, learner, folder.parent / "configs")
+        rl_train(config, folder, algo=algo, mode=kind, steps=n, envs=mode.rl_envs[algo], seed=seed,
                  overrides=[*sets, *mode.rl_set], force=True, progress=False)
         steps, policy = n, str(folder / "policy.toml")
     elif learner.startswith("apg"):
         from acship.apg.train import train as apg_train
 
         kind = learner.split("-")[1]
-        apg_train(APG_CONFIG, folder, iterations=mode.apg_iterations, seed=seed, force=True,
+        config = learning_config(sc, learner, folder.parent / "configs")
+        apg_train(config, folder, iterations=mode.apg_iterations, seed=seed, force=True,
                   overrides=[*sets, f'apg.env.mode="{kind}"', *mode.apg_set])
         cfg_apg = tomllib.loads((folder / "config.toml").read_text())
         steps = mode.apg_iterations * int(cfg_apg["apg"]["ships"]) * _steps(mode)
@@ -217,10 +243,16 @@ def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log
 
     over = [*sc.set, *window(mode), "record.trajectories=false"]
     if learner == "actdc":
-        cfg = acship.load_config(sc.base.replace("case1_tdc", ACTDC_PRESET), over, batch=mode.ships, seed=EVAL_SEED)
+        cfg = acship.load_config(sc.base, [*ACTDC, *over], batch=mode.ships, seed=EVAL_SEED)
         ctl = controller_from_checkpoint(cfg, load_checkpoint(info["policy"]), frozen=True)
         return evaluate(cfg, folder, log, controller=ctl)
-    cfg = acship.load_config(info["policy"], over, batch=mode.ships, seed=EVAL_SEED)
+    # the scenario's own config (its whole world, the shift included) with the trained policy as its controller:
+    # never the training config, which has the trainer's resets and the randomisation
+    from acship.config.load import load_raw
+
+    raw = load_raw(sc.base)
+    raw["controller"] = load_raw(info["policy"])["controller"]
+    cfg = acship.load_config(raw, over, batch=mode.ships, seed=EVAL_SEED)
     return evaluate(cfg, folder, log)
 
 
@@ -313,11 +345,21 @@ def verdict(mode: Mode, base: dict, learned: dict) -> dict:
 
 
 # --------------------------------------------------------------------------- the study
-def run(mode_name: str, out: Path, log=None, baseline_only: bool = False) -> dict:
-    """The whole study at ``mode_name``'s budgets into ``out``; returns what ran (and the verdict in full mode,
-    when every learner ran: never with ``baseline_only``, which runs step 1 alone)."""
+def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learners=None, train_scenarios=None) -> dict:
+    """The study at ``mode_name``'s budgets into ``out``; returns what ran, and the verdict in full mode when the
+    whole plan ran.  ``baseline_only`` runs step 1 alone; ``learners`` / ``train_scenarios`` restrict step 2 to
+    those (a partial run: its tables, never a verdict)."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     mode = load_mode(mode_name)
+    partial = baseline_only or learners is not None or train_scenarios is not None
+    for given, allowed, what in ((learners, mode.learners, "learner"), (train_scenarios, mode.train_scenarios,
+                                                                         "scenario")):
+        bad = [x for x in (given or []) if x not in allowed]
+        if bad:
+            raise SystemExit(f"--{what}s: {bad[0]!r} is not a {what} of mode {mode.name!r}; allowed: "
+                             f"{', '.join(allowed)}")
+    mode.learners = list(learners) if learners is not None else mode.learners
+    mode.train_scenarios = list(train_scenarios) if train_scenarios is not None else mode.train_scenarios
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     base = baseline(mode, out, log)
@@ -333,10 +375,15 @@ def run(mode_name: str, out: Path, log=None, baseline_only: bool = False) -> dic
                     vals = evaluate_learner(mode, learner, sc, info, out / "eval" / sc_name / name, log)
                     learned.setdefault(sc_name, {})[name] = vals
     text = tables(mode, base, learned, compute)
+    if partial and mode.verdict:
+        text = text.replace("\n\n", "\n\n**A partial run (" + ("the baseline alone" if baseline_only else
+                            f"learners {', '.join(mode.learners)} on {', '.join(mode.train_scenarios)}")
+                            + "): no verdict is drawn from it.**\n\n", 1)
     (out / "tables.md").write_text(text)
     summary = {"mode": mode.name, "wall_s": time.perf_counter() - t0, "scenarios": mode.scenarios,
                "trained": sorted(f"{s}/{n}" for s, n in compute), "tables": str(out / "tables.md")}
-    if mode.verdict and not baseline_only:
+    summary["partial"] = partial
+    if mode.verdict and not partial:
         summary["verdict"] = verdict(mode, base, learned)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
