@@ -143,7 +143,7 @@ def baseline(mode: Mode, out: Path, log) -> dict:
     from acship.leaderboard.spec import load_entries
 
     entries = [e for e in load_entries(ROOT / "research" / "leaderboard" / "entries.toml")
-               if e.name in mode.baseline_entries]
+               if not mode.baseline_entries or e.name in mode.baseline_entries]
     res = {}
     for sc_name in mode.scenarios:
         sc = scenario(sc_name)
