@@ -310,3 +310,30 @@ def test_actuator_lag_factor_equals_the_limits_actuator_with_scaled_time_constan
     # drawn per ship: two ships of a range get two lags
     d = Simulation(cfg_of([*act, "actuators.params.time_constant=[0.3, 0.4, 0.5]", *UNIFORM], batch=2)).run()
     assert not np.allclose(d.arrays["tau_applied"][:, 0], d.arrays["tau_applied"][:, 1], atol=1e-6)
+
+
+def test_auto_engine_runs_a_randomised_config_eagerly():
+    """The kernel has one ship model for the batch: engine = 'auto' gives the eager engine, naming why."""
+    from acship.engine.backend import choose_backend
+
+    cfg = load_config(CASE1, [*UNIFORM, 'engine="auto"'])
+    b = choose_backend(cfg)
+    assert b.name == "eager" and "randomise.kind = 'uniform'" in b.why
+
+
+def test_gym_batch_gives_each_ship_its_own_actuator_lag():
+    """The Gymnasium batch with the limits actuator: its ZOH coefficients are per ship, a = exp(-h / (T s_T,b))."""
+    pytest.importorskip("gymnasium")
+    from acship.rl.core import ShipBatch
+    from acship.rl.options import EnvOptions
+
+    cfg = cfg_of([*UNIFORM, 'actuators.kind="limits"', "actuators.params.time_constant=[0.3, 0.4, 0.0]"])
+    core = ShipBatch(cfg, EnvOptions.from_dict({}), 3)
+    core.reset(np.ones(3, bool), np.array([5, 6, 7]), np.zeros(3, np.int64))
+    a, g = core.actuator._coefficients(0.02, core.eta)
+    s = torch.stack([UniformRandomisation({}).factors(draw_uniforms(seed, 1)).time_constant[0] for seed in (5, 6, 7)])
+    T = torch.tensor([0.3, 0.4, 0.0], dtype=torch.float64) * s
+    want = torch.where(T > 0, torch.exp(-0.02 / T.clamp(min=1e-300)), torch.zeros_like(T))
+    torch.testing.assert_close(a, want, rtol=1e-14, atol=0)
+    assert float(a[:, 2].abs().max()) == 0.0 and float(g[:, 2].abs().max()) == 0.0   # T = 0: no lag
+    assert len({float(x) for x in a[:, 0]}) == 3
