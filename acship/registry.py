@@ -84,13 +84,15 @@ class Registry:
                               + ", ".join(repr(k) for k in self._items)) from None
 
     def names(self) -> tuple[str, ...]:
-        """Every allowed name, the lazily registered ones included."""
-        return tuple(self._items) + tuple(n for n in self._lazy if n not in self._items)
+        """Every allowed name, the lazily registered ones included (last, in the order they were named, whether
+        imported yet or not: the order does not depend on what ran before)."""
+        return tuple(n for n in self._items if n not in self._lazy) + tuple(self._lazy)
 
     def builtin_names(self) -> tuple[str, ...]:
         """The names acship itself registers (not a plugin's): what the generated docs list."""
-        return (tuple(n for n, c in self._items.items() if getattr(c, "__module__", "").startswith("acship."))
-                + tuple(n for n, m in self._lazy.items() if n not in self._items and m.startswith("acship.")))
+        return (tuple(n for n, c in self._items.items()
+                      if n not in self._lazy and getattr(c, "__module__", "").startswith("acship."))
+                + tuple(n for n, m in self._lazy.items() if m.startswith("acship.")))
 
     def __contains__(self, name) -> bool:
         return name in self._items or name in self._lazy
