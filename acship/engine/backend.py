@@ -72,6 +72,9 @@ def kernel_applies(cfg) -> tuple[bool, str]:
     else (False, why).  Static: it does not build the kernel."""
     from .fused_backend import fused_supported
 
+    if cfg.randomise.kind != "none":
+        return False, (f"randomise.kind = {cfg.randomise.kind!r} gives every ship its own plant parameters; "
+                       "the kernel has one ship model for the batch")
     ok, why = kernel_supports(cfg)
     if not ok:
         return False, why

@@ -26,6 +26,7 @@ from ..plant.actuators import ACTUATORS, Actuator
 from ..plant.cybership2 import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import Path, build_path
+from ..plant.randomise import randomised, randomised_plant
 from ..plant.sea import SEA_MODELS, SeaModel
 from ..plant.vessels import VESSELS, require_full_actuation
 
@@ -104,13 +105,16 @@ def build_parts(cfg, controller: Controller | None = None, observer: Observer | 
     device = resolve_device(cfg.device)
     params = ShipParams.from_config(cfg.plant, dtype, device)
     plant = CyberShip2(params, cfg.disturbance.frame, cfg.sim.substeps)
+    actuator = build_actuator(cfg)
+    if randomised(cfg):   # per-ship parameters, drawn as each episode starts (docs/RANDOMISATION.md)
+        plant = randomised_plant(cfg, params, actuator)
     path = build_path(cfg.path)
     if controller is None:
         controller = build_controller(cfg, params, cfg.seed)
     if observer is None:
         observer = build_observer(cfg, params)
     return Parts(params, plant, disturbance or Disturbance, path, controller, observer, dtype, device,
-                 build_actuator(cfg), build_sea(cfg))
+                 actuator, build_sea(cfg))
 
 
 #: the vessels the closed-loop engine steps (CyberShip II's plant of eq. 1, D1-D6)

@@ -87,6 +87,8 @@ class Runner:
         nu = torch.tensor(cfg.initial.nu0, dtype=dt, device=dev).expand(B, 3).clone()
         eta = eta.clone()
         self.controller.reset(B, dt, dev, self.episode)
+        if hasattr(self.plant, "reset"):   # a plant drawn per ship and episode (acship.plant.randomise)
+            self.plant.reset(B, cfg.seed, self.episode)
         self.observer.reset(eta, nu, self.episode)
         world = {}
         if self.actuator is not None:

@@ -29,6 +29,7 @@ from ..estimation.base import TruthObserver
 from ..plant import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
 from ..plant.paths import build_path
+from ..plant.randomise import randomised, randomised_plant
 from ..plant.sea.base import PerShipSea
 from .obs import input_from_action, observation, residual_gain, stage_cost
 from .options import EnvOptions
@@ -61,6 +62,8 @@ class ShipBatch:
         dt, dev, B = self.dtype, self.device, batch
         self.params = ShipParams.from_config(cfg.plant, dt, dev)
         self.plant = CyberShip2(self.params, cfg.disturbance.frame, cfg.sim.substeps)
+        if randomised(cfg):   # per-ship parameters, redrawn at each ship's reset (docs/RANDOMISATION.md)
+            self.plant = randomised_plant(cfg, self.params)
         t = torch.arange(self.T + 1, dtype=torch.float64) * self.h   # as Simulation.reference
         self.eta_d, self.eta_d_dot, self.eta_d_ddot = (x.to(dev, dt) for x in build_path(cfg.path).evaluate(t))
         c = cfg.controller
@@ -77,6 +80,8 @@ class ShipBatch:
         if self.actuator is not None:
             self.actuator.reset(B, dt, dev)
         self.sea = PerShipSea(sea, B, self.T, self.h, dt, dev) if sea is not None else None
+        if self.actuator is not None and hasattr(self.plant, "attach_actuator"):
+            self.plant.attach_actuator(self.actuator)   # per-ship lag time constants (docs/RANDOMISATION.md)
         self.loop = ClosedLoop(self.plant, self._input, TruthObserver(), self.dist, self.h,
                                divergence_bounds(cfg.sim.position_bound, cfg.sim.velocity_bound, dt, dev),
                                self.actuator, self.sea)
@@ -111,6 +116,8 @@ class ShipBatch:
             self.noise[:, i] = self.dist.draw(int(seeds[i]), 1, int(episodes[i]))[:, 0]
             if self.sea is not None:
                 self.sea.reset_ship(int(i), int(seeds[i]), int(episodes[i]))
+        if hasattr(self.plant, "redraw"):   # ship i's plant as a one-ship run with seed s_i in episode n
+            self.plant.redraw(mask, seeds, episodes)
         m = torch.from_numpy(np.asarray(mask, dtype=bool)).to(self.device)
         if self.actuator is not None:
             self.actuator.reset_ships(m, self.B, self.dtype, self.device)
