@@ -86,3 +86,67 @@ def test_unknown_entry_and_missing_tuned_folder(tmp_path, capsys):
     p.write_text('[[entry]]\nname = "t"\nkind = "tdc"\n[entry.tuned]\ncase1 = "no/such/folder"\n')
     assert main(["leaderboard", "case1", "--entries", str(p), "--out", str(out), "-q"]) == 2
     assert "holds no tuning.json" in capsys.readouterr().err and not out.exists()
+
+
+def test_rank_in_position_rmse_beside_the_cost_rank():
+    """An entry that is more accurate but chatters: first in position RMSE, not first in cost."""
+    runs = _runs(A=[1.0, 2.0, 3.0, 4.0], B=[2.0, 3.0, 4.0, 5.0])
+    runs["B"]["values"]["rmse_pos_after"] = np.asarray([0.5, 1.5, 2.5, 3.5])   # B - A = -0.5 on every ship
+    r = {row["name"]: row for row in rank(runs)["rows"]}
+    assert (r["A"]["rank"], r["B"]["rank"]) == (1, 2)
+    assert (r["A"]["rank_pos"], r["B"]["rank_pos"]) == (2, 1)
+
+
+def _actdc_checkpoint(tmp_path, ships):
+    """A checkpoint (acship train's format) holding the initial weights an AC-TDC entry draws on seed 1000."""
+    import torch
+
+    import acship
+    from acship.control.base import build_controller
+    from acship.training import episodes as ep
+
+    cfg = acship.load_config("case1_actdc", batch=ships, seed=1000)
+    c = build_controller(cfg, seed=cfg.seed)
+    c.reset(cfg.batch, torch.float64, torch.device("cpu"))
+    path = tmp_path / "init.pt"
+    ep.save_checkpoint(path, cfg, c, 0, {})
+    return path
+
+
+def test_an_entry_with_starting_weights_runs_from_its_checkpoint(tmp_path):
+    """Starting weights equal to the initial ones give the fresh entry's numbers exactly (same seed, episode and
+    online learning); weights scaled by 3 give other numbers (the checkpoint is what the run starts from)."""
+    ck = _actdc_checkpoint(tmp_path, 3)
+    state = np.load(ck.with_suffix(".npz"))
+    big = tmp_path / "big.npz"
+    np.savez(big, **{k: (3.0 * state[k] if k.startswith("W_") else state[k]) for k in state.files})
+    p = tmp_path / "e.toml"
+    p.write_text('[[entry]]\nname = "fresh"\nkind = "actdc"\n\n'
+                 f'[[entry]]\nname = "same"\nkind = "actdc"\n[entry.weights]\ncase1 = "{ck}"\n\n'
+                 f'[[entry]]\nname = "big"\nkind = "actdc"\n[entry.weights]\ncase1 = "{big}"\n')
+    out = tmp_path / "lb"
+    assert main(["leaderboard", "case1", "--entries", str(p), "--ships", "3", "--out", str(out), "-q"]) == 0
+    rows = list(csv.DictReader(open(out / "case1" / "per_ship.csv")))
+    v = {n: np.array([float(r["rmse_pos_after"]) for r in rows if r["controller"] == n])
+         for n in ("fresh", "same", "big")}
+    np.testing.assert_array_equal(v["same"], v["fresh"])
+    assert np.abs(v["big"] - v["fresh"]).max() > 1e-6
+    table = (out / "case1" / "table.md").read_text()
+    assert "| same (trained) |" in table
+    assert "fresh (untuned)" in table
+
+
+def test_entry_weights_and_keys_bad_input(tmp_path, capsys):
+    out = tmp_path / "lb"
+    p = tmp_path / "e.toml"
+    p.write_text('[[entry]]\nname = "t"\nkind = "actdc"\n[entry.weights]\ncase1 = "no/such.pt"\n')
+    assert main(["leaderboard", "case1", "--entries", str(p), "--out", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "entry 't': weights.case1 = 'no/such.pt' does not exist" in err and len(err.strip().splitlines()) == 1
+    p.write_text('[[entry]]\nname = "t"\nkind = "tdc"\nweight = 1\n')
+    assert main(["leaderboard", "case1", "--entries", str(p), "--out", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown key 'weight'" in err and "case_set" in err and not out.exists()
+    p.write_text('[[entry]]\nname = "t"\nkind = "tdc"\n[entry.case_set]\ncase1 = "controller.kp=1"\n')
+    assert main(["leaderboard", "case1", "--entries", str(p), "--out", str(out), "-q"]) == 2
+    assert "case_set.case1: expected a list of strings" in capsys.readouterr().err and not out.exists()

@@ -69,8 +69,9 @@ def cmd_leaderboard(args) -> int:
         figure(s, board, d / "figure.png")
         md.append(table + f"\n![{s.name}]({s.name}/figure.png)\n")
         summary[s.name] = {"best": board["best"], "wall_s": time.perf_counter() - ts,
-                           "rows": [{k: r[k] for k in ("name", "kind", "rank", "tuned", "diverged", "summary",
-                                                        "diff_to_best", "diff_pos_to_best")} for r in board["rows"]]}
+                           "rows": [{k: r[k] for k in ("name", "kind", "rank", "rank_pos", "tuned", "status",
+                                                        "diverged", "summary", "diff_to_best",
+                                                        "diff_pos_to_best", "wall_s")} for r in board["rows"]]}
     wall = time.perf_counter() - t0
     cmd = "acship leaderboard " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["leaderboard"] else ""
     head = (f"# Leaderboard\n\nCommand: `{cmd}`\n\nCompute: {wall:.0f} s for {len(scenarios)} scenarios x "

@@ -1,7 +1,8 @@
 """Score every entry on every scenario on held-out ships, paired, and write the tables.
 
 Each (scenario, entry) is one batched episode of ``ships`` ships on seed :data:`EVAL_SEED` through
-the public API.  Every random stream is drawn per (seed, stream, episode, ship) (D8,
+the public API (a trained learner: :func:`acship.training.episodes.run_episode`).  Every random
+stream is drawn per (seed, stream, episode, ship) (D8,
 :mod:`acship.seeding`), so ship b meets the same disturbance and sensor noise under every
 controller: common random numbers, and each comparison is paired per ship
 (:func:`acship.analysis.tables.paired_difference`).
@@ -14,7 +15,12 @@ and the solve time per control step (the batched run's wall time / steps, one va
 The cost is the default tuning cost (:data:`acship.tuning.DEFAULT_COST`: position RMSE after
 t_a + 1e-6 effort + 1e-4 total variation), the quantity every entry was tuned for.  The rank of an
 entry is 1 + the number of entries whose paired cost difference to it is resolved lower (95 %
-interval excluding 0): unresolved differences share a rank.
+interval excluding 0): unresolved differences share a rank.  Beside it, the same resolved-only rank in
+position RMSE alone, with the input total variation in its own column, so that an entry that buys
+accuracy with input chatter shows as first in RMSE and not in cost.
+
+An entry with starting weights (a learner trained by ``acship train``) runs from that checkpoint,
+learning online through the episode, on the same seed and episode as every other entry.
 """
 
 from __future__ import annotations
@@ -47,15 +53,37 @@ POS_METRIC = "rmse_pos_after"
 
 def build_config(scenario, entry, ships: int, seed: int = EVAL_SEED):
     """The run config of an entry on a scenario: base, scenario overrides, entry kind and overrides,
-    then its tuned overrides for the scenario's case; returns (cfg, tuned)."""
+    then its tuned overrides and its per-case overrides for the scenario's case; returns (cfg, status),
+    status 'tuned', 'trained' or 'untuned' (:meth:`acship.leaderboard.spec.Entry.status`)."""
     from ..config import load_config
     from ..rl import policy as _policy  # noqa: F401  (registers controller.kind = "policy": an RL residual)
 
-    tuned_set, tuned = entry.tuned_overrides(scenario.tuned_on)
-    over = [*scenario.set, f'controller.kind="{entry.kind}"', *entry.set, *tuned_set, "record.trajectories=false"]
+    case = scenario.tuned_on
+    tuned_set, _ = entry.tuned_overrides(case)
+    over = [*scenario.set, f'controller.kind="{entry.kind}"', *entry.set, *tuned_set,
+            *entry.case_set.get(case, []), "record.trajectories=false"]
     cfg = load_config(scenario.base, over, plugins=entry.plugins or None, batch=ships, seed=seed)
     cfg.name = f"{scenario.name}-{entry.name}"
-    return cfg, tuned
+    entry.start_weights(case)          # a missing checkpoint is refused before anything runs
+    return cfg, entry.status(case)
+
+
+def run_entry(scenario, entry, cfg):
+    """One batched episode of ``cfg`` (seed EVAL_SEED, episode 0, as every other entry): through the public
+    API, or, for an entry with starting weights, a learning controller built from that checkpoint and run
+    learning online (the paper's setting) by :func:`acship.training.episodes.run_episode`."""
+    from ..engine.runner import simulate
+
+    ck = entry.start_weights(scenario.tuned_on)
+    if ck is None:
+        return simulate(cfg)
+    from ..config.load import validate_config
+    from ..training import episodes as ep
+
+    cfg = validate_config(cfg)
+    ep.require_learning_controller(cfg, f"entry {entry.name!r}: weights")
+    controller = ep.controller_from_checkpoint(cfg, ep.load_checkpoint(ck), frozen=False)
+    return ep.run_episode(cfg, controller, episode=0, learning=True)
 
 
 def per_ship(result) -> dict:
@@ -97,13 +125,11 @@ def score(scenario, entries, ships: int, progress=None) -> dict:
     """Run every entry on one scenario; returns {"rows": [...], "per_ship": {entry: {metric: (B,)}}}."""
     runs = {}
     for entry in entries:
-        cfg, tuned = build_config(scenario, entry, ships)
-        from ..engine.runner import simulate
-
+        cfg, status = build_config(scenario, entry, ships)
         t0 = time.perf_counter()
-        res = simulate(cfg)
-        runs[entry.name] = {"values": per_ship(res), "tuned": tuned, "diverged": len(res.diverged),
-                            "wall_s": time.perf_counter() - t0, "kind": entry.kind}
+        res = run_entry(scenario, entry, cfg)
+        runs[entry.name] = {"values": per_ship(res), "tuned": status == "tuned", "status": status,
+                            "diverged": len(res.diverged), "wall_s": time.perf_counter() - t0, "kind": entry.kind}
         if progress:
             progress(f"{scenario.name}: {entry.name} ({runs[entry.name]['wall_s']:.1f} s)")
     return rank(runs)
@@ -119,19 +145,21 @@ def rank(runs: dict) -> dict:
     rows = []
     for n in names:
         v = runs[n]["values"]
-        better = 0
+        better = {RANK_METRIC: 0, POS_METRIC: 0}
         for o in names:
             if o == n:
                 continue
-            d = paired_difference(v[RANK_METRIC], runs[o]["values"][RANK_METRIC])
-            if verdict(d) == "higher":      # n - o resolved > 0: o is resolved better
-                better += 1
+            for m in better:
+                if verdict(paired_difference(v[m], runs[o]["values"][m])) == "higher":   # n - o resolved > 0
+                    better[m] += 1
         diff = (paired_difference(v[RANK_METRIC], runs[best]["values"][RANK_METRIC])
                 if best is not None and n != best else None)
         diff_pos = (paired_difference(v[POS_METRIC], runs[best]["values"][POS_METRIC])
                     if best is not None and n != best else None)
-        rows.append({"name": n, "kind": runs[n]["kind"], "tuned": runs[n]["tuned"],
-                     "diverged": runs[n]["diverged"], "rank": 1 + better,
+        status = runs[n].get("status", "tuned" if runs[n]["tuned"] else "untuned")
+        rows.append({"name": n, "kind": runs[n]["kind"], "tuned": runs[n]["tuned"], "status": status,
+                     "diverged": runs[n]["diverged"], "rank": 1 + better[RANK_METRIC],
+                     "rank_pos": 1 + better[POS_METRIC],
                      "summary": {m: summarize(v[m]) for m, _, _ in METRICS},
                      "diff_to_best": diff, "diff_pos_to_best": diff_pos, "wall_s": runs[n].get("wall_s", float("nan"))})
     rows.sort(key=lambda r: (r["rank"], r["summary"][RANK_METRIC]["mean"]
@@ -151,22 +179,37 @@ def _ci(s: dict) -> str:
     return f"{_f(s['mean'])} [{_f(s['ci_low'])}, {_f(s['ci_high'])}]"
 
 
+def cost_text(weights: dict | None = None) -> str:
+    """The cost as a formula, from its weights (default: :data:`acship.tuning.space.DEFAULT_COST`)."""
+    from ..tuning.space import DEFAULT_COST
+
+    names = {"rmse_pos_after": "position RMSE after t_a", "effort_all": "effort", "tv_all": "total variation"}
+    parts = [(f"{w:g} " if w != 1 else "") + names.get(m, m) for m, w in (weights or DEFAULT_COST).items()]
+    return " + ".join(parts)
+
+
+#: how an entry's status shows after its name
+STATUS_LABEL = {"tuned": "", "trained": " (trained)", "untuned": " (untuned)"}
+
+
 def markdown(scenario, board: dict, ships: int) -> str:
     """The scenario's table: one row an entry, each metric mean [95 % interval], the paired
-    difference to the best on the rank metric, the resolved-only rank."""
+    difference to the best on the rank metric, the resolved-only ranks in cost and in position RMSE."""
     head = ["rank", "controller", *(f"{lab} ({u})" for _, lab, u in METRICS),
-            "diff. to best: cost", "diff. to best: position RMSE (m)", "diverged"]
+            "diff. to best: cost", "diff. to best: position RMSE (m)", "rank in position RMSE", "diverged"]
     lines = [f"### {scenario.name}", "", scenario.description, "",
              f"{ships} held-out ships, seed {EVAL_SEED}; mean [95 % interval]; t_a = metrics.t_after; cost = "
-             "position RMSE after t_a + 1e-6 effort + 1e-4 total variation (the tuning cost, docs/TUNING.md); "
-             "rank = 1 + the entries resolved lower in cost; diff. = entry - best, paired per ship.", "",
+             f"{cost_text()} (the tuning cost, docs/TUNING.md); "
+             "rank = 1 + the entries resolved lower in cost (rank in position RMSE: the same in position RMSE "
+             "alone); diff. = entry - best, paired per ship.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in board["rows"]:
         dtxt = ["(best)" if d is None else f"{_ci(d)} {verdict(d)}"
                 for d in (r["diff_to_best"], r["diff_pos_to_best"])]
-        name = r["name"] + ("" if r["tuned"] else " (untuned)")
+        status = r.get("status", "tuned" if r["tuned"] else "untuned")
+        name = r["name"] + STATUS_LABEL[status]
         cells = [str(r["rank"]), name, *(_ci(r["summary"][m]) for m, _, _ in METRICS), *dtxt,
-                 f"{r['diverged']}/{ships}"]
+                 str(r["rank_pos"]), f"{r['diverged']}/{ships}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -18,8 +18,16 @@ An entries file holds ``[[entry]]`` tables::
     [entry.tuned]                # tuned_on -> a folder written by acship tune (its tuning.json)
     case1 = "research/leaderboard/tuned/tdc-case1"
 
-An entry with no tuned folder for a scenario's ``tuned_on`` runs at its defaults and is flagged
-untuned in the table.
+A learner trained per case names what its training wrote, by case, instead of (or beside) a tuned
+folder::
+
+    [entry.weights]              # tuned_on -> a checkpoint of acship train (.pt or its .npz twin):
+    case1 = "research/leaderboard/trained/actdc-case1/final.pt"    # the learning controller starts from it
+    [entry.case_set]             # tuned_on -> overrides applied after the tuned ones
+    case1 = ['controller.params.checkpoint="research/leaderboard/trained/ppo-case1/model_final.zip"']
+
+An entry is flagged in the table by what it holds for a scenario's ``tuned_on``: *tuned* (a tuned
+folder), *trained* (weights or per-case overrides, and no tuned folder), else *untuned* (its defaults).
 """
 
 from __future__ import annotations
@@ -34,6 +42,8 @@ from ..errors import ConfigError
 from ..tuning.space import EVAL_SEED  # noqa: F401  (re-exported: the held-out seed no tuner may use)
 
 SCENARIO_DIR = Path("research/leaderboard/scenarios")
+#: the keys of an [[entry]] table (module docstring)
+ENTRY_KEYS = ("name", "kind", "set", "plugins", "tuned", "weights", "case_set")
 
 
 @dataclass
@@ -57,6 +67,8 @@ class Entry:
     set: list = field(default_factory=list)
     plugins: list = field(default_factory=list)
     tuned: dict = field(default_factory=dict)
+    weights: dict = field(default_factory=dict)
+    case_set: dict = field(default_factory=dict)
 
     def tuned_overrides(self, case: str) -> tuple[list, bool]:
         """(the overrides of the tuned folder for ``case``, whether it was tuned)."""
@@ -68,6 +80,22 @@ class Entry:
             raise ConfigError(f"entry {self.name!r}: tuned.{case} = {folder!r} holds no tuning.json "
                               "(write one with acship tune)")
         return list(json.loads(path.read_text())["overrides"]), True
+
+    def status(self, case: str) -> str:
+        """'tuned', 'trained' or 'untuned' on a scenario tuned on ``case`` (module docstring)."""
+        if case in self.tuned:
+            return "tuned"
+        return "trained" if case in self.weights or case in self.case_set else "untuned"
+
+    def start_weights(self, case: str) -> Path | None:
+        """The checkpoint a learning controller starts from on ``case``, checked to exist; None if none."""
+        ck = self.weights.get(case)
+        if ck is None:
+            return None
+        if not Path(ck).is_file():
+            raise ConfigError(f"entry {self.name!r}: weights.{case} = {ck!r} does not exist "
+                              "(write it with acship train)")
+        return Path(ck)
 
 
 def _strings(where: str, v) -> list:
@@ -126,8 +154,8 @@ def load_entries(path: str | Path) -> list[Entry]:
     for i, r in enumerate(rows):
         where = f"{path}: entry[{i}]"
         for k in r:
-            if k not in ("name", "kind", "set", "plugins", "tuned"):
-                raise ConfigError(f"{where}: unknown key {k!r}; allowed: kind, name, plugins, set, tuned")
+            if k not in ENTRY_KEYS:
+                raise ConfigError(f"{where}: unknown key {k!r}; allowed: {', '.join(sorted(ENTRY_KEYS))}")
         if not isinstance(r.get("name"), str) or not isinstance(r.get("kind"), str):
             raise ConfigError(f"{where}: name and kind must be strings")
         if r["name"] in seen:
@@ -136,6 +164,13 @@ def load_entries(path: str | Path) -> list[Entry]:
         tuned = r.get("tuned", {})
         if not isinstance(tuned, dict) or not all(isinstance(v, str) for v in tuned.values()):
             raise ConfigError(f"{where}: tuned: expected a table of case = folder")
+        weights = r.get("weights", {})
+        if not isinstance(weights, dict) or not all(isinstance(v, str) for v in weights.values()):
+            raise ConfigError(f"{where}: weights: expected a table of case = checkpoint file")
+        case_set = r.get("case_set", {})
+        if not isinstance(case_set, dict):
+            raise ConfigError(f"{where}: case_set: expected a table of case = list of overrides")
+        case_set = {c: _strings(f"{where}.case_set.{c}", v) for c, v in case_set.items()}
         out.append(Entry(r["name"], r["kind"], _strings(f"{where}.set", r.get("set", [])),
-                         _strings(f"{where}.plugins", r.get("plugins", [])), dict(tuned)))
+                         _strings(f"{where}.plugins", r.get("plugins", [])), dict(tuned), dict(weights), case_set))
     return out
