@@ -34,7 +34,7 @@ from ..errors import ConfigError
 from .space import Space, apply_values, current_value
 
 #: controller.kind -> (attribute holding a list of gain tensors, the names of its elements)
-GAIN_SLOTS = {"pid_ff": ("gains", ("kp", "ki", "kd", "mff"))}
+GAIN_SLOTS = {"pid_ff": ("gains", ("kp", "ki", "kd", "mff")), "pid": ("gains", ("kp", "ki", "kd", "mff"))}
 
 _SUPPORTED = {f"rmse_{a}_{w}" for a in ("x", "y", "psi", "pos") for w in ("all", "after")} | {
     f"{m}_{w}" for m in ("effort", "tv") for w in ("all", "after")}
