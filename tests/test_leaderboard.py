@@ -150,3 +150,20 @@ def test_entry_weights_and_keys_bad_input(tmp_path, capsys):
     p.write_text('[[entry]]\nname = "t"\nkind = "tdc"\n[entry.case_set]\ncase1 = "controller.kp=1"\n')
     assert main(["leaderboard", "case1", "--entries", str(p), "--out", str(out), "-q"]) == 2
     assert "case_set.case1: expected a list of strings" in capsys.readouterr().err and not out.exists()
+
+
+def test_jobs_score_scenarios_in_parallel_with_the_same_tables(tmp_path, capsys):
+    """--jobs 2 (two worker processes) writes per-ship values equal to those of --jobs 1; --jobs 0 is refused."""
+    entries = _entries(tmp_path)
+    outs = {}
+    for j in (1, 2):
+        outs[j] = tmp_path / f"lb{j}"
+        assert main(["leaderboard", "case1", "case2", "--entries", entries, "--ships", "2", "--jobs", str(j),
+                     "--out", str(outs[j]), "-q"]) == 0
+    for scen in ("case1", "case2"):
+        a = list(csv.DictReader(open(outs[1] / scen / "per_ship.csv")))
+        b = list(csv.DictReader(open(outs[2] / scen / "per_ship.csv")))
+        assert [(r["controller"], r["cost"], r["rmse_pos_after"], r["tv_all"]) for r in a] == \
+               [(r["controller"], r["cost"], r["rmse_pos_after"], r["tv_all"]) for r in b]
+    assert main(["leaderboard", "case1", "--jobs", "0", "--out", str(tmp_path / "x"), "-q"]) == 2
+    assert "--jobs: expected an integer >= 1, got 0" in capsys.readouterr().err

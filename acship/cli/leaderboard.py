@@ -26,15 +26,49 @@ def add_parser(sp, sub, examples, plugin, quiet) -> None:
     p.add_argument("--entries", default=ENTRIES, help="the controllers compared ([[entry]] tables)")
     p.add_argument("--only", default=None, help="comma-separated entry names (default: every entry)")
     p.add_argument("--ships", type=int, default=32, help="held-out ships per run (seed 1000)")
+    p.add_argument("--jobs", type=int, default=1, help="scenarios scored at once, each in its own process "
+                   "(default: 1, one after another; the tables are the same, the solve times are measured "
+                   "under the shared load)")
     p.add_argument("--force", action="store_true", help="replace a folder that holds a leaderboard "
                    "(default: refuse)")
     quiet(p)
 
 
+def _score_timed(scenario, entries, ships, say):
+    """(board, wall time) of one scenario (:func:`acship.leaderboard.board.score`)."""
+    from ..leaderboard.board import score
+
+    t0 = time.perf_counter()
+    board = score(scenario, entries, ships, progress=say)
+    return board, time.perf_counter() - t0
+
+
+def _say(line: str) -> None:
+    print(f"leaderboard: {line}", file=sys.stderr, flush=True)
+
+
+def _boards(scenarios, entries, ships: int, jobs: int, say):
+    """Yield (scenario, board, wall time) in the scenarios' order: one after another, or ``jobs`` at once in
+    worker processes (spawned: each imports acship and the entries' plugins afresh)."""
+    if jobs == 1 or len(scenarios) == 1:
+        for s in scenarios:
+            yield (s, *_score_timed(s, entries, ships, say))
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(min(jobs, len(scenarios)), mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_score_timed, s, entries, ships, _say if say else None) for s in scenarios]
+        for s, f in zip(scenarios, futures):
+            yield (s, *f.result())
+
+
 def cmd_leaderboard(args) -> int:
-    from ..leaderboard.board import build_config, figure, markdown, per_ship_csv, score
+    from ..leaderboard.board import build_config, figure, markdown, per_ship_csv
     from ..leaderboard.spec import load_entries, load_scenario
 
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs: expected an integer >= 1, got {args.jobs}")
     if args.ships < 2:
         raise ConfigError(f"--ships: expected an integer >= 2 (an interval needs two ships), got {args.ships}")
     scenarios = [load_scenario(s) for s in args.scenarios]
@@ -58,9 +92,7 @@ def cmd_leaderboard(args) -> int:
     say = (lambda m: print(f"leaderboard: {m}", file=sys.stderr)) if not args.no_progress else None
     t0 = time.perf_counter()
     md, summary = [], {}
-    for s in scenarios:
-        ts = time.perf_counter()
-        board = score(s, entries, args.ships, progress=say)
+    for s, board, ws in _boards(scenarios, entries, args.ships, args.jobs, say):
         d = tmp / s.name
         d.mkdir()
         table = markdown(s, board, args.ships)
@@ -68,7 +100,7 @@ def cmd_leaderboard(args) -> int:
         (d / "per_ship.csv").write_text(per_ship_csv(board))
         figure(s, board, d / "figure.png")
         md.append(table + f"\n![{s.name}]({s.name}/figure.png)\n")
-        summary[s.name] = {"best": board["best"], "wall_s": time.perf_counter() - ts,
+        summary[s.name] = {"best": board["best"], "wall_s": ws,
                            "rows": [{k: r[k] for k in ("name", "kind", "rank", "rank_pos", "tuned", "status",
                                                         "diverged", "summary", "diff_to_best",
                                                         "diff_pos_to_best", "wall_s")} for r in board["rows"]]}
