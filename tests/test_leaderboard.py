@@ -167,3 +167,19 @@ def test_jobs_score_scenarios_in_parallel_with_the_same_tables(tmp_path, capsys)
                [(r["controller"], r["cost"], r["rmse_pos_after"], r["tv_all"]) for r in b]
     assert main(["leaderboard", "case1", "--jobs", "0", "--out", str(tmp_path / "x"), "-q"]) == 2
     assert "--jobs: expected an integer >= 1, got 0" in capsys.readouterr().err
+
+
+def test_gains_tuned_for_another_case_are_named_in_the_table(tmp_path):
+    """A tuned folder whose tuning.json was tuned on case 1, used on a case-2 scenario: the row says so."""
+    import json
+
+    folder = tmp_path / "t1"
+    folder.mkdir()
+    (folder / "tuning.json").write_text(json.dumps({"config": "research/configs/case1_tdc.toml",
+                                                    "overrides": ["controller.kp=[3.0, 3.0, 3.0]"]}))
+    p = tmp_path / "e.toml"
+    p.write_text(f'[[entry]]\nname = "t"\nkind = "tdc"\n[entry.tuned]\ncase1 = "{folder}"\ncase2 = "{folder}"\n')
+    out = tmp_path / "lb"
+    assert main(["leaderboard", "case1", "case2", "--entries", str(p), "--ships", "2", "--out", str(out), "-q"]) == 0
+    assert "| t (gains tuned for case1_tdc) |" in (out / "case2" / "table.md").read_text()
+    assert "| t |" in (out / "case1" / "table.md").read_text()

@@ -11,6 +11,9 @@ from pathlib import Path
 from ..errors import ConfigError
 
 ENTRIES = "research/leaderboard/entries.toml"
+#: what leaderboard.json keeps of each table row
+ROW_KEYS = ("name", "kind", "rank", "rank_pos", "tuned", "status", "tuned_on", "diverged", "summary", "diff_to_best",
+            "diff_pos_to_best", "wall_s")
 
 
 def add_parser(sp, sub, examples, plugin, quiet) -> None:
@@ -101,9 +104,7 @@ def cmd_leaderboard(args) -> int:
         figure(s, board, d / "figure.png")
         md.append(table + f"\n![{s.name}]({s.name}/figure.png)\n")
         summary[s.name] = {"best": board["best"], "wall_s": ws,
-                           "rows": [{k: r[k] for k in ("name", "kind", "rank", "rank_pos", "tuned", "status",
-                                                        "diverged", "summary", "diff_to_best",
-                                                        "diff_pos_to_best", "wall_s")} for r in board["rows"]]}
+                           "rows": [{k: r[k] for k in ROW_KEYS} for r in board["rows"]]}
     wall = time.perf_counter() - t0
     cmd = "acship leaderboard " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["leaderboard"] else ""
     head = (f"# Leaderboard\n\nCommand: `{cmd}`\n\nCompute: {wall:.0f} s for {len(scenarios)} scenarios x "

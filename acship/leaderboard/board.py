@@ -129,6 +129,7 @@ def score(scenario, entries, ships: int, progress=None) -> dict:
         t0 = time.perf_counter()
         res = run_entry(scenario, entry, cfg)
         runs[entry.name] = {"values": per_ship(res), "tuned": status == "tuned", "status": status,
+                            "tuned_on": entry.tuned_elsewhere(scenario.tuned_on),
                             "diverged": len(res.diverged), "wall_s": time.perf_counter() - t0, "kind": entry.kind}
         if progress:
             progress(f"{scenario.name}: {entry.name} ({runs[entry.name]['wall_s']:.1f} s)")
@@ -158,6 +159,7 @@ def rank(runs: dict) -> dict:
                     if best is not None and n != best else None)
         status = runs[n].get("status", "tuned" if runs[n]["tuned"] else "untuned")
         rows.append({"name": n, "kind": runs[n]["kind"], "tuned": runs[n]["tuned"], "status": status,
+                     "tuned_on": runs[n].get("tuned_on", ""),
                      "diverged": runs[n]["diverged"], "rank": 1 + better[RANK_METRIC],
                      "rank_pos": 1 + better[POS_METRIC],
                      "summary": {m: summarize(v[m]) for m, _, _ in METRICS},
@@ -207,7 +209,7 @@ def markdown(scenario, board: dict, ships: int) -> str:
         dtxt = ["(best)" if d is None else f"{_ci(d)} {verdict(d)}"
                 for d in (r["diff_to_best"], r["diff_pos_to_best"])]
         status = r.get("status", "tuned" if r["tuned"] else "untuned")
-        name = r["name"] + STATUS_LABEL[status]
+        name = r["name"] + STATUS_LABEL[status] + (f" (gains tuned for {r['tuned_on']})" if r.get("tuned_on") else "")
         cells = [str(r["rank"]), name, *(_ci(r["summary"][m]) for m, _, _ in METRICS), *dtxt,
                  str(r["rank_pos"]), f"{r['diverged']}/{ships}"]
         lines.append("| " + " | ".join(cells) + " |")

@@ -81,6 +81,16 @@ class Entry:
                               "(write one with acship tune)")
         return list(json.loads(path.read_text())["overrides"]), True
 
+    def tuned_elsewhere(self, case: str) -> str:
+        """'' when the tuned folder for ``case`` was tuned on that case (its tuning.json's config file name
+        starts with it), else that config's name (the table says whose gains the entry runs with)."""
+        folder = self.tuned.get(case)
+        if folder is None:
+            return ""
+        path = Path(folder) / "tuning.json"
+        cfg = Path(str(json.loads(path.read_text()).get("config", ""))).stem if path.is_file() else ""
+        return "" if not cfg or cfg.startswith(case) else cfg
+
     def status(self, case: str) -> str:
         """'tuned', 'trained' or 'untuned' on a scenario tuned on ``case`` (module docstring)."""
         if case in self.tuned:
