@@ -29,21 +29,12 @@ def add_parser(sp, sub, examples, plugin, quiet) -> None:
     p.add_argument("--entries", default=ENTRIES, help="the controllers compared ([[entry]] tables)")
     p.add_argument("--only", default=None, help="comma-separated entry names (default: every entry)")
     p.add_argument("--ships", type=int, default=32, help="held-out ships per run (seed 1000)")
-    p.add_argument("--jobs", type=int, default=1, help="scenarios scored at once, each in its own process "
-                   "(default: 1, one after another; the tables are the same, the solve times are measured "
-                   "under the shared load)")
+    p.add_argument("--jobs", type=int, default=1, help="runs (scenario x entry) at once, each in a worker "
+                   "process (default: 1, one after another; the tables are the same, the solve times are "
+                   "measured under the shared load)")
     p.add_argument("--force", action="store_true", help="replace a folder that holds a leaderboard "
                    "(default: refuse)")
     quiet(p)
-
-
-def _score_timed(scenario, entries, ships, say):
-    """(board, wall time) of one scenario (:func:`acship.leaderboard.board.score`)."""
-    from ..leaderboard.board import score
-
-    t0 = time.perf_counter()
-    board = score(scenario, entries, ships, progress=say)
-    return board, time.perf_counter() - t0
 
 
 def _say(line: str) -> None:
@@ -51,19 +42,28 @@ def _say(line: str) -> None:
 
 
 def _boards(scenarios, entries, ships: int, jobs: int, say):
-    """Yield (scenario, board, wall time) in the scenarios' order: one after another, or ``jobs`` at once in
-    worker processes (spawned: each imports acship and the entries' plugins afresh)."""
-    if jobs == 1 or len(scenarios) == 1:
+    """Yield (scenario, board, wall time) in the scenarios' order.  ``jobs`` = 1: one run after another;
+    else every (scenario, entry) run is a task for ``jobs`` worker processes (spawned: each imports acship
+    and the entries' plugins afresh), ranked per scenario once its runs are in; the wall time of a
+    scenario is then the sum of its runs' wall times."""
+    from ..leaderboard.board import rank, score_entry
+
+    if jobs == 1:
         for s in scenarios:
-            yield (s, *_score_timed(s, entries, ships, say))
+            t0 = time.perf_counter()
+            board = rank({e.name: score_entry(s, e, ships, say) for e in entries})
+            yield s, board, time.perf_counter() - t0
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(min(jobs, len(scenarios)), mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(_score_timed, s, entries, ships, _say if say else None) for s in scenarios]
-        for s, f in zip(scenarios, futures):
-            yield (s, *f.result())
+    n = min(jobs, len(scenarios) * len(entries))
+    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {(s.name, e.name): pool.submit(score_entry, s, e, ships, _say if say else None)
+                   for s in scenarios for e in entries}
+        for s in scenarios:
+            runs = {e.name: futures[(s.name, e.name)].result() for e in entries}
+            yield s, rank(runs), sum(r["wall_s"] for r in runs.values())
 
 
 def cmd_leaderboard(args) -> int:

@@ -121,19 +121,23 @@ def per_ship(result) -> dict:
     return out
 
 
+def score_entry(scenario, entry, ships: int, progress=None) -> dict:
+    """One entry on one scenario: {"values": {metric: (B,)}, "tuned", "status", "tuned_on", "diverged",
+    "wall_s", "kind"}, what :func:`rank` takes."""
+    cfg, status = build_config(scenario, entry, ships)
+    t0 = time.perf_counter()
+    res = run_entry(scenario, entry, cfg)
+    run = {"values": per_ship(res), "tuned": status == "tuned", "status": status,
+           "tuned_on": entry.tuned_elsewhere(scenario.tuned_on),
+           "diverged": len(res.diverged), "wall_s": time.perf_counter() - t0, "kind": entry.kind}
+    if progress:
+        progress(f"{scenario.name}: {entry.name} ({run['wall_s']:.1f} s)")
+    return run
+
+
 def score(scenario, entries, ships: int, progress=None) -> dict:
     """Run every entry on one scenario; returns {"rows": [...], "per_ship": {entry: {metric: (B,)}}}."""
-    runs = {}
-    for entry in entries:
-        cfg, status = build_config(scenario, entry, ships)
-        t0 = time.perf_counter()
-        res = run_entry(scenario, entry, cfg)
-        runs[entry.name] = {"values": per_ship(res), "tuned": status == "tuned", "status": status,
-                            "tuned_on": entry.tuned_elsewhere(scenario.tuned_on),
-                            "diverged": len(res.diverged), "wall_s": time.perf_counter() - t0, "kind": entry.kind}
-        if progress:
-            progress(f"{scenario.name}: {entry.name} ({runs[entry.name]['wall_s']:.1f} s)")
-    return rank(runs)
+    return rank({entry.name: score_entry(scenario, entry, ships, progress) for entry in entries})
 
 
 def rank(runs: dict) -> dict:
