@@ -11,6 +11,9 @@ from pathlib import Path
 from ..errors import ConfigError
 
 ENTRIES = "research/leaderboard/entries.toml"
+#: what leaderboard.json keeps of each table row
+ROW_KEYS = ("name", "kind", "rank", "rank_pos", "tuned", "status", "tuned_on", "diverged", "summary", "diff_to_best",
+            "diff_pos_to_best", "wall_s")
 
 
 def add_parser(sp, sub, examples, plugin, quiet) -> None:
@@ -26,15 +29,49 @@ def add_parser(sp, sub, examples, plugin, quiet) -> None:
     p.add_argument("--entries", default=ENTRIES, help="the controllers compared ([[entry]] tables)")
     p.add_argument("--only", default=None, help="comma-separated entry names (default: every entry)")
     p.add_argument("--ships", type=int, default=32, help="held-out ships per run (seed 1000)")
+    p.add_argument("--jobs", type=int, default=1, help="runs (scenario x entry) at once, each in a worker "
+                   "process (default: 1, one after another; the tables are the same, the solve times are "
+                   "measured under the shared load)")
     p.add_argument("--force", action="store_true", help="replace a folder that holds a leaderboard "
                    "(default: refuse)")
     quiet(p)
 
 
+def _say(line: str) -> None:
+    print(f"leaderboard: {line}", file=sys.stderr, flush=True)
+
+
+def _boards(scenarios, entries, ships: int, jobs: int, say):
+    """Yield (scenario, board, wall time) in the scenarios' order.  ``jobs`` = 1: one run after another;
+    else every (scenario, entry) run is a task for ``jobs`` worker processes (spawned: each imports acship
+    and the entries' plugins afresh), ranked per scenario once its runs are in; the wall time of a
+    scenario is then the sum of its runs' wall times."""
+    from ..leaderboard.board import rank, score_entry
+
+    if jobs == 1:
+        for s in scenarios:
+            t0 = time.perf_counter()
+            board = rank({e.name: score_entry(s, e, ships, say) for e in entries})
+            yield s, board, time.perf_counter() - t0
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    n = min(jobs, len(scenarios) * len(entries))
+    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {(s.name, e.name): pool.submit(score_entry, s, e, ships, _say if say else None)
+                   for s in scenarios for e in entries}
+        for s in scenarios:
+            runs = {e.name: futures[(s.name, e.name)].result() for e in entries}
+            yield s, rank(runs), sum(r["wall_s"] for r in runs.values())
+
+
 def cmd_leaderboard(args) -> int:
-    from ..leaderboard.board import build_config, figure, markdown, per_ship_csv, score
+    from ..leaderboard.board import build_config, figure, markdown, per_ship_csv
     from ..leaderboard.spec import load_entries, load_scenario
 
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs: expected an integer >= 1, got {args.jobs}")
     if args.ships < 2:
         raise ConfigError(f"--ships: expected an integer >= 2 (an interval needs two ships), got {args.ships}")
     scenarios = [load_scenario(s) for s in args.scenarios]
@@ -58,9 +95,7 @@ def cmd_leaderboard(args) -> int:
     say = (lambda m: print(f"leaderboard: {m}", file=sys.stderr)) if not args.no_progress else None
     t0 = time.perf_counter()
     md, summary = [], {}
-    for s in scenarios:
-        ts = time.perf_counter()
-        board = score(s, entries, args.ships, progress=say)
+    for s, board, ws in _boards(scenarios, entries, args.ships, args.jobs, say):
         d = tmp / s.name
         d.mkdir()
         table = markdown(s, board, args.ships)
@@ -68,9 +103,8 @@ def cmd_leaderboard(args) -> int:
         (d / "per_ship.csv").write_text(per_ship_csv(board))
         figure(s, board, d / "figure.png")
         md.append(table + f"\n![{s.name}]({s.name}/figure.png)\n")
-        summary[s.name] = {"best": board["best"], "wall_s": time.perf_counter() - ts,
-                           "rows": [{k: r[k] for k in ("name", "kind", "rank", "tuned", "diverged", "summary",
-                                                        "diff_to_best", "diff_pos_to_best")} for r in board["rows"]]}
+        summary[s.name] = {"best": board["best"], "wall_s": ws,
+                           "rows": [{k: r[k] for k in ROW_KEYS} for r in board["rows"]]}
     wall = time.perf_counter() - t0
     cmd = "acship leaderboard " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["leaderboard"] else ""
     head = (f"# Leaderboard\n\nCommand: `{cmd}`\n\nCompute: {wall:.0f} s for {len(scenarios)} scenarios x "
