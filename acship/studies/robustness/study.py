@@ -114,8 +114,9 @@ def repeated_disturbance(repeats: int):
 
 
 def run_cell(preset: str, observer: str, levels, ships: int, seed: int = 0, extra=(), device=None,
-             progress: bool = False):
-    """One batched run of a preset and an observer over every level; returns (rows, wall_s)."""
+             progress: bool = False, per_ship: list | None = None):
+    """One batched run of a preset and an observer over every level; returns (rows, wall_s).
+    ``per_ship``: a list that receives the run's per-ship records (:func:`per_ship_records`)."""
     L = len(levels)
     ov = OBSERVERS[observer] + [f"sensors.sigma_p={REFERENCE_SIGMA_P}",
                                 f"sensors.sigma_psi_deg={REFERENCE_SIGMA_PSI_DEG}", *extra]
@@ -145,12 +146,31 @@ def run_cell(preset: str, observer: str, levels, ships: int, seed: int = 0, extr
     for d in r.diverged:
         diverged[d["ship"]] = True
     case, controller = _labels(cfg, preset)
+    labels = {"case": case, "controller": controller, "observer": observer}
+    if per_ship is not None:
+        per_ship.extend(per_ship_records(labels, levels, ships, per, diverged, cfg.metrics.t_after))
+    return level_rows(labels, levels, ships, per, diverged, cfg.metrics.t_after, wall), wall
+
+
+#: the per-ship metrics of a cell (:func:`run_cell`), in the order of per_ship.csv
+PER_SHIP_METRICS = ("pos_rmse_m", "pos_rmse_after_m", "psi_rmse_deg", "psi_rmse_after_deg", "effort", "tv",
+                    "seen_pos_err_m")
+
+
+def level_rows(labels: dict, levels, ships: int, per: dict, diverged, t_after: float, wall: float) -> list[dict]:
+    """The table rows of one (preset, observer) run: one per noise level, from its per-ship values.
+
+    ``per``: metric -> (L N,) values, ship j N + i being ship i of level j; ``diverged``: (L N,) bool.
+    Per level: mean and 95% Student-t interval (acship.engine.metrics.summarize) over the ships that
+    did not diverge, and the paired change of the t >= t_after RMSEs against the first level (ship i
+    against ship i, a ship diverged in either left out)."""
+    diverged = np.asarray(diverged, dtype=bool)
     rows = []
     for j, lev in enumerate(levels):
         sl = slice(j * ships, (j + 1) * ships)
-        row = {"case": case, "controller": controller, "observer": observer, "sigma_p_m": float(lev),
+        row = {**labels, "sigma_p_m": float(lev),
                "sigma_psi_deg": float(lev) / REFERENCE_SIGMA_P * REFERENCE_SIGMA_PSI_DEG,
-               "ships": ships, "diverged": int(diverged[sl].sum()), "t_after_s": cfg.metrics.t_after}
+               "ships": ships, "diverged": int(diverged[sl].sum()), "t_after_s": t_after}
         for name, v in per.items():
             vals = np.where(diverged[sl], np.nan, v[sl])
             s = summarize(vals)
@@ -173,7 +193,70 @@ def run_cell(preset: str, observer: str, levels, ships: int, seed: int = 0, extr
             s["mean"], s["ci_low"], s["ci_high"]
         row["run_wall_s"] = wall
         rows.append(row)
-    return rows, wall
+    return rows
+
+
+PER_SHIP_COLUMNS = ["case", "controller", "observer", "sigma_p_m", "sigma_psi_deg", "t_after_s", "ship",
+                    "diverged", "metric", "value"]
+
+
+def per_ship_records(labels: dict, levels, ships: int, per: dict, diverged, t_after: float) -> list[dict]:
+    """Tidy per-ship records of one run (one per level, ship and metric; ``ship`` is i in 0..N-1,
+    the same ship and draws at every level), the rows of per_ship.csv."""
+    out = []
+    for j, lev in enumerate(levels):
+        for i in range(ships):
+            b = j * ships + i
+            for name in PER_SHIP_METRICS:
+                out.append({**labels, "sigma_p_m": float(lev),
+                            "sigma_psi_deg": float(lev) / REFERENCE_SIGMA_P * REFERENCE_SIGMA_PSI_DEG,
+                            "t_after_s": float(t_after), "ship": i, "diverged": int(bool(diverged[b])),
+                            "metric": name, "value": float(per[name][b])})
+    return out
+
+
+def write_per_ship(records, path) -> Path:
+    """per_ship.csv: every ship's value of every metric (full float precision, ``repr``), so that
+    every row of results.csv can be recomputed without running the study (:func:`rows_from_per_ship`)."""
+    path = Path(path)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=PER_SHIP_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        for r in records:
+            w.writerow({k: (repr(r[k]) if isinstance(r[k], float) else r[k]) for k in PER_SHIP_COLUMNS})
+    return path
+
+
+def rows_from_per_ship(path, timings=None) -> list[dict]:
+    """The rows of results.csv recomputed from per_ship.csv (:func:`level_rows` on the committed
+    per-ship values), in the file's order of runs and levels.  ``timings``: timings.json's
+    ``runs`` list, for ``run_wall_s`` (NaN without it; the per-ship file holds no times)."""
+    runs: dict[tuple, dict] = {}
+    with Path(path).open(newline="") as f:
+        for r in csv.DictReader(f):
+            key = (r["case"], r["controller"], r["observer"])
+            run = runs.setdefault(key, {"levels": [], "vals": {}, "div": {}, "t_after": float(r["t_after_s"])})
+            lev = float(r["sigma_p_m"])
+            if lev not in run["levels"]:
+                run["levels"].append(lev)
+            ship = int(r["ship"])
+            run["vals"].setdefault(r["metric"], {})[(lev, ship)] = float(r["value"])
+            run["div"][(lev, ship)] = bool(int(r["diverged"]))
+    walls = {}
+    for t in timings or []:
+        walls[(Path(t["preset"]).stem, t["observer"])] = t["wall_s"]
+    rows = []
+    for (case, controller, observer), run in runs.items():
+        levels = run["levels"]
+        ships = 1 + max(s for _, s in run["div"])
+        order = [(lev, i) for lev in levels for i in range(ships)]
+        per = {m: np.array([v[k] for k in order]) for m, v in run["vals"].items()}
+        per = {m: per[m] for m in PER_SHIP_METRICS if m in per}
+        diverged = np.array([run["div"][k] for k in order])
+        wall = walls.get((f"{case}_{controller}", observer), float("nan"))
+        rows.extend(level_rows({"case": case, "controller": controller, "observer": observer}, levels, ships,
+                               per, diverged, run["t_after"], wall))
+    return rows
 
 
 def _labels(cfg, preset: str) -> tuple[str, str]:
@@ -182,7 +265,9 @@ def _labels(cfg, preset: str) -> tuple[str, str]:
     return case, cfg.controller.kind
 
 
-def run_study(spec: StudySpec, device=None, progress: bool = False, log=sys.stderr):
+def run_study(spec: StudySpec, device=None, progress: bool = False, log=sys.stderr, per_ship: list | None = None):
+    """Every (preset, observer) run of ``spec``; returns (rows, timings, total_s).  ``per_ship``: a
+    list that receives every run's per-ship records (:func:`per_ship_records`)."""
     rows, timings = [], []
     t0 = time.perf_counter()
     for preset in spec.presets:
@@ -190,7 +275,7 @@ def run_study(spec: StudySpec, device=None, progress: bool = False, log=sys.stde
             raise ConfigError(f"presets: {preset!r} not found at {preset_path(preset)}")
         for observer in spec.observers:
             cell, wall = run_cell(preset, observer, spec.sigma_p, spec.ships, spec.seed, spec.set, device,
-                                  progress)
+                                  progress, per_ship)
             rows.extend(cell)
             timings.append({"preset": preset, "observer": observer, "ships": spec.ships * len(spec.sigma_p),
                             "wall_s": wall})
@@ -267,6 +352,57 @@ def markdown_table(rows) -> str:
                  _ci(r, "d_psi_rmse_after_deg", "{:+.3f}"), f"{r['seen_pos_err_m']:.4f}", f"{r['tv']:.3g}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _num(v: float, fmt: str) -> str:
+    """``fmt`` of v, or "0" for an exact zero (the first level's paired change, a noise-free input)."""
+    return "0" if v == 0 else fmt.format(v)
+
+
+def _ci0(r, name, fmt):
+    return "0" if r[name] == 0 and r[f"{name}_lo"] == 0 and r[f"{name}_hi"] == 0 else _ci(r, name, fmt)
+
+
+def readme_table(rows) -> str:
+    """The README's results table: :func:`markdown_table` without the diverged column (the README
+    states the count), an exact zero printed as 0."""
+    ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
+    cols = ["case", "controller", "observer", "sigma_p (m)", "sigma_psi (deg)",
+            f"position RMSE, t >= {ta} s (m) [95% CI]", "paired change (m) [95% CI]",
+            f"heading RMSE, t >= {ta} s (deg) [95% CI]", "paired change (deg) [95% CI]",
+            "position error seen (m)", "TV of U (N)"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(["---"] * len(cols)) + "|"]
+    for r in rows:
+        cells = [r["case"], r["controller"], r["observer"], f"{r['sigma_p_m']:g}", f"{r['sigma_psi_deg']:g}",
+                 _ci(r, "pos_rmse_after_m", "{:.4f}"), _ci0(r, "d_pos_rmse_after_m", "{:+.4f}"),
+                 _ci(r, "psi_rmse_after_deg", "{:.3f}"), _ci0(r, "d_psi_rmse_after_deg", "{:+.3f}"),
+                 _num(r["seen_pos_err_m"], "{:.4f}"), f"{r['tv']:.3g}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def paired_table(rows, sigma_p=(0.05, 0.1)) -> str:
+    """A short table of the paired changes at the levels ``sigma_p`` (the README's supplement)."""
+    cols = ["case", "sigma_p (m)", "paired change of position RMSE (m)", "paired change of heading RMSE (deg)",
+            "position error seen (m)", "TV of U (N)"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(["---"] * len(cols)) + "|"]
+    for r in rows:
+        if not any(math.isclose(r["sigma_p_m"], s) for s in sigma_p):
+            continue
+        lines.append("| " + " | ".join([r["case"], f"{r['sigma_p_m']:g}", _ci(r, "d_pos_rmse_after_m", "{:+.4f}"),
+                                        _ci(r, "d_psi_rmse_after_deg", "{:+.3f}"), f"{r['seen_pos_err_m']:.4f}",
+                                        f"{r['tv']:.3g}"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def replace_block(text: str, key: str, body: str) -> str:
+    """``text`` with the lines between ``<!-- begin: key -->`` and ``<!-- end: key -->`` replaced by
+    ``body``; a ConfigError naming the key when the markers are missing."""
+    begin, end = f"<!-- begin: {key} -->", f"<!-- end: {key} -->"
+    i, j = text.find(begin), text.find(end)
+    if i < 0 or j < i:
+        raise ConfigError(f"README: the markers {begin!r} ... {end!r} are missing")
+    return text[:i + len(begin)] + "\n" + body + text[j:]
 
 
 def plot(rows, path, metrics=None, title=None) -> Path:
