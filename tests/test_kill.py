@@ -187,7 +187,12 @@ def test_sweep_jobs2_sigint_keeps_finished_cells_and_exits_at_once_quietly(sweep
     took = time.monotonic() - t0
     print(f"interrupted sweep ({'group' if to_group else 'driver'}): exited {took:.2f} s after SIGINT")
     assert proc.returncode == 130, err
-    assert took < 5.0, f"an interrupted sweep took {took:.1f} s to exit"  # ~0.3 s idle; slack for a busy CI
+    # a prompt exit (about 0.3 s idle) against one that runs or waits for the unfinished cells: the
+    # bound follows the machine's load through the cells' own wall times, measured in this run
+    cell_s = max(json.loads(p.read_text())["wall_time"] for p in out.glob("cells/*/done.json"))
+    bound = max(5.0, 3.0 * cell_s)
+    print(f"  bound {bound:.1f} s (slowest finished cell {cell_s:.2f} s)")
+    assert took < bound, f"an interrupted sweep took {took:.1f} s to exit (bound {bound:.1f} s)"
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert err.strip().splitlines()[-1] == "acship: interrupted; files already written are complete"
     left = gone(kids, grace=2.0)

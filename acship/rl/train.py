@@ -14,7 +14,9 @@ config naming config_part<i>.toml (each part's resolved learning config) and one
 policy_part<i>.toml per part (the policy under that part's case and TDC gains) instead of policy.toml.
 
 Everything is checked, and the environment and model built, before OUT is touched, so bad
-input writes nothing.
+input writes nothing.  With ``--force`` into a folder that holds a run, the new run is written
+into a staging folder inside OUT and replaces the old run only once it is complete
+(acship.engine.folders.fresh_out), so a run that fails or is interrupted leaves the old one whole.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.vec_env import VecMonitor
 
 from ..config import ConfigError, config_to_dict, config_to_toml, load_raw
-from ..engine.folders import prepare_out, run_meta
+from ..engine.folders import fresh_out, run_meta
 from ..io.atomic import atomic_write_text
 from .configs import first_difference, is_mixed, load_learning_config, load_mixed_config, saved_rl_table
 from .options import parse_rl, split_rl_table
@@ -128,8 +130,8 @@ def _train_locked(config, out, algo, mode, steps, envs, seed, resume, overrides,
         vec = MixedShipsVecEnv([ShipsVecEnv.make(n_envs // len(parts), config=c, **rl.env.to_dict())
                                 for _, c in parts])
     env = VecMonitor(vec)
-    out = Path(out)
-    tb = str(out / "tensorboard")
+    dest = Path(out)
+    tb = str(dest / "tensorboard")   # set to the folder the run writes into below
     if resume is None:
         try:
             model = build_model(rl.algo, rl.hyper, env, cfg.seed, rl.device, tb)
@@ -142,46 +144,50 @@ def _train_locked(config, out, algo, mode, steps, envs, seed, resume, overrides,
             raise ConfigError(f"--resume: cannot load {str(resume)!r} as {rl.algo}: {_one_line(exc)}") from None
         model.set_random_seed(cfg.seed)
 
-    out = prepare_out(out, force)
-    meta = run_meta(cfg, {"algo": rl.algo, "mode": rl.env.mode, "n_envs": n_envs, "steps": total,
-                          "resume": str(resume or ""), "stable_baselines3_version": stable_baselines3.__version__,
-                          "gymnasium_version": gymnasium.__version__})
-    if mixed is None:
-        text = saved_config_text(cfg, rl, meta)
-    else:   # config.toml names the parts; each part's resolved learning config sits beside it
-        meta["mix"] = [f"{label}: {Path(f).name}, ships {i * (n_envs // len(parts))}.."
-                       f"{(i + 1) * (n_envs // len(parts)) - 1}" for i, ((label, _), f) in
-                       enumerate(zip(parts, mixed["mix"]))]
+    # with --force into a folder that holds a run: the new run is written into a staging folder
+    # inside it and replaces the old run only when it is complete (fresh_out), so a run that fails
+    # (a full disk, an interrupt) leaves the old run whole
+    with fresh_out(dest, force) as w:
+        model.tensorboard_log = str(w / "tensorboard")   # SB3 opens its event writer in learn()
+        meta = run_meta(cfg, {"algo": rl.algo, "mode": rl.env.mode, "n_envs": n_envs, "steps": total,
+                              "resume": str(resume or ""), "stable_baselines3_version": stable_baselines3.__version__,
+                              "gymnasium_version": gymnasium.__version__})
+        if mixed is None:
+            text = saved_config_text(cfg, rl, meta)
+        else:   # config.toml names the parts; each part's resolved learning config sits beside it
+            meta["mix"] = [f"{label}: {Path(f).name}, ships {i * (n_envs // len(parts))}.."
+                           f"{(i + 1) * (n_envs // len(parts)) - 1}" for i, ((label, _), f) in
+                           enumerate(zip(parts, mixed["mix"]))]
+            for label, c in parts:
+                atomic_write_text(w / f"config_{label}.toml", saved_config_text(c, rl, meta))
+            head = {k: mixed[k] for k in ("name", "description") if k in mixed}
+            text = tomli_w.dumps({"meta": meta, **head, "seed": cfg.seed,
+                                  "rl": {"mix": [f"config_{label}.toml" for label, _ in parts]}})
+        atomic_write_text(w / "config.toml", text)
+        tracking = TrackingCallback(text)
+        callbacks = CallbackList([
+            CheckpointCallback(save_freq=max(1, rl.checkpoint_every // n_envs), save_path=str(w / "checkpoints"),
+                               name_prefix="rl_model", save_replay_buffer=rl.save_replay_buffer and rl.algo == "sac"),
+            tracking, TqdmCallback(progress, desc=f"{name} {rl.algo}")])
+        t0 = time.perf_counter()
+        try:
+            model.learn(total_timesteps=total, callback=callbacks, tb_log_name=rl.algo.upper(),
+                        reset_num_timesteps=resume is None)
+        finally:
+            model.logger.close()          # flushes the TensorBoard events
+        wall = time.perf_counter() - t0
+        tmp = w / ".model_final.tmp.zip"
+        model.save(str(tmp))
+        os.replace(tmp, w / "model_final.zip")
+        _write_episodes(w / "episodes.csv", tracking.rows)
+        policies = []
         for label, c in parts:
-            atomic_write_text(out / f"config_{label}.toml", saved_config_text(c, rl, meta))
-        head = {k: mixed[k] for k in ("name", "description") if k in mixed}
-        text = tomli_w.dumps({"meta": meta, **head, "seed": cfg.seed,
-                              "rl": {"mix": [f"config_{label}.toml" for label, _ in parts]}})
-    atomic_write_text(out / "config.toml", text)
-    tracking = TrackingCallback(text)
-    callbacks = CallbackList([
-        CheckpointCallback(save_freq=max(1, rl.checkpoint_every // n_envs), save_path=str(out / "checkpoints"),
-                           name_prefix="rl_model", save_replay_buffer=rl.save_replay_buffer and rl.algo == "sac"),
-        tracking, TqdmCallback(progress, desc=f"{name} {rl.algo}")])
-    t0 = time.perf_counter()
-    try:
-        model.learn(total_timesteps=total, callback=callbacks, tb_log_name=rl.algo.upper(),
-                    reset_num_timesteps=resume is None)
-    finally:
-        model.logger.close()          # flushes the TensorBoard events
-    wall = time.perf_counter() - t0
-    tmp = out / ".model_final.tmp.zip"
-    model.save(str(tmp))
-    os.replace(tmp, out / "model_final.zip")
-    _write_episodes(out / "episodes.csv", tracking.rows)
-    policies = []
-    for label, c in parts:
-        fname = "policy.toml" if mixed is None else f"policy_{label}.toml"
-        _write_policy_config(out, c, meta, fname)
-        policies.append(str(out / fname))
+            fname = "policy.toml" if mixed is None else f"policy_{label}.toml"
+            _write_policy_config(w, c, meta, fname, checkpoint=dest / "model_final.zip")
+            policies.append(str(dest / fname))
     last = tracking.rows[-n_envs:] if tracking.rows else []
     return {"algo": rl.algo, "mode": rl.env.mode, "n_envs": n_envs, "timesteps": int(model.num_timesteps),
-            "episodes": len(tracking.rows), "wall_time_s": wall, "out": str(out), "policies": policies,
+            "episodes": len(tracking.rows), "wall_time_s": wall, "out": str(dest), "policies": policies,
             "last_rmse_pos": (sum(r["rmse_pos"] for r in last) / len(last)) if last else float("nan")}
 
 
@@ -193,11 +199,14 @@ def _write_episodes(path: Path, rows: list[dict]) -> None:
     atomic_write_text(path, buf.getvalue())
 
 
-def _write_policy_config(out: Path, cfg, meta: dict, fname: str = "policy.toml") -> None:
+def _write_policy_config(out: Path, cfg, meta: dict, fname: str = "policy.toml",
+                         checkpoint: Path | None = None) -> None:
+    """``out/fname``: a run config of the trained policy; ``checkpoint``: the model's final path
+    (default ``out/model_final.zip``; the run folder's, when ``out`` is a staging folder)."""
     pcfg = copy.deepcopy(cfg)
     pcfg.name = f"{cfg.name}_policy"
     pcfg.controller.kind = "policy"
-    pcfg.controller.params = {"checkpoint": str((out / "model_final.zip").resolve())}
+    pcfg.controller.params = {"checkpoint": str(Path(checkpoint or out / "model_final.zip").resolve())}
     atomic_write_text(out / fname, "# acship simulate this file to run the trained policy "
                       "(docs/RL.md); the [rl] options come from config.toml beside the checkpoint\n"
                       + config_to_toml(pcfg, meta))

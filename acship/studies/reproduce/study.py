@@ -158,7 +158,7 @@ def _reproduce_into(out, runs, ships, seed, device, quick, force, progress, comm
     t_all = time.perf_counter()
     bar = None
     if progress:
-        from ..logs import progress_bar
+        from ...logs import progress_bar
 
         bar = progress_bar(total=len(runs), desc="acship reproduce", unit="run")  # plain lines off a terminal
     try:
