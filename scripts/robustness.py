@@ -108,7 +108,8 @@ def _environment(spec: str, argv) -> dict:
 
 def update_readme(folder: Path) -> Path:
     """README.md's generated blocks: ``results`` (per_ship.csv of the study), ``supplement``
-    (ekf_q3/per_ship.csv, the levels 0.05 and 0.1 m) and ``environment`` (environment.json)."""
+    (ekf_q3/per_ship.csv, the levels 0.05 and 0.1 m), ``timings`` (timings.json) and
+    ``environment`` (environment.json)."""
     readme = folder / "README.md"
     text = readme.read_text()
     for key, sub in (("results", folder), ("supplement", folder / "ekf_q3")):
@@ -118,6 +119,15 @@ def update_readme(folder: Path) -> Path:
         rows = rb.rows_from_per_ship(p, _timings(sub))
         body = rb.readme_table(rows) if key == "results" else rb.paired_table(rows)
         text = rb.replace_block(text, key, body)
+    runs = _timings(folder) or []
+    walls = {(t["preset"], t["observer"]): t["wall_s"] for t in runs}
+    presets = list(dict.fromkeys(t["preset"] for t in runs))
+    observers = list(dict.fromkeys(t["observer"] for t in runs))
+    body = ["| preset | " + " | ".join(f"{o} (s)" for o in observers) + " |",
+            "|---|" + "---|" * len(observers)]
+    body += [f"| {p} | " + " | ".join(f"{walls[(p, o)]:.1f}" if (p, o) in walls else "-" for o in observers) + " |"
+             for p in presets]
+    text = rb.replace_block(text, "timings", "\n".join(body) + "\n")
     env = json.loads((folder / "environment.json").read_text())
     e = env["environment"]
     pk = ", ".join(f"{k} {v}" for k, v in e["packages"].items())

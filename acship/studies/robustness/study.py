@@ -376,7 +376,7 @@ def readme_table(rows) -> str:
         cells = [r["case"], r["controller"], r["observer"], f"{r['sigma_p_m']:g}", f"{r['sigma_psi_deg']:g}",
                  _ci(r, "pos_rmse_after_m", "{:.4f}"), _ci0(r, "d_pos_rmse_after_m", "{:+.4f}"),
                  _ci(r, "psi_rmse_after_deg", "{:.3f}"), _ci0(r, "d_psi_rmse_after_deg", "{:+.3f}"),
-                 _num(r["seen_pos_err_m"], "{:.4f}"), f"{r['tv']:.3g}"]
+                 _num(r["seen_pos_err_m"], "{:.4f}"), f"{r['tv']:.2e}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -391,7 +391,7 @@ def paired_table(rows, sigma_p=(0.05, 0.1)) -> str:
             continue
         lines.append("| " + " | ".join([r["case"], f"{r['sigma_p_m']:g}", _ci(r, "d_pos_rmse_after_m", "{:+.4f}"),
                                         _ci(r, "d_psi_rmse_after_deg", "{:+.3f}"), f"{r['seen_pos_err_m']:.4f}",
-                                        f"{r['tv']:.3g}"]) + " |")
+                                        f"{r['tv']:.2e}"]) + " |")
     return "\n".join(lines) + "\n"
 
 
