@@ -118,3 +118,17 @@ def test_learning_cell_from_per_ship_csv():
     assert row["pos. RMSE t>=5 s (m)"] == f"{m:.4g} [{lo:.3g}, {hi:.3g}]"
     m, lo, hi = t_interval(best - paper)
     assert row["- tdc-paper (paired)"] == f"{m:.4g} [{lo:.3g}, {hi:.3g}]"
+
+
+def test_learning_grid_cell_from_per_ship_csv():
+    # 4a: the chosen cell of case 2's grid (grid_case2.csv, 5 significant digits) from its 16 ships
+    folder = RESEARCH / "learning" / "results" / "a"
+    chosen = next(r for r in csv.DictReader((folder / "grid_case2.csv").open()) if r["chosen"] == "1")
+    ships = [r for r in csv.DictReader((folder / "per_ship_case2.csv").open())
+             if (r["kp"], r["kd"], r["mbar_f"]) == (chosen["kp"], chosen["kd"], chosen["mbar_f"])]
+    assert len(ships) == 16
+    for m in ("rmse_pos_after", "rmse_psi_after"):
+        mean = np.mean([float(r[m]) for r in ships])
+        assert f"{mean:.5g}" == chosen[m], m
+    mean = np.mean([float(r["effort_all"]) for r in ships])
+    assert f"{mean:.6g}" == chosen["effort_all"]

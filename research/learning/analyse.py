@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -52,6 +53,41 @@ def load(eval_root: Path) -> dict:
     return runs
 
 
+#: the per-ship metrics kept in results/per_ship.csv (every table is computed from these)
+PER_SHIP = ("rmse_pos_after", "rmse_psi_after", "effort_all", "tv_all", "rmse_pos_all")
+
+
+def write_per_ship(runs: dict, path: Path) -> Path:
+    """results/per_ship.csv: one row per (condition, controller, ship, metric) of the held-out runs,
+    the value as ``repr`` (full precision; empty for a diverged ship), and one row per run with
+    ship = "" for its diverged count (``n_diverged``) and evaluation wall time (``eval_wall_s``)."""
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(["condition", "controller", "ship", "metric", "value"])
+        for (cond, name), ps in sorted(runs.items()):
+            w.writerow([cond, name, "", "n_diverged", ps["_diverged"]])
+            w.writerow([cond, name, "", "eval_wall_s", repr(float(ps["_wall"]))])
+            for met in PER_SHIP:
+                for b, v in enumerate(ps[met]):
+                    w.writerow([cond, name, b, met, "" if not np.isfinite(v) else repr(float(v))])
+    return path
+
+
+def load_per_ship(path: Path) -> dict:
+    """The runs of :func:`load` back from results/per_ship.csv (what :func:`write_per_ship` wrote)."""
+    acc: dict = {}
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            run = acc.setdefault((r["condition"], r["controller"]), {})
+            if r["ship"] == "":
+                run["_diverged" if r["metric"] == "n_diverged" else "_wall"] = (
+                    int(r["value"]) if r["metric"] == "n_diverged" else float(r["value"]))
+            else:
+                run.setdefault(r["metric"], {})[int(r["ship"])] = float(r["value"]) if r["value"] else np.nan
+    return {k: {m: (v if m.startswith("_") else np.array([v[b] for b in sorted(v)])) for m, v in run.items()}
+            for k, run in acc.items()}
+
+
 def g(x, n=4):
     return "n/a" if not np.isfinite(x) else f"{x:.{n}g}"
 
@@ -73,7 +109,9 @@ def verdict(d):
     return "lower" if d["ci_high"] < 0 else "higher" if d["ci_low"] > 0 else "unresolved"
 
 
-def heldout_csv(runs):
+def heldout_csv(runs, keep_others: bool = False):
+    """results/heldout.csv from ``runs``; ``keep_others``: the file's rows of controllers that are
+    not in ``runs`` stay (source = "earlier run, no per-ship values")."""
     rows = []
     for (cond, name), ps in sorted(runs.items()):
         for met, _ in METRICS:
@@ -87,8 +125,16 @@ def heldout_csv(runs):
                     d = paired_difference(ps[met], b[met])
                     row.update({f"d_{base}_mean": d["mean"], f"d_{base}_ci_low": d["ci_low"],
                                 f"d_{base}_ci_high": d["ci_high"], f"d_{base}_n": d["n"]})
+            row["source"] = "per_ship.csv"
             rows.append(row)
+    old = []
+    if keep_others and (RES / "heldout.csv").is_file():
+        names = {n for _, n in runs}
+        with open(RES / "heldout.csv", newline="") as f:
+            old = [dict(r, source=r.get("source") or "earlier run, no per-ship values")
+                   for r in csv.DictReader(f) if r["controller"] not in names]
     keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99)
+    rows = sorted(rows + old, key=lambda r: (r["condition"], r["controller"]))
     with open(RES / "heldout.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
@@ -409,15 +455,30 @@ def main():
     ap.add_argument("--rl", default="/tmp/learning/rl")
     ap.add_argument("--readme", default=str(HERE / "README.md"),
                     help="splice the generated blocks into this file's <!-- begin: KEY --> markers ('' = none)")
+    ap.add_argument("--per-ship", default=str(RES / "per_ship.csv"),
+                    help="the held-out per-ship values: written from --eval's run folders, or, with "
+                         "--from-per-ship, the only input (no run folders needed)")
+    ap.add_argument("--from-per-ship", action="store_true",
+                    help="compute every table from --per-ship instead of the run folders")
     a = ap.parse_args()
     RES.mkdir(exist_ok=True)
-    runs = load(Path(a.eval))
+    if a.from_per_ship:
+        runs = load_per_ship(Path(a.per_ship))
+    else:
+        runs = load(Path(a.eval))
+        write_per_ship(runs, Path(a.per_ship))
     names = sorted({n for _, n in runs}, key=lambda n: (not n.startswith("tdc"), n))
-    heldout_csv(runs)
+    # without the 4c policies' held-out runs (4c not rerun), what depends on them is left as it is:
+    # the 4c, seed, verdict and headline blocks, tables.md, the forest and training figures and
+    # compute.csv; heldout.csv keeps its rows of the controllers not rerun, marked so
+    partial = not (any(n.split("_")[0] in ("ppo", "sac") for n in names) and any("tracking" in n for n in names))
+    heldout_csv(runs, keep_others=partial)
     fig_grid()
-    fig_forest(runs, names)
-    fig_training(Path(a.b), Path(a.rl))
-    compute_csv(Path(a.b), Path(a.rl), Path(a.eval))
+    if not partial:
+        fig_forest(runs, names)
+    if not (partial or a.from_per_ship):   # the training logs live in the run folders
+        fig_training(Path(a.b), Path(a.rl))
+        compute_csv(Path(a.b), Path(a.rl), Path(a.eval))
     blocks = {}
     blocks["4a"] = table(runs, CONDS, ["tdc-paper", "tdc-best"], "tdc-paper", "4a: best TDC against the paper's TDC")
     b_names = [n for n in names if n.startswith("actdc") and "tracking" not in n]
@@ -453,12 +514,20 @@ def main():
            "yes = position RMSE after 5 s resolved lower (95% interval of the paired difference below 0) and effort "
            "not resolved higher (the interval's lower end <= 0), no ship diverged; held-out seed 1000, 32 ships.", "",
            blocks["verdict"]]
-    (RES / "tables.md").write_text("\n".join(md) + "\n")
-    (RES / "headline.md").write_text(blocks["headline"])
-    (RES / "verdict.md").write_text(blocks["verdict"])
+    if not any("tracking" in n for n in names):   # 4d not rerun: its block stays as it is
+        blocks.pop("4d")
+    if partial:
+        for k in ("4c", "4c-shifted", "4c-seeds", "headline", "verdict"):
+            blocks.pop(k, None)
+        print("analyse.py: not every part's held-out runs are here: the blocks of the missing parts, the 4c, "
+              "seed, verdict and headline blocks, tables.md and verdict.md are left as they are", file=sys.stderr)
+    else:
+        (RES / "tables.md").write_text("\n".join(md) + "\n")
+        (RES / "headline.md").write_text(blocks["headline"])
+        (RES / "verdict.md").write_text(blocks["verdict"])
     if a.readme:
         splice(Path(a.readme), blocks)
-    print(blocks["verdict"])
+    print(blocks.get("verdict", ""))
 
 
 if __name__ == "__main__":

@@ -31,10 +31,36 @@ def read(path):
     return list(cells.values())
 
 
+#: the grid's per-ship metrics kept in results/a/per_ship_case{1,2}.csv (the columns of grid_case*.csv)
+GRID_METRICS = ("rmse_pos_after", "rmse_psi_after", "effort_all", "tv_all", "diverged_frac")
+
+
+def write_grid_per_ship(sweep_csv: Path, path: Path) -> Path:
+    """results/a/per_ship_case<c>.csv: every grid cell's ships (kp, kd, mbar_f, ship, one column per
+    :data:`GRID_METRICS`), from the sweep's per_ship.csv, rounded to 7 significant digits (the
+    committed file stays small; every mean of grid_case*.csv, printed to 5-6 digits, is recomputed
+    from it); empty for a diverged ship."""
+    acc: dict = {}
+    with open(sweep_csv, newline="") as f:
+        for r in csv.DictReader(f):
+            if r["metric"] in GRID_METRICS:
+                key = (float(r["controller.kp"]), float(r["controller.kd"]), float(r["mbar_f"]), int(r["ship"]))
+                acc.setdefault(key, {})[r["metric"]] = "" if r["value"] == "" else f"{float(r['value']):.7g}"
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(["kp", "kd", "mbar_f", "ship", *GRID_METRICS])
+        for key in sorted(acc):
+            w.writerow([*key, *(acc[key].get(m, "") for m in GRID_METRICS)])
+    return path
+
+
 def main(root):
     out = HERE / "results" / "a"
     out.mkdir(parents=True, exist_ok=True)
     for case in (1, 2):
+        ps = Path(root) / f"a_case{case}" / "per_ship.csv"
+        if ps.is_file():
+            write_grid_per_ship(ps, out / f"per_ship_case{case}.csv")
         cells = read(Path(root) / f"a_case{case}" / "results.csv")
         paper = next(c for c in cells if c["kp"] == 2 and c["kd"] == 2 and c["f"] == 1)
         ok = [c for c in cells if c["diverged_frac"] == 0 and c["effort_all"] <= paper["effort_all"]]
