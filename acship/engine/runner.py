@@ -44,7 +44,7 @@ from .recorder import Recorder
 from .result import RunResult
 from .step import ClosedLoop, divergence_bounds
 
-LOG = get_logger("acship.runs")
+LOG = get_logger("acship.engine")
 
 __all__ = ["DTYPES", "RunResult", "Runner", "Simulation", "divergence_lines", "divergence_reason", "format_time",
            "resolve_device", "simulate"]
