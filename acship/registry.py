@@ -13,6 +13,13 @@ is kept by hand anywhere:
 
 Every registry is also listed in :data:`REGISTRIES` by name, which is how the
 config layer finds the names without importing the layers above it.
+
+A registered class may declare ``Params``, a dataclass of
+:func:`acship.config.fields.opt` fields read from its section's ``params``
+table (the registry's ``params_key``) by the one parser,
+:func:`acship.config.fields.parse_params`.  Every part is registered the same
+way: the registry's ``register`` decorator on the class (``register_controller``,
+``register_sensor``, ... are that decorator under the name the API exports).
 """
 
 from __future__ import annotations
@@ -30,10 +37,15 @@ REGISTRIES: dict[str, "Registry"] = {}
 class Registry:
     """Named classes of one kind.  ``key`` is the config key that picks one (for messages)."""
 
-    def __init__(self, name: str, key: str = "", base: type | None = None):
+    def __init__(self, name: str, key: str = "", base: type | None = None, params: str = "", what: str = ""):
         if name in REGISTRIES:
             raise ValueError(f"a registry named {name!r} exists already")
         self.name, self.key, self.base = name, key or name, base
+        #: the config table an entry's ``Params`` are read from (``controller.kind`` -> ``controller.params``)
+        self.params_key = params or (self.key[:-len(".kind")] + ".params" if self.key.endswith(".kind")
+                                     else self.key.rsplit(".", 1)[0] + ".params")
+        #: the kind of part in messages (``controller 'pid'``, ``sea model 'waves'``)
+        self.what = what or name.replace("_", " ")
         self._items: dict[str, type] = {}
         self._lazy: dict[str, str] = {}   # name -> module that registers it when imported
         REGISTRIES[name] = self

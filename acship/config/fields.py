@@ -24,20 +24,24 @@ from ..registry import registry
 
 def opt(default, doc: str, decision: str = "", choices: tuple | None = None,
         lo: float | None = None, hi: float | None = None, lo_open: bool = False,
-        length: int | None = None, registry: str | None = None, also: tuple = ()):
-    """A documented config field.  ``lo``/``hi`` bound numbers (and every
-    element of a list of numbers); ``lo_open`` makes the lower bound strict;
-    ``length`` fixes a list's length (a scalar given for it is broadcast);
-    ``registry`` names the registry whose names are the allowed values, with
-    ``also`` extra allowed values (such as ``auto``)."""
+        length: int | None = None, registry: str | None = None, also: tuple = (), hi_open: bool = False):
+    """A documented config field: the one field spec of the run config, the ``[rl]`` table, sweep and
+    study specs and every part's ``Params``.  ``lo``/``hi`` bound numbers (and every element of a list
+    of numbers); ``lo_open`` / ``hi_open`` make a bound strict; ``length`` fixes a list's length (a
+    scalar given for it is broadcast); ``registry`` names the registry whose names are the allowed
+    values, with ``also`` extra allowed values (such as ``auto``).  A tuple default is a fixed-length
+    tuple of numbers."""
     meta = dict(doc=doc, decision=decision, choices=choices, lo=lo, hi=hi,
                 lo_open=lo_open, length=length, registry=registry, also=tuple(also))
+    if hi_open:
+        meta["hi_open"] = True
     if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
         return field(default_factory=lambda d=default: copy.deepcopy(d), metadata=meta)
     return field(default=default, metadata=meta)
 
 
 def sub(cls, doc: str):
+    """A documented sub-table field (a nested section, ``cls`` a dataclass of :func:`opt` fields)."""
     return field(default_factory=cls, metadata=dict(doc=doc))
 
 
@@ -50,20 +54,26 @@ def allowed_choices(meta, builtin_only: bool = False) -> tuple | None:
     return meta.get("choices")
 
 
+def range_text(meta) -> str:
+    """The allowed range of a numeric field in interval notation, e.g. ``(0.0, inf]``, ``[0.0, 1.0)``."""
+    lo, hi = meta.get("lo"), meta.get("hi")
+    lb = "(" if meta.get("lo_open") or lo is None else "["
+    rb = ")" if meta.get("hi_open") else "]"
+    return f"{lb}{'-inf' if lo is None else repr(lo)}, {'inf' if hi is None else repr(hi)}{rb}"
+
+
 def _type_name(tp) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
 def _check_number(path: str, value, meta) -> float:
-    lo, hi, lo_open = meta.get("lo"), meta.get("hi"), meta.get("lo_open")
+    lo, hi, lo_open, hi_open = meta.get("lo"), meta.get("hi"), meta.get("lo_open"), meta.get("hi_open")
     if isinstance(value, float) and not math.isfinite(value):
         raise ConfigError(f"{path}: must be a finite number, got {value!r}")
-    bad = (lo is not None and (value <= lo if lo_open else value < lo)) or (hi is not None and value > hi)
+    bad = ((lo is not None and (value <= lo if lo_open else value < lo))
+           or (hi is not None and (value >= hi if hi_open else value > hi)))
     if bad:
-        lo_s = "-inf" if lo is None else repr(lo)
-        hi_s = "inf" if hi is None else repr(hi)
-        lb = "(" if lo_open or lo is None else "["
-        raise ConfigError(f"{path}: {value!r} is out of range; allowed {lb}{lo_s}, {hi_s}]")
+        raise ConfigError(f"{path}: {value!r} is out of range; allowed {range_text(meta)}")
     return value
 
 
@@ -124,10 +134,15 @@ def _coerce(path: str, value, tp, meta) -> Any:
 
 
 def hints_of(cls):
+    """The resolved type hints of a dataclass (``from __future__ import annotations`` strings evaluated)."""
     return typing.get_type_hints(cls)
 
 
 def build_section(cls, data: dict, prefix: str = ""):
+    """A config section ``cls`` (a dataclass of :func:`opt` fields) from its raw table ``data``.
+
+    ``prefix`` is the section's dotted key (for messages).  An unknown key names itself and the
+    allowed keys; a bad value names ``prefix.field`` and what is allowed (:class:`ConfigError`)."""
     hints = hints_of(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = [k for k in data if k not in fields]
@@ -145,7 +160,175 @@ def build_section(cls, data: dict, prefix: str = ""):
     return obj
 
 
+# ------------------------------------------------------------------ Params tables of registered parts
+
+def _default_of(f: dataclasses.Field):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
+def _finite(path: str, v, meta) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"{path}: expected a finite number, got {v!r}")
+    return _check_number(path, v, meta)
+
+
+def _declared(path: str, v, tp, meta, default):
+    """A value of a field declared with :func:`opt` (its type hint and its metadata decide)."""
+    if tp is float:
+        return float(_finite(path, v, meta))
+    if tp is tuple:   # a fixed-length tuple of numbers, the length of the default
+        n = len(default) if isinstance(default, tuple) else None
+        if not isinstance(v, (list, tuple)) or (n is not None and len(v) != n):
+            raise ConfigError(f"{path}: expected a list of {n} numbers, got {v!r}")
+        return tuple(float(_finite(f"{path}[{i}]", x, meta)) for i, x in enumerate(v))
+    return _coerce(path, v, tp, meta)
+
+
+def _undeclared(path: str, v, default):
+    """A value of a plain dataclass field (no :func:`opt` metadata): its default's type decides;
+    numbers finite, a list of numbers as long as its default (a single number is used for all)."""
+    if isinstance(default, bool):
+        if not isinstance(v, bool):
+            raise ConfigError(f"{path}: expected true or false, got {v!r}")
+        return v
+    if isinstance(default, (int, float)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{path}: expected a finite number, got {v!r}")
+        return type(default)(v) if isinstance(default, float) or float(v).is_integer() else v
+    if isinstance(default, str):
+        if not isinstance(v, str):
+            raise ConfigError(f"{path}: expected a string, got {v!r}")
+        return v
+    if isinstance(default, (list, tuple)):
+        if (default and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in default)
+                and isinstance(v, (int, float)) and not isinstance(v, bool)):
+            v = [type(default[0])(v) if isinstance(default[0], float) else v] * len(default)
+        if not isinstance(v, list):
+            raise ConfigError(f"{path}: expected a list, got {v!r}")
+        for i, x in enumerate(v):
+            if isinstance(x, float) and not math.isfinite(x):
+                raise ConfigError(f"{path}[{i}]: expected a finite number, got {x!r}")
+        if default and len(v) != len(default):
+            raise ConfigError(f"{path}: expected {len(default)} values, got {len(v)}")
+        return list(v)
+    return v
+
+
+def is_declared(f: dataclasses.Field) -> bool:
+    """True for a field declared with :func:`opt` (it carries a doc line and its allowed values)."""
+    return "doc" in f.metadata
+
+
+def parse_params(cls, data, key: str, owner: str):
+    """The one parser of a part's ``Params`` dataclass from its raw ``params`` table.
+
+    ``cls``: the dataclass (fields declared with :func:`opt`, or plain fields whose default gives the
+    type); ``data``: a dict (a TOML table), None (every default) or an instance of ``cls`` (returned as
+    it is); ``key``: the table's dotted config key (``controller.params``); ``owner``: the part in
+    messages (``controller 'pid'``).  Each key must be a field (else one line naming the key and the
+    allowed keys); each value is checked for its type, range and choices (one line naming
+    ``key.field``).  A cross-field check is the dataclass's ``check(key)`` method, run last.
+    Every error is a :class:`ConfigError` (exit status 2 at the CLI)."""
+    if data is None:
+        data = {}
+    if isinstance(data, cls):
+        return data
+    if not isinstance(data, dict):
+        raise ConfigError(f"{key}: expected a table, got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints = None
+    out = {}
+    for name, value in data.items():
+        if name not in fields:
+            raise ConfigError(f"unknown key '{key}.{name}' for {owner}; allowed keys: {', '.join(fields) or 'none'}")
+        f, path = fields[name], f"{key}.{name}"
+        if is_declared(f):
+            hints = hints_of(cls) if hints is None else hints
+            tp = get_origin(hints[name]) or hints[name]
+            out[name] = _declared(path, value, tp, f.metadata, _default_of(f))
+        else:
+            out[name] = _undeclared(path, value, _default_of(f))
+    try:
+        obj = cls(**out)
+    except TypeError as exc:  # a field without a default left out
+        raise ConfigError(f"{key}: {exc}") from None
+    check = getattr(obj, "check", None)
+    if callable(check):
+        check(key)
+    return obj
+
+
+def part_params(part, data, key: str, what: str):
+    """A registered part's ``part.Params`` from its ``params`` table ``data`` (:func:`parse_params`);
+    a part that declares no ``Params`` takes no keys.  ``what`` names the kind of part in messages
+    (``controller``, ``actuator``, ``sea model``)."""
+    if getattr(part, "Params", None) is None:
+        if data:
+            raise ConfigError(f"unknown key '{key}.{next(iter(data))}' for {what} {part.kind!r}, "
+                              "which takes no parameters")
+        return None
+    return parse_params(part.Params, data, key, f"{what} {part.kind!r}")
+
+
+def entry_params(reg, name: str, data, key: str | None = None):
+    """The ``Params`` of registry ``reg``'s entry ``name`` (a :class:`~acship.registry.Registry` or its
+    name) from ``data``, read from the registry's ``params`` table key unless ``key`` is given."""
+    reg = registry(reg) if isinstance(reg, str) else reg
+    return part_params(reg.get(name), data, key or reg.params_key, reg.what)
+
+
+def params_class(name: str, section, names) -> type:
+    """A ``Params`` dataclass called ``name`` with the fields ``names`` of the config section class
+    ``section`` (the same types, defaults and specs): a built-in part whose keys live in its section
+    (``[estimator]``'s EKF keys) declares them once, there, and reads them the way a plugin does."""
+    hints = hints_of(section)
+    by_name = {f.name: f for f in dataclasses.fields(section)}
+    spec = []
+    for n in names:
+        f = by_name[n]
+        kw = {"metadata": f.metadata}
+        if f.default is not dataclasses.MISSING:
+            kw["default"] = f.default
+        else:
+            kw["default_factory"] = f.default_factory
+        spec.append((n, hints[n], field(**kw)))
+    return dataclasses.make_dataclass(name, spec)
+
+
+def section_params(cls, section, key: str, owner: str):
+    """``cls`` (a part's ``Params``) from a config section: each of its fields that the section also
+    has (today's keys, e.g. ``estimator.bias``), overridden by the section's ``params`` table
+    (``estimator.params.bias``).  A key set in both places (the section's value not its default) is
+    one line naming both."""
+    table = getattr(section, "params", None) or {}
+    parse_params(cls, table, f"{key}.params", owner)          # each table key checked, named as written
+    own = {f.name: f for f in dataclasses.fields(type(section))}
+    merged = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in own:
+            continue
+        v = getattr(section, f.name)
+        if f.name in table and v != _default_of(own[f.name]):
+            raise ConfigError(f"{key}.params.{f.name}: {key}.{f.name} is set too; set it in one place")
+        merged[f.name] = dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v
+    merged.update(table)
+    return parse_params(cls, merged, key, owner)
+
+
+def params_rows(cls, prefix: str) -> list[tuple[str, str, str, str]]:
+    """(key, default, decision, doc) rows of a ``Params`` dataclass's declared fields (the docs)."""
+    rows = []
+    for f in dataclasses.fields(cls):
+        default = _default_of(f)
+        rows.append((f"{prefix}.{f.name}", repr(default), f.metadata.get("decision", ""),
+                     f.metadata.get("doc", "")))
+    return rows
 
 
 def is_number(x) -> bool:
+    """True for a finite int or float (not a bool)."""
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)

@@ -26,8 +26,6 @@ A new controller is one file::
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -36,6 +34,7 @@ import numpy as np
 import torch
 
 from ..config.checks import register_check
+from ..config.fields import parse_params, part_params
 from ..errors import ConfigError
 from ..registry import Registry
 
@@ -93,13 +92,9 @@ class Controller(ABC):
 
     @classmethod
     def parse_params(cls, params: dict):
-        """``[controller.params]`` as ``cls.Params``, each key and value checked, one-line errors."""
-        if cls.Params is None:
-            if params:
-                raise ConfigError(f"unknown key 'controller.params.{next(iter(params))}' for controller "
-                                  f"{cls.kind!r}, which takes no [controller.params]")
-            return None
-        return parse_dataclass(cls.Params, params, "controller.params", f"controller {cls.kind!r}")
+        """``[controller.params]`` as ``cls.Params``, each key and value checked, one-line errors
+        (:func:`acship.config.fields.part_params`)."""
+        return part_params(cls, params, "controller.params", "controller")
 
     @classmethod
     def check_config(cls, cfg) -> None:
@@ -161,52 +156,9 @@ def build_controller(cfg, plant_params=None, seed: int = 0) -> Controller:
     return CONTROLLERS.get(cfg.controller.kind).from_config(cfg, plant_params=plant_params, seed=seed)
 
 
-def parse_dataclass(cls, params: dict, key: str, owner: str):
-    """A dataclass from a raw table, each key known and each value of the field's type (numbers
-    finite), so that a plugin's parameters get the config loader's kind of one-line error."""
-    if not isinstance(params, dict):
-        raise ConfigError(f"{key}: expected a table, got {params!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    out = {}
-    for k, v in params.items():
-        if k not in fields:
-            raise ConfigError(f"unknown key '{key}.{k}' for {owner}; allowed keys: {', '.join(fields) or 'none'}")
-        default = fields[k].default
-        if default is dataclasses.MISSING and fields[k].default_factory is not dataclasses.MISSING:
-            default = fields[k].default_factory()
-        out[k] = _typed(f"{key}.{k}", v, default)
-    try:
-        return cls(**out)
-    except TypeError as exc:  # a field without a default left out
-        raise ConfigError(f"{key}: {exc}") from None
-
-
-def _typed(path: str, v, default):
-    if isinstance(default, bool):
-        if not isinstance(v, bool):
-            raise ConfigError(f"{path}: expected true or false, got {v!r}")
-        return v
-    if isinstance(default, (int, float)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ConfigError(f"{path}: expected a finite number, got {v!r}")
-        return type(default)(v) if isinstance(default, float) or float(v).is_integer() else v
-    if isinstance(default, str):
-        if not isinstance(v, str):
-            raise ConfigError(f"{path}: expected a string, got {v!r}")
-        return v
-    if isinstance(default, (list, tuple)):
-        if (default and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in default)
-                and isinstance(v, (int, float)) and not isinstance(v, bool)):
-            v = [type(default[0])(v) if isinstance(default[0], float) else v] * len(default)   # as built-in gains
-        if not isinstance(v, list):
-            raise ConfigError(f"{path}: expected a list, got {v!r}")
-        for i, x in enumerate(v):
-            if isinstance(x, float) and not math.isfinite(x):
-                raise ConfigError(f"{path}[{i}]: expected a finite number, got {x!r}")
-        if default and len(v) != len(default):
-            raise ConfigError(f"{path}: expected {len(default)} values, got {len(v)}")
-        return list(v)
-    return v
+#: the one parser of a ``Params`` dataclass (:func:`acship.config.fields.parse_params`), under the name
+#: controller plugins import
+parse_dataclass = parse_params
 
 
 def per_ship_nanmean(a: np.ndarray, diverged_step=None) -> np.ndarray:

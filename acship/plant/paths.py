@@ -14,7 +14,6 @@ psi_rate t and the stacking into eta_d come from the base's ``evaluate``::
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ from dataclasses import dataclass
 import torch
 
 from ..config.checks import register_check
+from ..config.fields import parse_params
 from ..errors import ConfigError
 from ..registry import Registry
 
@@ -39,15 +39,10 @@ class Path(ABC):
 
     @classmethod
     def from_params(cls, params: dict) -> "Path":
-        """The path from its ``path.params`` table; an unknown key or a non-finite value is a ConfigError naming it."""
-        names = [f.name for f in dataclasses.fields(cls)]
-        for k, v in params.items():
-            if k not in names:
-                raise ConfigError(f"unknown key 'path.params.{k}' for path {cls.kind!r}; "
-                                  f"allowed keys: {', '.join(names)}")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"path.params.{k}: expected a finite number, got {v!r}")
-        return cls(**{k: float(v) for k, v in params.items()})
+        """The path from its ``path.params`` table (the path's own fields are its ``Params``), read by the one
+        parser :func:`acship.config.fields.parse_params`: an unknown key or a non-finite value is a ConfigError
+        naming it."""
+        return parse_params(cls, params, "path.params", f"path {cls.kind!r}")
 
     def heading(self, t):
         """(psi_d, psi_d_dot, psi_d_ddot), each (N,), at times t: (N,): psi0 + psi_rate t (D10)."""

@@ -19,9 +19,9 @@ from abc import ABC, abstractmethod
 
 import torch
 
+from ...config.fields import part_params
 from ...errors import ConfigError
 from ...registry import Registry
-from ..vessels.base import parse_params
 
 
 class Part(ABC):
@@ -33,7 +33,7 @@ class Part(ABC):
     table = "guidance.params"
 
     def __init__(self, params=None, dtype: torch.dtype = torch.float64, device="cpu"):
-        self.params = parse_params(self.Params, params, self.table, f"{self.table.rsplit('.', 1)[0]} {self.kind!r}")
+        self.params = part_params(type(self), params, self.table, self.table.rsplit('.', 1)[0])
         self.dtype, self.device = dtype, torch.device(device)
 
     @abstractmethod

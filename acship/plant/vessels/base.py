@@ -21,71 +21,20 @@ how the current enters (relative velocity, Fossen 2021, Ch. 10).
 
 from __future__ import annotations
 
-import dataclasses
-import math
-import typing
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 
+from ...config.fields import opt, parse_params
 from ...errors import ConfigError
 from ...registry import Registry
 
 
 def param(default, doc: str, lo: float | None = None, hi: float | None = None, lo_open: bool = False):
-    """A documented, range-checked field of a ``Params`` dataclass (``lo``/``hi`` bound a number or every
-    element of a list of numbers; ``lo_open`` makes the lower bound strict)."""
-    meta = dict(doc=doc, lo=lo, hi=hi, lo_open=lo_open)
-    if isinstance(default, (list, tuple)):
-        return field(default_factory=lambda d=tuple(default): d, metadata=meta)
-    return field(default=default, metadata=meta)
-
-
-def _number(path: str, v, meta) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(f"{path}: expected a finite number, got {v!r}")
-    lo, hi, lo_open = meta.get("lo"), meta.get("hi"), meta.get("lo_open")
-    if (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and v > hi):
-        lb = "(" if lo_open or lo is None else "["
-        lo_s, hi_s = "-inf" if lo is None else repr(float(lo)), "inf" if hi is None else repr(float(hi))
-        raise ConfigError(f"{path}: {v!r} is out of range; allowed {lb}{lo_s}, {hi_s}]")
-    return float(v)
-
-
-def parse_params(cls, data: dict | None, key: str, owner: str):
-    """``cls`` (a frozen ``Params`` dataclass) from a raw table: unknown key -> one line naming it and the allowed
-    keys; wrong type or out of range -> one line naming ``key.field`` and what is allowed."""
-    data = {} if data is None else data
-    if dataclasses.is_dataclass(data) and isinstance(data, cls):
-        data = dataclasses.asdict(data)
-    if not isinstance(data, dict):
-        raise ConfigError(f"{key}: expected a table, got {data!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    hints = typing.get_type_hints(cls)
-    out = {}
-    for k, v in data.items():
-        if k not in fields:
-            raise ConfigError(f"unknown key '{key}.{k}' for {owner}; allowed keys: {', '.join(fields)}")
-        meta, tp, path = fields[k].metadata, hints[k], f"{key}.{k}"
-        if tp is bool:
-            if not isinstance(v, bool):
-                raise ConfigError(f"{path}: expected true or false, got {v!r}")
-            out[k] = v
-        elif tp is float:
-            out[k] = _number(path, v, meta)
-        elif tp is str:
-            choices = meta.get("choices")
-            if not isinstance(v, str) or (choices and v not in choices):
-                allowed = ", ".join(repr(c) for c in choices) if choices else "a string"
-                raise ConfigError(f"{path}: {v!r} is not allowed; allowed values: {allowed}")
-            out[k] = v
-        else:  # a fixed-length tuple of numbers
-            n = len(fields[k].default_factory())
-            if not isinstance(v, (list, tuple)) or len(v) != n:
-                raise ConfigError(f"{path}: expected a list of {n} numbers, got {v!r}")
-            out[k] = tuple(_number(f"{path}[{i}]", x, meta) for i, x in enumerate(v))
-    return cls(**out)
+    """A documented, range-checked field of a ``Params`` dataclass (:func:`acship.config.fields.opt`; a list
+    default is a fixed-length tuple of numbers; ``lo``/``hi`` bound a number or every element)."""
+    return opt(tuple(default) if isinstance(default, list) else default, doc, lo=lo, hi=hi, lo_open=lo_open)
 
 
 @dataclass(frozen=True)
