@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import types
 import typing
 from dataclasses import field
 from typing import Any, get_origin
@@ -24,17 +25,21 @@ from ..registry import registry
 
 def opt(default, doc: str, decision: str = "", choices: tuple | None = None,
         lo: float | None = None, hi: float | None = None, lo_open: bool = False,
-        length: int | None = None, registry: str | None = None, also: tuple = (), hi_open: bool = False):
+        length: int | None = None, registry: str | None = None, also: tuple = (), hi_open: bool = False,
+        check=None):
     """A documented config field: the one field spec of the run config, the ``[rl]`` table, sweep and
     study specs and every part's ``Params``.  ``lo``/``hi`` bound numbers (and every element of a list
     of numbers); ``lo_open`` / ``hi_open`` make a bound strict; ``length`` fixes a list's length (a
     scalar given for it is broadcast); ``registry`` names the registry whose names are the allowed
     values, with ``also`` extra allowed values (such as ``auto``).  A tuple default is a fixed-length
-    tuple of numbers."""
+    tuple of numbers.  ``check(path, value, meta) -> value`` checks a value that is not of one plain
+    type (a number or ``'lin_<x>'``); it raises :class:`ConfigError` naming ``path``."""
     meta = dict(doc=doc, decision=decision, choices=choices, lo=lo, hi=hi,
                 lo_open=lo_open, length=length, registry=registry, also=tuple(also))
     if hi_open:
         meta["hi_open"] = True
+    if check is not None:
+        meta["check"] = check
     if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
         return field(default_factory=lambda d=default: copy.deepcopy(d), metadata=meta)
     return field(default=default, metadata=meta)
@@ -77,7 +82,30 @@ def _check_number(path: str, value, meta) -> float:
     return value
 
 
+def plain_type(tp):
+    """The runtime type a field's hint stands for: ``list[int]`` -> list, ``float | None`` -> float."""
+    origin = get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return plain_type(args[0]) if len(args) == 1 else object
+    return origin or tp
+
+
+def check_field(cls, name: str, path: str, value):
+    """``value`` checked (and typed) against field ``name`` of the spec dataclass ``cls``, errors naming
+    ``path`` (a command-line flag that sets the field, say ``--steps``)."""
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    return _coerce(path, value, plain_type(hints_of(cls)[name]), f.metadata)
+
+
+def number(path: str, value, meta, integer: bool = False):
+    """A number (an integer with ``integer``) in the range ``meta`` gives (``lo``, ``hi``, ...)."""
+    return _coerce(path, value, int if integer else float, {**meta, "check": None})
+
+
 def _coerce(path: str, value, tp, meta) -> Any:
+    if meta.get("check") is not None:
+        return meta["check"](path, value, meta)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{path}: expected a table, got {type(value).__name__}")
@@ -150,14 +178,11 @@ def build_section(cls, data: dict, prefix: str = ""):
     if unknown:
         raise ConfigError(f"unknown key {'.'.join(filter(None, [prefix, unknown[0]]))!r} in {where}; "
                           f"allowed keys: {', '.join(fields)}")
-    obj = cls()
+    out = {}
     for name, value in data.items():
-        tp = hints[name]
-        if get_origin(tp) is not None:
-            tp = get_origin(tp)
         path = f"{prefix}.{name}" if prefix else name
-        setattr(obj, name, _coerce(path, value, tp, fields[name].metadata))
-    return obj
+        out[name] = _coerce(path, value, plain_type(hints[name]), fields[name].metadata)
+    return cls(**out)
 
 
 # ------------------------------------------------------------------ Params tables of registered parts
@@ -179,7 +204,9 @@ def _finite(path: str, v, meta) -> float:
 def _declared(path: str, v, tp, meta, default):
     """A value of a field declared with :func:`opt` (its type hint and its metadata decide)."""
     if tp is float:
-        return float(_finite(path, v, meta))
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{path}: expected a finite number, got {v!r}")
+        return _check_number(path, float(v), meta)
     if tp is tuple:   # a fixed-length tuple of numbers, the length of the default
         n = len(default) if isinstance(default, tuple) else None
         if not isinstance(v, (list, tuple)) or (n is not None and len(v) != n):
@@ -248,7 +275,7 @@ def parse_params(cls, data, key: str, owner: str):
         f, path = fields[name], f"{key}.{name}"
         if is_declared(f):
             hints = hints_of(cls) if hints is None else hints
-            tp = get_origin(hints[name]) or hints[name]
+            tp = plain_type(hints[name])
             out[name] = _declared(path, value, tp, f.metadata, _default_of(f))
         else:
             out[name] = _undeclared(path, value, _default_of(f))

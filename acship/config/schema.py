@@ -105,6 +105,9 @@ class LearnerConfig:
     early_exit: str = opt("auto", "End an inner loop once every ship has stopped: 'auto' on CPU only "
                           "(a free check there; on CUDA it would sync), 'never' runs the full budget.",
                           "", choices=("auto", "always", "never"))
+    params: dict = opt({}, "The learner parts' own typed parameters, one table per part named by its key "
+                       "(rule, critic_target, critic_step, actor_step), each checked against that part's Params; "
+                       "the built-in parts take none.", "D23, D25")
 
 
 @dataclass
@@ -136,11 +139,14 @@ class SensorConfig:
                        "sample of step k - d is reported at step k (the first d steps report the first sample).",
                        "D30", lo=0.0)
     dropout: float = opt(0.0, "Probability that a measurement is lost (the last one is held; the EKF "
-                         "skips its update). The sample at t = 0 is never lost.", "", lo=0.0, hi=1.0)
+                         "skips its update). The sample at t = 0 is never lost.", "", lo=0.0, hi=1.0, hi_open=True)
     heading_wrap: bool = opt(True, "The compass reports psi wrapped to [-pi, pi) (recorded so in z); "
                              "without an estimator the controller sees it unwrapped again (D15).",
                              "D15")
     kind: str = opt("gaussian", "Sensor model (a registered sensor).", "D30", registry="sensor")
+    params: dict = opt({}, "The sensor model's own typed parameters (its Params, checked key by key); the built-in "
+                       "gaussian takes rate_divisor, delay, dropout and heading_wrap here or as the keys of this "
+                       "section.", "D30")
 
 
 @dataclass
@@ -176,6 +182,8 @@ class EstimatorConfig:
     model: PlantConfig = sub(PlantConfig, "The ship the filter believes in (its own M and D, same keys as "
                              "[plant]); default the nominal paper preset, whatever [plant] says, so that a "
                              "model-mismatch study changes the true ship only.")
+    params: dict = opt({}, "The estimator's own typed parameters (its Params, checked key by key); the built-in "
+                       "ekf takes every key of this section but kind here too.", "D30")
 
 
 @dataclass

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
+from ..config.fields import part_params
 from ..control.base import Observation
 from ..registry import Registry
 
@@ -51,6 +52,16 @@ class TruthObserver(Observer):
 class Estimator(ABC):
     """A registered estimator: builds the observer for a config from its sensors."""
 
+    #: optional dataclass of the estimator's own settings, read from ``[estimator.params]``
+    Params: type | None = None
+    #: True for an estimator that runs on measurements (it needs sensors.enabled = true, D30)
+    needs_measurements: bool = False
+
+    @classmethod
+    def settings(cls, cfg):
+        """``cls.Params`` from ``[estimator.params]``, each key checked (None when it declares none)."""
+        return part_params(cls, cfg.estimator.params, "estimator.params", "estimator")
+
     @classmethod
     @abstractmethod
     def build(cls, cfg, params, sensors, sigma) -> Observer:
@@ -60,6 +71,14 @@ class Estimator(ABC):
 class SensorModel(ABC):
     """A registered sensor model: ``build(cfg, sigma, device, streams)`` returns the sensors."""
 
+    #: optional dataclass of the sensor model's own settings, read from ``[sensors.params]``
+    Params: type | None = None
+
+    @classmethod
+    def settings(cls, cfg):
+        """``cls.Params`` from ``[sensors.params]``, each key checked (None when it declares none)."""
+        return part_params(cls, cfg.sensors.params, "sensors.params", "sensor")
+
     @classmethod
     @abstractmethod
     def build(cls, cfg, sigma, device, streams=None):
@@ -68,3 +87,7 @@ class SensorModel(ABC):
 
 ESTIMATORS = Registry("estimator", "estimator.kind", Estimator)
 SENSORS = Registry("sensor", "sensors.kind", SensorModel)
+#: class decorator: an estimator available as ``estimator.kind = name`` (the registry's ``register``)
+register_estimator = ESTIMATORS.register
+#: class decorator: a sensor model available as ``sensors.kind = name`` (the registry's ``register``)
+register_sensor = SENSORS.register

@@ -22,10 +22,13 @@ import math
 
 import torch
 
+from ..config.fields import params_class, section_params
+from ..config.load import is_validated
+from ..config.schema import EstimatorConfig, SensorConfig
 from ..control.base import Observation
 from ..plant.cybership2 import ShipParams
 from ..plant.gnc import wrap_angle
-from .base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel
+from .base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel, register_estimator, register_sensor
 from .ekf import BACKENDS
 from .model import DiscreteShipModel
 from .sensors import Sensors, delay_steps, sensor_sigma
@@ -129,25 +132,34 @@ def build_sensor_observer(cfg, params, noise_scale=None, noise_streams=None):
     ``noise_streams`` (optional, (B,)): the ship whose sensor and dropout
     streams each ship draws (default its own), for common random numbers.
     """
-    check_estimation_config(cfg)
+    if not is_validated(cfg):   # a config built or changed in code gets the loader's messages
+        check_estimation_config(cfg)
     dev = params.M.device
     sigma = sensor_sigma(cfg.sensors, noise_scale, cfg.batch, dev)
     sensors = SENSORS.get(cfg.sensors.kind).build(cfg, sigma, dev, noise_streams)
     return ESTIMATORS.get(cfg.estimator.kind).build(cfg, params, sensors, sigma)
 
 
-@SENSORS.register("gaussian")
+@register_sensor("gaussian")
 class GaussianSensors(SensorModel):
     """D30: x, y with N(0, sigma_p^2), psi with N(0, sigma_psi^2), at the sensors' rate, with dropouts."""
 
+    #: its settings, declared once as the keys of [sensors] and read like a plugin's (here or in [sensors.params])
+    Params = params_class("GaussianSensorParams", SensorConfig, ("rate_divisor", "delay", "dropout", "heading_wrap"))
+
+    @classmethod
+    def settings(cls, cfg):
+        """``Params`` from the [sensors] keys, each overridden by [sensors.params] (one key in one place)."""
+        return section_params(cls.Params, cfg.sensors, "sensors", f"sensor {cls.kind!r}")
+
     @classmethod
     def build(cls, cfg, sigma, device, streams=None):
-        s = cfg.sensors
+        s = cls.settings(cfg)
         return Sensors(sigma, cfg.steps, s.rate_divisor, s.dropout, s.heading_wrap, cfg.seed, device, streams,
                        delay_steps(s.delay, cfg.sim.dt))
 
 
-@ESTIMATORS.register("none")
+@register_estimator("none")
 class NoEstimator(Estimator):
     """The controller sees the sensors' output directly (D30, "without the estimator")."""
 
@@ -156,15 +168,30 @@ class NoEstimator(Estimator):
         return SensorObserver(sensors)
 
 
-@ESTIMATORS.register("ekf")
+#: the [estimator] keys that are the EKF's own settings
+EKF_KEYS = ("backend", "process_noise", "position_process_noise", "bias", "bias_noise", "bias_p0", "init",
+            "p0_position", "p0_heading_deg", "p0_velocity", "measurement_noise", "measurement_floor", "model")
+
+
+@register_estimator("ekf")
 class EKFEstimator(Estimator):
     """The EKF of D30 over [eta, nu] (optionally with a disturbance bias) on its own model of the
     ship, ``[estimator.model]`` (default the nominal paper preset), not the true plant's ``params``:
     a model-mismatch study changes the true ship and leaves the filter's belief alone."""
 
+    #: its settings, declared once as the keys of [estimator] and read like a plugin's (here or in
+    #: [estimator.params])
+    Params = params_class("EKFParams", EstimatorConfig, EKF_KEYS)
+    needs_measurements = True
+
+    @classmethod
+    def settings(cls, cfg):
+        """``Params`` from the [estimator] keys, each overridden by [estimator.params] (one key in one place)."""
+        return section_params(cls.Params, cfg.estimator, "estimator", f"estimator {cls.kind!r}")
+
     @classmethod
     def build(cls, cfg, params, sensors, sigma):
-        ec = cfg.estimator
+        ec = cls.settings(cfg)
         dev = params.M.device
         if ec.measurement_noise:
             mx, my, mpsi = ec.measurement_noise

@@ -33,6 +33,7 @@ from ..config.checks import register_check
 from ..errors import ConfigError
 from ..plant.gnc import wrap_angle
 from ..seeding import per_ship_normal, per_ship_uniform
+from .base import SENSORS
 
 
 class Sensors:
@@ -104,7 +105,7 @@ def delay_steps(delay: float, dt: float) -> int:
 @register_check("sensor_delay")
 def _check_delay(cfg) -> None:
     """A delay that rounds to no step would be a silent no-op: refused (nothing a user types may be one)."""
-    s = cfg.sensors
+    s = SENSORS.get(cfg.sensors.kind).settings(cfg)
     d = getattr(s, "delay", 0.0)
     if d > 0 and delay_steps(d, cfg.sim.dt) == 0:
         raise ConfigError(f"sensors.delay: {d!r} s rounds to 0 control steps (sim.dt = {cfg.sim.dt:g} s); "

@@ -39,22 +39,23 @@ def _scalar(path: str, v, positive: bool = False) -> None:
         raise ConfigError(f"{path}: a standard deviation must be >= 0, got {v!r}")
 
 
-def _check_model(cfg) -> None:
-    """estimator.model: an inertia that D1/D2 allow (as plant is checked), named by its own key."""
-    pc = cfg.estimator.model
+def _check_model(cfg, pc=None, key: str = "estimator.model.") -> None:
+    """estimator.model (or ``pc`` under ``key``): an inertia that D1/D2 allow (as plant is checked), named by
+    its own key."""
+    pc = cfg.estimator.model if pc is None else pc
     try:
         ShipParams.build(pc.inertia, pc.damping, pc.inertia_matrix or None, pc.inertia_scale,
                          pc.damping_coefficients)
     except ValueError as exc:
-        raise ConfigError(str(exc).replace("plant.", "estimator.model.", 1)) from None
+        raise ConfigError(str(exc).replace("plant.", key, 1)) from None
 
 
 @register_check("estimation")
 def check_estimation_config(cfg) -> None:
     """Raise ConfigError naming the field when [sensors] / [estimator] do not fit together."""
     s, e, c = cfg.sensors, cfg.estimator, cfg.controller
-    ESTIMATORS.get(e.kind)  # a ConfigError naming estimator.kind and the registered estimators
-    SENSORS.get(s.kind)
+    estimator = ESTIMATORS.get(e.kind)  # a ConfigError naming estimator.kind and the registered estimators
+    sensor = SENSORS.get(s.kind)
     if e.backend not in ("torch", "filterpy"):
         raise ConfigError(f"estimator.backend: {e.backend!r} is not allowed; allowed values: 'torch', 'filterpy'")
     if e.init not in ("measurement", "truth"):
@@ -74,8 +75,13 @@ def check_estimation_config(cfg) -> None:
         _scalar(f"estimator.{key}", getattr(e, key), positive=True)
 
     _check_model(cfg)
-    if e.kind == "ekf" and not s.enabled:
-        raise ConfigError("estimator.kind = 'ekf' needs sensors.enabled = true (the filter runs on the "
+    # each part's own settings, [estimator.params] / [sensors.params] included, through its Params spec
+    settings = estimator.settings(cfg)
+    sensor.settings(cfg)
+    if getattr(settings, "model", None) is not None and settings.model != e.model:
+        _check_model(cfg, settings.model, "estimator.params.model.")
+    if estimator.needs_measurements and not s.enabled:
+        raise ConfigError(f"estimator.kind = {e.kind!r} needs sensors.enabled = true (the filter runs on the "
                           "noisy measurements of D30); set sensors.enabled = true or estimator.kind = 'none'")
     if s.enabled and e.kind == "none" and c.velocity == "measured":
         raise ConfigError("controller.velocity = 'measured' needs a velocity: the sensors measure eta only "

@@ -17,7 +17,7 @@ import torch
 from .implementations import register_learner
 from .networks import BatchedMLP
 from .optim import D28Schedule, PerShipOptimizer, ShipMask, add_renorm_hook
-from .rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES
+from .rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES, learner_part_params, with_params
 
 Q_DIM, U_DIM = 12, 3
 
@@ -51,12 +51,13 @@ class HDPLearner:
         self.lc, self.B, self.seed = lc, batch, seed
         self.dtype, self.device = dtype, torch.device(device)
         self.actor, self.critic = initial_networks(lc, batch, seed, dtype, self.device)
-        rule = LAYER_RULES.get(lc.rule)()
+        own = learner_part_params(lc)   # each part's Params from controller.learner.params (None: it has none)
+        rule = with_params(LAYER_RULES.get(lc.rule)(), own["rule"])
         self.actor_params = rule.apply(self.actor)
         self.critic_params = rule.apply(self.critic)
-        self.critic_step = STEP_RULES.get(lc.critic_step)(lc.nlms_eps)
-        self.actor_step = STEP_RULES.get(lc.actor_step)(lc.nlms_eps)
-        self.target = CRITIC_TARGETS.get(lc.critic_target)(lc.zeta)
+        self.critic_step = with_params(STEP_RULES.get(lc.critic_step)(lc.nlms_eps), own["critic_step"])
+        self.actor_step = with_params(STEP_RULES.get(lc.actor_step)(lc.nlms_eps), own["actor_step"])
+        self.target = with_params(CRITIC_TARGETS.get(lc.critic_target)(lc.zeta), own["critic_target"])
         # the D25 steps as torch.optim optimizers, stopped ships masked by gradient hooks, D25
         # weight_renorm as a step post-hook and the D28 rate in the param groups (acship.learning.optim)
         self.optimizers = {}

@@ -17,6 +17,9 @@ from abc import ABC, abstractmethod
 
 import torch
 
+from ..config.checks import register_check
+from ..config.fields import entry_params
+from ..errors import ConfigError
 from ..registry import Registry
 from .networks import BatchedMLP
 
@@ -42,10 +45,12 @@ class LayerRule(ABC):
         return out
 
 
-LAYER_RULES = Registry("layer_rule", "controller.learner.rule", LayerRule)
+LAYER_RULES = Registry("layer_rule", "controller.learner.rule", LayerRule, params="controller.learner.params.rule")
+#: class decorator: a layer rule available as ``controller.learner.rule = name`` (the registry's ``register``)
+register_layer_rule = LAYER_RULES.register
 
 
-@LAYER_RULES.register("paper")
+@register_layer_rule("paper")
 class PaperRule(LayerRule):
     """Input-to-hidden weights frozen at their random values (Sect. 2.4, D21)."""
 
@@ -53,7 +58,7 @@ class PaperRule(LayerRule):
         return layer == net.n_layers
 
 
-@LAYER_RULES.register("backprop")
+@register_layer_rule("backprop")
 class BackpropRule(LayerRule):
     """Every layer learns from the same errors (D29)."""
 
@@ -89,10 +94,13 @@ def grad_sq_norm(grads: list[torch.Tensor]) -> torch.Tensor:
     return sum(g.reshape(g.shape[0], -1).pow(2).sum(-1) for g in grads)
 
 
-STEP_RULES = Registry("step_rule", "controller.learner.critic_step / actor_step", StepRule)
+STEP_RULES = Registry("step_rule", "controller.learner.critic_step / actor_step", StepRule,
+                      params="controller.learner.params.critic_step / actor_step")
+#: class decorator: a D25 step rule available as ``controller.learner.critic_step / actor_step = name``
+register_step_rule = STEP_RULES.register
 
 
-@STEP_RULES.register("nlms")
+@register_step_rule("nlms")
 class NLMSStep(StepRule):
     """delta = -rho e grad(e) / (eps + ||grad(e)||^2) (D25)."""
 
@@ -100,7 +108,7 @@ class NLMSStep(StepRule):
         return 1.0 / (self.eps + grad_sq_norm(grads))
 
 
-@STEP_RULES.register("plain")
+@register_step_rule("plain")
 class PlainStep(StepRule):
     """delta = -rho e grad(e) (eq. 35-38, D25)."""
 
@@ -136,10 +144,13 @@ class CriticTarget(ABC):
         """e_c: (B,), a differentiable function of the critic's weights."""
 
 
-CRITIC_TARGETS = Registry("critic_target", "controller.learner.critic_target", CriticTarget)
+CRITIC_TARGETS = Registry("critic_target", "controller.learner.critic_target", CriticTarget,
+                          params="controller.learner.params.critic_target")
+#: class decorator: a D23 critic target available as ``controller.learner.critic_target = name``
+register_critic_target = CRITIC_TARGETS.register
 
 
-@CRITIC_TARGETS.register("hdp")
+@register_critic_target("hdp")
 class HDPTarget(CriticTarget):
     """D23 default: the target zeta J(c(t)) + r(t) is held; J(c(t-h)) learns."""
 
@@ -152,7 +163,7 @@ class HDPTarget(CriticTarget):
         return self.target - critic(self.c_prev)[:, 0]
 
 
-@CRITIC_TARGETS.register("direct-hdp")
+@register_critic_target("direct-hdp")
 class DirectHDPTarget(CriticTarget):
     """D23 as printed (eq. 29-39): J(t-h) is the stored value, held; J(c(t)) learns.
 
@@ -165,6 +176,37 @@ class DirectHDPTarget(CriticTarget):
 
     def error(self, critic):
         return self.zeta * critic(self.c_now)[:, 0] + self.held
+
+
+# ---------------------------------------------------------------- the parts' own parameters
+
+#: learner key -> the registry of the part it names (``controller.learner.params.<key>`` holds its Params)
+LEARNER_PARTS = {"rule": LAYER_RULES, "critic_target": CRITIC_TARGETS, "critic_step": STEP_RULES,
+                 "actor_step": STEP_RULES}
+
+
+def learner_part_params(lc) -> dict:
+    """{learner key: the named part's parsed ``Params`` (None when it declares none)} from
+    ``controller.learner.params``, one table per part, each key checked (one-line ConfigError)."""
+    tables = lc.params or {}
+    for key in tables:
+        if key not in LEARNER_PARTS:
+            raise ConfigError(f"unknown key 'controller.learner.params.{key}'; allowed keys: "
+                              + ", ".join(LEARNER_PARTS))
+    return {key: entry_params(reg, getattr(lc, key), tables.get(key), f"controller.learner.params.{key}")
+            for key, reg in LEARNER_PARTS.items()}
+
+
+def with_params(part, params):
+    """``part`` with its parsed ``Params`` as ``part.params`` (left alone when it declares none)."""
+    if params is not None:
+        part.params = params
+    return part
+
+
+@register_check("learner_parts")
+def _check_learner_parts(cfg) -> None:
+    learner_part_params(cfg.controller.learner)
 
 
 # ---------------------------------------------------------------- learning rate
