@@ -12,7 +12,10 @@
     run = acship.load_run("runs/case1")           # a saved run folder
 
 Everything a researcher extends is a registry next to its base class (see
-:mod:`acship.registry`); ``docs/api.md`` lists them.
+:mod:`acship.registry`); ``docs/api.md`` lists them.  Every part is registered one way: the
+registry's ``register`` decorator on the class, exported here as ``register_controller``,
+``register_path``, ``register_estimator``, ``register_sensor``, ``register_frame``,
+``register_step_rule``, ``register_layer_rule``, ``register_critic_target`` and ``register_learner``.
 """
 
 from __future__ import annotations
@@ -25,11 +28,21 @@ from .control.base import CONTROLLERS, Controller, Observation, Reference, regis
 from .engine.runner import RunResult
 from .engine.runner import simulate as _simulate
 from .errors import ConfigError
-from .estimation.base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel
+from .estimation.base import ESTIMATORS, SENSORS, Estimator, Observer, SensorModel, register_estimator, register_sensor
 from .io.saved import RunData, load_run
 from .learning.implementations import LEARNERS, register_learner
-from .learning.rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES, CriticTarget, LayerRule, StepRule
-from .plant.frames import FRAMES, DisturbanceFrame
+from .learning.rules import (
+    CRITIC_TARGETS,
+    LAYER_RULES,
+    STEP_RULES,
+    CriticTarget,
+    LayerRule,
+    StepRule,
+    register_critic_target,
+    register_layer_rule,
+    register_step_rule,
+)
+from .plant.frames import FRAMES, DisturbanceFrame, register_frame
 from .plant.paths import PATHS, register_path
 from .plant.paths import Path as ReferencePath
 from .registry import REGISTRIES, Registry
@@ -52,36 +65,6 @@ def simulate(cfg: RunConfig, progress: bool = False, **parts) -> RunResult:
     """One episode of ``cfg.batch`` ships.  The config is checked first (the CLI's messages);
     ``parts`` may hand in a ``controller``, ``observer`` or ``disturbance`` to use as they are."""
     return _simulate(cfg, progress=progress, **parts)
-
-
-def register_step_rule(name: str, *, replace: bool = False):
-    """Class decorator: a D25-style step rule (subclass :class:`StepRule`)."""
-    return STEP_RULES.register(name, replace=replace)
-
-
-def register_layer_rule(name: str, *, replace: bool = False):
-    """Class decorator: which layers learn (subclass :class:`LayerRule`)."""
-    return LAYER_RULES.register(name, replace=replace)
-
-
-def register_critic_target(name: str, *, replace: bool = False):
-    """Class decorator: a critic target (subclass :class:`CriticTarget`)."""
-    return CRITIC_TARGETS.register(name, replace=replace)
-
-
-def register_estimator(name: str, *, replace: bool = False):
-    """Class decorator: an estimator (subclass :class:`Estimator`)."""
-    return ESTIMATORS.register(name, replace=replace)
-
-
-def register_sensor(name: str, *, replace: bool = False):
-    """Class decorator: a sensor model (subclass :class:`SensorModel`)."""
-    return SENSORS.register(name, replace=replace)
-
-
-def register_frame(name: str, *, replace: bool = False):
-    """Class decorator: a disturbance frame of D5 (subclass :class:`DisturbanceFrame`)."""
-    return FRAMES.register(name, replace=replace)
 
 
 __all__ = [

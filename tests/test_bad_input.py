@@ -187,7 +187,7 @@ SWEEP_FILES = [
     ("unknown sweep key", {"s.toml": "shipz = 3\n" + SWEEP}, ["sweep", "{d}/s.toml"],
      r"sweep file: unknown key 'shipz'; allowed keys: name, description, base, ships"),
     ("sweep ships 0", {"s.toml": SWEEP.replace("ships = 2", "ships = 0")}, ["sweep", "{d}/s.toml"],
-     r"ships: expected an integer >= 1"),
+     r"ships: 0 is out of range; allowed \[1, inf\]"),
     ("sweep not UTF-8", {"s.toml": b"name = '\xff'\n"}, ["sweep", "{d}/s.toml"],
      r"sweep file '.*s\.toml' is not UTF-8"),
     ("sweep is a folder", {"s/x": "x"}, ["sweep", "{d}/s"], r"sweep file '.*s' is a folder"),

@@ -67,7 +67,24 @@ def config_from_dict(data: dict) -> RunConfig:
     data = legacy_engine(data)
     cfg = build_section(RunConfig, data)
     check_config(cfg)
+    mark_validated(cfg)
     return cfg
+
+
+#: the attribute a validated config carries: its content (``config_to_dict``) when it was validated
+_VALIDATED = "_acship_validated_as"
+
+
+def mark_validated(cfg) -> None:
+    """Remember that ``cfg``, as it is now, passed every check (the loader's own mark)."""
+    object.__setattr__(cfg, _VALIDATED, config_to_dict(cfg))
+
+
+def is_validated(cfg) -> bool:
+    """True when ``cfg`` passed the loader's checks and has not changed since: a run validates its
+    config once, however many layers (simulate, the runner, the parts) ask."""
+    seen = getattr(cfg, _VALIDATED, None)
+    return seen is not None and seen == config_to_dict(cfg)
 
 
 def legacy_engine(data: dict) -> dict:
@@ -98,6 +115,8 @@ def validate_config(cfg: RunConfig) -> RunConfig:
     turned back into its dict and loaded again, so the messages are the CLI's."""
     if not isinstance(cfg, RunConfig):
         raise ConfigError(f"expected an acship RunConfig, got {type(cfg).__name__}")
+    if is_validated(cfg):          # checked already and unchanged since: a copy, as a new load would give
+        return copy.deepcopy(cfg)
     cfg = config_from_dict(config_to_dict(cfg))
     check_size(cfg)   # a run is about to start: refuse one that cannot fit before anything is allocated
     return cfg
@@ -221,6 +240,7 @@ def load_config(path: str | Path | dict | None = None, overrides: list[str] | No
 
 
 def config_to_dict(cfg) -> dict:
+    """The config as the raw nested dict a TOML file holds (every key, defaults included)."""
     return dataclasses.asdict(cfg)
 
 

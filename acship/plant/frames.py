@@ -36,9 +36,11 @@ class DisturbanceFrame(ABC):
 
 
 FRAMES = Registry("disturbance_frame", "disturbance.frame", DisturbanceFrame)
+#: class decorator: a D5 reading available as ``disturbance.frame = name`` (the registry's ``register``)
+register_frame = FRAMES.register
 
 
-@FRAMES.register("paper-eq1")
+@register_frame("paper-eq1")
 class PaperEq1(DisturbanceFrame):
     """tau_env = M R(psi)^T Gamma: eq. 1 read literally, Gamma an inertial acceleration."""
 
@@ -50,7 +52,7 @@ class PaperEq1(DisturbanceFrame):
         return inertial_to_body(psi, gamma) @ M.T
 
 
-@FRAMES.register("inertial-force")
+@register_frame("inertial-force")
 class InertialForce(DisturbanceFrame):
     """tau_env = R(psi)^T Gamma, so that eq. 2 holds as printed."""
 
@@ -61,7 +63,7 @@ class InertialForce(DisturbanceFrame):
         return inertial_to_body(psi, gamma)
 
 
-@FRAMES.register("body-force")
+@register_frame("body-force")
 class BodyForce(DisturbanceFrame):
     """tau_env = Gamma, a body-frame force."""
 
