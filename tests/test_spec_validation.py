@@ -144,3 +144,12 @@ def test_study_file_defaults():
     from acship.studies.robustness.study import StudySpec
     s = build_section(StudySpec, {"ships": 3})
     assert s.ships == 3 and s.observers == ["raw", "ekf"] and s.sigma_p[3] == 0.05
+
+
+def test_a_value_of_another_type_is_a_change():
+    from acship.config.load import is_validated
+    cfg = acship.load_config(None)
+    assert is_validated(cfg)
+    cfg.sim.dt = 1                     # equal to 1.0, but not what the loader gave: checked (and typed) again
+    assert not is_validated(cfg)
+    assert isinstance(acship.validate_config(cfg).sim.dt, float)

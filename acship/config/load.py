@@ -71,20 +71,20 @@ def config_from_dict(data: dict) -> RunConfig:
     return cfg
 
 
-#: the attribute a validated config carries: its content (``config_to_dict``) when it was validated
+#: the attribute a validated config carries: its content (``repr(config_to_dict(cfg))``) when it was validated
 _VALIDATED = "_acship_validated_as"
 
 
 def mark_validated(cfg) -> None:
     """Remember that ``cfg``, as it is now, passed every check (the loader's own mark)."""
-    object.__setattr__(cfg, _VALIDATED, config_to_dict(cfg))
+    object.__setattr__(cfg, _VALIDATED, repr(config_to_dict(cfg)))   # repr: 1 and 1.0, True and 1 differ
 
 
 def is_validated(cfg) -> bool:
     """True when ``cfg`` passed the loader's checks and has not changed since: a run validates its
     config once, however many layers (simulate, the runner, the parts) ask."""
     seen = getattr(cfg, _VALIDATED, None)
-    return seen is not None and seen == config_to_dict(cfg)
+    return seen is not None and seen == repr(config_to_dict(cfg))
 
 
 def legacy_engine(data: dict) -> dict:
