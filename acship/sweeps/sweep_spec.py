@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..config import ConfigError, RunConfig, load_raw
-from ..config.fields import check_field, opt
 from ..config.load import read_toml
 from ..config.plugins import load_plugins, resolve_plugin
 from ..logs import Ticker
+from .spec_file import DEFAULT_METRICS, SWEEP_KEYS, SweepFile, integer_key  # noqa: F401
 from .sweep_plotspec import PLOT_KEYS, PLOT_KINDS, check_plot_spec  # noqa: F401
 
 BASELINE_KEYS = ("match", "by")
@@ -24,36 +24,9 @@ WALL_TIME = "wall_time_s"   # a pseudo-metric: the cell's wall time (one value, 
 CELL_KEYS = ("label", "set", "grid")
 AXIS_KEYS = ("values", "key", "times", "set")
 
-DEFAULT_METRICS = ("rmse_x_all", "rmse_y_all", "rmse_psi_all", "rmse_pos_all",
-                   "rmse_x_after", "rmse_y_after", "rmse_psi_after", "rmse_pos_after",
-                   "effort_all", "tv_all")
-
 RESULT_STATS = ("mean", "std", "ci_low", "ci_high", "n", "ships", "diverged", "status", "error", "wall_time")
 DONE = "done.json"
 ERROR = "error.json"
-
-
-@dataclass
-class SweepFile:
-    """The keys of a sweep file (docs/SWEEP.md), one field spec each, as the run config's."""
-
-    name: str = opt("", "Name of the sweep (default: the file's stem).")
-    description: str = opt("", "A line saying what the sweep asks.")
-    base: str = opt("", "The base config file, relative to the sweep file (required).")
-    ships: int = opt(8, "Monte Carlo ships per cell (the batch of every cell); --ships overrides.", "D31", lo=1)
-    seed: int = opt(0, "The seed of every cell (common random numbers across cells).", "D8", lo=0)
-    threads: int = opt(1, "Torch threads per cell.", "", lo=1)
-    metrics: object = opt(list(DEFAULT_METRICS), "Metric names to aggregate, or '*' (every one).", "D31")
-    set: dict = opt({}, "Config overrides applied to every cell.")
-    grid: dict = opt({}, "Config keys and their lists of values (the cartesian product).")
-    cells: list = opt([], "[[cells]]: labelled cells, each with its own set and grid.")
-    baseline: dict = opt({}, "{match = {column = value}, by = [columns]}: the cells others are compared with.")
-    plots: list = opt([], "[[plots]]: the figures drawn from the results.")
-    plugins: list = opt([], "Plugin files (relative to the sweep file) or modules imported in every worker.")
-
-
-SWEEP_KEYS = tuple(f.name for f in dataclasses.fields(SweepFile))
-
 
 
 # --------------------------------------------------------------------------
@@ -255,9 +228,9 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
         raise ConfigError(f"sweep file: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(SWEEP_KEYS))
     if "base" not in data:
         raise ConfigError("sweep file: 'base' (the base config, relative to the sweep file) is required")
-    ships = _integer("ships", data.get("ships", 8) if ships is None else ships)
-    seed = _integer("seed", data.get("seed", 0))
-    threads = _integer("threads", data.get("threads", 1))
+    ships = integer_key("ships", data.get("ships", 8) if ships is None else ships)
+    seed = integer_key("seed", data.get("seed", 0))
+    threads = integer_key("threads", data.get("threads", 1))
     metrics = data.get("metrics", list(DEFAULT_METRICS))
     if metrics == "*":
         metrics = ["*"]
@@ -363,14 +336,6 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
     baseline = _check_baseline(data.get("baseline"), columns)
     return Sweep(path, str(data.get("name", path.stem)), str(data.get("description", "")), ships, seed,
                  threads, list(metrics), cells, columns, plots, text, baseline)
-
-
-def _integer(name: str, value) -> int:
-    """A whole-number key of the sweep file, checked against its :class:`SweepFile` spec (a float such as
-    2.0 is not a count of ships here)."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name}: expected an integer, got {value!r}")
-    return check_field(SweepFile, name, name, value)
 
 
 def _check_baseline(spec, columns: list[str]) -> dict | None:
