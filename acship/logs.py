@@ -28,6 +28,7 @@ class _StderrHandler(logging.StreamHandler):
 
 
 def get_logger(name: str = "acship") -> logging.Logger:
+    """The logger ``name`` (a child of ``acship``, which writes messages to stderr by default)."""
     root = logging.getLogger("acship")
     if not getattr(root, "_acship_configured", False):
         h = _StderrHandler()
@@ -58,6 +59,7 @@ class Ticker:
         self.last = self._time()
 
     def tick(self, i: int, n: int) -> None:
+        """Report progress ``i`` of ``n`` when ``every`` seconds have passed."""
         if self.on and self._time() - self.last >= self.every:
             _line_out(f"{self.prefix}: {self.what}: {i}/{n} cells")
             self.last = self._time()
@@ -89,6 +91,7 @@ class PlainProgress:
         return f"{self.desc}: {done} {unit}{pct}, {self._clock() - self.t0:.0f} s{post}"
 
     def update(self, n: int = 1) -> None:
+        """Advance by ``n``; print a line when ``every`` seconds have passed."""
         self.n += n
         now = self._clock()
         if now - self.last >= self.every:
@@ -96,15 +99,19 @@ class PlainProgress:
             self.last, self.printed = now, True
 
     def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
+        """Text shown after the count."""
         self.postfix = s
 
     def write(self, s: str, file=None) -> None:
+        """Print a line ``s``."""
         _line_out(s, file)
 
     def refresh(self) -> None:
+        """Nothing (lines are printed as they come)."""
         pass
 
     def close(self) -> None:
+        """Print the last line if it was not printed."""
         if self.printed and (self.total is None or self.n < self.total or self.last != self._clock()):
             _line_out(self._line())
             self.printed = False

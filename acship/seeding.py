@@ -16,6 +16,7 @@ import torch
 
 
 def ship_seed(seed: int, stream: str, ship: int, episode: int = 0) -> int:
+    """The integer seed of ship ``ship``'s ``stream`` in ``episode`` from the run seed (independent of the batch)."""
     key = (zlib.crc32(stream.encode()), int(episode), int(ship))
     state = np.random.SeedSequence(entropy=int(seed), spawn_key=key).generate_state(2, np.uint32)
     return (int(state[0]) << 31) ^ int(state[1])

@@ -156,6 +156,25 @@ def test_package_docstring_count_is_measured():
     assert 0 <= c["names_missing"] <= c["names"] and 0 <= c["methods_missing"] <= c["methods"]
 
 
+def test_every_public_name_and_method_has_a_docstring():
+    """Every public top-level function and class of every module, and every public method of those classes."""
+    missing = []
+    for py in sorted(PKG.rglob("*.py")):
+        for node in ast.parse(py.read_text()).body:
+            if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) or node.name.startswith("_"):
+                continue
+            where = f"{py.relative_to(PKG.parent)}:{node.lineno} {node.name}"
+            if ast.get_docstring(node) is None:
+                missing.append(where)
+            if isinstance(node, ast.ClassDef):
+                missing += [f"{where}.{sub.name}" for sub in node.body
+                            if isinstance(sub, (ast.FunctionDef, ast.AsyncFunctionDef)) and not sub.name.startswith("_")
+                            and ast.get_docstring(sub) is None]
+    c = package_docstring_counts()
+    assert c["names_missing"] == c["methods_missing"] == len(missing) == 0, (
+        f"{len(missing)} public names and methods without a docstring: {', '.join(missing)}")
+
+
 if __name__ == "__main__":
     c = package_docstring_counts()
     print(f"public top-level functions and classes without a docstring: {c['names_missing']} of {c['names']}")

@@ -40,6 +40,8 @@ CSV_FIELDS = ("metric", "label", "row", "run", "against", "kind", "mean", "std",
 
 @dataclass
 class Comparison:
+    """Two or more saved runs compared metric by metric (D31): per-run summaries and differences to the first."""
+
     labels: list[str]
     runs: list[RunData]
     paired: bool
@@ -160,6 +162,7 @@ def fmt_summary(s: dict) -> str:
 
 
 def markdown_table(comp: Comparison, names) -> str:
+    """The comparison as a markdown table of the metrics ``names``: each run's mean [95% interval], the differences."""
     a = comp.labels[0]
     kind = "paired" if comp.paired else "unpaired"
     head = ["metric", *comp.labels, *(f"{b} - {a} ({kind})" for b in comp.labels[1:])]
@@ -179,6 +182,7 @@ def markdown_table(comp: Comparison, names) -> str:
 
 
 def markdown(comp: Comparison, figures: list[tuple[str, str]] = ()) -> str:
+    """The whole comparison report (runs, statement, main and other metric tables, ``figures``) as markdown."""
     p = [f"# acship compare: {' against '.join(comp.labels)}\n\n"]
     for lab, r in zip(comp.labels, comp.runs):
         c = r.cfg
@@ -195,6 +199,7 @@ def markdown(comp: Comparison, figures: list[tuple[str, str]] = ()) -> str:
 
 
 def csv_text(comp: Comparison) -> str:
+    """The comparison as CSV text, one row per metric and run (columns :data:`CSV_FIELDS`)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(CSV_FIELDS)
@@ -235,6 +240,7 @@ def comparison_figures(comp: Comparison) -> dict:
 
 
 def default_out(folders) -> Path:
+    """The default output folder of comparing ``folders``: ``compare_<names>`` beside the first."""
     folders = [Path(f) for f in folders]
     return folders[0].parent / ("compare_" + "_".join(f.name or "run" for f in folders))[:120]
 

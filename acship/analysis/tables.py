@@ -117,6 +117,7 @@ CSV_FIELDS = ("case", "metric", "controller", "mean", "std", "ci_low", "ci_high"
 
 
 def metrics_csv(tables: dict) -> str:
+    """The TDC / AC-TDC metric tables of every case as CSV text (columns :data:`CSV_FIELDS`)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(CSV_FIELDS)
@@ -141,6 +142,7 @@ def read_metrics_csv(path: str | Path) -> dict:
 
 
 def fmt(x: float, digits: int = 4) -> str:
+    """``x`` with ``digits`` significant digits; ``n/a`` for None or a non-finite value."""
     if x is None or not math.isfinite(x):
         return "n/a"
     if x == 0:
@@ -149,10 +151,13 @@ def fmt(x: float, digits: int = 4) -> str:
 
 
 def fmt_ci(s: dict) -> str:
+    """A summary ``s`` as ``mean [ci_low, ci_high]``."""
     return f"{fmt(s['mean'])} [{fmt(s['ci_low'])}, {fmt(s['ci_high'])}]"
 
 
 def markdown_table(table: dict, names, t_after: float) -> str:
+    """One case's table of the metrics ``names``: TDC, AC-TDC, the paired difference and on how many ships AC-TDC is
+    lower."""
     head = ("| metric | TDC | AC-TDC | AC-TDC - TDC (paired) | AC-TDC lower on |\n"
             "|---|---|---|---|---|\n")
     rows = []
@@ -176,6 +181,7 @@ TABLE_NOTE = ("Each cell: mean over ships [95% Student-t interval of the mean] (
 
 
 def metrics_markdown(tables: dict, runs_by_case: dict) -> str:
+    """The metrics report (docs/RESULTS.md style) of every case: main and other windows."""
     parts = ["# Metrics: TDC against AC-TDC\n", TABLE_NOTE + "\n"]
     for case, table in tables.items():
         t_after = runs_by_case[case]["tdc"].cfg.metrics.t_after

@@ -147,6 +147,8 @@ def build_time(lib) -> dict:
 
 
 def run(budget: float | None = 20.0, batches=BATCHES, duration: float = DURATION, out: str | None = None) -> dict:
+    """Time the fused kernel against the eager engine (and the NumPy port) at each batch; the figures as a dict (and
+    JSON in ``out``)."""
     lib = build()
     if lib is None:
         raise SystemExit("bench_fused: the fused kernel cannot be built here (see the warning)")
@@ -239,6 +241,7 @@ def _summary(rep: dict) -> str:
 
 
 def main(argv=None) -> int:
+    """``python -m acship.bench.fused``: parse the flags and print the timings; exit status."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=float, default=20.0, help="seconds per eager or NumPy run before extrapolating "
                     "(0: no limit)")

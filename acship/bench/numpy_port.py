@@ -39,6 +39,7 @@ class NumpyPlant:
         self.frame = cfg.disturbance.frame
 
     def derivative(self, eta, nu, U, gamma):
+        """(eta_dot, nu_dot), each (3,), of one ship for inertial input U and held Gamma (D4, D5)."""
         psi = eta[2]
         c, s = math.cos(psi), math.sin(psi)
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

@@ -109,6 +109,7 @@ def _specs(args) -> list[dict]:
 
 
 def machine_info() -> dict:
+    """The machine a benchmark ran on: CPU, cores, Python, torch and acship versions."""
     import torch
 
     cpu = platform.processor() or platform.machine()

@@ -25,6 +25,7 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse, but a bad flag is one line (the usage block would bury it), exit status 2."""
 
     def error(self, message):
+        """Print one usage line naming the problem and exit with status 2."""
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
@@ -79,6 +80,7 @@ def _sub(sp, name: str, help: str, epilog: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``acship`` argument parser with every subcommand."""
     from .._version import __version__
 
     ap = OneLineParser(
@@ -234,6 +236,7 @@ def debug_on(args=None) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``acship`` command: run the chosen subcommand; a ConfigError is one line and exit status 2."""
     args = build_parser().parse_args(argv)
     try:
         mod = importlib.import_module(COMMANDS[args.command])

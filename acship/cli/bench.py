@@ -23,6 +23,7 @@ def spec_name(spec: dict) -> str:
 
 
 def cmd_bench(args) -> int:
+    """``acship bench``: time the configured specs and write the report; exit status."""
     specs = _specs(args)
     quick = bool(getattr(args, "quick", False))
     out = Path(args.out)

@@ -10,6 +10,7 @@ from ..viz.runplots import parse_formats
 
 
 def cmd_compare(args) -> int:
+    """``acship compare``: compare saved runs and write the tables and figures; exit status."""
     from .plot import load_cli_plugins
 
     load_cli_plugins(args)

@@ -86,6 +86,7 @@ def export_run(run: str | Path, out: str | Path | None = None) -> list[Path]:
 
 
 def cmd_export(args) -> int:
+    """``acship export``: a saved run's arrays as CSV files; exit status."""
     if args.format != "csv":
         raise ConfigError(f"--format: {args.format!r} is not allowed; allowed values: 'csv'")
     files = export_run(args.run, args.out)

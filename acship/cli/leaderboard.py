@@ -32,6 +32,7 @@ def add_parser(sp, sub, examples, plugin, quiet) -> None:
 
 
 def cmd_leaderboard(args) -> int:
+    """``acship leaderboard``: score every entry on the scenarios and write the board; exit status."""
     from ..leaderboard.board import build_config, figure, markdown, per_ship_csv, score
     from ..leaderboard.spec import load_entries, load_scenario
 

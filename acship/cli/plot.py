@@ -15,6 +15,7 @@ def load_cli_plugins(args) -> None:
 
 
 def cmd_plot(args) -> int:
+    """``acship plot``: the figures of a saved run; exit status."""
     load_cli_plugins(args)
     made = plot_run(args.run, args.out, args.ships, parse_formats(args.format))
     where = made[0][2].parent if made else args.out

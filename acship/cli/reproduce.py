@@ -23,6 +23,7 @@ def command_line(args) -> str:
 
 
 def cmd_reproduce(args) -> int:
+    """``acship reproduce``: the paper's two case studies, TDC against AC-TDC, with the report; exit status."""
     facts = reproduce(args.out, ships=args.ships, seed=args.seed, device=args.device, quick=args.quick,
                       force=args.force, progress=not args.no_progress, command=command_line(args),
                       resume=getattr(args, "resume", False))

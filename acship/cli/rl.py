@@ -15,6 +15,7 @@ from ..config import ConfigError
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``rl`` subcommand (``acship rl train``) to ``subparsers``; returns its parser."""
     examples = ("examples:\n"
                 "  acship rl train research/learning/rl_case1.toml --algo ppo --mode residual --steps 100000 "
                 "--out runs/ppo1\n"
@@ -49,6 +50,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_rl(args) -> int:
+    """``acship rl train``: train an SB3 policy on the batched ships; exit status."""
     try:
         from ..rl.train import train
     except ImportError as exc:

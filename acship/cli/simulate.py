@@ -10,11 +10,13 @@ from .summary import rmse_lines
 
 
 def config_from_args(args):
+    """The checked run config the command-line arguments name (file, --set, --plugin, --batch, --seed, --device)."""
     return load_config(args.config, args.set, plugins=args.plugin, batch=args.batch, seed=args.seed,
                        device=args.device)
 
 
 def cmd_simulate(args) -> int:
+    """``acship simulate``: one episode to a run folder, with a summary line; exit status."""
     cfg = config_from_args(args)
     result = run_to_folder(cfg, args.out, args.force, progress=not args.no_progress)
     out = args.out

@@ -12,6 +12,7 @@ from ..sweeps.sweep_spec import MAX_CELLS
 
 def cmd_sweep(args) -> int:
     # --set / --ships are read when the CLI defines them (quick or resized runs of a study)
+    """``acship sweep``: run (or resume) every cell of a sweep file and write the results; exit status."""
     if getattr(args, "max_cells", 1) < 1:
         from ..errors import ConfigError
 

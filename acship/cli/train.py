@@ -76,6 +76,7 @@ def _on_threads(args, body) -> int:
 
 
 def cmd_train(args) -> int:
+    """``acship train``: episodes of a learning controller with checkpoints; exit status."""
     return _on_threads(args, _train)
 
 
@@ -152,6 +153,7 @@ def _train_into(args, cfg, out: Path, resume: bool) -> int:
 
 
 def cmd_evaluate(args) -> int:
+    """``acship evaluate``: episodes of a trained controller from its weights; exit status."""
     return _on_threads(args, _evaluate)
 
 

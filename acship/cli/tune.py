@@ -44,6 +44,7 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def cmd_tune(args) -> int:
+    """``acship tune``: search a controller's gains over a space and write the best config; exit status."""
     import sys
 
     from ..config import load_config

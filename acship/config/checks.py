@@ -88,6 +88,7 @@ def _ship_model(key: str, pc) -> None:
 
 
 def core_checks(cfg) -> None:
+    """The cross-field checks of the run config itself (windows, deltas, ship models, record, log, step counts)."""
     d = cfg.disturbance
     _windows("disturbance.deterministic_windows", d.deterministic_windows)
     _windows("disturbance.stochastic_windows", d.stochastic_windows)

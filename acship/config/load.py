@@ -38,6 +38,7 @@ def preset_path(name: str) -> Path:
 
 
 def preset_names() -> list[str]:
+    """The names of the packaged presets, sorted."""
     root = Path(str(resources.files("acship.config") / "presets"))
     return sorted(p.stem for p in root.glob("*.toml"))
 
@@ -173,6 +174,7 @@ MAX_BASE_DEPTH = 64
 
 
 def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
+    """The raw dict of a config file with its ``base =`` chain merged in (plugins resolved, ``[meta]`` dropped)."""
     path = Path(path)
     here = path.resolve()
     if len(_chain) >= MAX_BASE_DEPTH:  # deeper than any real chain, and Python's stack
@@ -197,6 +199,7 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
 
 
 def merge(a: dict, b: dict) -> dict:
+    """``b`` merged over ``a`` table by table (``params`` and ``damping_coefficients`` replaced whole, plugins kept)."""
     out = copy.deepcopy(a)
     for k, v in b.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict) and k not in ("params", "damping_coefficients"):
@@ -245,6 +248,7 @@ def config_to_dict(cfg) -> dict:
 
 
 def config_to_toml(cfg: RunConfig, extra: dict | None = None) -> str:
+    """The config as TOML text (every key), with ``extra`` as its ``[meta]`` table."""
     import tomli_w
 
     data = config_to_dict(cfg)

@@ -21,6 +21,7 @@ _LOADED: dict[str, object] = {}
 
 
 def is_file_plugin(spec: str) -> bool:
+    """True when ``spec`` names a file (``.py`` or a path) rather than a module."""
     return spec.endswith(".py") or "/" in spec or "\\" in spec
 
 
@@ -110,6 +111,7 @@ def load_plugin(spec: str):
 
 
 def load_plugins(specs) -> list:
+    """Import every plugin of ``specs`` (a list); the modules."""
     if not isinstance(specs, list):
         raise ConfigError(f"plugins: expected a list of files or module names, got {specs!r}")
     return [load_plugin(s) for s in specs]

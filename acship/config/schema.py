@@ -16,6 +16,8 @@ from .fields import opt, sub
 
 @dataclass
 class SimConfig:
+    """``[sim]``: the time grid (D6, D10) and the divergence bounds."""
+
     dt: float = opt(0.02, "Control sample time h in s.", "D6", lo=0.0, lo_open=True)
     duration: float = opt(30.0, "Episode length in s (T = round(duration / dt) steps).", "D10",
                           lo=0.0, lo_open=True)
@@ -28,6 +30,8 @@ class SimConfig:
 
 @dataclass
 class PlantConfig:
+    """``[plant]``: CyberShip II's inertia and damping (D1, D3); also the shape of ``[estimator.model]``."""
+
     inertia: str = opt("paper", "Inertia preset M.", "D1", choices=("paper", "skjetne2004"))
     damping: str = opt("paper", "Damping preset D(nu).", "D3", choices=("paper", "skjetne2004"))
     inertia_matrix: list = opt([], "User-given 3x3 inertia M (symmetric, m12 = m13 = 0); "
@@ -39,6 +43,8 @@ class PlantConfig:
 
 @dataclass
 class DisturbanceConfig:
+    """``[disturbance]``: Gamma of eq. 3, 4 and 53 (D5, D7-D9)."""
+
     frame: str = opt("paper-eq1", "How Gamma enters the plant (a registered disturbance frame).", "D5",
                      registry="disturbance_frame")
     deterministic_windows: list = opt([], "[[t0, t1], ...] windows (s) where eq. 53 is on.", "D7, D8")
@@ -50,6 +56,8 @@ class DisturbanceConfig:
 
 @dataclass
 class PathConfig:
+    """``[path]``: the reference path, a registered name and its parameters (D10)."""
+
     kind: str = opt("circle", "Reference path, a registered name; built in: `circle` (case 1), "
                     "`sine` (case 2), `line`, `figure8`.", "D10", registry="path")
     params: dict = opt({}, "Path parameters; see the path's class for the keys "
@@ -58,12 +66,16 @@ class PathConfig:
 
 @dataclass
 class InitialConfig:
+    """``[initial]``: the initial state eta(0), nu(0) (D11)."""
+
     offset: list = opt([0.0, 0.0, 0.0], "eta(0) = eta_d(0) + offset (m, m, rad).", "D11", length=3)
     nu0: list = opt([0.0, 0.0, 0.0], "nu(0) (m/s, m/s, rad/s).", "D11", length=3)
 
 
 @dataclass
 class LearnerConfig:
+    """``[controller.learner]``: the AC-TDC actor-critic (D17-D29)."""
+
     actor: str = opt("network", "The AC channel: the HDP actor network, or a fixed non-learning "
                      "law u_AC = K (e + e_dot) per axis (ablation i).", "D20",
                      choices=("network", "fixed-pd"))
@@ -112,6 +124,8 @@ class LearnerConfig:
 
 @dataclass
 class ControllerConfig:
+    """``[controller]``: the controller, TDC's gains (D12-D16) and the controller's own parameters."""
+
     kind: str = opt("tdc", "Controller (registered name: 'tdc', 'actdc', or one a user registers).", "D12, eq. 23",
                     registry="controller")
     mbar: list = opt([1.0, 1.0, 1.0], "Diagonal of Mbar.", "D12", length=3, lo=0.0, lo_open=True)
@@ -130,6 +144,8 @@ class ControllerConfig:
 
 @dataclass
 class SensorConfig:
+    """``[sensors]``: the measurement of eta (D30)."""
+
     enabled: bool = opt(False, "Measure eta with noise (else the controller sees the truth).", "D30")
     sigma_p: float = opt(0.05, "Position noise std on x and y (m).", "D30", lo=0.0)
     sigma_psi_deg: float = opt(1.0, "Heading noise std (deg).", "D30", lo=0.0)
@@ -151,6 +167,8 @@ class SensorConfig:
 
 @dataclass
 class EstimatorConfig:
+    """``[estimator]``: the state estimator fed to the controller; the EKF's settings (D30)."""
+
     kind: str = opt("none", "State estimator fed to the controller (a registered estimator).", "D30",
                     registry="estimator")
     backend: str = opt("torch", "EKF implementation: batched torch, or filterpy (reference, loops "
@@ -188,6 +206,8 @@ class EstimatorConfig:
 
 @dataclass
 class RecordConfig:
+    """``[record]``: what a run keeps of its per-step arrays."""
+
     every: int = opt(1, "Keep every n-th time sample of the per-step arrays (metrics always use "
                      "every step).", "", lo=1)
     ships: list = opt([0, 1, 2, 3], "Ships whose output weights are recorded over time.", "")
@@ -200,6 +220,8 @@ class RecordConfig:
 
 @dataclass
 class LogConfig:
+    """``[log]``: TensorBoard logging."""
+
     tensorboard: bool = opt(False, "Write TensorBoard events under the run folder.", "")
     ship: int = opt(0, "Ship whose per-step scalars and weights are logged.", "", lo=0)
     every: int = opt(1, "Log scalars every n control steps.", "", lo=1)
@@ -207,11 +229,15 @@ class LogConfig:
 
 @dataclass
 class MetricsConfig:
+    """``[metrics]``: the metric windows (D31)."""
+
     t_after: float = opt(5.0, "Second metric window: samples with t_k >= t_after.", "D31", lo=0.0)
 
 
 @dataclass
 class RunConfig:
+    """A whole run: the top-level keys and every section (one TOML file)."""
+
     name: str = opt("run", "A label for the run.")
     seed: int = opt(0, "Seed of every random stream (noise, weights).", "", lo=0)
     batch: int = opt(1, "Ships simulated at once (B).", "", lo=1)

@@ -29,6 +29,8 @@ SATURATION = 0.95  # |a| above this counts as a saturated actor output (D17: a i
 
 @register_controller("actdc")
 class ACTDCController(Controller):
+    """AC-TDC (eq. 23): TDC plus the HDP actor-critic's u_AC, learning online per ship (D17-D29)."""
+
     record_fields = {"u_tdc": (3,), "u_ac": (3,), "J": (), "e_c": (), "e_a": (), "n_critic_steps": (),
                      "n_actor_steps": (), "rho_c": (), "rho_a": ()}
     tensorboard_scalars = {"u_tdc": "control", "u_ac": "control", "J": "learner", "e_c": "learner",
@@ -47,10 +49,12 @@ class ACTDCController(Controller):
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
+        """The controller of ``cfg`` (TDC gains and ``[controller.learner]``), its weights drawn from ``seed``."""
         return cls(cfg, seed)
 
     # ------------------------------------------------------------ episode
     def reset(self, batch, dtype, device, episode=0):
+        """Start an episode of ``batch`` ships: TDC state reset, the learner built (or kept) for the batch."""
         self.tdc.reset(batch, dtype, device, episode)
         if self.learner is None or self.learner.B != batch:
             self.learner = build_learner(self.lc, batch, self.seed, dtype, device)
@@ -74,6 +78,7 @@ class ACTDCController(Controller):
 
     # ------------------------------------------------------------ step
     def act(self, k, obs, ref):
+        """(U_k: (B, 3), per-step outputs): u_TDC + G u_AC, after the learner's inner steps (eq. 23, D26)."""
         u_tdc, e, e_dot = self.tdc.tdc(obs, ref)
         # D18: omega = [e_x, e_x_dot, e_y, e_y_dot, e_psi, e_psi_dot]; q = [omega(t-h), omega(t)]
         omega = torch.stack([e, e_dot], -1).reshape(e.shape[0], 6)
@@ -107,6 +112,7 @@ class ACTDCController(Controller):
         return U, info
 
     def set_alive(self, alive) -> None:
+        """The (B,) bool of live ships: a diverged ship's weights freeze."""
         self._alive = alive
         if self.learner is not None:
             self.learner.alive = alive
@@ -120,6 +126,7 @@ class ACTDCController(Controller):
 
     # ------------------------------------------------------------ outputs
     def extras(self) -> dict:
+        """The initial and final weights (files) and the recorded weights over time (arrays)."""
         final = self.learner.export()
         return {
             "weights_files": {"weights_init.npz": self.weights_init, "weights_final.npz": final},
@@ -130,6 +137,7 @@ class ACTDCController(Controller):
         }
 
     def metrics_extra(self) -> dict:
+        """No extra per-ship metrics (the learner's are recorded per step)."""
         return {}
 
     @classmethod
@@ -145,6 +153,7 @@ class ACTDCController(Controller):
 
     # ------------------------------------------------------------ learning state
     def set_learning(self, on: bool) -> None:
+        """Learning on or off (``evaluate --frozen``)."""
         self.frozen = not on
         if self.learner is not None:
             self.learner.learning = on

@@ -78,12 +78,14 @@ class ADRCController(Controller):
 
     @classmethod
     def parse_params(cls, params):
+        """``[controller.params]`` as ``Params``; every bandwidth and the inertia scale > 0."""
         p = super().parse_params(params)
         check_gains(p, 0.0, strict=True, names=("w_c", "w_o", "inertia_scale"))
         return p
 
     @classmethod
     def check_config(cls, cfg) -> None:
+        """Refuse an observer bandwidth with w_o h >= 1 (the forward-Euler ESO diverges)."""
         p = cls.parse_params(cfg.controller.params)
         h = cfg.sim.dt
         if max(p.w_o) * h >= 1.0:
@@ -92,14 +94,17 @@ class ADRCController(Controller):
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
+        """The controller of ``cfg``: its Params, the step h and the plant's mass for b0."""
         return cls(cls.parse_params(cfg.controller.params), cfg.sim.dt, plant_params)
 
     def reset(self, batch, dtype, device, episode=0):
+        """Start an episode: b0 and the bandwidths on the run's dtype and device, the ESO unset."""
         self.b0 = 1.0 / torch.tensor(self._mass, dtype=dtype, device=device)
         self.w_c, self.w_o = (torch.tensor(g, dtype=dtype, device=device) for g in (self.p.w_c, self.p.w_o))
         self.z = None
 
     def act(self, k, obs, ref):
+        """(U_k: (B, 3), {}): the ADRC law on the ESO's estimates, then one ESO step."""
         y = obs.eta
         if self.z is None:
             self.z = (y, torch.zeros_like(y), torch.zeros_like(y))

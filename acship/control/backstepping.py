@@ -88,6 +88,7 @@ class BacksteppingController(Controller):
 
     @classmethod
     def parse_params(cls, params):
+        """``[controller.params]`` as ``Params``; gains and the inertia scale > 0, the damping scale >= 0."""
         p = super().parse_params(params)
         check_gains(p, 0.0, strict=True, names=("lam", "kp", "kd", "inertia_scale"))
         check_gains(p, 0.0, strict=False, names=("damping_scale",))
@@ -95,14 +96,17 @@ class BacksteppingController(Controller):
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
+        """The controller of ``cfg``: its Params, the step h, the velocity source and the plant's model."""
         return cls(cls.parse_params(cfg.controller.params), cfg.sim.dt, cfg.controller.velocity, plant_params)
 
     def reset(self, batch, dtype, device, episode=0):
+        """Start an episode: the model and gains on the run's dtype and device."""
         p = self.p
         self.M, self.damping = (x.to(device, dtype) for x in self._model)
         self.lam, self.kp, self.kd = (torch.tensor(g, dtype=dtype, device=device) for g in (p.lam, p.kp, p.kd))
         self.vel.reset()
 
     def act(self, k, obs, ref):
+        """(U_k: (B, 3), {'V', 'V_dot_model': (B,)}): the backstepping law and its Lyapunov function."""
         U, V, V_dot = backstepping_law(obs.eta, self.vel(obs), ref, self.M, self.damping, self.lam, self.kp, self.kd)
         return U, {"V": V, "V_dot_model": V_dot}

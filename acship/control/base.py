@@ -153,6 +153,7 @@ def register_controller(name: str, *, replace: bool = False):
 
 
 def build_controller(cfg, plant_params=None, seed: int = 0) -> Controller:
+    """The controller ``cfg.controller.kind`` names, built from ``cfg``."""
     return CONTROLLERS.get(cfg.controller.kind).from_config(cfg, plant_params=plant_params, seed=seed)
 
 

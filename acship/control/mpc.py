@@ -182,6 +182,7 @@ class MPCController(Controller):
 
     @classmethod
     def parse_params(cls, params):
+        """``[controller.params]`` as ``Params``; positive horizon, weights and limits, whole-number counts."""
         p = super().parse_params(params)
         check_gains(p, 0.0, strict=True, names=("horizon", "dt_mpc", "q", "u_max", "max_iter", "tol",
                                                  "inertia_scale"))
@@ -193,6 +194,7 @@ class MPCController(Controller):
 
     @classmethod
     def check_config(cls, cfg) -> None:
+        """Parse the Params and require CasADi (the NLP solver)."""
         cls.parse_params(cfg.controller.params)
         require_casadi()
 
@@ -207,9 +209,11 @@ class MPCController(Controller):
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
+        """The controller of ``cfg``: its Params, the step h, the velocity source and the plant's model."""
         return cls(cls.parse_params(cfg.controller.params), cfg.sim.dt, cfg.controller.velocity, plant_params)
 
     def reset(self, batch, dtype, device, episode=0):
+        """Start an episode of ``batch`` ships: no warm starts, zero last inputs."""
         self.B, self.dtype, self.device = batch, dtype, device
         self.vel.reset()
         self.warm = [None] * batch
@@ -227,6 +231,7 @@ class MPCController(Controller):
             weakref.finalize(self, self.pool.shutdown, wait=False, cancel_futures=True)
 
     def set_alive(self, alive) -> None:
+        """The (B,) bool of live ships: a diverged ship is not solved for."""
         self._alive = alive
 
     def _solve(self, params: np.ndarray, ships: list) -> list:
@@ -243,6 +248,7 @@ class MPCController(Controller):
         return out
 
     def act(self, k, obs, ref):
+        """(U_k: (B, 3), solver outputs): one NLP solve per live ship."""
         eta = obs.eta
         eta_dot = self.vel(obs)
         nu = inertial_to_body(eta[:, 2], eta_dot)

@@ -52,21 +52,25 @@ class PIDController(Controller):
 
     @classmethod
     def parse_params(cls, params):
+        """``[controller.params]`` as ``Params``; every gain >= 0."""
         p = super().parse_params(params)
         check_gains(p, 0.0, strict=False, names=("kp", "ki", "kd", "mff"))
         return p
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
+        """The controller of ``cfg``: its Params, the step h and the velocity source."""
         return cls(cls.parse_params(cfg.controller.params), cfg.sim.dt, cfg.controller.velocity)
 
     def reset(self, batch, dtype, device, episode=0):
+        """Start an episode of ``batch`` ships: gains on the device, zero integral."""
         p = self.p
         self.gains = [torch.tensor(g, dtype=dtype, device=device) for g in (p.kp, p.ki, p.kd, p.mff)]
         self.e_int = torch.zeros(batch, 3, dtype=dtype, device=device)
         self.vel.reset()
 
     def act(self, k, obs, ref):
+        """(U_k: (B, 3), {'e_int': (B, 3)}): the PID law, then the integral's rectangle step."""
         kp, ki, kd, mff = self.gains
         e, e_dot = tracking_errors(obs.eta, self.vel(obs), ref)
         U = pid_law(e, self.e_int, e_dot, ref.eta_d_ddot, kp, ki, kd, mff)

@@ -67,22 +67,26 @@ class STSMCController(Controller):
 
     @classmethod
     def parse_params(cls, params):
+        """``[controller.params]`` as ``Params``; every gain > 0."""
         p = super().parse_params(params)
         check_gains(p, 0.0, strict=True, names=("lam", "k1", "k2"))
         return p
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
+        """The controller of ``cfg``: its Params, the step h, Mbar and the velocity source."""
         c = cfg.controller
         return cls(cls.parse_params(c.params), cfg.sim.dt, c.mbar, c.velocity)
 
     def reset(self, batch, dtype, device, episode=0):
+        """Start an episode of ``batch`` ships: the TDE reset, zero super-twisting state."""
         self.tde.reset(batch, dtype, device, episode)
         self.lam, self.k1, self.k2 = (torch.tensor(g, dtype=dtype, device=device)
                                       for g in (self.p.lam, self.p.k1, self.p.k2))
         self.z = torch.zeros(batch, 3, dtype=dtype, device=device)
 
     def act(self, k, obs, ref):
+        """(U_k: (B, 3), per-step outputs): the TDE's equivalent control plus Mbar times the super-twisting term."""
         u_eq, e, e_dot = self.tde.tdc(obs, ref)          # H_hat + Mbar (eta_d_ddot + Lambda e_dot)
         s = e_dot + self.lam * e
         v, z_dot = super_twisting(s, self.z, self.k1, self.k2)

@@ -53,10 +53,12 @@ class TDCController(Controller):
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
+        """The controller of ``cfg``: the step h and ``[controller]``'s gains and options (D12-D16)."""
         c = cfg.controller
         return cls(cfg.sim.dt, c.mbar, c.kp, c.kd, c.velocity, c.tde_recursion)
 
     def reset(self, batch, dtype, device, episode=0):
+        """Start an episode of ``batch`` ships: gains on the device, u_TDC(-h) = 0 (D14)."""
         self.mbar, self.kp, self.kd = (torch.tensor(g, dtype=dtype, device=device) for g in self._gains)
         self.eta_1 = self.eta_2 = None
         self.u_prev = torch.zeros(batch, 3, dtype=dtype, device=device)  # D14: u_TDC(-h) = 0
@@ -84,6 +86,7 @@ class TDCController(Controller):
         self.eta_2, self.eta_1 = self.eta_1, self._eta_now
 
     def act(self, k, obs, ref):
+        """(U_k = u_TDC: (B, 3), {'u_tdc'}): the TDC law (eq. 17-22)."""
         u, _, _ = self.tdc(obs, ref)
         self.commit(u, u)
         return u, {"u_tdc": u}

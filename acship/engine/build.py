@@ -27,6 +27,7 @@ DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 
 def resolve_device(name: str) -> torch.device:
+    """The torch device ``name`` names; a ConfigError when CUDA is asked for and absent."""
     if name == "cuda" and not torch.cuda.is_available():
         raise ConfigError("device: 'cuda' was asked for but torch sees no CUDA device; allowed here: 'cpu'")
     return torch.device(name)

@@ -58,6 +58,7 @@ def check_out(out: str | Path, flag: str = "--out") -> Path:
 
 
 def prepare_out(out: str | Path, force: bool = False) -> Path:
+    """The run folder ``out``, made and empty of an old run (which needs ``force``)."""
     out = check_out(out)
     if holds_run(out):
         if not force:
@@ -90,6 +91,7 @@ def fresh_out(out: str | Path, force: bool = False, flag: str = "--out"):
 
 
 def run_meta(cfg, extra: dict | None = None) -> dict:
+    """The ``[meta]`` table of a run: acship, torch and Python versions, the seed, ``extra``."""
     from .._version import environment
 
     meta = {"acship_version": __version__, "seed": cfg.seed, "torch_version": torch.__version__,
@@ -126,6 +128,7 @@ def plugin_record(cfg, out: Path) -> tuple[list, dict]:
 
 
 def write_run(out: str | Path, result, extra_meta: dict | None = None) -> Path:
+    """Write a run's result (config, metrics, arrays, weights) to the folder ``out``; the folder."""
     import dataclasses
 
     out = Path(out)

@@ -218,4 +218,5 @@ def metrics_from_arrays(t, e, U, h: float, t_after: float) -> dict:
 
 
 def aggregate(per_ship: dict) -> dict:
+    """{metric: summary over ships} of the per-ship (B,) metrics (D31)."""
     return {k: summarize(v) for k, v in per_ship.items()}

@@ -27,12 +27,14 @@ class Recorder:
         self.kind = {**{n: "state" for n in state_fields}, **{n: "step" for n in step_fields}}
 
     def state(self, k, **values):
+        """Keep the state values of step k (a kept sample of the T+1 grid)."""
         i = self._spos.get(k)
         if i is not None:
             for n, v in values.items():
                 self.buf[n][i] = v
 
     def step(self, k, values: dict):
+        """Keep the per-step values of step k (a kept sample of the T grid)."""
         i = self._upos.get(k)
         if i is not None:
             for n, v in values.items():
@@ -40,6 +42,7 @@ class Recorder:
                     self.buf[n][i] = v
 
     def numpy(self, diverged_step: np.ndarray) -> dict:
+        """The recorded arrays on the host; a diverged ship's samples after its step are NaN."""
         out = {}
         s_idx, u_idx = np.array(self.state_idx), np.array(self.step_idx)
         for n, b in self.buf.items():

@@ -9,6 +9,8 @@ from ..config.schema import RunConfig
 
 @dataclass
 class RunResult:
+    """One episode's outcome: its config, recorded arrays, per-ship and aggregate metrics, divergences."""
+
     config: RunConfig
     arrays: dict                        # name -> numpy array (T+1 or T, B, ...)
     per_ship: dict                      # metric name -> (B,)

@@ -66,10 +66,12 @@ class Runner:
         self.disturbance_factory = parts.disturbance
 
     def reference(self):
+        """(eta_d, eta_d_dot, eta_d_ddot), each (T+1, 3), on the run's grid, dtype and device."""
         t = torch.arange(self.T + 1, dtype=torch.float64) * self.h
         return tuple(x.to(self.device, self.dtype) for x in self.path.evaluate(t))
 
     def run(self, progress: bool = False, log=None) -> RunResult:
+        """One episode of B ships through the closed loop; its :class:`RunResult`."""
         cfg, B, T, h, dt, dev = self.cfg, self.B, self.T, self.h, self.dtype, self.device
         t0 = time.perf_counter()
         warn_once(cfg)

@@ -43,9 +43,11 @@ class TruthObserver(Observer):
     record_fields: dict = {}
 
     def reset(self, eta0, nu0, episode=0):
+        """Nothing to reset: the truth has no state."""
         pass
 
     def observe(self, k, eta, nu):
+        """(Observation(eta, nu), {}): the true state."""
         return Observation(eta=eta, nu=nu), {}
 
 

@@ -45,6 +45,7 @@ class TorchEKF:
         self.H = self.I[:3]                                                  # (3, n)
 
     def reset(self, x0: torch.Tensor, P0: torch.Tensor) -> None:
+        """Start the filter at x0: (B, n), P0: (B, n, n)."""
         self.x, self.P = x0.to(torch.float64).clone(), P0.to(torch.float64).clone()
 
     def update(self, z: torch.Tensor, fresh: torch.Tensor) -> None:
@@ -107,12 +108,14 @@ class FilterpyEKF:
         self.H = np.eye(3, self.n)
 
     def reset(self, x0: torch.Tensor, P0: torch.Tensor) -> None:
+        """Start each ship's filter at x0: (B, n), P0: (B, n, n)."""
         xs, Ps = x0.detach().cpu().double().numpy(), P0.detach().cpu().double().numpy()
         for b, kf in enumerate(self.filters):
             kf.x = xs[b].reshape(self.n, 1).copy()
             kf.P = Ps[b].copy()
 
     def update(self, z: torch.Tensor, fresh: torch.Tensor) -> None:
+        """The measurement update with z: (B, 3) for the ships whose ``fresh``: (B,) is set."""
         zs, fr = z.detach().cpu().double().numpy(), fresh.detach().cpu().numpy()
         H = self.H
         for b, kf in enumerate(self.filters):
@@ -120,6 +123,7 @@ class FilterpyEKF:
                 kf.update(zs[b].reshape(3, 1), lambda x: H, lambda x: H @ x, residual=_residual)
 
     def predict(self, U: torch.Tensor) -> None:
+        """One prediction step with the applied input U: (B, 3), ship by ship."""
         Ud = U.detach().to(torch.float64)
         for b, kf in enumerate(self.filters):
             x = torch.as_tensor(kf.x[:, 0], dtype=torch.float64, device=Ud.device)
@@ -132,10 +136,12 @@ class FilterpyEKF:
 
     @property
     def x(self) -> torch.Tensor:
+        """The state estimates: (B, n)."""
         return torch.as_tensor(np.stack([kf.x[:, 0] for kf in self.filters]), device=self.device)
 
     @property
     def P(self) -> torch.Tensor:
+        """The covariances: (B, n, n)."""
         return torch.as_tensor(np.stack([kf.P for kf in self.filters]), device=self.device)
 
 

@@ -44,6 +44,7 @@ class SensorObserver(Observer):
         self.sensors = sensors
 
     def reset(self, eta0, nu0, episode=0):
+        """Start an episode at the true eta0: (B, 3): the sensors reset, the heading unwrapping unset."""
         self.dtype = eta0.dtype
         self.sensors.reset(eta0.shape[0], episode)
         self.psi = None
@@ -53,6 +54,7 @@ class SensorObserver(Observer):
         return z, fresh, {"z": z, "z_fresh": fresh.to(torch.float64)}
 
     def observe(self, k, eta, nu):
+        """(Observation(eta = z with psi unwrapped), recorded fields) at step k."""
         z, fresh, fields = self._measure(k, eta)
         zpsi = z[:, 2:3]
         self.psi = zpsi if self.psi is None else self.psi + wrap_angle(zpsi - self.psi)
@@ -60,6 +62,7 @@ class SensorObserver(Observer):
         return Observation(eta=seen, nu=None), fields
 
     def after_control(self, k, U):
+        """Nothing: raw sensors do not use the input."""
         pass
 
 
@@ -76,6 +79,7 @@ class EKFObserver(SensorObserver):
             self.record_fields.update({"b_hat": (3,), "P_b": (3,)})
 
     def reset(self, eta0, nu0, episode=0):
+        """Start an episode: the sensors and a new filter with R, Q from the EKF's settings."""
         super().reset(eta0, nu0, episode)
         B, dev = eta0.shape[0], eta0.device
         ec = self.ec
@@ -104,6 +108,7 @@ class EKFObserver(SensorObserver):
         self.filter.reset(x0, P0)
 
     def observe(self, k, eta, nu):
+        """(Observation(eta_hat, nu_hat), recorded fields) at step k, after the measurement update."""
         z, fresh, fields = self._measure(k, eta)
         if k == 0:
             self._start(z)
@@ -120,6 +125,7 @@ class EKFObserver(SensorObserver):
         return obs, fields
 
     def after_control(self, k, U):
+        """The filter's prediction with the applied U_k: (B, 3)."""
         self.filter.predict(U)
 
 
@@ -154,6 +160,7 @@ class GaussianSensors(SensorModel):
 
     @classmethod
     def build(cls, cfg, sigma, device, streams=None):
+        """The sensors of ``cfg`` with stds ``sigma`` and the model's settings."""
         s = cls.settings(cfg)
         return Sensors(sigma, cfg.steps, s.rate_divisor, s.dropout, s.heading_wrap, cfg.seed, device, streams,
                        delay_steps(s.delay, cfg.sim.dt))
@@ -165,6 +172,7 @@ class NoEstimator(Estimator):
 
     @classmethod
     def build(cls, cfg, params, sensors, sigma):
+        """The raw-sensor observer."""
         return SensorObserver(sensors)
 
 
@@ -191,6 +199,7 @@ class EKFEstimator(Estimator):
 
     @classmethod
     def build(cls, cfg, params, sensors, sigma):
+        """The EKF observer of ``cfg``: its settings, its own ship model and the measurement stds."""
         ec = cls.settings(cfg)
         dev = params.M.device
         if ec.measurement_noise:

@@ -77,6 +77,7 @@ class FusedCacheWarning(RuntimeWarning):
 
 
 def cache_root() -> Path:
+    """The kernel cache folder: ``$ACSHIP_CACHE`` or ``~/.cache/acship``."""
     return Path(os.environ.get("ACSHIP_CACHE") or Path.home() / ".cache" / "acship").expanduser()
 
 
@@ -88,6 +89,7 @@ def compiler() -> str | None:
 
 @functools.lru_cache(maxsize=None)
 def compiler_version(cxx: str) -> str:
+    """The first line of ``cxx --version`` (``unknown`` when it cannot run)."""
     try:
         out = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=30).stdout
     except (OSError, subprocess.SubprocessError):
@@ -96,6 +98,7 @@ def compiler_version(cxx: str) -> str:
 
 
 def build_key(cxx: str, flags: tuple[str, ...], version: str) -> str:
+    """The cache key of a build: the source, flags, compiler version and ABI (and the CPU for -march=native)."""
     h = hashlib.sha256()
     h.update(SOURCE.read_bytes())
     h.update(repr((flags, version, ABI_VERSION)).encode())

@@ -99,11 +99,13 @@ def move_into_place(tmp: str | Path, final: str | Path) -> Path:
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (a temporary file renamed over it)."""
     with atomic_file(path) as f:
         f.write(data)
 
 
 def atomic_write_text(path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode())
 
 
@@ -125,6 +127,7 @@ def _clean(obj):
 
 
 def atomic_write_json(path, obj) -> None:
+    """Write ``obj`` as indented JSON to ``path`` atomically (NaN as null)."""
     atomic_write_text(path, json.dumps(_clean(obj), indent=2) + "\n")
 
 

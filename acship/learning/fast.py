@@ -44,6 +44,8 @@ from .networks import sigma
 
 
 def fast_path_supported(lc) -> tuple[bool, str]:
+    """(True, '') when the closed forms of D25-D26 cover ``lc`` (paper rule, hdp target, nlms/plain steps), else
+    (False, why)."""
     if lc.rule != "paper":
         return False, "controller.learner.rule must be 'paper'"
     if lc.critic_target != "hdp":
@@ -62,12 +64,15 @@ def fast_path_supported(lc) -> tuple[bool, str]:
 
 @register_learner("fast")
 class FastHDPLearner(HDPLearner):
+    """The HDP learner with the closed-form inner steps of D25-D26 (no autograd), equal to the generic one."""
+
     implementation = "fast"
     speed_rank = 10
     honours_alive = True  # a dead ship takes no step here: the controller need not restore its weights
 
     @classmethod
     def supports(cls, lc, device="cpu") -> tuple[bool, str]:
+        """Whether the closed forms cover ``lc`` (:func:`fast_path_supported`)."""
         return fast_path_supported(lc)
 
     def __init__(self, *args, **kwargs):
@@ -79,6 +84,7 @@ class FastHDPLearner(HDPLearner):
 
     @torch.no_grad()
     def step(self, q):
+        """(u_AC: (B, 3), learner outputs): one control step's critic and actor inner loops for q: (B, 12) (D23-D26)."""
         lc, B = self.lc, self.B
         rho = self.rates()
         Wa1, Wa2 = self.actor.W1, self.actor.W2            # (B, 12, Na), (B, Na, 3)

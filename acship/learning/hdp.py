@@ -45,6 +45,7 @@ class HDPLearner:
 
     @classmethod
     def supports(cls, lc, device="cpu") -> tuple[bool, str]:
+        """Always (True, ''): autograd covers every registered rule, target and step."""
         return True, ""  # every registered rule, target and step: autograd needs no closed form
 
     def __init__(self, lc, batch: int, seed: int, dtype: torch.dtype, device, early_exit: bool | None = None):
@@ -90,6 +91,7 @@ class HDPLearner:
 
     @k_global.setter
     def k_global(self, k: int) -> None:
+        """Set the D28 step counter (a resumed run continues its schedule)."""
         self.schedule.set(k)
 
     def optimizer_state(self) -> dict:
@@ -97,6 +99,7 @@ class HDPLearner:
         return {net: opt.state_dict() for net, opt in self.optimizers.items()}
 
     def load_optimizer_state(self, state: dict) -> None:
+        """Restore the optimizers' state (D28 rate and counter) from a checkpoint."""
         for net, opt in self.optimizers.items():
             if net in state:
                 opt.load_state_dict(state[net])
@@ -110,9 +113,11 @@ class HDPLearner:
         self.J_prev = torch.zeros(self.B, dtype=self.dtype, device=self.device)
 
     def export(self) -> dict:
+        """The weights as arrays: W_a1, ..., W_c1, ... each (B, n_in, n_out) (and b_a1, ... with biases)."""
         return {**self.actor.export("a"), **self.critic.export("c")}
 
     def load(self, arrays: dict) -> None:
+        """Load weights in :meth:`export`'s format."""
         self.actor.load_export("a", arrays)
         self.critic.load_export("c", arrays)
 

@@ -47,12 +47,15 @@ class BatchedMLP(nn.Module):
 
     @property
     def n_layers(self) -> int:
+        """The number of weight layers."""
         return len(self.sizes) - 1
 
     def weight(self, i: int) -> nn.Parameter:
+        """W_i: (B, n_in, n_out), layer ``i`` (1-based)."""
         return getattr(self, f"W{i}")
 
     def layer_params(self, i: int) -> list[nn.Parameter]:
+        """The parameters of layer ``i``: its weight and, with biases, its bias."""
         ps = [self.weight(i)]
         if self.has_bias:
             ps.append(getattr(self, f"b{i}"))
@@ -105,6 +108,7 @@ class BatchedMLP(nn.Module):
         return out
 
     def load_export(self, prefix: str, arrays: dict) -> None:
+        """Load the arrays an export under ``prefix`` wrote (``W_<prefix>1``, ...)."""
         with torch.no_grad():
             for name, p in self.named_parameters():
                 kind, idx = name[0], name[1:]

@@ -38,6 +38,7 @@ class ShipMask:
         return torch.where(self.active.view(shape), grad, torch.zeros((), dtype=grad.dtype, device=grad.device))
 
     def remove(self) -> None:
+        """Remove the gradient hooks."""
         for h in self.handles:
             h.remove()
 
@@ -85,10 +86,12 @@ class D28Schedule:
         self._k = 0
 
     def rate(self, k: int) -> float:
+        """rho at step ``k`` (D28)."""
         return learning_rate(k, *self.args)
 
     @property
     def k(self) -> int:
+        """The current step of the schedule."""
         return self._k
 
     def set(self, k: int) -> None:

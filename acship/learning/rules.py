@@ -55,6 +55,7 @@ class PaperRule(LayerRule):
     """Input-to-hidden weights frozen at their random values (Sect. 2.4, D21)."""
 
     def trainable(self, net, layer):
+        """Only the output layer learns (D21)."""
         return layer == net.n_layers
 
 
@@ -63,6 +64,7 @@ class BackpropRule(LayerRule):
     """Every layer learns from the same errors (D29)."""
 
     def trainable(self, net, layer):
+        """Every layer learns (D29)."""
         return True
 
 
@@ -105,6 +107,7 @@ class NLMSStep(StepRule):
     """delta = -rho e grad(e) / (eps + ||grad(e)||^2) (D25)."""
 
     def scale(self, e, grads):
+        """(B,): 1 / (eps + ||grad e||^2) per ship (D25)."""
         return 1.0 / (self.eps + grad_sq_norm(grads))
 
 
@@ -113,6 +116,7 @@ class PlainStep(StepRule):
     """delta = -rho e grad(e) (eq. 35-38, D25)."""
 
     def scale(self, e, grads):
+        """(B,) ones: the plain gradient step (D25)."""
         return torch.ones_like(e)
 
 
@@ -155,11 +159,13 @@ class HDPTarget(CriticTarget):
     """D23 default: the target zeta J(c(t)) + r(t) is held; J(c(t-h)) learns."""
 
     def prepare(self, critic, c_now, c_prev, r, J_prev_stored):
+        """Hold the target zeta J(c(t)) + r(t): (B,) and keep c(t - h)."""
         with torch.no_grad():
             self.target = self.zeta * critic(c_now)[:, 0] + r
         self.c_prev = c_prev
 
     def error(self, critic):
+        """e_c: (B,) = target - J(c(t - h)) (D23)."""
         return self.target - critic(self.c_prev)[:, 0]
 
 
@@ -172,9 +178,11 @@ class DirectHDPTarget(CriticTarget):
     """
 
     def prepare(self, critic, c_now, c_prev, r, J_prev_stored):
+        """Hold r(t) - J(t - h): (B,) and keep c(t)."""
         self.c_now, self.held = c_now, r - J_prev_stored
 
     def error(self, critic):
+        """e_c: (B,) = zeta J(c(t)) + r(t) - J(t - h) (eq. 29-39)."""
         return self.zeta * critic(self.c_now)[:, 0] + self.held
 
 

@@ -211,6 +211,7 @@ class RunLogger:
 
     @torch.no_grad()
     def step(self, k: int, e: torch.Tensor, U: torch.Tensor, info: dict) -> None:
+        """Log step k's scalars (tracking error e, input U, the controller's info) and weight histograms."""
         if self._closed:
             raise RuntimeError("RunLogger.step after close()")
         weights = info.get("weights") or {}
@@ -240,6 +241,7 @@ class RunLogger:
                     self.writer.add_histogram(f"weights_hist/{name}", v, step, bins=self.hist_bins)
 
     def close(self) -> None:
+        """Flush and close the event file (once)."""
         if not self._closed:
             close_writer(self.writer)
             self._closed = True
@@ -293,6 +295,7 @@ class EpisodeLogger:
         return float(a.mean()) if a.size else float("nan")
 
     def episode(self, i: int, metrics: dict) -> None:
+        """Log episode ``i``'s metrics under ``episode/``."""
         if self._closed:
             raise RuntimeError("EpisodeLogger.episode after close()")
         tags = [f"episode/{n}" for n in metrics]
@@ -300,6 +303,7 @@ class EpisodeLogger:
         _write_scalars(self.writer, tags, values, i)
 
     def close(self) -> None:
+        """Flush and close the event file (once)."""
         if not self._closed:
             close_writer(self.writer)
             self._closed = True

@@ -57,6 +57,7 @@ class ShipParams:
     @classmethod
     def build(cls, inertia="paper", damping="paper", inertia_matrix=None, inertia_scale=1.0,
               damping_coefficients=None, dtype=torch.float64, device="cpu") -> "ShipParams":
+        """M and D(nu) from the presets (D1, D3) or a user's matrix and coefficients, in ``dtype`` on ``device``."""
         M = torch.tensor(inertia_matrix if inertia_matrix else INERTIA_PRESETS[inertia],
                          dtype=torch.float64) * inertia_scale
         if not torch.allclose(M, M.T):
@@ -72,6 +73,7 @@ class ShipParams:
 
     @classmethod
     def from_config(cls, pc, dtype, device) -> "ShipParams":
+        """The parameters of a ``[plant]``-shaped section ``pc``."""
         return cls.build(pc.inertia, pc.damping, pc.inertia_matrix or None, pc.inertia_scale,
                          pc.damping_coefficients, dtype, device)
 
@@ -202,6 +204,7 @@ class CyberShip2:
         self._fast = _Fast(params, frame)
 
     def step(self, eta, nu, U, gamma, h):
+        """(eta, nu) after h: RK4 with U and Gamma held (D6); each (B, 3)."""
         return _rk4(self._fast, eta, nu, U, gamma, h, self.substeps)
 
 

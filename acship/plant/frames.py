@@ -45,10 +45,12 @@ class PaperEq1(DisturbanceFrame):
     """tau_env = M R(psi)^T Gamma: eq. 1 read literally, Gamma an inertial acceleration."""
 
     def tau(self, c, s, U, gamma, M_T):
+        """tau: (B, 3) = R^T U + M R^T Gamma (hot path)."""
         rot = rotate_to_body(c, s, torch.stack((U, gamma)))  # both rotated in one op
         return rot[0] + rot[1] @ M_T
 
     def env_force(self, M, psi, gamma):
+        """tau_env: (B, 3) = M R(psi)^T Gamma (eq. 1)."""
         return inertial_to_body(psi, gamma) @ M.T
 
 
@@ -57,9 +59,11 @@ class InertialForce(DisturbanceFrame):
     """tau_env = R(psi)^T Gamma, so that eq. 2 holds as printed."""
 
     def tau(self, c, s, U, gamma, M_T):
+        """tau: (B, 3) = R^T (U + Gamma) (hot path)."""
         return rotate_to_body(c, s, U + gamma)
 
     def env_force(self, M, psi, gamma):
+        """tau_env: (B, 3) = R(psi)^T Gamma."""
         return inertial_to_body(psi, gamma)
 
 
@@ -68,7 +72,9 @@ class BodyForce(DisturbanceFrame):
     """tau_env = Gamma, a body-frame force."""
 
     def tau(self, c, s, U, gamma, M_T):
+        """tau: (B, 3) = R^T U + Gamma (hot path)."""
         return rotate_to_body(c, s, U) + gamma
 
     def env_force(self, M, psi, gamma):
+        """tau_env: (B, 3) = Gamma."""
         return gamma

@@ -79,6 +79,7 @@ class Circle(Path):
     y0: float = 0.0
 
     def xy(self, t):
+        """((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,), of the circle at t: (N,) (eq. 54)."""
         a, w = self.radius, self.omega
         c, s = torch.cos(w * t), torch.sin(w * t)
         return ((self.x0 + a * c, -a * w * s, -a * w * w * c),
@@ -95,6 +96,7 @@ class Sine(Path):
     omega: float = math.pi / 15.0
 
     def xy(self, t):
+        """((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,), of the sine at t: (N,)."""
         a, w = self.amplitude, self.omega
         z = torch.zeros_like(t)
         return ((self.x0 + z, z, z),
@@ -113,6 +115,7 @@ class Line(Path):
     psi_rate: float = 0.0
 
     def xy(self, t):
+        """((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,), of the line at t: (N,)."""
         vx, vy = self.speed * math.cos(self.course), self.speed * math.sin(self.course)
         z = torch.zeros_like(t)
         return ((self.x0 + vx * t, vx + z, z), (self.y0 + vy * t, vy + z, z))
@@ -129,6 +132,7 @@ class Figure8(Path):
     y0: float = 0.0
 
     def xy(self, t):
+        """((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,), of the lemniscate at t: (N,)."""
         a, w = self.a, self.omega
         s1, c1 = torch.sin(w * t), torch.cos(w * t)
         s2, c2 = torch.sin(2 * w * t), torch.cos(2 * w * t)

@@ -54,6 +54,7 @@ class BatchInvariantActor:
 
     @classmethod
     def from_sb3(cls, model) -> "BatchInvariantActor":
+        """The deterministic actor of a trained SB3 PPO or SAC model."""
         policy = model.policy
         actor = getattr(policy, "actor", None)
         if actor is not None and hasattr(actor, "mu"):                     # SAC

@@ -15,6 +15,7 @@ CASES = {"case1": "case1_tdc.toml", "case2": "case2_tdc.toml"}
 
 
 def presets_dir() -> Path:
+    """The repository's research/configs folder."""
     return Path(__file__).resolve().parents[2] / "research" / "configs"
 
 
@@ -53,6 +54,7 @@ def resolve_config(case: str | None = None, config=None) -> tuple[RunConfig, dic
 
 
 def check_env_config(cfg: RunConfig) -> None:
+    """Refuse a run config the RL environment cannot run (sensors or an estimator: it observes the truth)."""
     if cfg.sensors.enabled or cfg.estimator.kind != "none":
         raise ConfigError("sensors.enabled / estimator.kind: the RL environment observes the true state; "
                           "evaluate a trained policy under sensors with acship simulate instead")
@@ -102,6 +104,7 @@ MIX_TOP_KEYS = ("name", "description", "seed", "rl")
 
 
 def is_mixed(raw_rl: dict) -> bool:
+    """True for an ``[rl]`` table that mixes several configs (``rl.mix``)."""
     return isinstance(raw_rl, dict) and "mix" in raw_rl
 
 

@@ -108,6 +108,7 @@ class ShipBatch:
         self.ret = torch.where(m, 0.0, self.ret)
 
     def reference(self, k: torch.Tensor) -> Reference:
+        """The path at each ship's step k: (B,) (clamped to T), each of the Reference's fields (B, 3)."""
         k = k.clamp(max=self.T)
         return Reference(self.eta_d[k], self.eta_d_dot[k], self.eta_d_ddot[k])
 

@@ -120,6 +120,8 @@ class CyberShip2VectorEnv(VectorEnv):
 
     # ------------------------------------------------------------ step
     def step(self, actions):
+        """(obs: (B, obs_dim), reward: (B,), terminated, truncated: (B,), info) after one control step with actions:
+        (B, 3)."""
         B = self.num_envs
         a = np.asarray(actions, dtype=np.float32)
         if a.shape != (B, 3):
@@ -166,6 +168,7 @@ class CyberShip2VectorEnv(VectorEnv):
         return info
 
     def close_extras(self, **kwargs) -> None:
+        """Nothing to close (no rendering, no subprocesses)."""
         pass
 
 
@@ -201,13 +204,16 @@ class CyberShip2Env(gym.Env):
 
     @property
     def core(self) -> ShipBatch:
+        """The batch of one ship this env steps."""
         return self._vec.core
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """(obs: (obs_dim,), info) of a new episode."""
         super().reset(seed=seed)
         obs, info = self._vec.reset(seed=seed, options=options)
         return obs[0], _unbatch(info)
 
     def step(self, action):
+        """(obs: (obs_dim,), reward, terminated, truncated, info) after one control step with action: (3,)."""
         obs, r, term, trunc, info = self._vec.step(np.asarray(action, dtype=np.float32)[None])
         return obs[0], float(r[0]), bool(term[0]), bool(trunc[0]), _unbatch(info)

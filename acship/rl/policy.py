@@ -117,15 +117,18 @@ class PolicyController(Controller):
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
+        """The controller of ``cfg``: the checkpoint, algorithm and env options of ``[controller.params]``."""
         checkpoint, algo, opts = policy_settings(cfg.controller.params)
         return cls(cfg, load_actor(checkpoint, algo), opts, algo, checkpoint)
 
     def reset(self, batch, dtype, device, episode=0):
+        """Start an episode of ``batch`` ships: TDC reset, zero last action."""
         self.tdc.reset(batch, dtype, device)
         self.gain = residual_gain(self.tdc.mbar, self.opts)
         self.last_action = torch.zeros(batch, 3, dtype=dtype, device=device)
 
     def act(self, k, obs, ref):
+        """(U_k: (B, 3), per-step outputs): the trained policy's action on the env's observation, as in training."""
         u_tdc, e, e_dot = self.tdc.tdc(obs, ref)
         psi = obs.eta[:, 2]
         x = observation(e, e_dot, psi, ref, u_tdc, self.last_action, self.opts)

@@ -38,10 +38,12 @@ class ShipsVecEnv(VecEnv):
 
     @classmethod
     def make(cls, num_envs: int, case=None, config=None, **options) -> "ShipsVecEnv":
+        """A vector env of ``num_envs`` ships on ``case`` or ``config``, SB3's same-step autoreset."""
         return cls(CyberShip2VectorEnv(num_envs, case, config, autoreset_mode=AutoresetMode.SAME_STEP,
                                        **options))
 
     def reset(self):
+        """obs: (num_envs, obs_dim) of new episodes (the seeds set, used once)."""
         seed = None if all(s is None for s in self._seeds) else list(self._seeds)
         obs, _ = self.venv.reset(seed=seed)
         self._reset_seeds()          # seeds are used once, as DummyVecEnv uses them
@@ -50,9 +52,11 @@ class ShipsVecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
+        """Hold actions: (num_envs, 3) for :meth:`step_wait`."""
         self._actions = actions
 
     def step_wait(self):
+        """(obs, rewards, dones, infos) of the held actions, in SB3's VecEnv form (final observations in infos)."""
         obs, reward, term, trunc, info = self.venv.step(self._actions)
         dones = term | trunc
         infos = [{"TimeLimit.truncated": bool(trunc[i] and not term[i])} for i in range(self.num_envs)]
@@ -64,20 +68,25 @@ class ShipsVecEnv(VecEnv):
         return obs, reward.astype(np.float32), dones, infos
 
     def close(self) -> None:
+        """Close the vector env."""
         self.venv.close()
 
     # one underlying environment serves every index
     def get_attr(self, attr_name, indices=None):
+        """The vector env's attribute, once per index."""
         return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name, value, indices=None) -> None:
+        """Set the vector env's attribute (shared by every ship)."""
         setattr(self.venv, attr_name, value)
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        """Call the vector env's method once; its result once per index."""
         result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
+        """False per index: the ships are not gym wrappers."""
         return [False for _ in self._get_indices(indices)]
 
 
@@ -110,6 +119,7 @@ class MixedShipsVecEnv(VecEnv):
         return [slice(int(a), int(b)) for a, b in zip(self.bounds[:-1], self.bounds[1:])]
 
     def reset(self):
+        """obs: (num_envs, obs_dim): every part reset with its slice of the seeds and options."""
         obs = []
         for p, sl in zip(self.parts, self._slices()):
             p._seeds, p._options = list(self._seeds[sl]), list(self._options[sl])
@@ -120,9 +130,11 @@ class MixedShipsVecEnv(VecEnv):
         return np.concatenate(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
+        """Hold actions: (num_envs, 3) for :meth:`step_wait`."""
         self._actions = actions
 
     def step_wait(self):
+        """(obs, rewards, dones, infos) of every part, concatenated in order."""
         obs, rew, dones, infos = [], [], [], []
         for p, sl in zip(self.parts, self._slices()):
             o, r, d, i = p.step(self._actions[sl])
@@ -130,6 +142,7 @@ class MixedShipsVecEnv(VecEnv):
         return np.concatenate(obs), np.concatenate(rew), np.concatenate(dones), infos
 
     def close(self) -> None:
+        """Close every part."""
         for p in self.parts:
             p.close()
 
@@ -137,17 +150,21 @@ class MixedShipsVecEnv(VecEnv):
         return self.parts[int(np.searchsorted(self.bounds, i, side="right")) - 1]
 
     def get_attr(self, attr_name, indices=None):
+        """The attribute of the part that holds each index."""
         return [getattr(self._owner(i).venv, attr_name) for i in self._get_indices(indices)]
 
     def set_attr(self, attr_name, value, indices=None) -> None:
+        """Set the attribute on every part."""
         for p in self.parts:
             p.set_attr(attr_name, value)
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        """Call the method of the part that holds each index; the results."""
         return [getattr(self._owner(i).venv, method_name)(*method_args, **method_kwargs)
                 for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
+        """False per index: the ships are not gym wrappers."""
         return [False for _ in self._get_indices(indices)]
 
 
@@ -231,6 +248,7 @@ def schedule(value):
 
 
 def policy_kwargs(table: dict) -> dict:
+    """SB3's policy_kwargs from the checked table (activation names as torch classes)."""
     out = dict(table)
     if "activation_fn" in out:
         out["activation_fn"] = ACTIVATIONS[out["activation_fn"]]
@@ -248,9 +266,11 @@ def model_kwargs(algo: str, hyper: dict) -> dict:
 
 
 def build_model(algo: str, hyper: dict, env: VecEnv, seed: int, device: str, tensorboard_log: str | None):
+    """A new SB3 ``algo`` model (MlpPolicy) on ``env`` with the hyperparameters ``hyper``."""
     return ALGORITHMS[algo]("MlpPolicy", env, seed=seed, device=device, tensorboard_log=tensorboard_log,
                             verbose=0, **model_kwargs(algo, hyper))
 
 
 def load_model(algo: str, path: str, env: VecEnv, device: str, tensorboard_log: str | None):
+    """An SB3 ``algo`` model loaded from ``path``, attached to ``env``."""
     return ALGORITHMS[algo].load(path, env=env, device=device, tensorboard_log=tensorboard_log)

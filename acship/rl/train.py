@@ -49,6 +49,7 @@ def _one_line(exc: BaseException) -> str:
 
 
 def saved_config_text(cfg, rl, meta: dict) -> str:
+    """The run folder's config.toml of an RL run: ``[meta]``, the run config and the resolved ``[rl]`` table."""
     return tomli_w.dumps({"meta": meta, **config_to_dict(cfg), "rl": rl.to_dict()})
 
 

@@ -77,6 +77,7 @@ class Table:
             self.stats[(c, r["metric"])] = (_f(r["mean"]), _f(r["ci_low"]), _f(r["ci_high"]))
 
     def distinct(self, col: str) -> list[str]:
+        """The distinct values of column ``col``, in order of appearance."""
         seen: list[str] = []
         for c in self.cells:
             v = self.values[c].get(col, "")
@@ -85,20 +86,25 @@ class Table:
         return seen
 
     def numeric(self, col: str) -> bool:
+        """True when every value of ``col`` is a number."""
         vals = [parse_cell_value(v) for v in self.distinct(col)]
         return bool(vals) and all(_is_num(v) for v in vals)
 
     def axes(self) -> list[str]:
+        """The columns whose value varies between cells."""
         return [k for k in self.columns if len(self.distinct(k)) > 1]
 
     def full_grid(self, axes: list[str]) -> bool:
+        """True when the cells are exactly the product of the ``axes``' values."""
         combos = {tuple(self.values[c][k] for k in axes) for c in self.cells}
         return len(combos) == len(self.cells) == int(np.prod([len(self.distinct(k)) for k in axes]))
 
     def stat(self, cell: str, metric: str) -> tuple:
+        """(mean, ci_low, ci_high) of ``metric`` in ``cell`` (NaN when absent)."""
         return self.stats.get((cell, metric), (float("nan"),) * 3)
 
     def label(self, cell: str, axes: list[str]) -> str:
+        """The cell's label from its values on ``axes``."""
         parts = [self.values[cell][k] for k in axes]
         return ", ".join(p for p in parts if p) or cell
 

@@ -9,6 +9,7 @@ PLOT_KEYS = ("kind", "x", "y", "color", "metrics", "label", "log_x", "title", "n
 
 
 def check_plot_spec(p: dict, where: str) -> None:
+    """Check one ``[[plots]]`` table ``p`` (keys, kind), errors naming ``where``."""
     unknown = [k for k in p if k not in PLOT_KEYS]
     if unknown:
         raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(PLOT_KEYS))

@@ -156,8 +156,7 @@ def _restore_nan(summary: dict) -> dict:
 
 
 def _columns_of(c: Cell, cfg_dict: dict | None, columns: list[str]) -> dict:
-    """Column values of a cell: its override or axis value, else the resolved config's value
-    (else, for a cell whose config did not validate, the value its raw config gives, if any)."""
+    """Column values of a cell: its override or axis value, else the resolved config's (or raw config's) value."""
     if cfg_dict is None:
         cfg_dict = c.raw
     out = {}
@@ -187,6 +186,7 @@ class SweepWriter:
         self.records: dict[str, dict] = {}
 
     def cell_dir(self, c: Cell) -> Path:
+        """The run folder of cell ``c``."""
         return self.out / "cells" / c.cell_id
 
     def finished(self, c: Cell) -> dict | None:
@@ -222,6 +222,7 @@ class SweepWriter:
         return rec
 
     def record_ok(self, c: Cell, result) -> dict:
+        """Write a finished cell's run and its results row; the row."""
         from ..engine.folders import write_run
 
         d = self.cell_dir(c)
@@ -241,6 +242,7 @@ class SweepWriter:
         return rec
 
     def record_failed(self, c: Cell, error: str, tb: str = "") -> dict:
+        """Record a failed cell (its error and traceback); the row."""
         d = self.cell_dir(c)
         if d.exists():
             shutil.rmtree(d)
@@ -301,8 +303,7 @@ class SweepWriter:
                 raise
 
     def baseline_of(self, c: Cell, rec: dict) -> tuple[Cell, dict] | None:
-        """The one finished cell that matches ``baseline.match`` and agrees with ``c`` on
-        ``baseline.by``; None if there is none, several, or it is ``c`` itself."""
+        """The one finished cell matching ``baseline.match``, agreeing with ``c`` on ``baseline.by``; else None."""
         spec = self.sweep.baseline
         if spec is None:
             return None
@@ -383,6 +384,7 @@ SWEEP_DIRS = ("cells", "tensorboard", "plots")
 
 
 def prepare_sweep_out(out: Path, resume: bool, force: bool) -> None:
+    """Make the sweep folder ``out`` ready: refuse one that holds a sweep without ``resume`` or ``force``."""
     holds = any((out / f).exists() for f in SWEEP_FILES) or (out / "cells").is_dir()
     if holds and not (resume or force):
         raise RuntimeError(f"--out {str(out)!r} already holds a sweep; pass --resume to finish it "

@@ -49,6 +49,8 @@ class Cell:
 
 @dataclass
 class Sweep:
+    """A read and expanded sweep file: its settings, cells and result columns."""
+
     path: Path
     name: str
     description: str
@@ -153,6 +155,7 @@ def set_dotted(data: dict, key: str, value) -> None:
 
 
 def get_dotted(data: dict, key: str, default=None):
+    """``data[a][b][c]`` for ``key = "a.b.c"``, ``default`` when a part is missing."""
     node = data
     for p in key.split("."):
         if not isinstance(node, dict) or p not in node:

@@ -45,6 +45,7 @@ SUMMARY_METRICS = ("rmse_x_all", "rmse_y_all", "rmse_psi_all", "rmse_x_after", "
 
 
 def require_learning_controller(cfg, command: str) -> None:
+    """Refuse a controller that does not learn for ``command`` (naming the ones that do)."""
     cls = CONTROLLERS.get(cfg.controller.kind)
     if not cls.learns:
         learning = [n for n, c in CONTROLLERS.items() if c.learns]
@@ -53,6 +54,7 @@ def require_learning_controller(cfg, command: str) -> None:
 
 
 def episode_summary(result) -> dict:
+    """One episode's summary: the mean of each summary metric and the count of diverged ships."""
     return {k: result.aggregate[k]["mean"] for k in SUMMARY_METRICS} | {"n_diverged": len(result.diverged)}
 
 
@@ -70,6 +72,7 @@ def save_checkpoint(path: Path, cfg, controller, episode: int, metrics: dict) ->
 
 
 def load_checkpoint(path: str | Path) -> dict:
+    """{'weights': arrays, 'k_global', 'episode'} of a weights file (``.npz``) or a checkpoint (``.pt``)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"--weights {str(path)!r} does not exist")

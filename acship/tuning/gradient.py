@@ -78,9 +78,11 @@ class CostTap:
         self.u_prev = None
 
     def set_alive(self, alive):
+        """Hand the live ships to the wrapped controller."""
         self.inner.set_alive(alive)
 
     def act(self, k, obs, ref):
+        """The wrapped controller's (U, info), accumulating the squared tracking error for the cost."""
         U, info = self.inner.act(k, obs, ref)
         e = ref.eta_d - obs.eta
         e = torch.cat([e[:, :2], torch.atan2(torch.sin(e[:, 2:3]), torch.cos(e[:, 2:3]))], -1)  # D15 wrap

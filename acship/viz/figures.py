@@ -130,6 +130,7 @@ def band_handle(color: str, line=None):
 
 
 def new_figure(w: float, h: float) -> Figure:
+    """A figure of ``w`` x ``h`` inches on the Agg canvas (files only, never a window)."""
     fig = Figure(figsize=(w, h), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)  # files only, never a window: the Agg canvas, whatever pyplot's backend
     return fig
@@ -392,4 +393,5 @@ def disturbance(series: list[Series], ships, title: str = "") -> Figure:
 
 
 def line_legend(color: str, label: str, **kw) -> Line2D:
+    """A legend handle: a line of ``color`` labelled ``label``."""
     return Line2D([], [], color=color, label=label, **kw)

@@ -57,6 +57,7 @@ def parse_ships(text: str | None, run: RunData) -> list[int]:
 
 
 def run_label(run: RunData) -> str:
+    """A run's label in figures: its folder name and controller."""
     return f"{run.folder.name} ({run.cfg.controller.kind})"
 
 

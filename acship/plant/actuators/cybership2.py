@@ -86,6 +86,7 @@ class CyberShip2ActuatorParams:
     atol: float = opt(1e-6, "See rtol (N, N m).", lo=0.0)
 
     def check(self, key: str) -> None:
+        """Cross-field checks, naming ``key``: a rate limit, when set, > 0."""
         if self.n_rate_max != NO_LIMIT and not self.n_rate_max > 0:
             raise ConfigError(f"{key}.n_rate_max: {self.n_rate_max!r} is out of range; allowed (0, inf)")
 
@@ -209,6 +210,8 @@ class CyberShip2Actuators(Actuator):
                              torch.tensor(p.slack_weight, dtype=torch.float64))
 
     def reset(self, batch, dtype, device):
+        """Start an episode of ``batch`` ships at rest: the allocation matrices on the device, zero shaft speeds and
+        angles."""
         p = self.params
         self.Bc = configuration_matrix(p, dtype, device)
         self.W = torch.tensor(p.weights, dtype=dtype, device=device)
@@ -233,6 +236,8 @@ class CyberShip2Actuators(Actuator):
         return lo, hi
 
     def apply(self, k, tau_demand, nu, h):
+        """(tau_applied: (B, 3), info): allocate tau_demand to the actuators within their limits at surge speed nu[:,
+        0]."""
         p = self.params
         u = nu[:, 0]
         lo, hi = self.box(u)

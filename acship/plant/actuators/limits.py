@@ -42,6 +42,7 @@ class LimitsParams:
                               lo=0.0)
 
     def check(self, key: str) -> None:
+        """Cross-field checks, naming ``key``: limits > 0 (inf: none), time constants >= 0."""
         check_limits(key, "max", self.max)
         check_limits(key, "rate_max", self.rate_max)
         check_limits(key, "time_constant", self.time_constant, allow_zero=True)
@@ -55,6 +56,7 @@ class Limits(Actuator):
     record_fields = {"tau_lag": (3,)}
 
     def reset(self, batch, dtype, device):
+        """Start an episode of ``batch`` ships: zero force and lag states."""
         p = self.params
         self._max = torch.tensor(p.max, dtype=dtype, device=device)
         self._rate = torch.tensor(p.rate_max, dtype=dtype, device=device)
@@ -74,6 +76,7 @@ class Limits(Actuator):
         return self._a, self._g
 
     def apply(self, k, tau_demand, nu, h):
+        """(tau_applied: (B, 3), {'saturated': (B,)}): tau_demand bounded, rate limited and lagged."""
         c = torch.minimum(torch.maximum(tau_demand, -self._max), self._max)
         step = self._rate * h
         dc = c - self.r

@@ -22,6 +22,7 @@ class CompositeParams:
     parts: list = opt([], "[{kind = NAME, params = {...}}, ...]: the sea models summed.")
 
     def check(self, key: str) -> None:
+        """Cross-field checks, naming ``key``: at least one part, each {kind, params}."""
         if not self.parts:
             raise ConfigError(f"{key}.parts: expected at least one part {{kind = NAME, params = {{...}}}}")
         for i, part in enumerate(self.parts):
@@ -53,16 +54,19 @@ class Composite(SeaModel):
         self.record_fields = {k: v for m in self.models for k, v in m.record_fields.items()}
 
     def reset(self, batch, steps, h, seed, episode, dtype, device):
+        """Draw every part's sea for the episode."""
         for m in self.models:
             m.reset(batch, steps, h, seed, episode, dtype, device)
 
     def force(self, k, eta, nu):
+        """tau_env: (B, 3), the sum of the parts' forces at step k."""
         out = self.models[0].force(k, eta, nu)
         for m in self.models[1:]:
             out = out + m.force(k, eta, nu)
         return out
 
     def current(self, k, eta):
+        """nu_c: (B, 3), the sum of the parts' currents at step k."""
         out = self.models[0].current(k, eta)
         for m in self.models[1:]:
             out = out + m.current(k, eta)

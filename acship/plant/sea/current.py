@@ -40,6 +40,7 @@ class CurrentParams:
     direction_sigma_deg: float = opt(0.0, "Intensity of the direction's white noise (deg per sqrt s).", lo=0.0)
 
     def check(self, key: str) -> None:
+        """Cross-field checks, naming ``key``: speed_min <= speed <= speed_max."""
         if not self.speed_min <= self.speed <= self.speed_max:
             raise ConfigError(f"{key}.speed: {self.speed!r} is out of range; allowed [speed_min, speed_max] = "
                               f"[{self.speed_min!r}, {self.speed_max!r}]")
@@ -53,6 +54,7 @@ class Current(SeaModel):
     record_fields = {"current_speed": (), "current_direction": ()}
 
     def reset(self, batch, steps, h, seed, episode, dtype, device):
+        """Draw the episode's current speed and direction (Gauss-Markov, per ship) over the steps."""
         p = self.params
         T1 = steps + 1
         n = per_ship_normal(seed, self.stream, batch, (T1, 2), torch.float64, "cpu", episode).numpy()  # (B, T+1, 2)
@@ -69,6 +71,7 @@ class Current(SeaModel):
         self.beta = (math.radians(p.direction_deg) + torch.from_numpy(x[..., 1])).to(device, dtype)
 
     def current(self, k, eta):
+        """nu_c: (B, 3), the current in BODY at step k."""
         return ned_to_body_current(eta[:, 2], self.V[k], self.beta[k])
 
     def record(self, k):

@@ -29,6 +29,7 @@ class PaperSea(SeaModel):
         self._M = M
 
     def reset(self, batch, steps, h, seed, episode, dtype, device):
+        """Draw the paper's disturbance (D7-D9) for the episode."""
         self.dist = Disturbance(self.cfg, steps, h, batch, seed, dtype, device, episode)
         M = self._M if self._M is not None else torch.tensor(INERTIA_PRESETS["paper"], dtype=torch.float64)
         self.M = torch.as_tensor(M).to(device, dtype)

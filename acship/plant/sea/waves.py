@@ -122,6 +122,7 @@ class WavesParams:
                             lo_open=True)
 
     def check(self, key: str) -> None:
+        """Cross-field checks, naming ``key``: a peak period the spectrum can use."""
         if self.Hs > 0 and self.damping == 0 and not 0.05 <= self.Tp <= 1e4:
             raise ConfigError(f"{key}.Tp: {self.Tp!r} is out of range; allowed [0.05, 10000] s")
 
@@ -134,6 +135,7 @@ class Waves(SeaModel):
     record_fields = {"wave_elevation": (3,), "wave_drift": (3,)}
 
     def reset(self, batch, steps, h, seed, episode, dtype, device):
+        """Draw the episode's first-order wave elevation and slow drift per ship."""
         p = self.params
         T1 = steps + 1
         n = per_ship_normal(seed, self.stream, batch, (T1, 3, 3), torch.float64, "cpu", episode)
@@ -167,6 +169,7 @@ class Waves(SeaModel):
         self._gain = torch.tensor(p.gain, dtype=dtype, device=device)
 
     def force(self, k, eta, nu):
+        """tau_env: (B, 3), the wave force at step k."""
         return self.elevation[k] * self._gain + self.drift[k]
 
     def record(self, k):

@@ -93,6 +93,7 @@ class Wind(SeaModel):
     record_fields = {"wind_speed": ()}
 
     def reset(self, batch, steps, h, seed, episode, dtype, device):
+        """Draw the episode's wind speed (with gusts) over the steps."""
         p = self.params
         t = torch.arange(steps + 1, dtype=torch.float64) * h
         V = torch.full((steps + 1, batch), p.speed, dtype=torch.float64)
@@ -108,6 +109,7 @@ class Wind(SeaModel):
         self.beta = math.radians(p.direction_deg)
 
     def force(self, k, eta, nu):
+        """tau_wind: (B, 3) at step k for the ships' velocity nu and heading."""
         p = self.params
         V = self.V[k]
         return wind_force(nu, eta[:, 2], V, torch.full_like(V, self.beta), rho_a=p.rho_a, A_Fw=p.A_Fw,

@@ -58,6 +58,8 @@ def tracking_error(run: RunData) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Claim:
+    """One claim of the paper, where it is made and the D31 metrics that test it."""
+
     case: str
     where: str        # the paper's section / figure
     text: str         # what the paper says, in our words
@@ -99,6 +101,7 @@ def claim_verdict(verdicts: list[str]) -> str:
 
 
 def describe_difference(name: str, row: dict, t_after: float) -> str:
+    """A sentence on the paired AC-TDC - TDC difference of metric ``name`` (resolved or not)."""
     d, base = row[DIFF], row["tdc"]
     v = verdict(d)
     rel = 100 * d["mean"] / base["mean"] if base["mean"] and math.isfinite(base["mean"]) else float("nan")
@@ -171,6 +174,7 @@ def weight_settling(run: RunData, window: float = 5.0) -> dict | None:
 
 
 def weights_sentences(runs_by_case: dict, window: float = 5.0) -> str:
+    """The report's lines on whether the AC-TDC output weights settle (Figs. 9, 10, 15, 16)."""
     lines = []
     for case, runs in runs_by_case.items():
         s = weight_settling(runs["actdc"], window)
@@ -205,6 +209,7 @@ def weights_sentences(runs_by_case: dict, window: float = 5.0) -> str:
 # --------------------------------------------------------------------------
 
 def divergence_lines(runs_by_case: dict) -> str:
+    """The report's lines naming the ships that diverged, per case and controller."""
     lines = []
     for case, runs in runs_by_case.items():
         for ctrl in CONTROLLERS:
@@ -218,6 +223,7 @@ def divergence_lines(runs_by_case: dict) -> str:
 
 
 def config_summary(run: RunData) -> str:
+    """A one-line summary of a run's config (controller, gains, path, grid, disturbance)."""
     c = run.cfg
     d = c.disturbance
     parts = [f"controller `{c.controller.kind}`", f"Mbar {c.controller.mbar}", f"Kp {c.controller.kp}",
@@ -277,6 +283,7 @@ def build_report(out: str | Path, figures: dict, notes: dict, plan: dict, runs_b
 
 
 def report_markdown(plan, runs_by_case, tables, figures, notes, claims_md, weights_md, summaries=None) -> str:
+    """The whole reproduction report (report.md) as markdown."""
     n = plan["ships"]
     p = [f"# acship reproduce: TDC against AC-TDC ({n} ships per run, seed {plan['seed']})\n\n",
          "Reproduction of Esfahani and Szlapczynski (2021), Sect. 4-5, as this project reads the paper "

@@ -78,6 +78,7 @@ def plan_runs(ships: int, seed: int, device: str, quick: bool) -> list[dict]:
 
 
 def planned_config(run: dict):
+    """The checked config of one planned run (preset, overrides, ships, seed, device)."""
     return load_config(run["preset"], list(run["overrides"]), batch=run["ships"], seed=run["seed"],
                        device=run["device"])
 
@@ -108,6 +109,7 @@ def finished_run(run: dict, folder: Path) -> float | None:
 
 
 def existing_outputs(out: Path) -> list[Path]:
+    """The report files and run folders a reproduction already wrote under ``out``."""
     found = [out / f for f in ("report.md", "metrics.csv", "metrics.md", "reproduce.json") if (out / f).exists()]
     found += [out / c / k for c in CASES for k in CONTROLLERS if holds_run(out / c / k)]
     return found

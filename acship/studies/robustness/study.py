@@ -195,6 +195,7 @@ def _labels(cfg, preset: str) -> tuple[str, str]:
 
 
 def run_study(spec: StudySpec, device=None, progress: bool = False, log=sys.stderr):
+    """Every (preset, observer) cell of ``spec``, each level's rows and the timings."""
     rows, timings = [], []
     t0 = time.perf_counter()
     for preset in spec.presets:
@@ -221,6 +222,7 @@ CSV_COLUMNS = ["case", "controller", "observer", "sigma_p_m", "sigma_psi_deg", "
 
 
 def write_csv(rows, path) -> Path:
+    """Write the study's rows to ``path`` as CSV (:data:`CSV_COLUMNS`); the path."""
     path = Path(path)
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
@@ -231,6 +233,7 @@ def write_csv(rows, path) -> Path:
 
 
 def plot_paired(rows, path) -> Path:
+    """The figure of paired changes against the noise-free level, written to ``path``."""
     ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
     metrics = [("d_pos_rmse_after_m", f"change of position RMSE, t >= {ta} s (m)"),
                ("d_psi_rmse_after_deg", f"change of heading RMSE, t >= {ta} s (deg)"),
@@ -266,6 +269,7 @@ def _ci(r, name, fmt):
 
 
 def markdown_table(rows) -> str:
+    """The study's rows as a markdown table."""
     ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
     cols = ["case", "controller", "observer", "sigma_p (m)", "sigma_psi (deg)", "diverged",
             f"position RMSE, t >= {ta} s (m) [95% CI]", "paired change vs first level (m) [95% CI]",
