@@ -67,6 +67,7 @@ def _boards(scenarios, entries, ships: int, jobs: int, say):
 
 
 def cmd_leaderboard(args) -> int:
+    """``acship leaderboard``: score every entry on the scenarios and write the board; exit status."""
     from ..leaderboard.board import build_config, figure, markdown, per_ship_csv
     from ..leaderboard.spec import load_entries, load_scenario
 

@@ -38,6 +38,7 @@ def cmd_scenario(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
+    """``acship reproduce``: the paper's two case studies, TDC against AC-TDC, with the report; exit status."""
     if getattr(args, "scenario", None):
         return cmd_scenario(args)
     facts = reproduce(args.out, ships=args.ships, seed=args.seed, device=args.device, quick=args.quick,

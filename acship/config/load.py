@@ -38,6 +38,7 @@ def preset_path(name: str) -> Path:
 
 
 def preset_names() -> list[str]:
+    """The names of the packaged presets, sorted."""
     root = Path(str(resources.files("acship.config") / "presets"))
     return sorted(p.stem for p in root.glob("*.toml"))
 
@@ -67,7 +68,24 @@ def config_from_dict(data: dict) -> RunConfig:
     data = legacy_engine(data)
     cfg = build_section(RunConfig, data)
     check_config(cfg)
+    mark_validated(cfg)
     return cfg
+
+
+#: the attribute a validated config carries: its content (``repr(config_to_dict(cfg))``) when it was validated
+_VALIDATED = "_acship_validated_as"
+
+
+def mark_validated(cfg) -> None:
+    """Remember that ``cfg``, as it is now, passed every check (the loader's own mark)."""
+    object.__setattr__(cfg, _VALIDATED, repr(config_to_dict(cfg)))   # repr: 1 and 1.0, True and 1 differ
+
+
+def is_validated(cfg) -> bool:
+    """True when ``cfg`` passed the loader's checks and has not changed since: a run validates its
+    config once, however many layers (simulate, the runner, the parts) ask."""
+    seen = getattr(cfg, _VALIDATED, None)
+    return seen is not None and seen == repr(config_to_dict(cfg))
 
 
 def legacy_engine(data: dict) -> dict:
@@ -98,6 +116,8 @@ def validate_config(cfg: RunConfig) -> RunConfig:
     turned back into its dict and loaded again, so the messages are the CLI's."""
     if not isinstance(cfg, RunConfig):
         raise ConfigError(f"expected an acship RunConfig, got {type(cfg).__name__}")
+    if is_validated(cfg):          # checked already and unchanged since: a copy, as a new load would give
+        return copy.deepcopy(cfg)
     cfg = config_from_dict(config_to_dict(cfg))
     check_size(cfg)   # a run is about to start: refuse one that cannot fit before anything is allocated
     return cfg
@@ -154,6 +174,7 @@ MAX_BASE_DEPTH = 64
 
 
 def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
+    """The raw dict of a config file with its ``base =`` chain merged in (plugins resolved, ``[meta]`` dropped)."""
     path = Path(path)
     here = path.resolve()
     if len(_chain) >= MAX_BASE_DEPTH:  # deeper than any real chain, and Python's stack
@@ -183,6 +204,7 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
 
 
 def merge(a: dict, b: dict) -> dict:
+    """``b`` merged over ``a`` table by table (``params`` and ``damping_coefficients`` replaced whole, plugins kept)."""
     out = copy.deepcopy(a)
     for k, v in b.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict) and k not in ("params", "damping_coefficients"):
@@ -226,10 +248,12 @@ def load_config(path: str | Path | dict | None = None, overrides: list[str] | No
 
 
 def config_to_dict(cfg) -> dict:
+    """The config as the raw nested dict a TOML file holds (every key, defaults included)."""
     return dataclasses.asdict(cfg)
 
 
 def config_to_toml(cfg: RunConfig, extra: dict | None = None) -> str:
+    """The config as TOML text (every key), with ``extra`` as its ``[meta]`` table."""
     import tomli_w
 
     data = config_to_dict(cfg)

@@ -17,7 +17,7 @@ import torch
 from .implementations import register_learner
 from .networks import BatchedMLP
 from .optim import D28Schedule, PerShipOptimizer, ShipMask, add_renorm_hook
-from .rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES
+from .rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES, learner_part_params, with_params
 
 Q_DIM, U_DIM = 12, 3
 
@@ -45,18 +45,20 @@ class HDPLearner:
 
     @classmethod
     def supports(cls, lc, device="cpu") -> tuple[bool, str]:
+        """Always (True, ''): autograd covers every registered rule, target and step."""
         return True, ""  # every registered rule, target and step: autograd needs no closed form
 
     def __init__(self, lc, batch: int, seed: int, dtype: torch.dtype, device, early_exit: bool | None = None):
         self.lc, self.B, self.seed = lc, batch, seed
         self.dtype, self.device = dtype, torch.device(device)
         self.actor, self.critic = initial_networks(lc, batch, seed, dtype, self.device)
-        rule = LAYER_RULES.get(lc.rule)()
+        own = learner_part_params(lc)   # each part's Params from controller.learner.params (None: it has none)
+        rule = with_params(LAYER_RULES.get(lc.rule)(), own["rule"])
         self.actor_params = rule.apply(self.actor)
         self.critic_params = rule.apply(self.critic)
-        self.critic_step = STEP_RULES.get(lc.critic_step)(lc.nlms_eps)
-        self.actor_step = STEP_RULES.get(lc.actor_step)(lc.nlms_eps)
-        self.target = CRITIC_TARGETS.get(lc.critic_target)(lc.zeta)
+        self.critic_step = with_params(STEP_RULES.get(lc.critic_step)(lc.nlms_eps), own["critic_step"])
+        self.actor_step = with_params(STEP_RULES.get(lc.actor_step)(lc.nlms_eps), own["actor_step"])
+        self.target = with_params(CRITIC_TARGETS.get(lc.critic_target)(lc.zeta), own["critic_target"])
         # the D25 steps as torch.optim optimizers, stopped ships masked by gradient hooks, D25
         # weight_renorm as a step post-hook and the D28 rate in the param groups (acship.learning.optim)
         self.optimizers = {}
@@ -89,6 +91,7 @@ class HDPLearner:
 
     @k_global.setter
     def k_global(self, k: int) -> None:
+        """Set the D28 step counter (a resumed run continues its schedule)."""
         self.schedule.set(k)
 
     def optimizer_state(self) -> dict:
@@ -96,6 +99,7 @@ class HDPLearner:
         return {net: opt.state_dict() for net, opt in self.optimizers.items()}
 
     def load_optimizer_state(self, state: dict) -> None:
+        """Restore the optimizers' state (D28 rate and counter) from a checkpoint."""
         for net, opt in self.optimizers.items():
             if net in state:
                 opt.load_state_dict(state[net])
@@ -109,9 +113,11 @@ class HDPLearner:
         self.J_prev = torch.zeros(self.B, dtype=self.dtype, device=self.device)
 
     def export(self) -> dict:
+        """The weights as arrays: W_a1, ..., W_c1, ... each (B, n_in, n_out) (and b_a1, ... with biases)."""
         return {**self.actor.export("a"), **self.critic.export("c")}
 
     def load(self, arrays: dict) -> None:
+        """Load weights in :meth:`export`'s format."""
         self.actor.load_export("a", arrays)
         self.critic.load_export("c", arrays)
 

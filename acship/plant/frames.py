@@ -36,37 +36,45 @@ class DisturbanceFrame(ABC):
 
 
 FRAMES = Registry("disturbance_frame", "disturbance.frame", DisturbanceFrame)
+#: class decorator: a D5 reading available as ``disturbance.frame = name`` (the registry's ``register``)
+register_frame = FRAMES.register
 
 
-@FRAMES.register("paper-eq1")
+@register_frame("paper-eq1")
 class PaperEq1(DisturbanceFrame):
     """tau_env = M R(psi)^T Gamma: eq. 1 read literally, Gamma an inertial acceleration."""
 
     def tau(self, c, s, U, gamma, M_T):
+        """tau: (B, 3) = R^T U + M R^T Gamma (hot path)."""
         rot = rotate_to_body(c, s, torch.stack((U, gamma)))  # both rotated in one op
         return rot[0] + rot[1] @ M_T
 
     def env_force(self, M, psi, gamma):
+        """tau_env: (B, 3) = M R(psi)^T Gamma (eq. 1)."""
         return inertial_to_body(psi, gamma) @ M.T
 
 
-@FRAMES.register("inertial-force")
+@register_frame("inertial-force")
 class InertialForce(DisturbanceFrame):
     """tau_env = R(psi)^T Gamma, so that eq. 2 holds as printed."""
 
     def tau(self, c, s, U, gamma, M_T):
+        """tau: (B, 3) = R^T (U + Gamma) (hot path)."""
         return rotate_to_body(c, s, U + gamma)
 
     def env_force(self, M, psi, gamma):
+        """tau_env: (B, 3) = R(psi)^T Gamma."""
         return inertial_to_body(psi, gamma)
 
 
-@FRAMES.register("body-force")
+@register_frame("body-force")
 class BodyForce(DisturbanceFrame):
     """tau_env = Gamma, a body-frame force."""
 
     def tau(self, c, s, U, gamma, M_T):
+        """tau: (B, 3) = R^T U + Gamma (hot path)."""
         return rotate_to_body(c, s, U) + gamma
 
     def env_force(self, M, psi, gamma):
+        """tau_env: (B, 3) = Gamma."""
         return gamma

@@ -14,7 +14,6 @@ psi_rate t and the stacking into eta_d come from the base's ``evaluate``::
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ from dataclasses import dataclass
 import torch
 
 from ..config.checks import register_check
+from ..config.fields import parse_params
 from ..errors import ConfigError
 from ..registry import Registry
 
@@ -39,15 +39,10 @@ class Path(ABC):
 
     @classmethod
     def from_params(cls, params: dict) -> "Path":
-        """The path from its ``path.params`` table; an unknown key or a non-finite value is a ConfigError naming it."""
-        names = [f.name for f in dataclasses.fields(cls)]
-        for k, v in params.items():
-            if k not in names:
-                raise ConfigError(f"unknown key 'path.params.{k}' for path {cls.kind!r}; "
-                                  f"allowed keys: {', '.join(names)}")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"path.params.{k}: expected a finite number, got {v!r}")
-        return cls(**{k: float(v) for k, v in params.items()})
+        """The path from its ``path.params`` table (the path's own fields are its ``Params``), read by the one
+        parser :func:`acship.config.fields.parse_params`: an unknown key or a non-finite value is a ConfigError
+        naming it."""
+        return parse_params(cls, params, "path.params", f"path {cls.kind!r}")
 
     def heading(self, t):
         """(psi_d, psi_d_dot, psi_d_ddot), each (N,), at times t: (N,): psi0 + psi_rate t (D10)."""
@@ -84,6 +79,7 @@ class Circle(Path):
     y0: float = 0.0
 
     def xy(self, t):
+        """((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,), of the circle at t: (N,) (eq. 54)."""
         a, w = self.radius, self.omega
         c, s = torch.cos(w * t), torch.sin(w * t)
         return ((self.x0 + a * c, -a * w * s, -a * w * w * c),
@@ -100,6 +96,7 @@ class Sine(Path):
     omega: float = math.pi / 15.0
 
     def xy(self, t):
+        """((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,), of the sine at t: (N,)."""
         a, w = self.amplitude, self.omega
         z = torch.zeros_like(t)
         return ((self.x0 + z, z, z),
@@ -118,6 +115,7 @@ class Line(Path):
     psi_rate: float = 0.0
 
     def xy(self, t):
+        """((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,), of the line at t: (N,)."""
         vx, vy = self.speed * math.cos(self.course), self.speed * math.sin(self.course)
         z = torch.zeros_like(t)
         return ((self.x0 + vx * t, vx + z, z), (self.y0 + vy * t, vy + z, z))
@@ -134,6 +132,7 @@ class Figure8(Path):
     y0: float = 0.0
 
     def xy(self, t):
+        """((x, x_dot, x_ddot), (y, y_dot, y_ddot)), each (N,), of the lemniscate at t: (N,)."""
         a, w = self.a, self.omega
         s1, c1 = torch.sin(w * t), torch.cos(w * t)
         s2, c2 = torch.sin(2 * w * t), torch.cos(2 * w * t)

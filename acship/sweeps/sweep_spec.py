@@ -16,23 +16,17 @@ from ..config import ConfigError, RunConfig, load_raw
 from ..config.load import read_toml
 from ..config.plugins import load_plugins, resolve_plugin
 from ..logs import Ticker
+from .spec_file import DEFAULT_METRICS, SWEEP_KEYS, SweepFile, integer_key  # noqa: F401
 from .sweep_plotspec import PLOT_KEYS, PLOT_KINDS, check_plot_spec  # noqa: F401
 
-SWEEP_KEYS = ("name", "description", "base", "ships", "seed", "threads", "metrics", "set", "grid",
-              "cells", "baseline", "plots", "plugins")
 BASELINE_KEYS = ("match", "by")
 WALL_TIME = "wall_time_s"   # a pseudo-metric: the cell's wall time (one value, no interval)
 CELL_KEYS = ("label", "set", "grid")
 AXIS_KEYS = ("values", "key", "times", "set")
 
-DEFAULT_METRICS = ("rmse_x_all", "rmse_y_all", "rmse_psi_all", "rmse_pos_all",
-                   "rmse_x_after", "rmse_y_after", "rmse_psi_after", "rmse_pos_after",
-                   "effort_all", "tv_all")
-
 RESULT_STATS = ("mean", "std", "ci_low", "ci_high", "n", "ships", "diverged", "status", "error", "wall_time")
 DONE = "done.json"
 ERROR = "error.json"
-
 
 
 # --------------------------------------------------------------------------
@@ -55,6 +49,8 @@ class Cell:
 
 @dataclass
 class Sweep:
+    """A read and expanded sweep file: its settings, cells and result columns."""
+
     path: Path
     name: str
     description: str
@@ -159,6 +155,7 @@ def set_dotted(data: dict, key: str, value) -> None:
 
 
 def get_dotted(data: dict, key: str, default=None):
+    """``data[a][b][c]`` for ``key = "a.b.c"``, ``default`` when a part is missing."""
     node = data
     for p in key.split("."):
         if not isinstance(node, dict) or p not in node:
@@ -234,15 +231,9 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
         raise ConfigError(f"sweep file: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(SWEEP_KEYS))
     if "base" not in data:
         raise ConfigError("sweep file: 'base' (the base config, relative to the sweep file) is required")
-    ships = data.get("ships", 8) if ships is None else ships
-    if isinstance(ships, bool) or not isinstance(ships, int) or ships < 1:
-        raise ConfigError(f"ships: expected an integer >= 1 (Monte Carlo ships per cell), got {ships!r}")
-    seed = data.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"seed: expected an integer >= 0, got {seed!r}")
-    threads = data.get("threads", 1)
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise ConfigError(f"threads: expected an integer >= 1 (torch threads per cell), got {threads!r}")
+    ships = integer_key("ships", data.get("ships", 8) if ships is None else ships)
+    seed = integer_key("seed", data.get("seed", 0))
+    threads = integer_key("threads", data.get("threads", 1))
     metrics = data.get("metrics", list(DEFAULT_METRICS))
     if metrics == "*":
         metrics = ["*"]
