@@ -57,7 +57,8 @@ def test_a_renamed_or_reordered_entry_is_refused(lib):
         abi.check(lib, lists=reordered)
     shorter = dict(abi.LISTS)
     shorter["integer parameters"] = (0, abi.INT_PARAMS[:-1])
-    with pytest.raises(abi.AbiMismatch, match=r"entry 22 is 'g_tilde_stride_b' in the kernel .* '\(none\)'"):
+    last = len(abi.INT_PARAMS) - 1
+    with pytest.raises(abi.AbiMismatch, match=rf"entry {last} is '{abi.INT_PARAMS[-1]}' in the kernel .* '\(none\)'"):
         abi.check(lib, lists=shorter)
 
 
