@@ -44,8 +44,9 @@ BAD = [
      r"II only; allowed here: 'cybership2'"),
     ("vessel params in the engine", ["vessel.params={inertia=\"paper\"}"],
      r"^unknown key 'vessel\.params\.inertia' for vessel 'cybership2' in the engine"),
-    ("fused with actuators", ['actuators.kind="limits"', 'engine="fused"'],
-     r"^engine: 'fused' is not possible here \(actuators\.kind = 'limits' runs on the eager engine"),
+    ("fused with the qp allocation", ['actuators.kind="cybership2"', 'actuators.params={allocation="qp"}',
+                                      'engine="fused"'],
+     r"^engine: 'fused' is not possible here \(actuators\.params\.allocation = 'qp' .* runs on the eager engine"),
     ("fused with a sea", ['sea.kind="current"', 'engine="fused"'],
      r"^engine: 'fused' is not possible here \(sea\.kind = 'current' runs on the eager engine"),
 ]
