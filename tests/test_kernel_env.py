@@ -41,12 +41,12 @@ def rollout(engine: str, B: int, n: int, mode: str, config: dict, seed: int = 3,
     return {k: np.array(v) for k, v in out.items()}
 
 
-def assert_same(a: dict, b: dict):
+def assert_same(a: dict, b: dict, input_tol: float = TOL):
     for key in ("r", "eta", "nu", "U"):
         x, y = a[key], b[key]
         assert np.array_equal(np.isnan(x), np.isnan(y)), key
         err = np.nanmax(np.abs(x - y) / np.maximum(1.0, np.abs(y)))
-        assert err <= TOL, (key, err)
+        assert err <= (input_tol if key == "U" else TOL), (key, err)
     for key in ("term", "trunc"):
         assert np.array_equal(a[key], b[key]), key
     np.testing.assert_allclose(a["obs"], b["obs"], rtol=1e-6, atol=1e-6)
@@ -69,6 +69,31 @@ def test_kernel_env_equals_eager_env(lib, mode, options):
     assert_same(b, a)
     assert a["trunc"].any() and a["term"].any()               # episodes ended both ways
     assert np.abs(a["U"][1:]).max() > 1.0                     # the ships were driven
+
+
+ACTUATED = [
+    ("residual", "limits", {"tde_recursion": "applied"}),
+    ("direct", "limits", {"tde_recursion": "own", "action_scale_direct": 40.0}),
+    ("residual", "cybership2", {"tde_recursion": "applied"}),
+    ("direct", "cybership2", {"action_scale_direct": 3.0}),
+]
+ACTUATOR_TABLES = {
+    "limits": {"kind": "limits", "params": {"max": [20.0, 15.0, 4.0], "rate_max": [200.0, 150.0, 40.0],
+                                            "time_constant": [0.1, 0.0, 0.3]}},
+    "cybership2": {"kind": "cybership2", "params": {"n_rate_max": 20.0}},
+}
+
+
+@pytest.mark.parametrize("mode,actuator,options", ACTUATED, ids=lambda x: x if isinstance(x, str) else "")
+def test_kernel_env_with_actuators_equals_eager(lib, mode, actuator, options):
+    """The env with the limits model or CyberShip II's actuators between action and plant (per-ship
+    actuator state, reset with each ship's episode): 300 steps, as the eager env.  CyberShip II's inputs
+    to 1e-8 (the rudder angle's inverse at the lift peak, tests/test_kernel_actuators.py), the rest to 1e-10."""
+    config = {"sim": {"duration": 2.0}, "actuators": ACTUATOR_TABLES[actuator]}
+    a = rollout("eager", 5, 300, mode, config, **options)
+    b = rollout("fused", 5, 300, mode, config, **options)
+    assert_same(b, a, TOL if actuator == "limits" else 1e-8)
+    assert a["trunc"].any()
 
 
 def test_kernel_env_divergence_equals_eager(lib):

@@ -14,7 +14,8 @@ import numpy as np
 import torch
 
 from ..fused.abi import ENV_POINTERS, FLOAT_PARAMS, INT_PARAMS
-from .fused_backend import DISTURBANCE_FRAMES, _check_abi
+from ..fused.actuation import actuator_state, actuator_values, kernel_actuator, set_actuator_state
+from .fused_backend import DISTURBANCE_FRAMES, _check_abi, actuator_of
 
 #: the env options the kernel's step knows, in the order of its codes (abi.py env_mode, env_action_frame)
 ENV_MODES = ("residual", "direct")
@@ -35,9 +36,10 @@ def env_kernel_supported(cfg, opts) -> tuple[bool, str]:
         return False, f"rl.env.mode must be one of {ENV_MODES}, got {opts.mode!r}"
     if opts.action_frame not in ENV_ACTION_FRAMES:
         return False, f"rl.env.action_frame must be one of {ENV_ACTION_FRAMES}, got {opts.action_frame!r}"
-    a = getattr(cfg, "actuators", None)
-    if a is not None and getattr(a, "kind", "ideal") != "ideal":
-        return False, f"actuators.kind {a.kind!r}: the vector env's kernel step applies the input exactly (ideal)"
+    kind, params = actuator_of(cfg)
+    ok, why = kernel_actuator(kind, params)
+    if not ok:
+        return False, why
     sea = getattr(cfg, "sea", None)
     if sea is not None and getattr(sea, "kind", "paper") != "paper":
         return False, f"sea.kind {sea.kind!r}: the vector env's kernel step has the paper's disturbance only"
@@ -66,19 +68,22 @@ class FusedEnvStep:
         self._noise = noise
         self._det = torch.as_tensor(np.asarray(batch.dist.det_mask, dtype=np.uint8))
         c, params, tdc = cfg.controller, batch.params, batch.tdc
+        self.actuator = batch.actuator                     # None: ideal; else the model keeps its state
+        act_ints, act_floats = actuator_values(*actuator_of(cfg))
         codes = {"B": B, "T": batch.T, "substeps": cfg.sim.substeps,
                  "velocity": {"difference": 0, "measured": 1}[c.velocity],
                  "tde": {"own": 0, "applied": 1}[opts.tde_recursion],
                  "frame": DISTURBANCE_FRAMES.index(cfg.disturbance.frame),
                  "env_mode": ENV_MODES.index(opts.mode), "env_action_frame": ENV_ACTION_FRAMES.index(opts.action_frame),
-                 "g_tilde_stride_k": noise.stride(0), "g_tilde_stride_b": noise.stride(1)}
+                 "g_tilde_stride_k": noise.stride(0), "g_tilde_stride_b": noise.stride(1), **act_ints}
         self._ip = np.array([codes.get(n, 0) for n in INT_PARAMS], dtype=np.int64)
         fvals = {"h": batch.h, "position_bound": cfg.sim.position_bound, "velocity_bound": cfg.sim.velocity_bound,
                  "mbar": tdc.mbar.double().cpu().numpy(), "kp": tdc.kp.double().cpu().numpy(),
                  "kd": tdc.kd.double().cpu().numpy(), "gain": batch.gain.double().cpu().numpy(),
                  "M": params.M.double().numpy().ravel(), "Minv": params.Minv.double().numpy().ravel(),
                  "damping": params.damping.double().numpy().ravel(), "action_scale": opts.action_scale,
-                 "deterministic_scale": batch.dist.det_scale, "action_scale_direct": opts.action_scale_direct}
+                 "deterministic_scale": batch.dist.det_scale, "action_scale_direct": opts.action_scale_direct,
+                 **act_floats}
         self._dp = np.concatenate([np.asarray(fvals.get(n, np.zeros(size)), dtype=np.float64).reshape(size)
                                    for n, size in FLOAT_PARAMS])
         self._fixed = {"eta_d": self._keep[0], "eta_d_dot": self._keep[1], "eta_d_ddot": self._keep[2],
@@ -98,11 +103,17 @@ class FusedEnvStep:
         outs = dict(zip(("eta_out", "nu_out", "eta_1_out", "eta_2_out", "u_prev_out", "U_out", "u_tdc_out", "e_out",
                          "e_dot_out", "action_out"), views))
         outs["bad_out"] = bad
+        if self.actuator is not None:
+            inputs["act_state"] = actuator_state(self.actuator).to(dt)
+            outs["act_state_out"] = torch.empty((B, 6), dtype=dt)
         tensors = {**self._fixed, **inputs, **outs}
-        ptrs = (ctypes.c_void_p * len(ENV_POINTERS))(*[tensors[n].data_ptr() for n in ENV_POINTERS])
+        ptrs = (ctypes.c_void_p * len(ENV_POINTERS))(*[tensors[n].data_ptr() if n in tensors else None
+                                                       for n in ENV_POINTERS])
         rc = self._fn(self._ip.ctypes.data, self._dp.ctypes.data, ptrs)
         if rc != 0:
             raise RuntimeError(f"{ENV_KERNELS[batch.cfg.dtype]} returned {rc} (bad sizes)")
+        if self.actuator is not None:
+            set_actuator_state(self.actuator, outs["act_state_out"])
         return (*views, bad)
 
 

@@ -155,6 +155,8 @@ ENV_POINTER_TABLE = (
     ("e_dot_out", "(B, 3) T: e_dot (eq. 6, D13)"),
     ("action_out", "(B, 3) T: the action, 0 where it was not finite"),
     ("bad_out", "(B,) bool: diverged, or the action was not finite"),
+    ("act_state", "(B, 6) T: the actuator's state (limits r, x; cybership2 n, delta, 0), or null (ideal)"),
+    ("act_state_out", "(B, 6) T: the actuator's state after the step, or null (ideal)"),
 )
 
 #: the names in order, as episode.py builds its arrays from them

@@ -64,6 +64,24 @@ def actuator_values(kind: str, params) -> tuple[dict, dict]:
     return ints, floats
 
 
+def actuator_state(actuator):
+    """(B, 6): the Python model's per-ship state in the kernel's layout (limits [r, x]; cybership2
+    [n, delta, 0]) (the vector env's step: the model object keeps the state between calls)."""
+    import torch
+
+    if actuator.kind == "limits":
+        return torch.cat([actuator.r, actuator.x], -1).contiguous()
+    return torch.cat([actuator.n, actuator.delta, torch.zeros_like(actuator.delta[:, :1])], -1).contiguous()
+
+
+def set_actuator_state(actuator, state) -> None:
+    """The model's per-ship state from the kernel's (B, 6) layout (:func:`actuator_state`)."""
+    if actuator.kind == "limits":
+        actuator.r, actuator.x = state[:, :3], state[:, 3:]
+    else:
+        actuator.n, actuator.delta = state[:, :3], state[:, 3:5]
+
+
 def split_records(kind: str, rec: np.ndarray | None) -> dict:
     """{name: (Tu, B, *shape)} of the model's ``record_fields`` from the kernel's (Tu, B, n_act_rec) rows."""
     out, off = {}, 0

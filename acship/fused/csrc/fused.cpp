@@ -157,7 +157,7 @@ template <typename T> constexpr T NaN = std::numeric_limits<T>::quiet_NaN();
     X(E_ETA2, eta_2) X(E_UPREV, u_prev) X(E_UTDC, u_tdc) X(E_ETA_OUT, eta_out) X(E_NU_OUT, nu_out) \
     X(E_ETA1_OUT, eta_1_out) X(E_ETA2_OUT, eta_2_out) X(E_UPREV_OUT, u_prev_out) X(E_U_OUT, U_out) \
     X(E_UTDC_OUT, u_tdc_out) X(E_E_OUT, e_out) X(E_EDOT_OUT, e_dot_out) X(E_ACTION_OUT, action_out) \
-    X(E_BAD_OUT, bad_out)
+    X(E_BAD_OUT, bad_out) X(E_ACT_STATE, act_state) X(E_ACT_STATE_OUT, act_state_out)
 
 #define ACSHIP_ENUM2(e, name) e,
 #define ACSHIP_ENUM3(e, name, n) e, e##_LAST_ = e + (n) - 1,
@@ -1408,8 +1408,13 @@ template <typename T> int env_step(const int64_t* ip, const double* dp, void* co
     Ctx<T> c{};
     unpack_params(c, ip, dp);
     if (c.B < 1 || c.steps < 1 || c.substeps < 1 || c.env_mode < 0 || c.env_mode > 1) return -1;
+    const bool actuated = c.act != ACT_IDEAL;
+    if (c.act < ACT_IDEAL || c.act > ACT_CS2 || c.n_act_rec < 0 || c.n_act_rec > 10) return -1;
     for (int i = 0; i < E_COUNT; ++i)
-        if (pp[i] == nullptr) return -1;
+        if (pp[i] == nullptr && (actuated || (i != E_ACT_STATE && i != E_ACT_STATE_OUT))) return -1;
+    c.o_act = 0;                                 // the actuator's state: a block of 6 vectors below
+    const T* act_in = (const T*)pp[E_ACT_STATE];
+    T* act_out = (T*)pp[E_ACT_STATE_OUT];
     const T* eta_d = (const T*)pp[E_ETA_D];
     const T* eta_d_dot = (const T*)pp[E_ETA_D_DOT];
     const T* eta_d_ddot = (const T*)pp[E_ETA_D_DDOT];
@@ -1457,6 +1462,15 @@ template <typename T> int env_step(const int64_t* ip, const double* dp, void* co
             e2_n[j] = x[3][j];
             e1_n[j] = eta[j];
         }
+        // the actuator (LOOP step 2): tau_app held in the body frame; D16 'applied' takes U_app
+        V S6[6], tau_d[3], tau_a[3], U_a[3], sat, arec[10];
+        if (actuated) {
+            for (int l = 0; l < W<T>; ++l)
+                for (int i = 0; i < 6; ++i) S6[i][l] = act_in[ship[l] * 6 + i];
+            actuate(c, S6, eta, nu, U, tau_d, tau_a, U_a, sat, arec);
+            if (c.tde != 0)
+                for (int j = 0; j < 3; ++j) up_n[j] = U_a[j];
+        }
         V gt[3], G[3];                           // Disturbance._per_ship
         for (int l = 0; l < W<T>; ++l) {
             const int64_t kd = std::min(k[l], T_ - 1);
@@ -1473,7 +1487,7 @@ template <typename T> int env_step(const int64_t* ip, const double* dp, void* co
             }
         }
         V en[3] = {eta[0], eta[1], eta[2]}, nn[3] = {nu[0], nu[1], nu[2]};
-        rk4(c, en, nn, U, G);
+        rk4(c, en, nn, U, G, actuated ? tau_a : nullptr);
         uint8_t bad[W<T>];
         for (int l = 0; l < W<T>; ++l) {
             const bool crossed = divergence(c, en, nn, l) != 0;
@@ -1495,6 +1509,8 @@ template <typename T> int env_step(const int64_t* ip, const double* dp, void* co
             for (int v = 0; v < 10; ++v)
                 for (int j = 0; j < 3; ++j) outp[v][b * 3 + j] = res[v][j][l];
             bad_o[b] = bad[l];
+            if (actuated)
+                for (int i = 0; i < 6; ++i) act_out[b * 6 + i] = S6[i][l];
         }
     }
     return 0;
