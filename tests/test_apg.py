@@ -247,3 +247,14 @@ def test_a_checkpoint_of_another_observation_size_is_refused(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert "controller.params" in err and match in err and len(err.splitlines()) == 1, err
         assert not out.exists()
+
+
+def test_a_ship_is_the_same_alone_or_in_a_batch(tmp_path):
+    """Ship 0 of a batch of 3 equals a one-ship run, bit for bit (batch-invariant layers, per-ship noise)."""
+    write_policy(tmp_path / "p.pt", tiny_config(tmp_path), 1.0)
+    over = ['controller.kind="apg"', f'controller.params={{checkpoint="{(tmp_path / "p.pt").as_posix()}"}}',
+            "sim.duration=0.5", "disturbance.stochastic_windows=[[0.0, 1.0]]",
+            "disturbance.stochastic_delta=[[0.3, 0.3, 0.3]]"]
+    one = simulate(load_config(CASE1, over, batch=1)).arrays["eta"][:, 0]
+    three = simulate(load_config(CASE1, over, batch=3)).arrays["eta"][:, 0]
+    assert (one == three).all()
