@@ -258,3 +258,18 @@ def test_a_ship_is_the_same_alone_or_in_a_batch(tmp_path):
     one = simulate(load_config(CASE1, over, batch=1)).arrays["eta"][:, 0]
     three = simulate(load_config(CASE1, over, batch=3)).arrays["eta"][:, 0]
     assert (one == three).all()
+
+
+def test_gradients_command_writes_the_norms_and_refuses_a_bad_horizon(tmp_path, capsys):
+    """acship apg gradients: one row per H with a finite, non-zero norm; H = 0 or H > T is one line, exit 2."""
+    path = tiny_config(tmp_path, duration=0.4, output_init=1.0)
+    out = tmp_path / "g.json"
+    assert main(["apg", "gradients", str(path), "--horizons", "5,20", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["horizon"] for r in rows] == [5, 20] and all(0 < r["grad_norm"] < float("inf") for r in rows)
+    capsys.readouterr()
+    for bad in ("0", "21"):
+        assert main(["apg", "gradients", str(path), "--horizons", bad, "--out", str(tmp_path / "x.json")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "apg.horizon" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "x.json").exists()
