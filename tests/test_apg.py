@@ -273,3 +273,16 @@ def test_gradients_command_writes_the_norms_and_refuses_a_bad_horizon(tmp_path, 
         err = capsys.readouterr().err.strip()
         assert "apg.horizon" in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_direct_mode_input_is_the_scaled_action(tmp_path):
+    """mode = 'direct': U = action_scale_direct a (D4), no TDC term; a training iteration runs in that mode."""
+    path = tiny_config(tmp_path, duration=0.4, output_init=1.0)
+    write_policy(tmp_path / "d.pt", path, 1.0, mode="direct", action_scale_direct=20.0)
+    cfg = load_config(CASE1, ['controller.kind="apg"', f'controller.params={{checkpoint="{tmp_path / "d.pt"}"}}',
+                              "sim.duration=0.4"], batch=2)
+    r = simulate(cfg)
+    assert abs(r.arrays["U"] - 20.0 * r.arrays["action"]).max() < 1e-12
+    assert main(["apg", "train", str(path), "--out", str(tmp_path / "out"), "--iterations", "1",
+                 "--set", "apg.env.mode='direct'", "-q"]) == 0
+    assert torch.load(tmp_path / "out" / "policy.pt", weights_only=True)["env"]["mode"] == "direct"
