@@ -31,7 +31,8 @@ import torch
 from ..control.base import Controller, register_controller
 from ..control.tdc import TDCController
 from ..errors import ConfigError
-from ..rl.obs import input_from_action, observation, residual_gain
+from ..rl import policy as _rl_policy  # noqa: F401  (registers 'policy' first: the registry lists the kinds
+from ..rl.obs import input_from_action, observation, residual_gain  # in one order, whichever is imported first)
 from ..rl.options import ENV_KEYS, EnvOptions
 from .network import MLP, policy_from_state, read_policy_file
 
