@@ -247,3 +247,42 @@ def test_a_checkpoint_of_another_observation_size_is_refused(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert "controller.params" in err and match in err and len(err.splitlines()) == 1, err
         assert not out.exists()
+
+
+def test_a_ship_is_the_same_alone_or_in_a_batch(tmp_path):
+    """Ship 0 of a batch of 3 equals a one-ship run, bit for bit (batch-invariant layers, per-ship noise)."""
+    write_policy(tmp_path / "p.pt", tiny_config(tmp_path), 1.0)
+    over = ['controller.kind="apg"', f'controller.params={{checkpoint="{(tmp_path / "p.pt").as_posix()}"}}',
+            "sim.duration=0.5", "disturbance.stochastic_windows=[[0.0, 1.0]]",
+            "disturbance.stochastic_delta=[[0.3, 0.3, 0.3]]"]
+    one = simulate(load_config(CASE1, over, batch=1)).arrays["eta"][:, 0]
+    three = simulate(load_config(CASE1, over, batch=3)).arrays["eta"][:, 0]
+    assert (one == three).all()
+
+
+def test_gradients_command_writes_the_norms_and_refuses_a_bad_horizon(tmp_path, capsys):
+    """acship apg gradients: one row per H with a finite, non-zero norm; H = 0 or H > T is one line, exit 2."""
+    path = tiny_config(tmp_path, duration=0.4, output_init=1.0)
+    out = tmp_path / "g.json"
+    assert main(["apg", "gradients", str(path), "--horizons", "5,20", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["horizon"] for r in rows] == [5, 20] and all(0 < r["grad_norm"] < float("inf") for r in rows)
+    capsys.readouterr()
+    for bad in ("0", "21"):
+        assert main(["apg", "gradients", str(path), "--horizons", bad, "--out", str(tmp_path / "x.json")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "apg.horizon" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_direct_mode_input_is_the_scaled_action(tmp_path):
+    """mode = 'direct': U = action_scale_direct a (D4), no TDC term; a training iteration runs in that mode."""
+    path = tiny_config(tmp_path, duration=0.4, output_init=1.0)
+    write_policy(tmp_path / "d.pt", path, 1.0, mode="direct", action_scale_direct=20.0)
+    cfg = load_config(CASE1, ['controller.kind="apg"', f'controller.params={{checkpoint="{tmp_path / "d.pt"}"}}',
+                              "sim.duration=0.4"], batch=2)
+    r = simulate(cfg)
+    assert abs(r.arrays["U"] - 20.0 * r.arrays["action"]).max() < 1e-12
+    assert main(["apg", "train", str(path), "--out", str(tmp_path / "out"), "--iterations", "1",
+                 "--set", "apg.env.mode='direct'", "-q"]) == 0
+    assert torch.load(tmp_path / "out" / "policy.pt", weights_only=True)["env"]["mode"] == "direct"
