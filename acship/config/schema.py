@@ -56,6 +56,8 @@ class DisturbanceConfig:
 
 @dataclass
 class ActuatorsConfig:
+    """``[actuators]``: the actuator model between controller and plant (docs/ACTUATORS.md)."""
+
     kind: str = opt("ideal", "Actuator model between controller and plant (a registered actuator): 'ideal' applies "
                     "the controller's force exactly (eq. 1, tau = U), 'limits' saturates, rate-limits and lags it "
                     "per axis, 'cybership2' allocates it to CyberShip II's propellers, rudders and bow thruster "
@@ -66,6 +68,8 @@ class ActuatorsConfig:
 
 @dataclass
 class SeaConfig:
+    """``[sea]``: the environment model beside the paper's Gamma (docs/SEA.md)."""
+
     kind: str = opt("paper", "Environment model added to the paper's Gamma (a registered sea model): 'paper' adds "
                     "nothing beyond [disturbance] (eq. 53 and the Wiener windows); 'current', 'wind', 'waves' or "
                     "'composite' add a body-frame force and/or a current entering through the relative velocity "
@@ -76,6 +80,8 @@ class SeaConfig:
 
 @dataclass
 class VesselConfig:
+    """``[vessel]``: the ship the engine steps (docs/VESSELS.md)."""
+
     kind: str = opt("cybership2", "The ship (a registered vessel). The closed-loop engine steps CyberShip II, whose "
                     "parameters are the [plant] section's; a controller that needs full actuation refuses an "
                     "underactuated vessel (docs/VESSELS.md).", "D1-D3", registry="vessel")
@@ -264,6 +270,8 @@ class MetricsConfig:
 
 @dataclass
 class RandomiseConfig:
+    """``[randomise]``: domain randomisation of the true ship (docs/RANDOMISATION.md)."""
+
     kind: str = opt("none", "Domain randomisation of the true ship, per ship and episode (a registered randomiser): "
                     "'none' the nominal [plant] ship; 'uniform' factors on mass, yaw inertia, added mass, damping and "
                     "actuator lags drawn from [randomise.params] (docs/RANDOMISATION.md).", "D1, D3",
