@@ -13,7 +13,6 @@ import re
 from pathlib import Path
 
 import numpy as np
-import pytest
 from scipy import stats
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,11 +29,14 @@ def t_interval(x) -> tuple[float, float, float]:
 
 def block(readme: Path, key: str) -> list[dict]:
     """The Markdown table between ``<!-- begin: key -->`` and ``<!-- end: key -->`` of a README,
-    as dicts by header (empty headers get their column index)."""
+    as dicts by header (an empty header is its column index; a repeated one gets " #index")."""
     text = readme.read_text()
     body = text.split(f"<!-- begin: {key} -->", 1)[1].split(f"<!-- end: {key} -->", 1)[0]
     lines = [ln for ln in body.splitlines() if ln.startswith("|")]
-    head = [h.strip() or str(i) for i, h in enumerate(lines[0].strip("|").split("|"))]
+    head = []
+    for i, h in enumerate(lines[0].strip("|").split("|")):
+        h = h.strip() or str(i)
+        head.append(h if h not in head else f"{h} #{i}")   # a repeated header: the first keeps its name
     return [dict(zip(head, (c.strip() for c in ln.strip("|").split("|")))) for ln in lines[2:]]
 
 
@@ -100,8 +102,6 @@ def test_ablation_cell_from_per_ship_csv():
     assert_printed(row["Δ rmse_pos_all"], t_interval(cell - base))
 
 
-@pytest.mark.skipif(not (RESEARCH / "learning" / "results" / "per_ship.csv").is_file(),
-                    reason="the learning study's per-ship values are not committed")
 def test_learning_cell_from_per_ship_csv():
     folder = RESEARCH / "learning"
     vals: dict = {}

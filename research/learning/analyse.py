@@ -111,7 +111,7 @@ def verdict(d):
 
 def heldout_csv(runs, keep_others: bool = False):
     """results/heldout.csv from ``runs``; ``keep_others``: the file's rows of controllers that are
-    not in ``runs`` stay (source = "earlier run, no per-ship values")."""
+    and conditions not in ``runs`` stay (source = "earlier run, no per-ship values")."""
     rows = []
     for (cond, name), ps in sorted(runs.items()):
         for met, _ in METRICS:
@@ -129,10 +129,9 @@ def heldout_csv(runs, keep_others: bool = False):
             rows.append(row)
     old = []
     if keep_others and (RES / "heldout.csv").is_file():
-        names = {n for _, n in runs}
         with open(RES / "heldout.csv", newline="") as f:
             old = [dict(r, source=r.get("source") or "earlier run, no per-ship values")
-                   for r in csv.DictReader(f) if r["controller"] not in names]
+                   for r in csv.DictReader(f) if (r["condition"], r["controller"]) not in runs]
     keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99)
     rows = sorted(rows + old, key=lambda r: (r["condition"], r["controller"]))
     with open(RES / "heldout.csv", "w", newline="") as f:
@@ -514,8 +513,16 @@ def main():
            "yes = position RMSE after 5 s resolved lower (95% interval of the paired difference below 0) and effort "
            "not resolved higher (the interval's lower end <= 0), no ship diverged; held-out seed 1000, 32 ships.", "",
            blocks["verdict"]]
-    if not any("tracking" in n for n in names):   # 4d not rerun: its block stays as it is
+    d_expected = {(f"case{c}", n) for c in (1, 2) for n in ("actdc-applied-mbar-fresh",
+                                                          "actdc-applied-mbar-tracking-fresh")}
+    if not d_expected <= set(runs):   # 4d not (wholly) rerun: its block stays as it is
         blocks.pop("4d")
+    b_expected = {(f"case{c}{sh}", f"actdc-{t}-{gn}-{kind}") for c in (1, 2) for sh in ("", "-shifted")
+                  for t in ("own", "applied") for gn in ("inverse", "mbar")
+                  for kind in ("trained-frozen", "trained-learning", "fresh")}
+    if not b_expected <= set(runs):   # 4b not wholly re-evaluated: its block stays as it is
+        blocks.pop("4b")
+        partial = True
     if partial:
         for k in ("4c", "4c-shifted", "4c-seeds", "headline", "verdict"):
             blocks.pop(k, None)
