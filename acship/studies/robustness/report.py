@@ -13,6 +13,7 @@ from ...config import ConfigError
 
 
 def plot_paired(rows, path) -> Path:
+    """The figure of paired changes against the noise-free level, written to ``path``."""
     ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
     metrics = [("d_pos_rmse_after_m", f"change of position RMSE, t >= {ta} s (m)"),
                ("d_psi_rmse_after_deg", f"change of heading RMSE, t >= {ta} s (deg)"),
@@ -48,6 +49,7 @@ def _ci(r, name, fmt):
 
 
 def markdown_table(rows) -> str:
+    """The study's rows as a markdown table."""
     ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
     cols = ["case", "controller", "observer", "sigma_p (m)", "sigma_psi (deg)", "diverged",
             f"position RMSE, t >= {ta} s (m) [95% CI]", "paired change vs first level (m) [95% CI]",

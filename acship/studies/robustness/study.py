@@ -29,7 +29,7 @@ import csv
 import sys
 import time
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,7 @@ import torch
 
 from ...config import ConfigError, load_config
 from ...config import preset_path as packaged_preset
+from ...config.fields import build_section, opt
 from ...engine.metrics import summarize
 from ...engine.runner import simulate
 from ...estimation.observers import build_sensor_observer
@@ -55,34 +56,45 @@ REFERENCE_SIGMA_P = 0.05      # D30: sigma_p = 0.05 m goes with sigma_psi = 1 de
 REFERENCE_SIGMA_PSI_DEG = 1.0
 
 
+def _observers(path: str, v, meta) -> list:
+    if not isinstance(v, list):
+        raise ConfigError(f"{path}: expected a list, got {v!r}")
+    for o in v:
+        if o not in OBSERVERS:
+            raise ConfigError(f"{path}: {o!r} is not allowed; allowed values: " + ", ".join(repr(k) for k in OBSERVERS))
+    return list(v)
+
+
+def _levels(path: str, v, meta) -> list:
+    if not isinstance(v, list) or not v or any(isinstance(s, bool) or not isinstance(s, (int, float)) or s < 0
+                                               for s in v):
+        raise ConfigError(f"{path}: expected a non-empty list of numbers >= 0, got {v!r}")
+    return list(v)
+
+
 @dataclass
 class StudySpec:
-    """research/robustness/study.toml."""
+    """research/robustness/study.toml: every key a field spec (:func:`acship.config.fields.opt`)."""
 
-    presets: list = field(default_factory=lambda: ["case1_tdc", "case1_actdc", "case2_tdc", "case2_actdc"])
-    observers: list = field(default_factory=lambda: ["raw", "ekf"])
-    sigma_p: list = field(default_factory=lambda: [0.0, 0.01, 0.02, 0.05, 0.1])
-    ships: int = 10
-    seed: int = 0
-    set: list = field(default_factory=list)     # extra KEY=VALUE overrides for every run
+    presets: list = opt(["case1_tdc", "case1_actdc", "case2_tdc", "case2_actdc"],
+                        "Presets (or TOML files) studied: TDC and AC-TDC on both cases.", "")
+    observers: list = opt(["raw", "ekf"], "What the controller sees: 'raw' sensors, 'ekf', or 'ekf-mismatch' (the "
+                          "EKF on its nominal model while the ship is 25 % heavier).", "D30", check=_observers)
+    sigma_p: list = opt([0.0, 0.01, 0.02, 0.05, 0.1], "Position noise levels sigma_p (m); sigma_psi scales alike "
+                        "(0.05 m with 1 deg).", "D30", check=_levels)
+    ships: int = opt(10, "Ships per noise level (a 95% interval needs two).", "D31", lo=2)
+    seed: int = opt(0, "Seed of every run.", "", lo=0)
+    set: list = opt([], "Extra KEY=VALUE overrides for every run.", "")
 
     @classmethod
     def load(cls, path) -> "StudySpec":
+        """The spec of a study file, each key checked against its field spec (one-line ConfigError)."""
         data = tomllib.loads(Path(path).read_text())
-        allowed = set(cls.__dataclass_fields__)
+        allowed = [f.name for f in fields(cls)]
         for k in data:
             if k not in allowed:
                 raise ConfigError(f"unknown key {k!r} in {path}; allowed keys: {', '.join(sorted(allowed))}")
-        spec = cls(**data)
-        for o in spec.observers:
-            if o not in OBSERVERS:
-                raise ConfigError(f"observers: {o!r} is not allowed; allowed values: "
-                                  + ", ".join(repr(k) for k in OBSERVERS))
-        if not spec.sigma_p or any((not isinstance(s, (int, float))) or s < 0 for s in spec.sigma_p):
-            raise ConfigError(f"sigma_p: expected a non-empty list of numbers >= 0, got {spec.sigma_p!r}")
-        if not isinstance(spec.ships, int) or spec.ships < 2:
-            raise ConfigError(f"ships: expected an integer >= 2 (a 95% interval needs two), got {spec.ships!r}")
-        return spec
+        return build_section(cls, data)
 
 
 def preset_path(name: str) -> Path:
@@ -293,6 +305,7 @@ CSV_COLUMNS = ["case", "controller", "observer", "sigma_p_m", "sigma_psi_deg", "
 
 
 def write_csv(rows, path) -> Path:
+    """Write the study's rows to ``path`` as CSV (:data:`CSV_COLUMNS`); the path."""
     path = Path(path)
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
