@@ -28,11 +28,12 @@ def main(argv=None) -> int:
                     help="run step 1 alone (the classical controllers on every scenario); no verdict")
     ap.add_argument("--learners", nargs="+", help="train only these learners (a partial run; no verdict)")
     ap.add_argument("--scenarios", nargs="+", help="train only on these scenarios (a partial run; no verdict)")
+    ap.add_argument("--seeds", nargs="+", type=int, help="only these training seeds (a partial run; no verdict)")
     args = ap.parse_args(argv)
     import study
 
     summary = study.run("quick" if args.quick else "full", Path(args.out), baseline_only=args.baseline_only,
-                        learners=args.learners, train_scenarios=args.scenarios)
+                        learners=args.learners, train_scenarios=args.scenarios, seeds=args.seeds)
     print(f"learning at sea ({summary['mode']}): {len(summary['trained'])} training runs, "
           f"{summary['wall_s']:.1f} s; tables: {summary['tables']}")
     if "verdict" in summary:

@@ -145,3 +145,14 @@ def test_quick_run_trains_every_learner_and_reaches_no_verdict(tmp_path, capsys)
     assert "no verdict is drawn" in text
     for s in mode.scenarios:
         assert f"## {s}" in text
+
+
+def test_a_partial_full_run_reaches_no_verdict(tmp_path, monkeypatch):
+    """--full restricted (here: no learner trained, the baseline stubbed) writes tables and no verdict."""
+    monkeypatch.setattr(study, "baseline", lambda mode, out, log: {s: {"tdc": _vals([1, 2], [1, 1], [1, 1])}
+                                                                    for s in mode.scenarios})
+    summary = study.run("full", tmp_path, log=lambda s: None, baseline_only=True)
+    assert summary["partial"] and "verdict" not in summary
+    assert "no verdict is drawn" in (tmp_path / "tables.md").read_text()
+    with pytest.raises(SystemExit, match="--seeds: 7 is not a seed"):
+        study.run("full", tmp_path, log=lambda s: None, seeds=[7])

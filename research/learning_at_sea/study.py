@@ -345,21 +345,23 @@ def verdict(mode: Mode, base: dict, learned: dict) -> dict:
 
 
 # --------------------------------------------------------------------------- the study
-def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learners=None, train_scenarios=None) -> dict:
+def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learners=None, train_scenarios=None,
+        seeds=None) -> dict:
     """The study at ``mode_name``'s budgets into ``out``; returns what ran, and the verdict in full mode when the
     whole plan ran.  ``baseline_only`` runs step 1 alone; ``learners`` / ``train_scenarios`` restrict step 2 to
-    those (a partial run: its tables, never a verdict)."""
+    those, ``seeds`` the training seeds (a partial run: its tables, never a verdict)."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     mode = load_mode(mode_name)
-    partial = baseline_only or learners is not None or train_scenarios is not None
+    partial = baseline_only or learners is not None or train_scenarios is not None or seeds is not None
     for given, allowed, what in ((learners, mode.learners, "learner"), (train_scenarios, mode.train_scenarios,
-                                                                         "scenario")):
+                                                                         "scenario"), (seeds, mode.seeds, "seed")):
         bad = [x for x in (given or []) if x not in allowed]
         if bad:
             raise SystemExit(f"--{what}s: {bad[0]!r} is not a {what} of mode {mode.name!r}; allowed: "
-                             f"{', '.join(allowed)}")
+                             f"{', '.join(map(str, allowed))}")
     mode.learners = list(learners) if learners is not None else mode.learners
     mode.train_scenarios = list(train_scenarios) if train_scenarios is not None else mode.train_scenarios
+    mode.seeds = list(seeds) if seeds is not None else mode.seeds
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     base = baseline(mode, out, log)
@@ -377,7 +379,8 @@ def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learne
     text = tables(mode, base, learned, compute)
     if partial and mode.verdict:
         text = text.replace("\n\n", "\n\n**A partial run (" + ("the baseline alone" if baseline_only else
-                            f"learners {', '.join(mode.learners)} on {', '.join(mode.train_scenarios)}")
+                            f"learners {', '.join(mode.learners)} on {', '.join(mode.train_scenarios)}, training seeds "
+                            f"{', '.join(map(str, mode.seeds))}")
                             + "): no verdict is drawn from it.**\n\n", 1)
     (out / "tables.md").write_text(text)
     summary = {"mode": mode.name, "wall_s": time.perf_counter() - t0, "scenarios": mode.scenarios,
