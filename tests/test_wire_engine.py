@@ -286,3 +286,74 @@ def test_gym_vector_env_with_actuators_and_sea_equals_the_runner():
         want = res.arrays["eta"][1:len(etas) + 1, 0]
         got = np.array([e[i] for e in etas])
         np.testing.assert_allclose(got[:len(want) - 1], want[:len(want) - 1], rtol=0, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- scenarios
+def test_seastate_preset_is_the_froude_scaled_full_scale_sea():
+    """lam = 76 m / 1.255 m; Hs / lam, Tp / sqrt(lam), wind and current / sqrt(lam), Harris L / lam
+    (Froude scaling, docs/SEA.md), each as the preset states it (rounded, within 0.1 %)."""
+    lam = 76.0 / 1.255
+    cfg = load_config(preset_path("seastate_cs2act"))
+    parts = {p["kind"]: p["params"] for p in cfg.sea.params["parts"]}
+    want = {("waves", "Hs"): 2.5 / lam, ("waves", "Tp"): 8.0 / math.sqrt(lam),
+            ("wind", "speed"): 10.0 / math.sqrt(lam), ("current", "speed"): 0.5 / math.sqrt(lam),
+            ("wind", "length_scale"): 1800.0 / lam}
+    for (kind, key), v in want.items():
+        assert parts[kind][key] == pytest.approx(v, rel=1e-3), (kind, key, v)
+    assert cfg.actuators.kind == "cybership2" and not cfg.disturbance.stochastic_windows
+
+
+def test_scenario_study_pairs_the_controllers(tmp_path):
+    from acship.studies.reproduce.scenario import run_scenario
+
+    facts = run_scenario("case1-cs2act", tmp_path / "sc", ships=2, seed=3, duration=0.4, command="test",
+                         overrides=["metrics.t_after=0.2"])
+    rows = {(r["controller"], r["world"]): r for r in facts["rows"]}
+    assert len(rows) == 8
+    # D16: with ideal actuation TDC's own u_TDC is the applied U, so `applied` is the same run: difference 0
+    d = rows[("tdc_applied", "ideal")]["d_rmse_pos_after"]
+    assert d["mean"] == 0.0 and d["ci_low"] == 0.0 and d["ci_high"] == 0.0
+    # under CyberShip II's actuators the paper's demand saturates at every step; ideal never does
+    for c in ("tdc", "actdc", "tuned_tdc", "tdc_applied"):
+        assert rows[(c, "actuators")]["saturation_after"]["mean"] == 1.0
+        assert rows[(c, "ideal")]["saturation_after"]["n"] == 0
+    text = (tmp_path / "sc" / "scenario.md").read_text()
+    assert "| grid-tuned TDC | CyberShip II's |" in text and "Command: `test`" in text
+
+
+def test_actuator_reset_ships_rests_only_the_masked_ships():
+    from acship.plant.actuators import build_actuator
+
+    act = build_actuator("limits", {"rate_max": [1.0, 1.0, 1.0], "time_constant": [0.2, 0.2, 0.2]})
+    act.reset(3, torch.float64, "cpu")
+    nu = torch.zeros(3, 3, dtype=torch.float64)
+    for k in range(3):
+        act.apply(k, torch.full((3, 3), 5.0, dtype=torch.float64), nu, 0.1)
+    r_before, x_before = act.r.clone(), act.x.clone()
+    act.reset_ships(torch.tensor([True, False, True]), 3, torch.float64, "cpu")
+    assert (act.r[[0, 2]] == 0).all() and (act.x[[0, 2]] == 0).all()
+    assert torch.equal(act.r[1], r_before[1]) and torch.equal(act.x[1], x_before[1])
+    torch.testing.assert_close(r_before[1], torch.full((3,), 0.3, dtype=torch.float64), rtol=0, atol=1e-15)  # 3 h rate
+
+
+def test_per_ship_sea_is_each_ships_own_one_ship_sea_at_its_own_step():
+    from acship.plant.sea import build_sea
+    from acship.plant.sea.base import PerShipSea
+
+    params = {"parts": [{"kind": "current", "params": {"speed": 0.05, "speed_sigma": 0.02, "speed_mu": 0.2}},
+                        {"kind": "waves", "params": {"Hs": 0.04, "Tp": 1.0, "gain": [30.0, 3.0, 1.0],
+                                                     "drift_sigma": [0.01, 0.01, 0.0]}},
+                        {"kind": "wind", "params": {"speed": 1.0}}]}
+    T, h, dt = 40, 0.02, torch.float64
+    seeds, episodes, k = [4, 9, 2], [0, 3, 1], torch.tensor([0, 17, 40])
+    batch = PerShipSea(build_sea("composite", params), 3, T, h, dt, "cpu")
+    for i in range(3):
+        batch.reset_ship(i, seeds[i], episodes[i])
+    g = torch.Generator().manual_seed(0)
+    eta, nu = torch.randn(3, 3, generator=g, dtype=dt), torch.randn(3, 3, generator=g, dtype=dt)
+    f, c = batch.force(k, eta, nu), batch.current(k, eta)
+    for i in range(3):
+        one = build_sea("composite", params)
+        one.reset(1, T, h, seeds[i], episodes[i], dt, "cpu")
+        assert torch.equal(f[i], one.force(int(k[i]), eta[i:i + 1], nu[i:i + 1])[0])
+        assert torch.equal(c[i], one.current(int(k[i]), eta[i:i + 1])[0])
