@@ -180,7 +180,7 @@ def test_the_leaderboard_builds_an_apg_entry(tmp_path):
     entry = Entry("apg-test", "apg", [f'controller.params={{checkpoint="{(tmp_path / "p.pt").as_posix()}"}}',
                                       "sim.duration=0.5"])
     cfg, tuned = build_config(load_scenario("case1", ROOT / "research" / "leaderboard" / "scenarios"), entry, 2)
-    assert not tuned and cfg.controller.kind == "apg"
+    assert tuned == "untuned" and cfg.controller.kind == "apg"
     assert simulate(cfg).per_ship["rmse_x_all"].shape == (2,)
 
 

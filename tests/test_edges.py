@@ -719,10 +719,16 @@ def test_env_equals_eager_runner_bit_for_bit_and_the_kernel_to_1e_10():
     from acship.engine.runner import Simulation, simulate
     from acship.rl import ENV_ID
     cfg = load_config(TDC, seed=3)           # the seed where the kernel's last bits differ (2.4e-12 in U)
-    env = gym.make(ENV_ID, case="case1")
-    env.reset(seed=3)
-    U = np.array([env.step(np.zeros(3, np.float32))[4]["U"] for _ in range(cfg.steps)])
-    assert np.array_equal(U, Simulation(cfg).run().arrays["U"][:, 0])
+
+    def env_U(config):
+        env = gym.make(ENV_ID, case="case1", config=config)
+        env.reset(seed=3)
+        return np.array([env.step(np.zeros(3, np.float32))[4]["U"] for _ in range(cfg.steps)])
+
+    eager = Simulation(cfg).run().arrays["U"][:, 0]
+    assert np.array_equal(env_U({"engine": "eager"}), eager)          # the eager env is the eager runner
+    U = env_U(None)                                                    # engine = "auto": the env on the kernel
+    assert np.max(np.abs(U - eager)) < 1e-10
     assert np.max(np.abs(U - simulate(cfg).arrays["U"][:, 0])) < 1e-10
 
 

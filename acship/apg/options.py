@@ -13,36 +13,43 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
+from ..config.fields import check_field, opt
 from ..errors import ConfigError
-from ..rl.options import EnvOptions, Key, check_table, check_value
+from ..rl.options import EnvOptions, check_table, keys_of, net_arch
 
-APG_KEYS: dict[str, Key] = {
-    "iterations": Key(20, "int", "Training episodes; each is cut into windows of `horizon` steps, one Adam step "
-                      "of the policy per window; --iterations overrides.", lo=1),
-    "ships": Key(16, "int", "Ships per training episode (the batch B).", lo=1),
-    "horizon": Key(50, "int", "H: control steps per window; the state is detached between windows "
-                   "(short-horizon truncation); 1 <= H <= the episode's steps.", lo=1),
-    "lr": Key(1e-3, "float", "Adam step size of the policy.", lo=0.0, lo_open=True),
-    "grad_clip": Key(1.0, "float", "Largest norm of the policy gradient (torch.nn.utils.clip_grad_norm_).",
-                     lo=0.0, lo_open=True),
-    "gamma": Key(0.99, "float", "Discount per control step of the window cost and of the critic's targets.",
-                 lo=0.0, hi=1.0, lo_open=True),
-    "lam": Key(0.95, "float", "lambda of the critic's TD(lambda) targets.", lo=0.0, hi=1.0),
-    "w_pos": Key(1.0, "float", "Weight of e_x^2 + e_y^2 (m^2) in the step cost.", "D31", lo=0.0),
-    "w_psi": Key(1.0, "float", "Weight of e_psi^2 (rad^2) in the step cost.", "D31", lo=0.0),
-    "w_effort": Key(1e-5, "float", "Weight of ||U||^2 (N^2) in the step cost (D31's effort h sum ||U||^2).",
-                    "D31", lo=0.0),
-    "hidden": Key([64, 64], "net_arch", "Hidden layer sizes of the policy (tanh)."),
-    "output_init": Key(0.0, "float", "Scale of the policy's initial output weights: 0 starts the policy at "
-                       "a = 0, i.e. the base controller itself in residual mode.", lo=0.0),
-    "critic": Key(True, "bool", "A learned terminal value V(s) at each window's end (SHAC); false: plain "
-                  "truncation."),
-    "critic_hidden": Key([64, 64], "net_arch", "Hidden layer sizes of the critic (tanh)."),
-    "critic_lr": Key(1e-3, "float", "Adam step size of the critic.", lo=0.0, lo_open=True),
-    "critic_iterations": Key(16, "int", "Adam steps of the critic per window (full batch).", lo=1),
-    "checkpoint_every": Key(1, "int", "Iterations between checkpoints (the last is always written).", lo=1),
-    "env": Key({}, "table", "Observation and action options: the keys of [rl.env] (docs/RL.md)."),
-}
+
+@dataclass(frozen=True)
+class APGTable:
+    """The ``[apg]`` table's keys, each a field spec (:func:`acship.config.fields.opt`)."""
+
+    iterations: int = opt(20, "Training episodes; each is cut into windows of `horizon` steps, one Adam step "
+                          "of the policy per window; --iterations overrides.", lo=1)
+    ships: int = opt(16, "Ships per training episode (the batch B).", lo=1)
+    horizon: int = opt(50, "H: control steps per window; the state is detached between windows "
+                       "(short-horizon truncation); 1 <= H <= the episode's steps.", lo=1)
+    lr: float = opt(1e-3, "Adam step size of the policy.", lo=0.0, lo_open=True)
+    grad_clip: float = opt(1.0, "Largest norm of the policy gradient (torch.nn.utils.clip_grad_norm_).",
+                           lo=0.0, lo_open=True)
+    gamma: float = opt(0.99, "Discount per control step of the window cost and of the critic's targets.",
+                       lo=0.0, hi=1.0, lo_open=True)
+    lam: float = opt(0.95, "lambda of the critic's TD(lambda) targets.", lo=0.0, hi=1.0)
+    w_pos: float = opt(1.0, "Weight of e_x^2 + e_y^2 (m^2) in the step cost.", "D31", lo=0.0)
+    w_psi: float = opt(1.0, "Weight of e_psi^2 (rad^2) in the step cost.", "D31", lo=0.0)
+    w_effort: float = opt(1e-5, "Weight of ||U||^2 (N^2) in the step cost (D31's effort h sum ||U||^2).",
+                          "D31", lo=0.0)
+    hidden: list = opt([64, 64], "Hidden layer sizes of the policy (tanh).", check=net_arch)
+    output_init: float = opt(0.0, "Scale of the policy's initial output weights: 0 starts the policy at "
+                             "a = 0, i.e. the base controller itself in residual mode.", lo=0.0)
+    critic: bool = opt(True, "A learned terminal value V(s) at each window's end (SHAC); false: plain "
+                       "truncation.")
+    critic_hidden: list = opt([64, 64], "Hidden layer sizes of the critic (tanh).", check=net_arch)
+    critic_lr: float = opt(1e-3, "Adam step size of the critic.", lo=0.0, lo_open=True)
+    critic_iterations: int = opt(16, "Adam steps of the critic per window (full batch).", lo=1)
+    checkpoint_every: int = opt(1, "Iterations between checkpoints (the last is always written).", lo=1)
+    env: dict = opt({}, "Observation and action options: the keys of [rl.env] (docs/RL.md).")
+
+
+APG_KEYS = keys_of(APGTable)
 
 
 @dataclass(frozen=True)
@@ -77,12 +84,12 @@ class APGSettings:
 
 def parse_apg(raw: dict | None, iterations: int | None = None) -> APGSettings:
     """Check a raw ``[apg]`` table; ``--iterations`` overrides ``apg.iterations`` (checked alike)."""
-    top = check_table("apg", dict(raw or {}), APG_KEYS)
+    top = check_table("apg", dict(raw or {}), APGTable)
     for name in ("hidden", "critic_hidden"):
         if not isinstance(top[name], list):
             raise ConfigError(f"apg.{name}: expected a list of positive integers, got {top[name]!r}")
     if iterations is not None:
-        top["iterations"] = check_value("--iterations", iterations, APG_KEYS["iterations"])
+        top["iterations"] = check_field(APGTable, "iterations", "--iterations", iterations)
     top["env"] = EnvOptions.from_dict(top["env"], "apg.env")
     return APGSettings(**top)
 

@@ -28,6 +28,9 @@ def env_kernel_supported(cfg, opts) -> tuple[bool, str]:
     ``cfg`` and the env options ``opts``; else (False, why).  Static: it does not build the kernel."""
     if cfg.device != "cpu":
         return False, f"device must be 'cpu', got {cfg.device!r}"
+    if cfg.randomise.kind != "none":
+        return False, (f"randomise.kind = {cfg.randomise.kind!r} gives every ship its own plant parameters; "
+                       "the kernel has one ship model for the batch")
     if cfg.dtype not in ENV_KERNELS:
         return False, f"dtype must be one of {tuple(ENV_KERNELS)}, got {cfg.dtype!r}"
     if cfg.disturbance.frame not in DISTURBANCE_FRAMES:
