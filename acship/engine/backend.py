@@ -124,6 +124,12 @@ def choose_backend(cfg, handed_in: str = "") -> Backend:
             _WARNED_WORLD.add(why)
             warnings.warn(f"engine = 'auto': {why}", stacklevel=2)
         return Backend("eager", why=why)
+    return _kernel_backend(want)
+
+
+def _kernel_backend(want: str) -> Backend:
+    """The kernel once the config qualifies for it: built, or (``auto``) the eager engine with the
+    build's reason, or (``fused``) a one-line refusal."""
     lib, why = _load_kernel(quiet=want == "fused")
     if lib is None:
         if want == "fused":
@@ -146,12 +152,7 @@ def choose_env_backend(cfg, opts) -> Backend:
         if want == "fused":
             raise ConfigError(f"engine: 'fused' is not possible for the vector env ({why}); use 'auto' or 'eager'")
         return Backend("eager", why=why)
-    lib, why = _load_kernel(quiet=want == "fused")
-    if lib is None:
-        if want == "fused":
-            raise ConfigError(f"engine: 'fused' cannot run here ({why}); use 'auto' or 'eager'")
-        return Backend("eager", why=why)
-    return Backend("fused", lib=lib)
+    return _kernel_backend(want)
 
 
 def runs_eagerly(cfg) -> bool:
