@@ -41,7 +41,7 @@ def test_three_steps_against_the_law_in_numpy():
         U, info = c.act(k, Observation(torch.tensor(eta[None])), ref)
         np.testing.assert_allclose(U[0].numpy(), u, rtol=1e-13, atol=1e-13)
         np.testing.assert_allclose(info["s"][0].numpy(), s, rtol=1e-13, atol=1e-14)
-        np.testing.assert_allclose(info["z"][0].numpy(), z, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(info["z_st"][0].numpy(), z, rtol=1e-13, atol=1e-15)
         u_prev, z, hist = u, z + h * k2 * np.sign(s), [hist[-1], eta]
     assert np.abs(z).min() > 0
 
@@ -66,3 +66,21 @@ def test_closed_loop_converges_on_the_nominal_plant(case, bound):
 def test_bad_parameters_are_one_line_errors(params, message):
     with pytest.raises(ConfigError, match=message):
         acship.load_config(CFG / "case1_tdc.toml", ["controller.kind=stsmc", f"controller.params={params}"])
+
+
+def test_runs_with_the_ekf_and_keeps_its_integral_apart_from_the_measurements():
+    """ST-SMC records its integral as z_st: the sensors' z (T + 1 samples) and it (T samples) are two arrays."""
+    cfg = acship.load_config(CFG / "case1_stsmc.toml", ["sim.duration=0.2", "sensors.enabled=true",
+                                                        'estimator.kind="ekf"'], batch=2)
+    a = acship.simulate(cfg).arrays
+    assert a["z"].shape == (cfg.steps + 1, 2, 3) and a["z_st"].shape == (cfg.steps, 2, 3)
+
+
+def test_a_record_field_that_the_observer_also_records_is_refused_by_name():
+    from acship.engine.runner import simulate
+
+    cfg = acship.load_config(CFG / "case1_stsmc.toml", ["sim.duration=0.1", "sensors.enabled=true"], batch=1)
+    ctrl = STSMCController(STSMCController.Params(), h=cfg.sim.dt, mbar=cfg.controller.mbar)
+    ctrl.record_fields = {"z": (3,)}
+    with pytest.raises(ValueError, match=r"records z, which the observer .* records too"):
+        simulate(cfg, controller=ctrl)

@@ -21,7 +21,7 @@ M. Osorio, "Strict Lyapunov functions for the super-twisting algorithm", IEEE TA
 The TDE part is :class:`~acship.control.tdc.TDCController` itself (eq. 17 with Kp = 0 and
 Kd = Lambda is exactly H_hat + Mbar (eta_d_ddot + Lambda e_dot)), so D13 (``controller.velocity``),
 D14 (start-up) and ``controller.mbar`` (D12) mean what they mean for TDC.  The TDE remembers the
-whole u (D16 `own` and `applied` coincide: nothing is added to u).  z is integrated by the
+whole u (D16 `own` and `applied` coincide: nothing is added to u).  z (recorded as `z_st`) is integrated by the
 rectangle rule after use (z(0) = 0); sgn(0) = 0.
 """
 
@@ -57,8 +57,8 @@ class STSMCController(Controller):
         #: k2, the integral super-twisting gain (on int sgn(s); units of an acceleration per s)
         k2: list = field(default_factory=lambda: [0.01, 0.01, 0.01])
 
-    record_fields = {"s": (3,), "z": (3,)}
-    tensorboard_scalars = {"s": "control", "z": "control"}
+    record_fields = {"s": (3,), "z_st": (3,)}   # z_st: not "z", the sensors' record
+    tensorboard_scalars = {"s": "control", "z_st": "control"}
 
     def __init__(self, params=None, h: float = 0.02, mbar=(1.0, 1.0, 1.0), velocity: str = "difference"):
         self.p = params or self.Params()
@@ -94,4 +94,4 @@ class STSMCController(Controller):
         self.tde.commit(u, u)
         z = self.z
         self.z = z + self.h * z_dot
-        return u, {"s": s, "z": z}
+        return u, {"s": s, "z_st": z}

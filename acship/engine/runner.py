@@ -103,6 +103,10 @@ class Runner:
 
         step_fields = {"U": (3,), "gamma": (3,), "gamma_tilde": (3,), **self.controller.record_fields, **world}
         state_fields = {"eta": (3,), "nu": (3,), **self.observer.record_fields}
+        clash = sorted(set(step_fields) & set(state_fields))
+        if clash:   # one name, one array of trajectory.npz
+            raise ValueError(f"controller {cfg.controller.kind!r} records {', '.join(clash)}, which the observer "
+                             f"({type(self.observer).__name__}) records too; a record field needs a name of its own")
         rec = Recorder(T, B, cfg.record.every, dt, dev, step_fields, state_fields)
         acc = MetricsAccumulator(T, h, cfg.metrics.t_after, B, dt, dev)
         act_acc = ActuationAccumulator(T, h, cfg.metrics.t_after, B, dt, dev) if self.actuator is not None else None
