@@ -10,15 +10,17 @@ PY=${PYTHON:-python3}
 TORCH_SPEC=${ACSHIP_TORCH:-torch==2.13.0}
 step() { echo "install.sh: $*" >&2; }
 if [ ! -x .venv/bin/python ]; then
-  step "[1/4] creating the virtual environment .venv with $PY"
+  step "[1/5] creating the virtual environment .venv with $PY"
   "$PY" -m venv .venv
 else
-  step "[1/4] using the existing virtual environment .venv"
+  step "[1/5] using the existing virtual environment .venv"
 fi
-step "[2/4] installing $TORCH_SPEC (the longest step: a large wheel, unless pip has it already)"
+step "[2/5] installing $TORCH_SPEC (the longest step: a large wheel, unless pip has it already)"
 .venv/bin/python -m pip install -q --disable-pip-version-check "$TORCH_SPEC" 2>&1 | grep -v "^WARNING: Location" || true
-step "[3/4] installing acship (editable) with its dev, ray, rl, qp, mpc and tune extras: numpy, matplotlib, tensorboard, pytest, ray, gymnasium, stable-baselines3, osqp, casadi, optuna ..."
+step "[3/5] installing acship (editable) with its dev, ray, rl, qp, mpc and tune extras: numpy, matplotlib, tensorboard, pytest, ray, gymnasium, stable-baselines3, osqp, casadi, optuna ..."
 .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,ray,rl,qp,mpc,tune]" 2>&1 | grep -v "^WARNING: Location" || true
-step "[4/4] checking the install"
+step "[4/5] checking the install"
 .venv/bin/python -c "import acship, torch; print('acship', acship.__version__, 'torch', torch.__version__)"
+step "[5/5] building the fused C++ kernel into its cache (about 15 s; runs fall back to the eager engine where it cannot be built)"
+.venv/bin/python -c "from acship.fused.build import build, build_summary; lib = build(); print(build_summary(lib) if lib else 'the fused kernel: not built (see the warning above)')"
 step "done: run .venv/bin/acship --help (or source .venv/bin/activate, then acship --help)"

@@ -12,6 +12,9 @@
 - Bad input: a forced path this CPU cannot run, or a word that is no path, is one line naming
   ``ACSHIP_FUSED_ISA`` (and the CPU's instruction sets), exit status 2, nothing written.
 - The benchmark rows name the kernel (path, compiler and version, threads) and the CPU.
+
+Each test that builds a variant of the kernel (another path, no OpenMP, clang) is in the slow tier:
+a build is about 15 s of compiling.
 """
 
 from __future__ import annotations
@@ -92,6 +95,7 @@ def test_paths_agree_over_full_episodes(monkeypatch, case):
         _assert_close(run_fused(tdc, lib=lib), want_tdc, PATH_TOL)
 
 
+@pytest.mark.slow                   # builds a kernel variant (about 15 s of compiling each)
 @pytest.mark.parametrize("isa", ["portable", "avx2"])
 def test_batch_and_thread_invariance_on_each_path(monkeypatch, isa):
     """On the 4-lane paths, ship i of B in {1, 5, 16} is ship i of B = 16 on two threads, bit for bit."""
@@ -107,6 +111,7 @@ def test_batch_and_thread_invariance_on_each_path(monkeypatch, isa):
                 assert np.array_equal(r.arrays[name], base.arrays[name][:, :B], equal_nan=True), (dtype, B, name)
 
 
+@pytest.mark.slow                   # builds a kernel variant (about 15 s of compiling each)
 @pytest.mark.parametrize("isa", ["avx512", "avx2", "portable"])
 def test_tanh_within_4_ulp_on_each_path(monkeypatch, isa):
     if isa not in cpu_paths():
@@ -138,6 +143,7 @@ def _same_numbers(lib, ref):
             assert np.array_equal(got.arrays[name], want.arrays[name], equal_nan=True), (threads, name)
 
 
+@pytest.mark.slow                   # builds a kernel variant (about 15 s of compiling each)
 def test_std_thread_build_equals_openmp_build(monkeypatch, caplog):
     """ACSHIP_FUSED_OPENMP=0 with the default compiler: the std::thread pool, said in one line."""
     ref = _lib(monkeypatch)
@@ -154,6 +160,7 @@ def test_std_thread_build_equals_openmp_build(monkeypatch, caplog):
     _same_numbers(lib, ref)
 
 
+@pytest.mark.slow                   # builds a kernel variant (about 15 s of compiling each)
 @pytest.mark.skipif(shutil.which("clang++") is None, reason="clang++ is not installed (apt-get install clang)")
 def test_clang_build_equals_gcc_build(monkeypatch):
     """clang++ (OpenMP with libomp, else the std::thread pool; and the pool asked for): the g++ numbers."""
