@@ -155,7 +155,9 @@ def _processes() -> dict[str, tuple[int, str]]:
     return {p: _stat(p) for p in os.listdir("/proc") if p.isdigit()}
 
 
-BUILD = "from acship.fused.build import build\nbuild()\n"
+# Ctrl-C is restored first: a shell starts a background job with SIGINT ignored, and the child would inherit it
+BUILD = ("import signal\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+         "from acship.fused.build import build\nbuild()\n")
 
 
 @linux
