@@ -50,8 +50,11 @@ KERNEL_SEAS = ("paper",)
 
 def kernel_supports(cfg) -> tuple[bool, str]:
     """(True, "") when the kernel models ``cfg``'s actuators and sea (``actuators.kind`` in
-    :data:`KERNEL_ACTUATORS`, ``sea.kind`` in :data:`KERNEL_SEAS`); else (False, why).  The one predicate
-    of the world around the ship that the backend choice asks."""
+    :data:`KERNEL_ACTUATORS`, ``sea.kind`` in :data:`KERNEL_SEAS`, CyberShip II the vessel); else (False, why).
+    The one predicate of the world around the ship that the backend choice asks."""
+    if cfg.vessel.kind != "cybership2":
+        return False, (f"vessel.kind = {cfg.vessel.kind!r} runs on the eager engine (the kernel models CyberShip II, "
+                       "vessel.kind = 'cybership2')")
     if cfg.actuators.kind not in KERNEL_ACTUATORS:
         return False, (f"actuators.kind = {cfg.actuators.kind!r} runs on the eager engine (the kernel models "
                        f"{', '.join(repr(a) for a in KERNEL_ACTUATORS)})")

@@ -28,7 +28,8 @@ from ..plant.disturbance import Disturbance
 from ..plant.paths import Path, build_path
 from ..plant.randomise import randomised, randomised_plant
 from ..plant.sea import SEA_MODELS, SeaModel
-from ..plant.vessels import VESSELS, require_full_actuation
+from ..plant.vessels import VESSELS, build_vessel, require_full_actuation
+from ..plant.vessels.plant import VesselPlant, nominal_params
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
@@ -79,10 +80,13 @@ class Parts:
     sea: SeaModel | None = None
 
 
-def build_actuator(cfg) -> Actuator | None:
-    """The actuator model of ``cfg.actuators``, or None for ``ideal`` (the engine's exact path)."""
+def build_actuator(cfg, vessel=None) -> Actuator | None:
+    """The actuator model of ``cfg.actuators``, or None for ``ideal`` (the engine's exact path); ``vessel``: the
+    run's vessel where it is not CyberShip II (``actuators.kind = "vessel"`` drives its own actuators)."""
     if cfg.actuators.kind == "ideal":
         return None
+    if cfg.actuators.kind == "vessel":
+        return ACTUATORS.get("vessel")(cfg.actuators.params, vessel=vessel)
     return ACTUATORS.get(cfg.actuators.kind)(cfg.actuators.params)
 
 
@@ -104,6 +108,8 @@ def build_parts(cfg, controller: Controller | None = None, observer: Observer | 
     """The parts of a run of ``cfg``; any part given is used as it is."""
     dtype = DTYPES[cfg.dtype]
     device = resolve_device(cfg.device)
+    if cfg.vessel.kind != "cybership2":
+        return _vessel_parts(cfg, controller, observer, disturbance, dtype, device)
     params = ShipParams.from_config(cfg.plant, dtype, device)
     plant = CyberShip2(params, cfg.disturbance.frame, cfg.sim.substeps)
     actuator = build_actuator(cfg)
@@ -118,8 +124,26 @@ def build_parts(cfg, controller: Controller | None = None, observer: Observer | 
                  actuator, build_sea(cfg))
 
 
-#: the vessels the closed-loop engine steps (CyberShip II's plant of eq. 1, D1-D6)
-ENGINE_VESSELS = ("cybership2",)
+def _vessel_parts(cfg, controller, observer, disturbance, dtype, device) -> Parts:
+    """The parts of a run on a vessel other than CyberShip II (acship.plant.vessels.plant): the vessel as the plant,
+    its nominal planar model for the controller and observer (``nominal_params``), its actuators."""
+    vessel = build_vessel(cfg.vessel.kind, cfg.vessel.params, dtype, device)
+    params = nominal_params(vessel)
+    plant = VesselPlant(vessel, cfg.sim.substeps)
+    if controller is None:
+        controller = build_controller(cfg, params, cfg.seed)
+    if observer is None:
+        observer = build_observer(cfg, params)
+    return Parts(params, plant, disturbance or Disturbance, build_path(cfg.path), controller, observer, dtype,
+                 device, build_actuator(cfg, vessel), build_sea(cfg))
+
+
+#: the vessels the closed-loop engine steps: CyberShip II's plant of eq. 1 (D1-D6) and the registered vessels
+#: with their own integrators (acship.plant.vessels.plant.VesselPlant)
+ENGINE_VESSELS = ("cybership2", "otter", "supply")
+#: on a vessel other than CyberShip II: the actuator and sea models the engine runs there
+VESSEL_ACTUATORS = ("ideal", "limits", "vessel")
+VESSEL_SEAS = ("paper", "current")
 
 
 @register_check("actuators-sea-vessel")
@@ -145,8 +169,41 @@ def _check_world(cfg) -> None:
         require_full_actuation(cfg.vessel.kind, cfg.controller.kind)
     if cfg.vessel.kind not in ENGINE_VESSELS:
         raise ConfigError(f"vessel.kind: {cfg.vessel.kind!r} ({cls.__name__}) is a registered vessel model, but the "
-                          "closed-loop engine steps CyberShip II only; allowed here: "
+                          "closed-loop engine does not step it; allowed here: "
                           + ", ".join(repr(v) for v in ENGINE_VESSELS))
-    if cfg.vessel.params:
-        raise ConfigError(f"unknown key 'vessel.params.{next(iter(cfg.vessel.params))}' for vessel 'cybership2' in "
-                          "the engine, whose parameters are the [plant] section's (plant.inertia, plant.damping, ...)")
+    if cfg.vessel.kind == "cybership2":
+        if cfg.vessel.params:
+            raise ConfigError(f"unknown key 'vessel.params.{next(iter(cfg.vessel.params))}' for vessel 'cybership2' "
+                              "in the engine, whose parameters are the [plant] section's (plant.inertia, ...)")
+        if cfg.actuators.kind == "vessel":
+            raise ConfigError("actuators.kind: 'vessel' drives a vessel's own actuator model, and vessel.kind = "
+                              "'cybership2' has none in the engine; use 'cybership2' (its propellers, rudders and "
+                              "bow thruster), 'limits' or 'ideal'")
+        return
+    _check_other_vessel(cfg, cls)
+
+
+def _check_other_vessel(cfg, cls) -> None:
+    """A run on a vessel other than CyberShip II: its params, and only the parts the engine runs there."""
+    from ..plant.vessels import parse_params
+
+    kind = cfg.vessel.kind
+    if cls.Params is not None:
+        parse_params(cls.Params, cfg.vessel.params, "vessel.params", f"vessel {kind!r}")
+    if cfg.actuators.kind not in VESSEL_ACTUATORS:
+        raise ConfigError(f"actuators.kind: {cfg.actuators.kind!r} is CyberShip II's actuator model; allowed for "
+                          f"vessel.kind = {kind!r}: " + ", ".join(repr(a) for a in VESSEL_ACTUATORS))
+    if cfg.sea.kind not in VESSEL_SEAS:
+        raise ConfigError(f"sea.kind: {cfg.sea.kind!r} has CyberShip II's coefficients; allowed for vessel.kind = "
+                          f"{kind!r}: " + ", ".join(repr(a) for a in VESSEL_SEAS))
+    d = cfg.disturbance
+    for key in ("deterministic_windows", "stochastic_windows"):
+        if getattr(d, key):
+            raise ConfigError(f"disturbance.{key}: the paper's disturbance (eq. 53, D7-D9) is CyberShip II's; for "
+                              f"vessel.kind = {kind!r} leave it empty (allowed: []) and use [sea] kind = 'current'")
+    if cfg.randomise.kind != "none":
+        raise ConfigError(f"randomise.kind: {cfg.randomise.kind!r} draws CyberShip II's parameters; allowed for "
+                          f"vessel.kind = {kind!r}: 'none'")
+    if cfg.estimator.kind != "none":
+        raise ConfigError(f"estimator.kind: {cfg.estimator.kind!r} models CyberShip II; allowed for vessel.kind = "
+                          f"{kind!r}: 'none'")

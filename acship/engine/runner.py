@@ -91,6 +91,8 @@ class Runner:
         self.controller.reset(B, dt, dev, self.episode)
         if hasattr(self.plant, "reset"):   # a plant drawn per ship and episode (acship.plant.randomise)
             self.plant.reset(B, cfg.seed, self.episode)
+        if hasattr(self.plant, "start"):   # a vessel with a full state beyond the planar one (a 6-DOF Otter)
+            self.plant.start(eta, nu)
         self.observer.reset(eta, nu, self.episode)
         world = {}
         if self.actuator is not None:

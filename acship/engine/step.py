@@ -21,7 +21,11 @@ goes through :class:`ClosedLoop`.  Per control step k of B ships::
     observer.after_control(k, U_app)
     divergence: a ship whose new state is not finite or is beyond sim.position_bound /
                 sim.velocity_bound is frozen at its last finite state and leaves ``alive``
-                (the controller is told through ``set_alive``: nothing of it learns on)
+                (the controller is told through ``set_alive``: nothing of it learns on; a plant that
+                keeps more than the planar state, a 6-DOF vessel, is told through ``keep``)
+
+The plant is CyberShip II (acship.plant.cybership2) or another registered vessel behind the same
+interface (acship.plant.vessels.plant.VesselPlant: its own integrator, the planar eta, nu here).
 
 With the defaults (ideal actuators, the paper's sea) the step is eq. 1's path operation for
 operation: no rotation, no extra force, no current.  ``extra`` holds, where an actuator model runs,
@@ -100,6 +104,7 @@ class ClosedLoop:
         self.plant, self.controller, self.observer = plant, controller, observer
         self.disturbance, self.h, self.bounds = disturbance, h, bounds
         self.actuator, self.sea = actuator, sea
+        self._keep = getattr(plant, "keep", None)
 
     def observe(self, k, eta: torch.Tensor, nu: torch.Tensor):
         """(obs, fields): what the controller sees at step k, and the observer's fields to record."""
@@ -130,6 +135,8 @@ class ClosedLoop:
         alive = alive & ~bad
         self.controller.set_alive(alive)   # from this step on nothing of a diverged ship changes
         a = alive[:, None]
+        if self._keep is not None:         # a plant with a state beyond the planar one (a 6-DOF vessel)
+            self._keep(a)
         return StepOutput(U, info, gamma, gamma_tilde, torch.where(a, eta_n, eta), torch.where(a, nu_n, nu),
                           bad, alive, state, U_app, extra)
 

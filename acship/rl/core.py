@@ -25,6 +25,7 @@ from ..engine.backend import choose_env_backend
 from ..engine.build import DTYPES, build_actuator, build_sea, resolve_device
 from ..engine.metrics import effort_increment, rmse_from_sums, squared_error
 from ..engine.step import ClosedLoop, divergence_bounds
+from ..errors import ConfigError
 from ..estimation.base import TruthObserver
 from ..plant import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
@@ -56,6 +57,9 @@ class ShipBatch:
         'auto', 'eager' or 'fused' in place of the config's ``engine`` (None: the config's)."""
         if batch < 1:
             raise ValueError(f"num_envs: must be >= 1, got {batch}")
+        if cfg.vessel.kind != "cybership2":
+            raise ConfigError(f"vessel.kind: {cfg.vessel.kind!r} runs in simulate, train and sweeps; the Gymnasium "
+                              "envs step CyberShip II (allowed here: 'cybership2')")
         self.cfg, self.opts, self.B = cfg, opts, batch
         self.dtype, self.device = DTYPES[cfg.dtype], resolve_device(cfg.device)
         self.h, self.T = cfg.sim.dt, cfg.steps

@@ -3,8 +3,9 @@ surge-speed controller, as registered parts, batched over ships; see docs/GUIDAN
 
 from .autopilot import HeadingPID, SurgePI
 from .base import AUTOPILOTS, GUIDANCE, SPEED_CONTROLLERS, GuidanceLaw, Part, WaypointPath
+from .heading import FixedHeading
 from .los import ILOS, LOS
 from .pilot import follow_path
 
-__all__ = ["AUTOPILOTS", "GUIDANCE", "SPEED_CONTROLLERS", "GuidanceLaw", "HeadingPID", "ILOS", "LOS", "Part",
-           "SurgePI", "WaypointPath", "follow_path"]
+__all__ = ["AUTOPILOTS", "GUIDANCE", "SPEED_CONTROLLERS", "FixedHeading", "GuidanceLaw", "HeadingPID", "ILOS", "LOS",
+           "Part", "SurgePI", "WaypointPath", "follow_path"]

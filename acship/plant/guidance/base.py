@@ -32,8 +32,9 @@ class Part(ABC):
     #: the config table that holds this part's parameters (for messages)
     table = "guidance.params"
 
-    def __init__(self, params=None, dtype: torch.dtype = torch.float64, device="cpu"):
-        self.params = part_params(type(self), params, self.table, self.table.rsplit('.', 1)[0])
+    def __init__(self, params=None, dtype: torch.dtype = torch.float64, device="cpu", table: str | None = None):
+        table = table or self.table   # the config key messages name (a controller's params nest the tables)
+        self.params = part_params(type(self), params, table, table.rsplit('.', 1)[0])
         self.dtype, self.device = dtype, torch.device(device)
 
     @abstractmethod
