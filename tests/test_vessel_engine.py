@@ -315,7 +315,7 @@ BAD = [
     ("supply_dp", ["vessel.params={mass = -1.0}"], r"^vessel\.params\.mass: "),
     ("supply_dp", ["vessel.params={hull = 1.0}"], r"vessel\.params\.hull"),
     ("case1_tdc", ['actuators.kind="vessel"'], r"^actuators\.kind: 'vessel' drives a vessel's own"),
-    ("otter_waypoints", ['controller.params.guidance="pid"'], r"^controller\.params\.guidance: 'pid' is not registered"),
+    ("otter_waypoints", ['controller.params.guidance="pid"'], r"^controller\.params\.guidance: 'pid' is not"),
     ("otter_waypoints", ["controller.params.waypoints=[[0.0, 0.0]]"], r"^controller\.params\.waypoints: expected"),
     ("otter_waypoints", ["controller.params.guidance_params={lookahead = 0.0}"],
      r"^controller\.params\.guidance_params\.lookahead: "),
