@@ -171,7 +171,8 @@ def test_otter_with_ilos_removes_most_of_the_offset():
 
 
 @pytest.mark.parametrize("make, expect", [
-    (lambda: GUIDANCE.get("lost"), "guidance.kind: 'lost' is not allowed; allowed values: 'los', 'ilos'"),
+    (lambda: GUIDANCE.get("lost"),
+     "guidance.kind: 'lost' is not allowed; allowed values: 'fixed-heading', 'los', 'ilos'"),
     (lambda: GUIDANCE.get("los")({"lookahead": 0.0}), "guidance.params.lookahead: 0.0 is out of range; allowed (0.0"),
     (lambda: GUIDANCE.get("ilos")({"kapa": 1.0}), "unknown key 'guidance.params.kapa' for guidance 'ilos'; allowed"),
     (lambda: AUTOPILOTS.get("pid-pole-placement")({"wn": -1.0}), "guidance.autopilot.params.wn: -1.0 is out of"),

@@ -82,10 +82,11 @@ class SeaConfig:
 class VesselConfig:
     """``[vessel]``: the ship the engine steps (docs/VESSELS.md)."""
 
-    kind: str = opt("cybership2", "The ship (a registered vessel). The closed-loop engine steps CyberShip II, whose "
-                    "parameters are the [plant] section's; a controller that needs full actuation refuses an "
-                    "underactuated vessel (docs/VESSELS.md).", "D1-D3", registry="vessel")
-    params: dict = opt({}, "The vessel's parameters (empty for cybership2: [plant] holds them).", "")
+    kind: str = opt("cybership2", "The ship (a registered vessel): 'cybership2' (the paper's, its parameters the "
+                    "[plant] section's), 'otter' (6 DOF, underactuated) or 'supply' (3-DOF DP model), each stepped "
+                    "by its own integrator; a controller that needs full actuation refuses an underactuated vessel "
+                    "(docs/VESSELS.md).", "D1-D3", registry="vessel")
+    params: dict = opt({}, "The vessel's parameters (its Params; empty for cybership2: [plant] holds them).", "")
 
 
 @dataclass
