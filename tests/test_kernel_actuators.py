@@ -220,12 +220,10 @@ EPISODE_ACTUATORS = {
     "cybership2": ['actuators.kind="cybership2"', "actuators.params={n_rate_max=20.0, delta_rate_deg=30.0}"],
 }
 EPISODE_TOL = 1e-10
-#: CyberShip II's inputs and commands: the rudder angle inverts the lift on its monotone branch,
-#: delta = (L_d - sqrt(L_d^2 - 4 L_dd g)) / (2 L_dd), whose discriminant is 0 at the lift peak where a
-#: saturated rudder sits, so a last-bit difference e upstream (a cos, a matmul's order) becomes about
-#: sqrt(e) in delta there and reaches the applied force and, through D16's 'applied', the demand; the
-#: states and the metrics stay within EPISODE_TOL
-CS2_INPUT_TOL = 1e-8
+#: CyberShip II's inputs and commands: the rudder angle inverts the lift on its monotone branch, whose root has an
+#: infinite slope at the lift peak where a saturated rudder sits; rudder_angle (and the kernel) take the peak angle
+#: itself there (docs/ACTUATORS.md), so a last-bit difference upstream does not become sqrt(eps) in delta
+CS2_INPUT_TOL = 1e-10
 
 
 def _episode(case: str, sets: list, engine: str):

@@ -17,7 +17,7 @@ from __future__ import annotations
 import ctypes
 
 #: the one ABI version; raise it when the meaning of an argument changes without its name changing
-ABI_VERSION = 4
+ABI_VERSION = 5
 
 #: integer parameters (int64): (name, meaning)
 INT_TABLE = (

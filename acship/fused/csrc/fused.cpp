@@ -406,7 +406,7 @@ template <typename T> struct ActParams {
     // T_nu- / T_nn-; 4 T_nn+-, 2 T_nn+-
     T Tnn_p, Tnu_p, Tnn_m, Tnu_m, Tn3, up_slope, lo_slope, four_nn_p, four_nn_m, two_nn_p, two_nn_m;
     // rudder lift L_d+, L_dd+, L_d-, L_dd- and 4 L_dd, 2 L_dd, L_d^2, the lift peaks (delta*, g*) per sign
-    T Ld[2], Ldd[2], four_ldd[2], two_ldd[2], ld_sq[2], d_star[2], g_star[2];
+    T Ld[2], Ldd[2], four_ldd[2], two_ldd[2], g_pk[2], d_star[2], g_star[2], g_snap[2];
     T k_u, c_slip, n_max, n3_max, n_rate_h, delta_max, delta_step, T3_max, Bc[15], pinv[15], rtol, atol;
     bool n_rate_limited;
 };
@@ -587,7 +587,9 @@ template <typename T> inline T cs2_angle(const ActParams<T>& a, T L, T ur) {   /
     T out[2];
     for (int s = 0; s < 2; ++s) {
         const T ga = min_keep_nan(std::fabs(g), a.g_star[s]);
-        const T d = (a.Ld[s] - ssqrt(a.ld_sq[s] - a.four_ldd[s] * ga)) / a.two_ldd[s];
+        // rudder_angle: the discriminant as 4 L_dd (g_pk - |g|), exactly 0 at the lift peak (no a*b + c for a
+        // fused multiply-add to round otherwise), and a lift within PEAK_RTOL of the largest gives delta*
+        const T d = ga >= a.g_snap[s] ? a.d_star[s] : (a.Ld[s] - ssqrt(a.four_ldd[s] * (a.g_pk[s] - ga))) / a.two_ldd[s];
         out[s] = sgn(g) * min_keep_nan(d, a.d_star[s]);
     }
     return ur >= 0 ? out[0] : out[1];
@@ -1276,9 +1278,13 @@ template <typename T> void unpack_actuator(ActParams<T>& a, double h, const doub
     const double dmax = bd[3];
     for (int s = 0; s < 2; ++s) {                 // s = 0: u_rud >= 0 (L+), 1: u_rud < 0 (L-)
         const double Ld = dp[D_CS2_LIFT + 2 * s], Ldd = dp[D_CS2_LIFT + 2 * s + 1];
-        const double d = Ldd > 0 ? std::min(dmax, Ld / (2.0 * Ldd)) : 0.0;
+        const double peak = Ldd > 0 ? Ld / (2.0 * Ldd) : 0.0;
+        const double d = std::min(dmax, peak), g_pk = Ld * Ld / (4.0 * Ldd);
         a.Ld[s] = (T)Ld; a.Ldd[s] = (T)Ldd; a.four_ldd[s] = (T)(4.0 * Ldd); a.two_ldd[s] = (T)(2.0 * Ldd);
-        a.ld_sq[s] = (T)(Ld * Ld); a.d_star[s] = (T)d; a.g_star[s] = (T)(Ld * d - Ldd * d * d);
+        // _lift_peak: at the peak g* is g_pk itself (rudder_angle's root reaches delta* there continuously)
+        const double g_star = peak <= dmax ? g_pk : Ld * d - Ldd * d * d;
+        a.g_pk[s] = (T)g_pk; a.d_star[s] = (T)d; a.g_star[s] = (T)g_star;
+        a.g_snap[s] = (T)(g_star * (1.0 - 1e-14));   // PEAK_RTOL of acship/plant/actuators/cybership2.py
     }
     a.k_u = (T)dp[D_CS2_SLIP]; a.c_slip = (T)dp[D_CS2_SLIP + 1];
     a.n_max = (T)bd[0]; a.n3_max = (T)bd[1];

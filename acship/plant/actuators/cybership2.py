@@ -150,16 +150,30 @@ def rudder_lift(p, delta: torch.Tensor, u_rud: torch.Tensor) -> torch.Tensor:
     return torch.where(u_rud >= 0, pos, neg)
 
 
+#: a rudder lift within this relative distance of the largest is the largest (rudder_angle)
+PEAK_RTOL = 1e-14
+
+
 def _lift_peak(p, positive: bool, delta_max: float) -> tuple[float, float]:
     """(delta*, g*): the angle of largest lift within |delta| <= delta_max, and that lift per |u_rud| u_rud."""
     Ld, Ldd = (p.L_d_p, p.L_dd_p) if positive else (p.L_d_m, p.L_dd_m)
-    d = min(delta_max, Ld / (2.0 * Ldd))
-    return d, Ld * d - Ldd * d * d
+    peak = Ld / (2.0 * Ldd)
+    if peak <= delta_max:   # the peak itself: g* = L_d^2 / (4 L_dd), the value rudder_angle's root reaches there
+        return peak, Ld * Ld / (4.0 * Ldd)
+    return delta_max, Ld * delta_max - Ldd * delta_max * delta_max
 
 
 def rudder_angle(p, L: torch.Tensor, u_rud: torch.Tensor, delta_max: float) -> torch.Tensor:
     """delta on the monotone branch with rudder_lift(delta, u_rud) = L, clipped to the largest lift;
-    u_rud = 0 (no lift possible) -> 0."""
+    u_rud = 0 (no lift possible) -> 0.
+
+    delta = (L_d - sqrt(4 L_dd (g_pk - |g|))) / (2 L_dd) with g_pk = L_d^2 / (4 L_dd) the lift at the peak: the
+    discriminant L_d^2 - 4 L_dd |g| written so that it is exactly 0 there (not the round-off of a difference of
+    two large terms, which a fused multiply-add rounds otherwise).  A lift within PEAK_RTOL of the largest,
+    |g| >= g* (1 - PEAK_RTOL), gives delta* itself: the allocation's box clips a saturated lift to g* u_rud^2,
+    which comes back here as g* give or take an ulp, where the root's slope is infinite (sqrt(eps) in delta);
+    the lift of the angle so taken is within PEAK_RTOL of the root's.  The kernel computes the same operations
+    (acship/fused/csrc/fused.cpp, cs2_angle)."""
     q = u_rud.abs() * u_rud
     safe = torch.where(q == 0, torch.ones_like(q), q)
     g = torch.where(q == 0, torch.zeros_like(q), L / safe)             # lift per unit |u_rud| u_rud
@@ -168,7 +182,9 @@ def rudder_angle(p, L: torch.Tensor, u_rud: torch.Tensor, delta_max: float) -> t
         Ld, Ldd = (p.L_d_p, p.L_dd_p) if positive else (p.L_d_m, p.L_dd_m)
         d_star, g_star = _lift_peak(p, positive, delta_max)
         ga = torch.clamp_max(g.abs(), g_star)
-        d = (Ld - safe_sqrt(Ld * Ld - 4.0 * Ldd * ga)) / (2.0 * Ldd)
+        g_pk = Ld * Ld / (4.0 * Ldd)                      # the lift at the peak (also g* where the peak <= delta_max)
+        d = (Ld - safe_sqrt(4.0 * Ldd * (g_pk - ga))) / (2.0 * Ldd)
+        d = torch.where(ga >= g_star * (1.0 - PEAK_RTOL), torch.full_like(d, d_star), d)   # the largest lift: delta*
         out.append(torch.sign(g) * torch.clamp_max(d, d_star))
     return torch.where(u_rud >= 0, out[0], out[1])
 
