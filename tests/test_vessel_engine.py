@@ -338,3 +338,21 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, prese
     assert not out.exists()
     with pytest.raises(ConfigError):
         load_config(preset_path(preset), sets)
+
+
+def test_otter_preset_follows_the_waypoints():
+    """otter_waypoints: both ships pass the last waypoint; the controller's cross-track metrics equal those
+    recomputed from the recorded y_e; on the last leg, 20 s after reaching it, |y_e| stays below 1 m (ILOS
+    removes the current's offset, tests/test_guidance.py)."""
+    cfg = load_config(preset_path("otter_waypoints"))
+    res = simulate(cfg)
+    a, m = res.arrays, res.per_ship
+    assert (m["waypoints_done"] == 1.0).all()
+    y = a["y_e"][:cfg.steps]                                                     # the control steps' samples
+    assert np.isfinite(y).all()
+    assert np.allclose(m["cross_track_rms"], np.sqrt(np.mean(y ** 2, axis=0)), rtol=1e-12)
+    assert np.allclose(m["cross_track_max"], np.abs(y).max(0), rtol=0, atol=0)
+    last = y.shape[0] - np.argmax(a["leg"][:y.shape[0]] == 3, axis=0)          # steps on the last leg
+    for b in range(y.shape[1]):
+        on_last = y[-(last[b] - 400):, b]                                        # 400 steps = 20 s at h = 0.05
+        assert np.abs(on_last).max() < 1.0

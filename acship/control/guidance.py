@@ -106,6 +106,8 @@ class GuidanceController(Controller):
             part.reset(batch)
         self._started = False
         self.eta_prev = None
+        z = torch.zeros(batch, dtype=dtype, device=device)
+        self._ye_sq, self._ye_max, self._n = z, z.clone(), 0
 
     def body_velocity(self, obs) -> torch.Tensor:
         """nu: (B, 3), measured (``velocity = "measured"``) or from D13's backward difference (D14's start-up)."""
@@ -133,4 +135,16 @@ class GuidanceController(Controller):
         X = self.speed.force(nu[:, 0], self.h)
         tau = torch.stack((X, torch.zeros_like(X), N), -1)
         U = body_to_inertial(psi, tau)
+        with torch.no_grad():                    # the cross-track metrics (read, never differentiated)
+            y = g["y_e"].detach()
+            self._ye_sq, self._ye_max, self._n = self._ye_sq + y * y, torch.maximum(self._ye_max, y.abs()), self._n + 1
         return U, {"psi_d": psi_d, "y_e": g["y_e"], "x_e": g["x_e"], "leg": leg.to(eta.dtype), "tau_guidance": tau}
+
+    def metrics_extra(self) -> dict:
+        """Per-ship (B,) path-following figures for metrics.json: ``cross_track_rms`` and ``cross_track_max``, the
+        RMS and largest |y_e| over the run's control steps (on each step's active leg), and ``waypoints_done``
+        (1.0 for a ship that passed the last waypoint's switching test)."""
+        n = max(self._n, 1)
+        return {"cross_track_rms": (self._ye_sq / n).sqrt().cpu().numpy(),
+                "cross_track_max": self._ye_max.cpu().numpy(),
+                "waypoints_done": self.path.done.to(self._ye_sq.dtype).cpu().numpy()}
