@@ -268,6 +268,7 @@ SCALED = {   # gains for the supply vessel's scale, w_n = 0.1 rad/s, zeta = 1 (d
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", sorted(SCALED))
 def test_model_based_controllers_hold_the_supply_vessel(kind):
     """Each controller with its model from the vessel (acship.plant.vessels.plant.nominal_params) and gains at the
@@ -340,6 +341,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, prese
         load_config(preset_path(preset), sets)
 
 
+@pytest.mark.slow
 def test_otter_preset_follows_the_waypoints():
     """otter_waypoints: both ships pass the last waypoint; the controller's cross-track metrics equal those
     recomputed from the recorded y_e; on the last leg, 20 s after reaching it, |y_e| stays below 1 m (ILOS
