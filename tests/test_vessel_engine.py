@@ -358,3 +358,16 @@ def test_otter_preset_follows_the_waypoints():
     for b in range(y.shape[1]):
         on_last = y[-(last[b] - 400):, b]                                        # 400 steps = 20 s at h = 0.05
         assert np.abs(on_last).max() < 1.0
+
+
+def test_a_diverged_otter_is_frozen_whole():
+    """A ship beyond sim.velocity_bound (here u > 1 m/s) is frozen at its last state: the planar state the runner
+    keeps and the 6-DOF state of the plant stay at the step before it crossed."""
+    cfg = load_config(preset_path("otter_waypoints"), ["sim.duration=8.0", "sim.velocity_bound=1.0", "batch=1"])
+    sim = Simulation(cfg)
+    res = sim.run()
+    k = int(res.arrays["diverged_step"][0])
+    assert 0 < k < cfg.steps
+    eta6, nu6 = sim.plant.full
+    assert np.array_equal(eta6[0, PLANAR].numpy(), res.arrays["eta"][k - 1, 0])
+    assert abs(float(nu6[0, 0])) <= 1.0 and np.isfinite(eta6.numpy()).all()
