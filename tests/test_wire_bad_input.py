@@ -39,9 +39,9 @@ BAD = [
     ("underactuated vessel", ['vessel.kind="otter"'], r"^vessel\.kind: 'otter' is underactuated \(force only in "
      r"surge, yaw.*controller 'tdc' needs a fully actuated vessel; allowed vessel\.kind for it: 'cybership2', "
      r"'supply'"),
-    ("vessel the engine does not step", ['vessel.kind="supply"'],
-     r"^vessel\.kind: 'supply' \(Supply\) is a registered vessel model, but the closed-loop engine steps CyberShip "
-     r"II only; allowed here: 'cybership2'"),
+    ("CyberShip II's actuators on another vessel", ['vessel.kind="supply"', 'actuators.kind="cybership2"'],
+     r"^actuators\.kind: 'cybership2' is CyberShip II's actuator model; allowed for vessel\.kind = 'supply': "
+     r"'ideal', 'limits', 'vessel'"),
     ("vessel params in the engine", ["vessel.params={inertia=\"paper\"}"],
      r"^unknown key 'vessel\.params\.inertia' for vessel 'cybership2' in the engine"),
     ("fused with the qp allocation", ['actuators.kind="cybership2"', 'actuators.params={allocation="qp"}',
