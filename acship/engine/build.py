@@ -124,12 +124,18 @@ def build_parts(cfg, controller: Controller | None = None, observer: Observer | 
                  actuator, build_sea(cfg))
 
 
+def vessel_plant(cfg, dtype, device) -> tuple[Any, ShipParams, VesselPlant]:
+    """(vessel, nominal planar model, plant) of ``cfg.vessel`` where it is not CyberShip II: the registered vessel,
+    ``nominal_params`` of it for a controller's model, and :class:`VesselPlant` stepping it ``cfg.sim.substeps``
+    times per control step (shared by the runner's parts and the Gymnasium envs' batch)."""
+    vessel = build_vessel(cfg.vessel.kind, cfg.vessel.params, dtype, device)
+    return vessel, nominal_params(vessel), VesselPlant(vessel, cfg.sim.substeps)
+
+
 def _vessel_parts(cfg, controller, observer, disturbance, dtype, device) -> Parts:
     """The parts of a run on a vessel other than CyberShip II (acship.plant.vessels.plant): the vessel as the plant,
     its nominal planar model for the controller and observer (``nominal_params``), its actuators."""
-    vessel = build_vessel(cfg.vessel.kind, cfg.vessel.params, dtype, device)
-    params = nominal_params(vessel)
-    plant = VesselPlant(vessel, cfg.sim.substeps)
+    vessel, params, plant = vessel_plant(cfg, dtype, device)
     if controller is None:
         controller = build_controller(cfg, params, cfg.seed)
     if observer is None:

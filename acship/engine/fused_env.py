@@ -26,6 +26,8 @@ ENV_KERNELS = {"float64": "fused_env_step", "float32": "fused_env_step_f32"}
 def env_kernel_supported(cfg, opts) -> tuple[bool, str]:
     """(True, "") when :class:`FusedEnvStep` computes what the vector env's eager step computes for
     ``cfg`` and the env options ``opts``; else (False, why).  Static: it does not build the kernel."""
+    if cfg.vessel.kind != "cybership2":
+        return False, f"vessel.kind = {cfg.vessel.kind!r} runs on the eager engine (the kernel models CyberShip II)"
     if cfg.device != "cpu":
         return False, f"device must be 'cpu', got {cfg.device!r}"
     if cfg.randomise.kind != "none":

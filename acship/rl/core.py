@@ -22,10 +22,9 @@ import torch
 from ..control.base import Observation, Reference
 from ..control.tdc import TDCController
 from ..engine.backend import choose_env_backend
-from ..engine.build import DTYPES, build_actuator, build_sea, resolve_device
+from ..engine.build import DTYPES, build_actuator, build_sea, resolve_device, vessel_plant
 from ..engine.metrics import effort_increment, rmse_from_sums, squared_error
 from ..engine.step import ClosedLoop, divergence_bounds
-from ..errors import ConfigError
 from ..estimation.base import TruthObserver
 from ..plant import CyberShip2, ShipParams
 from ..plant.disturbance import Disturbance
@@ -34,6 +33,7 @@ from ..plant.randomise import randomised, randomised_plant
 from ..plant.sea.base import PerShipSea
 from .obs import input_from_action, observation, residual_gain, stage_cost
 from .options import EnvOptions
+from .vessels import check_env_vessel
 
 __all__ = ["DTYPES", "ShipBatch", "resolve_device"]
 
@@ -57,17 +57,19 @@ class ShipBatch:
         'auto', 'eager' or 'fused' in place of the config's ``engine`` (None: the config's)."""
         if batch < 1:
             raise ValueError(f"num_envs: must be >= 1, got {batch}")
-        if cfg.vessel.kind != "cybership2":
-            raise ConfigError(f"vessel.kind: {cfg.vessel.kind!r} runs in simulate, train and sweeps; the Gymnasium "
-                              "envs step CyberShip II (allowed here: 'cybership2')")
+        check_env_vessel(cfg, opts)
         self.cfg, self.opts, self.B = cfg, opts, batch
         self.dtype, self.device = DTYPES[cfg.dtype], resolve_device(cfg.device)
         self.h, self.T = cfg.sim.dt, cfg.steps
         dt, dev, B = self.dtype, self.device, batch
-        self.params = ShipParams.from_config(cfg.plant, dt, dev)
-        self.plant = CyberShip2(self.params, cfg.disturbance.frame, cfg.sim.substeps)
-        if randomised(cfg):   # per-ship parameters, redrawn at each ship's reset (docs/RANDOMISATION.md)
-            self.plant = randomised_plant(cfg, self.params)
+        vessel = None
+        if cfg.vessel.kind == "cybership2":
+            self.params = ShipParams.from_config(cfg.plant, dt, dev)
+            self.plant = CyberShip2(self.params, cfg.disturbance.frame, cfg.sim.substeps)
+            if randomised(cfg):   # per-ship parameters, redrawn at each ship's reset (docs/RANDOMISATION.md)
+                self.plant = randomised_plant(cfg, self.params)
+        else:   # the runner's vessel plant (3 DOF, its own integrator) and nominal planar model
+            vessel, self.params, self.plant = vessel_plant(cfg, dt, dev)
         t = torch.arange(self.T + 1, dtype=torch.float64) * self.h   # as Simulation.reference
         self.eta_d, self.eta_d_dot, self.eta_d_ddot = (x.to(dev, dt) for x in build_path(cfg.path).evaluate(t))
         c = cfg.controller
@@ -80,7 +82,7 @@ class ShipBatch:
         self.noise = self.dist.stochastic
         self._input = _ActionInput(self)
         # the config's actuators and sea (None: ideal, paper), each ship reset in its own episode
-        self.actuator, sea = build_actuator(cfg), build_sea(cfg)
+        self.actuator, sea = build_actuator(cfg, vessel), build_sea(cfg)
         if self.actuator is not None:
             self.actuator.reset(B, dt, dev)
         self.sea = PerShipSea(sea, B, self.T, self.h, dt, dev) if sea is not None else None
