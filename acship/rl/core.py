@@ -2,7 +2,9 @@
 
 :class:`ShipBatch` holds B ships, each at its own step of its own episode, and steps them
 together in one batched torch call per control step: the project's plant (eq. 1, RK4, D6),
-disturbance (eq. 3, 4, 53; D5, D7-D9), reference paths (D10) and TDC (eq. 17-18, D12-D16).
+disturbance (eq. 3, 4, 53; D5, D7-D9), reference paths (D10) and TDC (eq. 17-18, D12-D16).  On a
+vessel other than CyberShip II (the supply vessel, :mod:`acship.rl.vessels`) the plant is the
+runner's vessel plant (:func:`acship.engine.build.vessel_plant`), stepped on the eager engine.
 The observation, the input map and the cost are :mod:`acship.rl.obs`'s, shared with the
 trained-policy controller.  Per control step, for every ship (docs/RL.md has the symbols and
 the scales)::
