@@ -17,7 +17,8 @@ from ..plant.vessels import VESSELS
 from .options import EnvOptions
 
 #: the vessels the Gymnasium environments step: CyberShip II and the registered fully actuated vessels the
-#: closed-loop engine steps (acship.engine.build.ENGINE_VESSELS)
+#: closed-loop engine steps (acship.engine.build.ENGINE_VESSELS), each of 3 DOF, so that the planar state a ship's
+#: reset sets (acship.rl.core.ShipBatch.reset) is its whole state
 ENV_VESSELS = ("cybership2", "supply")
 
 _DEFAULTS = {f.name: f.default for f in fields(EnvOptions)}
