@@ -25,7 +25,7 @@ _DEFAULTS = {f.name: f.default for f in fields(EnvOptions)}
 
 
 def _sized_options(opts: EnvOptions) -> list[tuple[str, str]]:
-    """(option, unit) of the options sized for CyberShip II that ``opts`` uses."""
+    """(option, what it sizes) of the options sized for CyberShip II that ``opts`` uses."""
     keys = []
     if opts.include_u_tdc:
         keys.append(("scale_force", "the observation scale of u_TDC in N"))
