@@ -111,46 +111,11 @@ def test_optuna_budget_resume_and_tuned_config(tmp_path):
     assert main(["tune", CASE1, "--space", other, "--budget", "6", "--out", str(out), "-q", *sets]) == 2
 
 
-def test_gradient_matches_central_differences(tmp_path):
-    """d cost / d log kp and d log kd of a 1 s episode (2 ships, stochastic disturbance on, float64),
-    backpropagated through plant, RK4, disturbance and TDC, against central differences."""
-    from acship.tuning import load_space
+def _assert_gradient_is_central_differences(sp, d, at: dict) -> None:
+    """The backpropagated d cost / d theta of a 2-ship episode (seed 3) at the gains ``at`` equals central
+    differences (step 1e-6, rel 1e-5) for every tuned parameter, each derivative large enough to check."""
     from acship.tuning.gradient import GainVector, episode_cost
 
-    cfg = _cfg(SHORT)
-    sp = load_space(_space(tmp_path, '[cost]\nrmse_pos_after = 1.0\neffort_all = 1e-3\ntv_all = 1e-2\n' + KP
-                           + '[params."controller.kd[1]"]\nlow = 0.5\nhigh = 8.0\nlog = true\n'), cfg)
-    d = config_to_dict(cfg)
-    g = GainVector(sp, d, {"controller.kp": 2.5, "controller.kd[1]": 1.7})
-    c, res = episode_cost(d, sp, g, seed=3, ships=2)
-    c.backward()
-    assert not res.diverged
-    eps = 1e-6
-    for name, theta in g.theta.items():
-        vals = []
-        for sgn in (1, -1):
-            h = GainVector(sp, d, {"controller.kp": 2.5, "controller.kd[1]": 1.7})
-            with torch.no_grad():
-                h.theta[name] += sgn * eps
-            vals.append(float(episode_cost(d, sp, h, seed=3, ships=2)[0].detach()))
-        fd = (vals[0] - vals[1]) / (2 * eps)
-        assert theta.grad.item() == pytest.approx(fd, rel=1e-5), name
-        assert abs(fd) > 1e-4                                # a derivative that is there to check
-
-
-def test_gradient_of_the_builtin_pid_matches_central_differences(tmp_path):
-    """The built-in PID's gains (its ``gains`` list, GAIN_SLOTS) are tuned by backpropagation: d cost / d log Kp[0]
-    and d cost / d log Kd[2] of a 1 s, 2-ship episode against central differences (float64)."""
-    from acship.tuning import load_space
-    from acship.tuning.gradient import GainVector, episode_cost
-
-    cfg = _cfg([*SHORT, 'controller.kind="pid"'])
-    body = ('[cost]\nrmse_pos_after = 1.0\neffort_all = 1e-3\ntv_all = 1e-2\n'
-            '[params."controller.params.kp[0]"]\nlow = 1.0\nhigh = 500.0\nlog = true\n'
-            '[params."controller.params.kd[2]"]\nlow = 0.5\nhigh = 300.0\nlog = true\n')
-    sp = load_space(_space(tmp_path, body), cfg)
-    d = config_to_dict(cfg)
-    at = {"controller.params.kp[0]": 60.0, "controller.params.kd[2]": 7.0}
     g = GainVector(sp, d, at)
     c, res = episode_cost(d, sp, g, seed=3, ships=2)
     c.backward()
@@ -165,7 +130,32 @@ def test_gradient_of_the_builtin_pid_matches_central_differences(tmp_path):
             vals.append(float(episode_cost(d, sp, h, seed=3, ships=2)[0].detach()))
         fd = (vals[0] - vals[1]) / (2 * eps)
         assert theta.grad.item() == pytest.approx(fd, rel=1e-5), name
-        assert abs(fd) > 1e-4
+        assert abs(fd) > 1e-4                                # a derivative that is there to check
+
+
+def test_gradient_matches_central_differences(tmp_path):
+    """d cost / d log kp and d log kd of a 1 s episode (2 ships, stochastic disturbance on, float64),
+    backpropagated through plant, RK4, disturbance and TDC, against central differences."""
+    from acship.tuning import load_space
+
+    cfg = _cfg(SHORT)
+    sp = load_space(_space(tmp_path, '[cost]\nrmse_pos_after = 1.0\neffort_all = 1e-3\ntv_all = 1e-2\n' + KP
+                           + '[params."controller.kd[1]"]\nlow = 0.5\nhigh = 8.0\nlog = true\n'), cfg)
+    _assert_gradient_is_central_differences(sp, config_to_dict(cfg), {"controller.kp": 2.5, "controller.kd[1]": 1.7})
+
+
+def test_gradient_of_the_builtin_pid_matches_central_differences(tmp_path):
+    """The built-in PID's gains (its ``gains`` list, GAIN_SLOTS) are tuned by backpropagation: d cost / d log Kp[0]
+    and d cost / d log Kd[2] of a 1 s, 2-ship episode against central differences (float64)."""
+    from acship.tuning import load_space
+
+    cfg = _cfg([*SHORT, 'controller.kind="pid"'])
+    body = ('[cost]\nrmse_pos_after = 1.0\neffort_all = 1e-3\ntv_all = 1e-2\n'
+            '[params."controller.params.kp[0]"]\nlow = 1.0\nhigh = 500.0\nlog = true\n'
+            '[params."controller.params.kd[2]"]\nlow = 0.5\nhigh = 300.0\nlog = true\n')
+    sp = load_space(_space(tmp_path, body), cfg)
+    _assert_gradient_is_central_differences(sp, config_to_dict(cfg),
+                                            {"controller.params.kp[0]": 60.0, "controller.params.kd[2]": 7.0})
 
 
 def test_gradient_cost_effort_equals_d31(tmp_path):

@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from ..config.fields import check_field, opt
+from ..config.load import split_table
 from ..errors import ConfigError
 from ..rl.options import EnvOptions, check_table, keys_of, net_arch
 
@@ -102,9 +103,5 @@ def check_horizon(settings: APGSettings, steps: int) -> None:
 
 
 def split_apg_table(raw: dict) -> tuple[dict, dict]:
-    """(run-config part, ``[apg]`` table) of a raw training config."""
-    raw = dict(raw)
-    apg = raw.pop("apg", {})
-    if not isinstance(apg, dict):
-        raise ConfigError(f"apg: expected a table, got {apg!r}")
-    return raw, apg
+    """(run-config part, ``[apg]`` table) of a raw training config (:func:`acship.config.load.split_table`)."""
+    return split_table(raw, "apg")

@@ -33,7 +33,7 @@ from ..control.tdc import TDCController
 from ..errors import ConfigError
 from ..rl import policy as _rl_policy  # noqa: F401  (registers 'policy' first: the registry lists the kinds
 from ..rl.obs import input_from_action, observation, residual_gain  # in one order, whichever is imported first)
-from ..rl.options import ENV_KEYS, EnvOptions
+from ..rl.options import ENV_KEYS, EnvOptions, checkpoint_params
 from .network import MLP, policy_from_state, read_policy_file
 
 PARAM_KEYS = ("checkpoint", *ENV_KEYS)
@@ -42,15 +42,8 @@ PARAM_KEYS = ("checkpoint", *ENV_KEYS)
 def policy_settings(params: dict) -> tuple[Path, dict, EnvOptions]:
     """(checkpoint, its checked state, the env options) from ``controller.params``; the observation
     size the options give must be the one the policy takes."""
-    for name in params:
-        if name not in PARAM_KEYS:
-            raise ConfigError(f"unknown key 'controller.params.{name}' for controller.kind 'apg'; "
-                              f"allowed keys: {', '.join(PARAM_KEYS)}")
-    p = dict(params)
-    ck = p.pop("checkpoint", None)
-    if not isinstance(ck, str) or not ck:
-        raise ConfigError("controller.params.checkpoint: controller.kind 'apg' needs the path of a policy file "
-                          "written by acship apg train, e.g. params = {checkpoint = 'runs/apg/policy.pt'}")
+    ck, p = checkpoint_params(params, "apg", PARAM_KEYS, "a policy file written by acship apg train, e.g. "
+                              "params = {checkpoint = 'runs/apg/policy.pt'}")
     state = read_policy_file(ck)
     env = dict(state["env"])
     env.update(p)

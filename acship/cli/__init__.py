@@ -18,6 +18,7 @@ import traceback
 from ..errors import ConfigError
 from .apg import add_parser as add_apg_parser
 from .rl import add_parser as add_rl_parser
+from .training_flags import quiet as _quiet
 
 CONFIGS = "research/configs"
 
@@ -45,11 +46,6 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 def _examples(*lines: str) -> str:
     return "examples:\n" + "\n".join(f"  {x}" for x in lines)
-
-
-def _quiet(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-q", "--quiet", "--no-progress", dest="no_progress", action="store_true",
-                   help="no progress bars on stderr (default: shown, and only when stderr is a terminal)")
 
 
 def _plugin(p: argparse.ArgumentParser) -> None:
@@ -207,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="csv", help="file format: csv")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: RUN/export)")
     add_rl_parser(sp)
-    add_apg_parser(sp, _sub, _examples, _quiet)
+    add_apg_parser(sp, _sub, _examples)
     from .leaderboard import add_parser as add_leaderboard_parser
     from .tune import add_parser as add_tune_parser
 

@@ -11,11 +11,12 @@ import argparse
 import sys
 
 from ..errors import ConfigError
+from .training_flags import training_flags
 
 CONFIG = "research/apg/apg_case1.toml"
 
 
-def add_parser(sp, sub, examples, quiet) -> None:
+def add_parser(sp, sub, examples) -> None:
     """The ``apg`` sub-command's parser (``train``, ``gradients``)."""
     ex = examples(f"acship apg train {CONFIG} --out runs/apg1",
                   f"acship apg train {CONFIG} --out runs/apg1 --iterations 40 --resume",
@@ -28,15 +29,10 @@ def add_parser(sp, sub, examples, quiet) -> None:
     t.add_argument("config", help=f"training config: a run config with an [apg] table (e.g. {CONFIG})")
     t.add_argument("--out", required=True, metavar="DIR", help="output folder (required)")
     t.add_argument("--iterations", type=int, default=None, help="training episodes (default: apg.iterations)")
-    t.add_argument("--seed", type=int, default=None, help="seed of the networks and the noise (default: the "
-                   "config's seed)")
-    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a key, e.g. --set apg.horizon=100 or --set sim.duration=10 (repeatable; "
-                   "default: none)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint, "
                    "same config (default: refuse a folder that holds a run)")
-    t.add_argument("--force", action="store_true", help="replace a run in --out (default: refuse)")
-    quiet(t)
+    training_flags(t, "the networks and the noise (default: the config's seed)",
+                   "--set apg.horizon=100 or --set sim.duration=10", "replace a run in --out")
     g = s.add_parser("gradients", help="the norm of dCost/dtheta over horizons of H steps from t = 0", epilog=ex,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     g.add_argument("config", help=f"training config (e.g. {CONFIG})")

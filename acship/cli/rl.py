@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from ..config import ConfigError
+from .training_flags import training_flags
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -34,18 +35,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--steps", type=int, default=None, help="environment steps, all ships together "
                    "(default: rl.<algo>.n_timesteps)")
     t.add_argument("--envs", type=int, default=None, help="ships stepped together, B (default: rl.<algo>.n_envs)")
-    t.add_argument("--seed", type=int, default=None, help="seed of the model and of the ships (ship i: seed + i; "
-                   "default: the config's seed)")
     t.add_argument("--out", required=True, help="output folder (required)")
     t.add_argument("--resume", default=None, metavar="CKPT", help="continue from an SB3 checkpoint (.zip) "
                    "(default: start afresh)")
-    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, e.g. --set rl.ppo.n_steps=256 or --set sim.duration=5 "
-                   "(repeatable; default: none)")
-    t.add_argument("--force", action="store_true", help="write into an output folder that holds a run "
-                   "(default: refuse)")
-    t.add_argument("-q", "--quiet", "--no-progress", dest="no_progress", action="store_true",
-                   help="no progress bar on stderr (default: shown, and only when stderr is a terminal)")
+    training_flags(t, "the model and of the ships (ship i: seed + i; default: the config's seed)",
+                   "--set rl.ppo.n_steps=256 or --set sim.duration=5", "write into an output folder that holds a run")
     return p
 
 

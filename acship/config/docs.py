@@ -105,7 +105,7 @@ def params_index() -> list[tuple[str, str, str]]:
             if params is None and dataclasses.is_dataclass(cls) and reg.params_key == "path.params":
                 params = cls                               # a path's own fields are its parameters
             if params is not None and dataclasses.is_dataclass(params):
-                keys = ", ".join(f"`{f.name}`" for f in dataclasses.fields(params))
+                keys = ", ".join(f"`{f.name}`" for f in dataclasses.fields(params)) or "none"
                 out.append((getattr(cls, "table", reg.params_key), name, keys))
     return sorted(out)
 

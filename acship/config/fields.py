@@ -26,20 +26,28 @@ from ..registry import registry
 def opt(default, doc: str, decision: str = "", choices: tuple | None = None,
         lo: float | None = None, hi: float | None = None, lo_open: bool = False,
         length: int | None = None, registry: str | None = None, also: tuple = (), hi_open: bool = False,
-        check=None):
+        check=None, item=None, nonempty: bool = False, required: bool = False):
     """A documented config field: the one field spec of the run config, the ``[rl]`` table, sweep and
     study specs and every part's ``Params``.  ``lo``/``hi`` bound numbers (and every element of a list
     of numbers); ``lo_open`` / ``hi_open`` make a bound strict; ``length`` fixes a list's length (a
     scalar given for it is broadcast); ``registry`` names the registry whose names are the allowed
     values, with ``also`` extra allowed values (such as ``auto``).  A tuple default is a fixed-length
     tuple of numbers.  ``check(path, value, meta) -> value`` checks a value that is not of one plain
-    type (a number or ``'lin_<x>'``); it raises :class:`ConfigError` naming ``path``."""
+    type (a number or ``'lin_<x>'``); it raises :class:`ConfigError` naming ``path``.
+
+    Structure: ``item`` is the type of every element of a list (``dict``: a table, ``float``: a number, a
+    spec dataclass: an array of tables each checked by :func:`build_section`, ``[[cells]]``); ``nonempty``
+    refuses an empty string, list or table; ``required`` makes :func:`build_section` refuse a table that
+    leaves the field out."""
     meta = dict(doc=doc, decision=decision, choices=choices, lo=lo, hi=hi,
                 lo_open=lo_open, length=length, registry=registry, also=tuple(also))
     if hi_open:
         meta["hi_open"] = True
     if check is not None:
         meta["check"] = check
+    for name, value in (("item", item), ("nonempty", nonempty), ("required", required)):
+        if value:
+            meta[name] = value
     if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
         return field(default_factory=lambda d=default: copy.deepcopy(d), metadata=meta)
     return field(default=default, metadata=meta)
@@ -103,9 +111,17 @@ def number(path: str, value, meta, integer: bool = False):
     return _coerce(path, value, int if integer else float, {**meta, "check": None})
 
 
+def _empty(path: str, value, meta) -> None:
+    """A ``nonempty`` field given an empty string, list or table: one line naming ``path``."""
+    if meta.get("nonempty") and isinstance(value, (str, list, dict)) and not value:
+        what = {str: "string", list: "list", dict: "table"}[type(value)]
+        raise ConfigError(f"{path}: expected a non-empty {what}")
+
+
 def _coerce(path: str, value, tp, meta) -> Any:
     if meta.get("check") is not None:
         return meta["check"](path, value, meta)
+    _empty(path, value, meta)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{path}: expected a table, got {type(value).__name__}")
@@ -143,6 +159,8 @@ def _coerce(path: str, value, tp, meta) -> Any:
             raise ConfigError(f"{path}: expected a list, got {value!r}")
         if length is not None and len(value) != length:
             raise ConfigError(f"{path}: expected {length} values, got {len(value)}")
+        if meta.get("item") is not None:    # every element of one declared type (a table, a number, a spec)
+            return [_coerce(f"{path}[{i}]", v, meta["item"], {}) for i, v in enumerate(value)]
         # a list with a fixed length or a range is a list of numbers
         numeric = length is not None or meta.get("lo") is not None or meta.get("hi") is not None
         out = []
@@ -170,14 +188,18 @@ def build_section(cls, data: dict, prefix: str = ""):
     """A config section ``cls`` (a dataclass of :func:`opt` fields) from its raw table ``data``.
 
     ``prefix`` is the section's dotted key (for messages).  An unknown key names itself and the
-    allowed keys; a bad value names ``prefix.field`` and what is allowed (:class:`ConfigError`)."""
+    allowed keys (and ``cls.unknown_hint``, where the class gives one); a ``required`` field left out
+    names itself and its doc; a bad value names ``prefix.field`` and what is allowed (:class:`ConfigError`)."""
     hints = hints_of(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = [k for k in data if k not in fields]
     where = prefix or "top level"
     if unknown:
         raise ConfigError(f"unknown key {'.'.join(filter(None, [prefix, unknown[0]]))!r} in {where}; "
-                          f"allowed keys: {', '.join(fields)}")
+                          f"allowed keys: {', '.join(fields)}{getattr(cls, 'unknown_hint', '')}")
+    for name, f in fields.items():
+        if f.metadata.get("required") and name not in data:
+            raise ConfigError(f"{'.'.join(filter(None, [prefix, name]))}: required ({f.metadata['doc'].rstrip('.')})")
     out = {}
     for name, value in data.items():
         path = f"{prefix}.{name}" if prefix else name

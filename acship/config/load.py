@@ -203,6 +203,17 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
     return data
 
 
+def split_table(raw: dict, name: str) -> tuple[dict, dict]:
+    """(run-config part, the ``[name]`` table) of a raw training config: a training command's own table
+    (``[rl]``, ``[apg]``) is taken off before the run config is validated; a ``name`` that is not a table
+    is a one-line :class:`ConfigError`."""
+    raw = dict(raw)
+    table = raw.pop(name, {})
+    if not isinstance(table, dict):
+        raise ConfigError(f"{name}: expected a table, got {table!r}")
+    return raw, table
+
+
 def merge(a: dict, b: dict) -> dict:
     """``b`` merged over ``a`` table by table (``params`` and ``damping_coefficients`` replaced whole, plugins kept)."""
     out = copy.deepcopy(a)

@@ -47,6 +47,8 @@ class DisturbanceConfig:
 
     frame: str = opt("paper-eq1", "How Gamma enters the plant (a registered disturbance frame).", "D5",
                      registry="disturbance_frame")
+    frame_params: dict = opt({}, "The frame's own parameters (its Params, checked key by key at load); the built-in "
+                             "frames take none.", "D5")
     deterministic_windows: list = opt([], "[[t0, t1], ...] windows (s) where eq. 53 is on.", "D7, D8")
     stochastic_windows: list = opt([], "[[t0, t1], ...] windows (s) of the Wiener part.", "D8")
     stochastic_delta: list = opt([], "[[Du, Dv, Dr], ...]: Delta in each stochastic window.", "D8, D9")
@@ -152,8 +154,8 @@ class LearnerConfig:
                           "(a free check there; on CUDA it would sync), 'never' runs the full budget.",
                           "", choices=("auto", "always", "never"))
     params: dict = opt({}, "The learner parts' own typed parameters, one table per part named by its key "
-                       "(rule, critic_target, critic_step, actor_step), each checked against that part's Params; "
-                       "the built-in parts take none.", "D23, D25")
+                       "(rule, critic_target, critic_step, actor_step, implementation), each checked against that "
+                       "part's Params; the built-in parts take none.", "D23, D25")
 
 
 @dataclass

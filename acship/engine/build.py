@@ -105,7 +105,7 @@ def build_parts(cfg, controller: Controller | None = None, observer: Observer | 
     dtype = DTYPES[cfg.dtype]
     device = resolve_device(cfg.device)
     params = ShipParams.from_config(cfg.plant, dtype, device)
-    plant = CyberShip2(params, cfg.disturbance.frame, cfg.sim.substeps)
+    plant = CyberShip2(params, cfg.disturbance, cfg.sim.substeps)
     actuator = build_actuator(cfg)
     if randomised(cfg):   # per-ship parameters, drawn as each episode starts (docs/RANDOMISATION.md)
         plant = randomised_plant(cfg, params, actuator)

@@ -44,15 +44,17 @@ class DiscreteShipModel:
     """f(x, U, w) of one control step (D6), batched over ships; float64 throughout.
 
     ``params``: ShipParams (rebuilt in float64 if given in float32); ``frame``:
-    the D5 frame of Gamma; ``h``, ``substeps`` as the plant's; ``bias``: augment.
+    the D5 frame of Gamma (a name or the ``[disturbance]`` section,
+    :func:`acship.plant.frames.build_frame`); ``h``, ``substeps`` as the plant's; ``bias``: augment.
     """
 
-    def __init__(self, params: ShipParams, frame: str, h: float, substeps: int = 1, bias: bool = False):
+    def __init__(self, params: ShipParams, frame, h: float, substeps: int = 1, bias: bool = False):
         if params.M.dtype != torch.float64:
             params = ShipParams(params.M.double(), params.Minv.double(), params.damping.double())
-        self.params, self.frame, self.h, self.substeps, self.bias = params, frame, float(h), substeps, bias
+        self.params, self.h, self.substeps, self.bias = params, float(h), substeps, bias
         self.n = 9 if bias else 6
         self.plant = CyberShip2(params, frame, substeps)
+        self.frame = self.plant.frame   # the frame's registered name
 
     def step(self, x: torch.Tensor, U: torch.Tensor, w: torch.Tensor | None = None) -> torch.Tensor:
         """x_{k+1}: (B, n) from x_k: (B, n), U_k: (B, 3) and the held noise w_k: (B, 3) (default 0)."""

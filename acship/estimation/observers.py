@@ -208,5 +208,5 @@ class EKFEstimator(Estimator):
         else:
             meas = sigma
         believed = ShipParams.from_config(ec.model, torch.float64, dev)
-        model = DiscreteShipModel(believed, cfg.disturbance.frame, cfg.sim.dt, cfg.sim.substeps, ec.bias)
+        model = DiscreteShipModel(believed, cfg.disturbance, cfg.sim.dt, cfg.sim.substeps, ec.bias)
         return EKFObserver(sensors, model, ec.backend, meas, ec)

@@ -36,6 +36,8 @@ diverged ship takes no critic or actor step, and its stored c(t - h), J(t - h) s
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from .hdp import Q_DIM, HDPLearner
@@ -69,6 +71,10 @@ class FastHDPLearner(HDPLearner):
     implementation = "fast"
     speed_rank = 10
     honours_alive = True  # a dead ship takes no step here: the controller need not restore its weights
+
+    @dataclass(frozen=True)
+    class Params:
+        """The closed-form implementation's settings (``controller.learner.params.implementation``): none."""
 
     @classmethod
     def supports(cls, lc, device="cpu") -> tuple[bool, str]:

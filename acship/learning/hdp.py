@@ -12,9 +12,11 @@ B per-ship gradients.  Each ship stops its inner loop on its own tolerance
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
-from .implementations import register_learner
+from .implementations import implementation_params, register_learner
 from .networks import BatchedMLP
 from .optim import D28Schedule, PerShipOptimizer, ShipMask, add_renorm_hook
 from .rules import CRITIC_TARGETS, LAYER_RULES, STEP_RULES, learner_part_params, with_params
@@ -43,6 +45,10 @@ class HDPLearner:
     speed_rank = 0
     honours_alive = True  # a dead ship (self.alive False) is masked out of every inner loop (hooks, step)
 
+    @dataclass(frozen=True)
+    class Params:
+        """The generic implementation's settings (``controller.learner.params.implementation``): none."""
+
     @classmethod
     def supports(cls, lc, device="cpu") -> tuple[bool, str]:
         """Always (True, ''): autograd covers every registered rule, target and step."""
@@ -53,6 +59,8 @@ class HDPLearner:
         self.dtype, self.device = dtype, torch.device(device)
         self.actor, self.critic = initial_networks(lc, batch, seed, dtype, self.device)
         own = learner_part_params(lc)   # each part's Params from controller.learner.params (None: it has none)
+        #: this implementation's own Params (controller.learner.params.implementation)
+        self.implementation_params = implementation_params(lc, self.kind)
         rule = with_params(LAYER_RULES.get(lc.rule)(), own["rule"])
         self.actor_params = rule.apply(self.actor)
         self.critic_params = rule.apply(self.critic)

@@ -3,16 +3,20 @@ beside it (the closed-form ``fast`` path), each saying which rules it supports.
 
 ``controller.learner.implementation = "auto"`` takes the registered implementation with the
 highest ``speed_rank`` that supports the config's rule (and device); a named one must support
-it, which :func:`_check_implementation` checks at config load.
+it, which :func:`_check_implementation` checks at config load.  An implementation's settings, if any,
+are its ``Params`` dataclass, read from ``controller.learner.params.implementation`` by the one parser
+(:func:`acship.config.fields.entry_params`) and checked at load; the built-in ones take none.
 """
 
 from __future__ import annotations
 
 from ..config.checks import register_check
+from ..config.fields import entry_params
 from ..errors import ConfigError
 from ..registry import Registry
 
-LEARNERS = Registry("learner_implementation", "controller.learner.implementation")
+LEARNERS = Registry("learner_implementation", "controller.learner.implementation",
+                    params="controller.learner.params.implementation", what="learner implementation")
 
 
 def register_learner(name: str, *, replace: bool = False):
@@ -32,6 +36,13 @@ def choose_implementation(lc, device="cpu") -> str:
     raise ConfigError("controller.learner.implementation: no registered implementation supports this rule")
 
 
+def implementation_params(lc, name: str | None = None, device="cpu"):
+    """The ``Params`` of implementation ``name`` (default: the one ``lc`` gets on ``device``) from
+    ``controller.learner.params.implementation``, each key checked (one-line ConfigError naming it)."""
+    name = name or choose_implementation(lc, device)
+    return entry_params(LEARNERS, name, (lc.params or {}).get("implementation"))
+
+
 def build_learner(lc, batch, seed, dtype, device):
     """The learner for ``controller.learner`` (B ships' actors and critics, per-ship weights)."""
     cls = LEARNERS.get(choose_implementation(lc, getattr(device, "type", str(device))))
@@ -41,6 +52,7 @@ def build_learner(lc, batch, seed, dtype, device):
 @register_check("learner_implementation")
 def _check_implementation(cfg) -> None:
     lc = cfg.controller.learner
+    implementation_params(lc, device=cfg.device)
     if lc.implementation == "auto":
         return
     ok, why = LEARNERS.get(lc.implementation).supports(lc, cfg.device)

@@ -193,14 +193,18 @@ LEARNER_PARTS = {"rule": LAYER_RULES, "critic_target": CRITIC_TARGETS, "critic_s
                  "actor_step": STEP_RULES}
 
 
+#: the learner implementation's own table (read by :func:`acship.learning.implementations.implementation_params`)
+IMPLEMENTATION_TABLE = "implementation"
+
+
 def learner_part_params(lc) -> dict:
     """{learner key: the named part's parsed ``Params`` (None when it declares none)} from
     ``controller.learner.params``, one table per part, each key checked (one-line ConfigError)."""
     tables = lc.params or {}
     for key in tables:
-        if key not in LEARNER_PARTS:
+        if key not in LEARNER_PARTS and key != IMPLEMENTATION_TABLE:
             raise ConfigError(f"unknown key 'controller.learner.params.{key}'; allowed keys: "
-                              + ", ".join(LEARNER_PARTS))
+                              + ", ".join([*LEARNER_PARTS, IMPLEMENTATION_TABLE]))
     return {key: entry_params(reg, getattr(lc, key), tables.get(key), f"controller.learner.params.{key}")
             for key, reg in LEARNER_PARTS.items()}
 

@@ -12,10 +12,10 @@
 from . import actuators, guidance, randomise, sea, vessels  # noqa: F401  (their registries)
 from .cybership2 import CyberShip2, ShipParams, derivative, rk4_step
 from .disturbance import Disturbance
-from .frames import FRAMES, DisturbanceFrame
+from .frames import FRAMES, DisturbanceFrame, build_frame
 from .gnc import body_to_inertial, inertial_to_body, rotation, ssa, wrap_angle
 from .paths import PATHS, Path, build_path, register_path
 
 __all__ = ["CyberShip2", "Disturbance", "DisturbanceFrame", "FRAMES", "PATHS", "Path", "ShipParams",
-           "body_to_inertial", "build_path", "derivative", "inertial_to_body", "register_path", "rk4_step",
-           "rotation", "ssa", "wrap_angle"]
+           "body_to_inertial", "build_frame", "build_path", "derivative", "inertial_to_body", "register_path",
+           "rk4_step", "rotation", "ssa", "wrap_angle"]

@@ -26,7 +26,7 @@ import torch
 
 from ..config.checks import register_check
 from ..errors import ConfigError
-from .frames import FRAMES
+from .frames import build_frame
 from .gnc import rotation
 
 # D1: inertia presets.
@@ -134,7 +134,7 @@ def derivative_reference(params: ShipParams, frame: str, eta, nu, U, gamma):
     """(eta_dot, nu_dot) written as eq. 1 reads, with explicit matrices (for tests)."""
     psi = eta[..., 2]
     R = rotation(psi)
-    tau = (R.transpose(-1, -2) @ U[..., None])[..., 0] + FRAMES.get(frame)().env_force(params.M, psi, gamma)
+    tau = (R.transpose(-1, -2) @ U[..., None])[..., 0] + build_frame(frame).env_force(params.M, psi, gamma)
     Cn = (coriolis(params.M, nu) @ nu[..., None])[..., 0]
     Dn = (damping_matrix(params.damping, nu) @ nu[..., None])[..., 0]
     nu_dot = torch.linalg.solve(params.M, (tau - Cn - Dn)[..., None])[..., 0]
@@ -144,7 +144,7 @@ def derivative_reference(params: ShipParams, frame: str, eta, nu, U, gamma):
 class _Fast:
     """Python-float copies of the parameters, so the hot path multiplies by scalars."""
 
-    def __init__(self, params: ShipParams, frame: str):
+    def __init__(self, params: ShipParams, frame):
         M, D = params.M.double().cpu(), params.damping.double().cpu()
         self.m11, self.m22, self.m23 = float(M[0, 0]), float(M[1, 1]), float(M[1, 2])
         self.d11 = [float(x) for x in D[0]]
@@ -154,7 +154,7 @@ class _Fast:
         self.Minv_T = params.Minv.T.contiguous()
         self.M_T = params.M.T.contiguous()
         self.M, self.D = params.M, params.damping
-        self.frame = FRAMES.get(frame)()
+        self.frame = build_frame(frame)
 
 
 def _derivative_fast(f: _Fast, eta, nu, U, gamma):
@@ -247,13 +247,15 @@ def _rk4(f: _Fast, eta, nu, U, gamma, h: float, substeps: int):
 
 
 class CyberShip2:
-    """Stateful shell over :func:`rk4_step` for the runner."""
+    """Stateful shell over :func:`rk4_step` for the runner.  ``frame``: the D5 frame, a registered name, the
+    ``[disturbance]`` section (its ``frame`` and ``frame_params``) or a built frame
+    (:func:`acship.plant.frames.build_frame`); ``self.frame`` is its registered name."""
 
-    def __init__(self, params: ShipParams, frame: str = "paper-eq1", substeps: int = 1):
-        FRAMES.get(frame)  # a ConfigError naming disturbance.frame and the registered frames
+    def __init__(self, params: ShipParams, frame="paper-eq1", substeps: int = 1):
+        frame = build_frame(frame)  # a ConfigError naming disturbance.frame and the registered frames
         if substeps < 1:
             raise ValueError(f"sim.substeps: must be >= 1, got {substeps}")
-        self.params, self.frame, self.substeps = params, frame, substeps
+        self.params, self.frame, self.substeps = params, frame.kind, substeps
         self._fast = _Fast(params, frame)
 
     def step(self, eta, nu, U, gamma, h, tau_body=None, current=None):

@@ -61,7 +61,7 @@ class ShipBatch:
         self.h, self.T = cfg.sim.dt, cfg.steps
         dt, dev, B = self.dtype, self.device, batch
         self.params = ShipParams.from_config(cfg.plant, dt, dev)
-        self.plant = CyberShip2(self.params, cfg.disturbance.frame, cfg.sim.substeps)
+        self.plant = CyberShip2(self.params, cfg.disturbance, cfg.sim.substeps)
         if randomised(cfg):   # per-ship parameters, redrawn at each ship's reset (docs/RANDOMISATION.md)
             self.plant = randomised_plant(cfg, self.params)
         t = torch.arange(self.T + 1, dtype=torch.float64) * self.h   # as Simulation.reference

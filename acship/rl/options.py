@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, fields
 from ..config import ConfigError
 from ..config.docs import rows_markdown, spec_rows
 from ..config.fields import build_section, check_field, hints_of, number, opt, plain_type
+from ..config.load import split_table
 
 
 # --------------------------------------------------------------------------- values of more than one type
@@ -353,13 +354,24 @@ def parse_rl(raw: dict | None, algo: str | None = None, mode: str | None = None,
                       hyper, tables)
 
 
+def checkpoint_params(params: dict, kind: str, keys, needs: str) -> tuple[str, dict]:
+    """(checkpoint path, the other keys) of a trained-policy controller's ``controller.params`` (kind
+    ``policy``, ``apg``): every key one of ``keys``, ``checkpoint`` a non-empty path; ``needs`` says what the
+    path names, with an example (one-line :class:`ConfigError` naming the key otherwise)."""
+    for name in params:
+        if name not in keys:
+            raise ConfigError(f"unknown key 'controller.params.{name}' for controller.kind {kind!r}; "
+                              f"allowed keys: {', '.join(keys)}")
+    rest = dict(params)
+    ck = rest.pop("checkpoint", None)
+    if not isinstance(ck, str) or not ck:
+        raise ConfigError(f"controller.params.checkpoint: controller.kind {kind!r} needs the path of {needs}")
+    return ck, rest
+
+
 def split_rl_table(raw: dict) -> tuple[dict, dict]:
-    """(run-config part, `[rl]` table) of a raw learning config."""
-    raw = dict(raw)
-    rl = raw.pop("rl", {})
-    if not isinstance(rl, dict):
-        raise ConfigError(f"rl: expected a table, got {rl!r}")
-    return raw, rl
+    """(run-config part, `[rl]` table) of a raw learning config (:func:`acship.config.load.split_table`)."""
+    return split_table(raw, "rl")
 
 
 def keys_markdown() -> str:

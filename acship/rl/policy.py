@@ -33,7 +33,7 @@ from ..control.tdc import TDCController
 from .actor import BatchInvariantActor
 from .configs import saved_rl_table
 from .obs import input_from_action, observation, residual_gain
-from .options import ALGOS, ENV_KEYS, EnvOptions
+from .options import ALGOS, ENV_KEYS, EnvOptions, checkpoint_params
 
 PARAM_KEYS = ("checkpoint", "algo", "run_config", *ENV_KEYS)
 _CACHE: dict = {}
@@ -68,15 +68,8 @@ def load_actor(checkpoint: str | Path, algo: str) -> BatchInvariantActor:
 
 def policy_settings(params: dict) -> tuple[Path, str, EnvOptions]:
     """(checkpoint, algo, env options) from ``controller.params``, checked."""
-    for name in params:
-        if name not in PARAM_KEYS:
-            raise ConfigError(f"unknown key 'controller.params.{name}' for controller.kind 'policy'; "
-                              f"allowed keys: {', '.join(PARAM_KEYS)}")
-    p = dict(params)
-    ck = p.pop("checkpoint", None)
-    if not isinstance(ck, str) or not ck:
-        raise ConfigError("controller.params.checkpoint: controller.kind 'policy' needs the path of an SB3 "
-                          "checkpoint (.zip), e.g. params = {checkpoint = 'runs/rl/model_final.zip'}")
+    ck, p = checkpoint_params(params, "policy", PARAM_KEYS, "an SB3 checkpoint (.zip), e.g. params = "
+                              "{checkpoint = 'runs/rl/model_final.zip'}")
     checkpoint = Path(ck)
     if not checkpoint.is_file():
         raise ConfigError(f"controller.params.checkpoint: {ck!r} does not exist")

@@ -13,16 +13,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..config import ConfigError, RunConfig, load_raw
+from ..config.fields import check_field
 from ..config.load import read_toml
 from ..config.plugins import load_plugins, resolve_plugin
 from ..logs import Ticker
-from .spec_file import DEFAULT_METRICS, SWEEP_KEYS, SweepFile, integer_key  # noqa: F401
+from .spec_file import DEFAULT_METRICS, SWEEP_KEYS, SweepFile, grid_axes, integer_key  # noqa: F401
+from .spec_file import flatten as _flatten
+from .spec_file import is_number as _is_number
 from .sweep_plotspec import PLOT_KEYS, PLOT_KINDS, check_plot_spec  # noqa: F401
 
-BASELINE_KEYS = ("match", "by")
 WALL_TIME = "wall_time_s"   # a pseudo-metric: the cell's wall time (one value, no interval)
-CELL_KEYS = ("label", "set", "grid")
-AXIS_KEYS = ("values", "key", "times", "set")
 
 RESULT_STATS = ("mean", "std", "ci_low", "ci_high", "n", "ships", "diverged", "status", "error", "wall_time")
 DONE = "done.json"
@@ -65,66 +65,6 @@ class Sweep:
     baseline: dict | None = None    # {"match": {column: value}, "by": [column, ...]}
 
 
-def _flatten(d: dict, prefix: str = "", stop=lambda v: False) -> dict:
-    """Nested tables -> dotted keys (``{a = {b = 1}}`` and ``"a.b" = 1`` both give ``a.b``)."""
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}.{k}" if prefix else str(k)
-        if isinstance(v, dict) and v and not stop(v):   # an empty table is a value ({} clears a table)
-            out.update(_flatten(v, key, stop))
-        else:
-            out[key] = v
-    return out
-
-
-def _is_axis_table(v) -> bool:
-    return isinstance(v, dict) and "values" in v
-
-
-def _axes_from_grid(grid: dict, where: str) -> list[tuple[str, list[dict], list]]:
-    """A grid table -> [(column, [overrides per value], [value per value])]."""
-    if not isinstance(grid, dict):
-        raise ConfigError(f"{where}: expected a table of config keys and lists of values")
-    axes = []
-    for col, spec in _flatten(grid, stop=_is_axis_table).items():
-        if _is_axis_table(spec):
-            unknown = [k for k in spec if k not in AXIS_KEYS]
-            if unknown:
-                raise ConfigError(f"{where}.{col}: unknown key {unknown[0]!r}; allowed keys: "
-                                  + ", ".join(AXIS_KEYS))
-            values = spec["values"]
-            if not isinstance(values, list) or not values:
-                raise ConfigError(f"{where}.{col}.values: expected a non-empty list")
-            if "set" in spec:
-                sets = spec["set"]
-                if not isinstance(sets, list) or len(sets) != len(values) or not all(
-                        isinstance(s, dict) for s in sets):
-                    raise ConfigError(f"{where}.{col}.set: expected one table of overrides per value "
-                                      f"({len(values)})")
-                if "times" in spec or "key" in spec:
-                    raise ConfigError(f"{where}.{col}: 'set' cannot be combined with 'key' or 'times'")
-                ovs = [_flatten(s) for s in sets]
-            else:
-                key = spec.get("key", col)
-                if not isinstance(key, str):
-                    raise ConfigError(f"{where}.{col}.key: expected a dotted config key")
-                times = spec.get("times")
-                if times is not None:
-                    if not isinstance(times, list) or not all(_is_number(t) for t in times):
-                        raise ConfigError(f"{where}.{col}.times: expected a list of numbers")
-                    if not all(_is_number(v) for v in values):
-                        raise ConfigError(f"{where}.{col}.values: 'times' needs numbers")
-                    ovs = [{key: [float(v) * float(t) for t in times]} for v in values]
-                else:
-                    ovs = [{key: v} for v in values]
-            axes.append((col, ovs, list(values)))
-        else:
-            if not isinstance(spec, list) or not spec:
-                raise ConfigError(f"{where}.{col}: expected a non-empty list of values, got {spec!r}")
-            axes.append((col, [{col: v} for v in spec], list(spec)))
-    return axes
-
-
 def _product(axes) -> list[tuple[dict, dict]]:
     """Cartesian product of axes (first axis slowest) -> [(overrides, axis values)]."""
     if not axes:
@@ -137,10 +77,6 @@ def _product(axes) -> list[tuple[dict, dict]]:
             vals[col] = values[i]
         out.append((ov, vals))
     return out
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 def set_dotted(data: dict, key: str, value) -> None:
@@ -207,13 +143,19 @@ def _fmt_value(v) -> str:
 MAX_CELLS = 10_000   #: the most cells a sweep may have unless --max-cells allows more
 
 
-def _count_cells(grid_axes, cells_spec) -> tuple[int, str]:
-    """(cells, how they multiply) of a sweep, from the axes' lengths, before any cell is built."""
-    g, n_grid = [len(a[1]) for a in grid_axes], math.prod(len(a[1]) for a in grid_axes)
-    if cells_spec is None:
+def _cell_axes(cell) -> list:
+    """A checked cell's own grid axes (its ``grid`` as :func:`~acship.sweeps.spec_file.grid_axes` gives them;
+    the default, no grid, is the empty table)."""
+    return cell.grid or []
+
+
+def _count_cells(axes, cells) -> tuple[int, str]:
+    """(cells, how they multiply) of a sweep, from the axes' lengths, before any cell is built; ``cells``:
+    the checked :class:`~acship.sweeps.spec_file.CellSpec` entries, or None."""
+    g, n_grid = [len(a[1]) for a in axes], math.prod(len(a[1]) for a in axes)
+    if cells is None:
         return n_grid, " x ".join(map(str, g)) or "1"
-    own = sum(math.prod(len(a[1]) for a in _axes_from_grid(c.get("grid", {}), f"cells[{i}].grid"))
-              for i, c in enumerate(cells_spec) if isinstance(c, dict))
+    own = sum(math.prod(len(a[1]) for a in _cell_axes(c)) for c in cells)
     return own * n_grid, f"{own} cell(s) x {' x '.join(map(str, g)) or '1'}"
 
 
@@ -250,38 +192,25 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
     for i, p in enumerate(plots):
         check_plot_spec(p, f"plots[{i}]")
 
-    grid_axes = _axes_from_grid(data.get("grid", {}), "grid")
-    cells_spec = data.get("cells")
-    n_cells, how = _count_cells(grid_axes, cells_spec if isinstance(cells_spec, list) else None)
+    axes = check_field(SweepFile, "grid", "grid", data.get("grid", {}))
+    cells_spec = check_field(SweepFile, "cells", "cells", data["cells"]) if "cells" in data else None
+    n_cells, how = _count_cells(axes, cells_spec)
     if n_cells > max_cells:
         raise ConfigError(f"grid: the sweep has {n_cells} cells ({how}); allowed: at most {max_cells} "
                           f"unless --max-cells allows more (e.g. --max-cells {n_cells})")
     ticker = Ticker("building the plan", on=progress)
     combos: list[tuple[str, dict, dict]] = []   # (label, overrides, axis values)
     if cells_spec is None:
-        combos = [("", ov, vals) for ov, vals in _product(grid_axes)]
+        combos = [("", ov, vals) for ov, vals in _product(axes)]
     else:
-        if not isinstance(cells_spec, list) or not cells_spec or not all(isinstance(c, dict) for c in cells_spec):
-            raise ConfigError("cells: expected a non-empty array of tables ([[cells]])")
-        for i, c in enumerate(cells_spec):
-            unknown = [k for k in c if k not in CELL_KEYS]
-            if unknown:
-                raise ConfigError(f"cells[{i}]: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(CELL_KEYS)
-                                  + " (put config overrides under 'set')")
-            label = c.get("label", f"cell{i}")
-            if not isinstance(label, str) or not label:
-                raise ConfigError(f"cells[{i}].label: expected a non-empty string")
-            own = c.get("set", {})
-            if not isinstance(own, dict):
-                raise ConfigError(f"cells[{i}].set: expected a table of config overrides")
-            own = _flatten(own)
-            own_axes = _axes_from_grid(c.get("grid", {}), f"cells[{i}].grid")
-            for ov, vals in _product(own_axes + grid_axes):
-                combos.append((label, {**own, **ov}, {**{k: v for k, v in own.items()}, **vals}))
+        cell_labels = [c.label or f"cell{i}" for i, c in enumerate(cells_spec)]
+        for label, c in zip(cell_labels, cells_spec):
+            own = _flatten(c.set)
+            for ov, vals in _product(_cell_axes(c) + axes):
+                combos.append((label, {**own, **ov}, {**own, **vals}))
+        if len(set(cell_labels)) != len(cell_labels):
+            raise ConfigError("cells: every cell needs its own label")
     labels = [lb for lb, _, _ in combos if lb]
-    if cells_spec is not None and len(set(c.get("label", f"cell{i}") for i, c in enumerate(cells_spec))) \
-            != len(cells_spec):
-        raise ConfigError("cells: every cell needs its own label")
 
     base_default = data["base"]
     if not isinstance(base_default, str):
@@ -342,18 +271,13 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, ships: int 
 
 
 def _check_baseline(spec, columns: list[str]) -> dict | None:
+    """``[baseline]`` checked against :class:`~acship.sweeps.spec_file.BaselineSpec`, each column one of
+    the sweep's result ``columns``; None where the file has none."""
     if spec is None:
         return None
-    if not isinstance(spec, dict) or not isinstance(spec.get("match"), dict) or not spec["match"]:
-        raise ConfigError("baseline: expected a table with 'match' = {column = value, ...} naming the "
-                          "baseline cell(s), and optionally 'by' = [columns that must agree]")
-    unknown = [k for k in spec if k not in BASELINE_KEYS]
-    if unknown:
-        raise ConfigError(f"baseline: unknown key {unknown[0]!r}; allowed keys: " + ", ".join(BASELINE_KEYS))
-    match = _flatten(spec["match"])
-    by = spec.get("by", [k for k in columns if k not in match])
-    if not isinstance(by, list) or not all(isinstance(k, str) for k in by):
-        raise ConfigError("baseline.by: expected a list of result columns")
+    spec = check_field(SweepFile, "baseline", "baseline", spec)
+    match = _flatten(spec.match)
+    by = spec.by if spec.by is not None else [k for k in columns if k not in match]
     for k in list(match) + by:
         if k not in columns:
             raise ConfigError(f"baseline: {k!r} is not a result column of this sweep; columns: "

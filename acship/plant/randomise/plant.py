@@ -7,7 +7,7 @@ import numpy as np
 import torch
 
 from ..cybership2 import ShipParams
-from ..frames import FRAMES
+from ..frames import build_frame
 from .draws import DRAW_COLUMNS, Randomiser, build_randomiser, draw_uniforms, ship_inertia, split_inertia
 
 
@@ -54,13 +54,13 @@ class RandomisedCyberShip2:
     ``factors`` holds the current ships' :class:`ShipFactors`; ``time_constant_scale``: (B, 3) the lag factors.
     """
 
-    def __init__(self, nominal: ShipParams, randomiser: Randomiser, frame: str = "paper-eq1", substeps: int = 1,
+    def __init__(self, nominal: ShipParams, randomiser: Randomiser, frame="paper-eq1", substeps: int = 1,
                  inertia_scale: float = 1.0):
-        FRAMES.get(frame)
+        frame = build_frame(frame)
         if substeps < 1:
             raise ValueError(f"sim.substeps: must be >= 1, got {substeps}")
         self.nominal, self.randomiser, self.substeps = nominal, randomiser, substeps
-        self.frame_name, self.frame = frame, FRAMES.get(frame)()
+        self.frame_name, self.frame = frame.kind, frame
         self.dtype, self.device = nominal.M.dtype, nominal.M.device
         self.M_RB, self.M_A = split_inertia(nominal.M, inertia_scale)
         self.D0 = nominal.damping.double().cpu()
@@ -171,7 +171,7 @@ def randomised_plant(cfg, params: ShipParams, actuator=None) -> RandomisedCyberS
     """The randomised plant of ``cfg`` around the nominal ``params`` (``ShipParams.from_config(cfg.plant)``);
     a ``limits`` ``actuator`` of the run gets the ships' lag time constants
     (:meth:`~RandomisedCyberShip2.attach_actuator`)."""
-    plant = RandomisedCyberShip2(params, build_randomiser(cfg.randomise), cfg.disturbance.frame, cfg.sim.substeps,
+    plant = RandomisedCyberShip2(params, build_randomiser(cfg.randomise), cfg.disturbance, cfg.sim.substeps,
                                  cfg.plant.inertia_scale)
     if actuator is not None:
         plant.attach_actuator(actuator)

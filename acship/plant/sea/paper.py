@@ -14,7 +14,7 @@ import torch
 from ...config.schema import DisturbanceConfig
 from ..cybership2 import INERTIA_PRESETS
 from ..disturbance import Disturbance
-from ..frames import FRAMES
+from ..frames import build_frame
 from .base import SEA_MODELS, SeaModel
 
 
@@ -25,7 +25,7 @@ class PaperSea(SeaModel):
     def __init__(self, params=None, stream=None, disturbance: DisturbanceConfig | None = None, M=None):
         super().__init__(params, stream)
         self.cfg = disturbance if disturbance is not None else DisturbanceConfig()
-        self._frame = FRAMES.get(self.cfg.frame)()
+        self._frame = build_frame(self.cfg)
         self._M = M
 
     def reset(self, batch, steps, h, seed, episode, dtype, device):
