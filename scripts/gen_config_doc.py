@@ -16,10 +16,14 @@ from acship.config import schema_markdown
 from acship.config.docs import files_markdown, params_markdown
 from acship.rl.options import keys_markdown
 from acship.studies.robustness.study import StudySpec
+from acship.sweeps.spec_file import AxisSpec, CellSpec
 from acship.sweeps.sweep_spec import SweepFile
 
 #: the settings files whose key tables docs/CONFIG.md holds besides the run config's
 FILES = [("A sweep file ([SWEEP.md](SWEEP.md)):", SweepFile),
+         ("A `[[cells]]` entry of a sweep file:", CellSpec),
+         ("A grid axis written as a table, `column = {values = [...], ...}` (in `[grid]` or a cell's `grid`):",
+          AxisSpec),
          ("The robustness study file (`research/robustness/study.toml`):", StudySpec)]
 
 

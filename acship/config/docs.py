@@ -37,6 +37,10 @@ def field_doc(meta, builtin_only: bool = True) -> str:
         doc += f" Range {range_text(meta)}."
     if meta.get("length"):
         doc += f" {meta['length']} values (a single number is used for all)."
+    if meta.get("required"):
+        doc += " Required."
+    if meta.get("nonempty"):
+        doc += " Not empty."
     return doc
 
 
