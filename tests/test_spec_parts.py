@@ -28,7 +28,6 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # ------------------------------------------------------------------ D5 frames
 
-@register_frame("spec-test-scaled-body", replace=True)
 class ScaledBodyForce(DisturbanceFrame):
     """tau_env = k Gamma, a body-frame force scaled by the frame's own setting (a plugin's frame with Params)."""
 
@@ -43,6 +42,14 @@ class ScaledBodyForce(DisturbanceFrame):
         return self.params.gain * gamma
 
 
+@pytest.fixture
+def scaled_frame():
+    """The plugin frame registered for one test (no name is left behind for the tests after it)."""
+    register_frame("spec-test-scaled-body", replace=True)(ScaledBodyForce)
+    yield ScaledBodyForce
+    FRAMES._items.pop("spec-test-scaled-body", None)
+
+
 @pytest.mark.parametrize("sets, message", [
     (["disturbance.frame_params={x = 1}"],
      "unknown key 'disturbance.frame_params.x' for disturbance frame 'paper-eq1'; allowed keys: none"),
@@ -53,13 +60,13 @@ class ScaledBodyForce(DisturbanceFrame):
     (["disturbance.frame='spec-test-scaled-body'", "disturbance.frame_params={gain = 0.0}"],
      "disturbance.frame_params.gain: 0.0 is out of range; allowed (0.0, inf]"),
 ])
-def test_frame_params_are_checked_key_by_key_at_load(sets, message):
+def test_frame_params_are_checked_key_by_key_at_load(scaled_frame, sets, message):
     with pytest.raises(ConfigError) as e:
         load_config(None, overrides=sets)
     assert str(e.value) == message
 
 
-def test_frame_params_reach_the_plant():
+def test_frame_params_reach_the_plant(scaled_frame):
     """A frame's Params reach the plant through ``[disturbance]``: at nu = 0 (C(0) = 0, D(0) 0 = 0, eq. 1)
     nu_dot = M^-1 (R(psi)^T U + k Gamma), written out here by hand for the scaled body force."""
     cfg = load_config(None, overrides=["disturbance.frame='spec-test-scaled-body'",
@@ -107,13 +114,20 @@ def test_bad_frame_params_on_the_command_line_is_one_line_exit_2(tmp_path, capsy
 
 # ------------------------------------------------------------------ learner implementations
 
-@register_learner("spec-test-impl", replace=True)
 class NotedLearner(HDPLearner):
     """The generic learner under another name, with a setting of its own (a plugin's implementation)."""
 
     @dataclasses.dataclass(frozen=True)
     class Params:
         note: int = opt(1, "a count the implementation keeps", lo=0)
+
+
+@pytest.fixture
+def noted_learner():
+    """The plugin implementation registered for one test."""
+    register_learner("spec-test-impl", replace=True)(NotedLearner)
+    yield NotedLearner
+    LEARNERS._items.pop("spec-test-impl", None)
 
 
 ACTDC = ["controller.kind='actdc'"]
@@ -131,13 +145,13 @@ ACTDC = ["controller.kind='actdc'"]
      "unknown key 'controller.learner.params.implementaton'; allowed keys: rule, critic_target, critic_step, "
      "actor_step, implementation"),
 ])
-def test_learner_implementation_params_are_checked_at_load(sets, message):
+def test_learner_implementation_params_are_checked_at_load(noted_learner, sets, message):
     with pytest.raises(ConfigError) as e:
         load_config(None, overrides=ACTDC + sets)
     assert str(e.value) == message
 
 
-def test_learner_implementations_declare_params_and_receive_them():
+def test_learner_implementations_declare_params_and_receive_them(noted_learner):
     for name in LEARNERS.builtin_names():
         cls = LEARNERS.get(name)
         assert dataclasses.is_dataclass(cls.Params) and dataclasses.fields(cls.Params) == ()
