@@ -103,6 +103,31 @@ def test_every_builtin_frame_declares_params_and_is_built_in_one_place():
             assert "FRAMES.get(" not in path.read_text(), path
 
 
+def test_the_kernel_takes_a_frame_only_where_it_has_its_maths():
+    """The fused kernel codes the three built-in frames (csrc/fused.cpp); a plugin's frame registered under a
+    built-in name is not the kernel's maths, so the kernel does not apply (the eager engine runs it)."""
+    from acship.engine.fused_backend import fused_supported, kernel_frame
+    from acship.engine.fused_env import env_kernel_supported
+    from acship.rl.options import EnvOptions
+
+    cfg = load_config(None, overrides=["disturbance.frame='body-force'"])
+    assert fused_supported(cfg) == (True, "") and kernel_frame(cfg) == (2, "")
+    assert env_kernel_supported(cfg, EnvOptions())[0]
+    original = FRAMES.get("body-force")
+
+    class Shadow(original):
+        """A plugin's reading under the built-in name."""
+
+    register_frame("body-force", replace=True)(Shadow)
+    try:
+        ok, why = fused_supported(cfg)
+        assert not ok and why.startswith("disturbance.frame 'body-force' is a plugin's frame")
+        assert env_kernel_supported(cfg, EnvOptions())[1] == why
+    finally:
+        register_frame("body-force", replace=True)(original)
+    assert FRAMES.get("body-force") is original
+
+
 def test_bad_frame_params_on_the_command_line_is_one_line_exit_2(tmp_path, capsys):
     out = tmp_path / "out"
     code = main(["simulate", str(preset_path("case1_tdc")), "--out", str(out), "--no-progress",

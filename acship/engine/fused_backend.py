@@ -46,6 +46,7 @@ from ..learning.rules import learning_rate
 from ..logs import get_logger
 from ..plant.cybership2 import ShipParams
 from ..plant.disturbance import Disturbance
+from ..plant.frames import FRAMES
 from ..plant.paths import build_path
 from .divergence import diverged_ships, divergence_lines
 from .metrics import aggregate, per_ship_metrics
@@ -53,6 +54,18 @@ from .result import RunResult
 
 #: the D5 frames the kernel knows, in the order of its frame codes (csrc/fused.cpp)
 DISTURBANCE_FRAMES = ("paper-eq1", "inertial-force", "body-force")
+
+
+def kernel_frame(cfg) -> tuple[int | None, str]:
+    """(the kernel's code of the run's D5 frame, '') where the kernel has the frame's maths, else (None, why):
+    a frame the kernel does not know, or a plugin's frame registered under a built-in name."""
+    name = cfg.disturbance.frame
+    if name not in DISTURBANCE_FRAMES:
+        return None, f"disturbance.frame {name!r} is not one of {DISTURBANCE_FRAMES}"
+    cls = FRAMES.get(name)
+    if cls.__module__ != "acship.plant.frames":
+        return None, f"disturbance.frame {name!r} is a plugin's frame ({cls.__module__}.{cls.__qualname__})"
+    return DISTURBANCE_FRAMES.index(name), ""
 LOG = get_logger("acship.fused")
 
 METRIC_NAMES = ("rmse", "iae", "max_abs")   # the order of MetricsAccumulator.result
@@ -80,8 +93,9 @@ def fused_supported(cfg) -> tuple[bool, str]:
         return False, f"controller.kind must be 'tdc' or 'actdc', got {cfg.controller.kind!r}"
     if cfg.sensors.enabled or cfg.estimator.kind != "none":
         return False, "the controller must see the truth (sensors.enabled = false, estimator.kind = 'none')"
-    if cfg.disturbance.frame not in DISTURBANCE_FRAMES:
-        return False, f"disturbance.frame {cfg.disturbance.frame!r} is not one of {DISTURBANCE_FRAMES}"
+    code, why = kernel_frame(cfg)
+    if code is None:
+        return False, why
     if cfg.controller.kind == "actdc":
         ok, why = fast_path_supported(cfg.controller.learner)
         if not ok:
@@ -248,7 +262,7 @@ def run_fused(cfg, *, episode: int = 0, weights: dict | None = None, k_global: i
     codes = {
         "B": B, "T": T, "k0": 0, "k1": T, "Na": Na, "Nc": Nc, "kind": KINDS[c.kind],
         "velocity": {"difference": 0, "measured": 1}[c.velocity], "tde": {"own": 0, "applied": 1}[c.tde_recursion],
-        "frame": DISTURBANCE_FRAMES.index(cfg.disturbance.frame),
+        "frame": kernel_frame(cfg)[0],
         "actor": {"network": 0, "fixed-pd": 1}[lc.actor] if actdc else 0,
         "critic_step": {"nlms": 0, "plain": 1}[lc.critic_step] if actdc else 0,
         "actor_step": {"plain": 0, "nlms": 1}[lc.actor_step] if actdc else 0,

@@ -15,7 +15,7 @@ import torch
 
 from ..fused.abi import ENV_POINTERS, FLOAT_PARAMS, INT_PARAMS
 from ..fused.actuation import actuator_state, actuator_values, kernel_actuator, set_actuator_state
-from .fused_backend import DISTURBANCE_FRAMES, _check_abi, actuator_of
+from .fused_backend import _check_abi, actuator_of, kernel_frame
 
 #: the env options the kernel's step knows, in the order of its codes (abi.py env_mode, env_action_frame)
 ENV_MODES = ("residual", "direct")
@@ -33,8 +33,9 @@ def env_kernel_supported(cfg, opts) -> tuple[bool, str]:
                        "the kernel has one ship model for the batch")
     if cfg.dtype not in ENV_KERNELS:
         return False, f"dtype must be one of {tuple(ENV_KERNELS)}, got {cfg.dtype!r}"
-    if cfg.disturbance.frame not in DISTURBANCE_FRAMES:
-        return False, f"disturbance.frame {cfg.disturbance.frame!r} is not one of {DISTURBANCE_FRAMES}"
+    code, why = kernel_frame(cfg)
+    if code is None:
+        return False, why
     if opts.mode not in ENV_MODES:
         return False, f"rl.env.mode must be one of {ENV_MODES}, got {opts.mode!r}"
     if opts.action_frame not in ENV_ACTION_FRAMES:
@@ -76,7 +77,7 @@ class FusedEnvStep:
         codes = {"B": B, "T": batch.T, "substeps": cfg.sim.substeps,
                  "velocity": {"difference": 0, "measured": 1}[c.velocity],
                  "tde": {"own": 0, "applied": 1}[opts.tde_recursion],
-                 "frame": DISTURBANCE_FRAMES.index(cfg.disturbance.frame),
+                 "frame": kernel_frame(cfg)[0],
                  "env_mode": ENV_MODES.index(opts.mode), "env_action_frame": ENV_ACTION_FRAMES.index(opts.action_frame),
                  "g_tilde_stride_k": noise.stride(0), "g_tilde_stride_b": noise.stride(1), **act_ints}
         self._ip = np.array([codes.get(n, 0) for n in INT_PARAMS], dtype=np.int64)
