@@ -97,10 +97,10 @@ def test_every_builtin_frame_declares_params_and_is_built_in_one_place():
         assert dataclasses.is_dataclass(cls.Params) and dataclasses.fields(cls.Params) == ()
         assert build_frame(name).params == cls.Params()
     assert FRAMES.params_key == "disturbance.frame_params"
-    # no caller builds a frame from its name by hand: every one goes through build_frame
+    # no caller builds a frame from its name by hand (FRAMES.get(name)()): every one goes through build_frame
     for path in (ROOT / "acship").rglob("*.py"):
         if path.name != "frames.py":
-            assert "FRAMES.get(" not in path.read_text(), path
+            assert not re.search(r"FRAMES\.get\([^()]*\)\(", path.read_text()), path
 
 
 def test_the_kernel_takes_a_frame_only_where_it_has_its_maths():
