@@ -111,7 +111,7 @@ def build_parts(cfg, controller: Controller | None = None, observer: Observer | 
     if cfg.vessel.kind != "cybership2":
         return _vessel_parts(cfg, controller, observer, disturbance, dtype, device)
     params = ShipParams.from_config(cfg.plant, dtype, device)
-    plant = CyberShip2(params, cfg.disturbance.frame, cfg.sim.substeps)
+    plant = CyberShip2(params, cfg.disturbance, cfg.sim.substeps)
     actuator = build_actuator(cfg)
     if randomised(cfg):   # per-ship parameters, drawn as each episode starts (docs/RANDOMISATION.md)
         plant = randomised_plant(cfg, params, actuator)

@@ -67,7 +67,7 @@ class ShipBatch:
         vessel = None
         if cfg.vessel.kind == "cybership2":
             self.params = ShipParams.from_config(cfg.plant, dt, dev)
-            self.plant = CyberShip2(self.params, cfg.disturbance.frame, cfg.sim.substeps)
+            self.plant = CyberShip2(self.params, cfg.disturbance, cfg.sim.substeps)
             if randomised(cfg):   # per-ship parameters, redrawn at each ship's reset (docs/RANDOMISATION.md)
                 self.plant = randomised_plant(cfg, self.params)
         else:   # the runner's vessel plant (3 DOF, its own integrator) and nominal planar model
