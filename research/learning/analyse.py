@@ -13,6 +13,15 @@ write-up), results/compute.csv and the figures results/fig_*.png.  Paired differ
 d_b = controller_b - baseline_b, mean and 95% Student-t interval (acship.analysis.tables.paired_difference,
 D31); ships that diverged in either run are left out of the pair.  The README's tables are the blocks
 between its <!-- begin: KEY --> / <!-- end: KEY --> markers, rewritten here on every run (--readme '' skips).
+
+    python research/learning/analyse.py --from-per-ship [--merge-eval /tmp/learning/eval --rl /tmp/learning/rl]
+
+--from-per-ship computes every block from results/per_ship.csv alone; --merge-eval first replaces the
+4c (PPO, SAC) runs of per_ship.csv by the held-out runs of that evaluate.py folder (the other parts'
+rows stay, and the folder's baseline runs are checked against them), writes per_ship.csv back and
+records the 4c runs' versions and CPU in results/environment_4c.json.  results/c_earlier.csv holds the
+4c rows of an earlier run of the study (means and intervals only, no per-ship values); the "4c-earlier"
+block sets each policy's paired differences against them.
 """
 
 from __future__ import annotations
@@ -88,6 +97,116 @@ def load_per_ship(path: Path) -> dict:
             for k, run in acc.items()}
 
 
+def is_rl(name: str) -> bool:
+    """A 4c policy's run name (<algo>_<paper|best|direct>_<case>_s<seed>)."""
+    return name.split("_")[0] in ("ppo", "sac")
+
+
+def merge_eval(runs: dict, eval_root: Path) -> dict:
+    """``runs`` with its 4c runs replaced by the PPO/SAC held-out runs under ``eval_root``; every other
+    run of ``eval_root`` (the TDC baselines) must equal the one in ``runs`` ship by ship (the same
+    held-out ships and noise, D8), else the merge is refused (SystemExit, status 2)."""
+    new = load(eval_root)
+    out = {k: v for k, v in runs.items() if not is_rl(k[1])}
+    for key, ps in new.items():
+        if is_rl(key[1]):
+            out[key] = ps
+            continue
+        old = runs.get(key)
+        if old is None:
+            continue
+        for met in PER_SHIP:
+            a, b = np.asarray(ps[met]), np.asarray(old[met])
+            if a.shape != b.shape or not np.array_equal(np.isnan(a), np.isnan(b)) or \
+                    np.nanmax(np.abs(a - b) / np.maximum(np.abs(b), 1e-300)) > 1e-12:
+                print(f"analyse.py: --merge-eval {eval_root}: {key[0]}/{key[1]} {met} differs from "
+                      f"per_ship.csv (not the same baseline)", file=sys.stderr)
+                raise SystemExit(2)
+    return out
+
+
+def write_environment(eval_root: Path, rl_root: Path | None, path: Path) -> Path:
+    """results/environment_4c.json: the versions and CPU (acship._version.environment(), recorded in every
+    run folder's [meta]) of the 4c training runs (``rl_root``/*/config.toml) and held-out runs
+    (``eval_root``/*/<policy>/config.toml); one environment when they agree, the commits listed."""
+    import tomllib
+
+    envs = []
+    folders = sorted(p for p in eval_root.glob("*/*") if is_rl(p.name) and (p / "config.toml").exists())
+    if rl_root is not None:
+        folders += sorted(p for p in rl_root.glob("*_*_*_s*") if (p / "model_final.zip").exists())
+    for f in folders:
+        env = tomllib.loads((f / "config.toml").read_text()).get("meta", {}).get("environment")
+        if env:
+            envs.append(env)
+    commits = sorted({e.get("acship_commit", "") for e in envs})
+    common = [dict(e, acship_commit="") for e in envs]
+    same = all(c == common[0] for c in common)
+    doc = {"environment": {**common[0], "acship_commit": commits[-1] if len(commits) == 1 else commits}
+           if envs and same else sorted(common, key=json.dumps),
+           "runs": {"training": sum(1 for f in folders if f.parent == rl_root),
+                    "held_out": sum(1 for f in folders if f.parent != rl_root)},
+           "torch_threads": 1,
+           "commands": ["bash research/learning/c_train_rl.sh /tmp/learning/rl (through the one-core slot, "
+                        "OMP/MKL threads 1, nice 5)",
+                        "python research/learning/evaluate.py tdc rl --out /tmp/learning/eval --rl /tmp/learning/rl",
+                        "python research/learning/analyse.py --from-per-ship --merge-eval /tmp/learning/eval "
+                        "--rl /tmp/learning/rl"]}
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+    return path
+
+
+def load_earlier(path: Path) -> dict:
+    """The earlier run's 4c rows (results/c_earlier.csv: heldout.csv's columns), by (condition,
+    controller, metric)."""
+    if not path.is_file():
+        return {}
+    with open(path, newline="") as f:
+        return {(r["condition"], r["controller"], r["metric"]): r for r in csv.DictReader(f)}
+
+
+def earlier_md(runs: dict, earlier: dict) -> str:
+    """The "4c-earlier" block: per policy, the paired difference to the best TDC (mean, % of the best
+    TDC's mean, and whether its interval resolves it) on both nominal cases in the earlier run
+    (results/c_earlier.csv) and in this one, and the rule's verdict in each; a policy without
+    per-ship values here is marked "not rerun"."""
+    names = sorted({k[1] for k in earlier} | {n for _, n in runs if is_rl(n)})
+    if not names:
+        return ""
+
+    def cell(mean, lo, hi, base):
+        v = "lower" if hi < 0 else "higher" if lo > 0 else "unresolved"
+        return f"{rel({'mean': mean}, base)} {v}"
+
+    head = ("| policy | case1: pos. - best TDC, earlier | case1: now | case2: pos. - best TDC, earlier | case2: now "
+            "| case1: effort, earlier | case1: now | case2: effort, earlier | case2: now "
+            "| beats the best TDC on both: earlier | now |")
+    lines = ["<!-- generated by research/learning/analyse.py -->",
+             "#### 4c: each policy against the best TDC, the earlier run (results/c_earlier.csv) and this one", "",
+             head, "|" + "---|" * 11]
+    for n in names:
+        pos, eff, both_old, both_new = [], [], [], []
+        for cond in ("case1", "case2"):
+            base_e = summarize(runs[(cond, "tdc-best")]["rmse_pos_after"])["mean"]
+            base_u = summarize(runs[(cond, "tdc-best")]["effort_all"])["mean"]
+            for met, base, acc in (("rmse_pos_after", base_e, pos), ("effort_all", base_u, eff)):
+                r = earlier.get((cond, n, met))
+                acc.append("-" if r is None else cell(float(r["d_tdc-best_mean"]), float(r["d_tdc-best_ci_low"]),
+                                                      float(r["d_tdc-best_ci_high"]), base))
+                now = rel_cell(runs, n, cond, met)
+                acc.append("not rerun" if now is None else cell(now[0]["mean"], now[0]["ci_low"], now[0]["ci_high"],
+                                                                base))
+            re_, ru = earlier.get((cond, n, "rmse_pos_after")), earlier.get((cond, n, "effort_all"))
+            both_old.append(re_ is not None and float(re_["d_tdc-best_ci_high"]) < 0
+                            and float(ru["d_tdc-best_ci_low"]) <= 0 and int(re_["diverged"]) == 0)
+            both_new.append(beats(runs, n)[cond] == "yes")
+        old = "-" if not any((c, n, "rmse_pos_after") in earlier for c in ("case1", "case2")) else \
+            ("yes" if all(both_old) else "no")
+        new = "not rerun" if (("case1", n) not in runs) else ("yes" if all(both_new) else "no")
+        lines.append(f"| {n} | " + " | ".join(pos + eff) + f" | {old} | {new} |")
+    return "\n".join(lines) + "\n"
+
+
 def g(x, n=4):
     return "n/a" if not np.isfinite(x) else f"{x:.{n}g}"
 
@@ -111,7 +230,8 @@ def verdict(d):
 
 def heldout_csv(runs, keep_others: bool = False):
     """results/heldout.csv from ``runs``; ``keep_others``: the file's rows of controllers that are
-    and conditions not in ``runs`` stay (source = "earlier run, no per-ship values")."""
+    and conditions not in ``runs`` stay (source = "earlier run, no per-ship values"); the 4c policies of
+    results/c_earlier.csv that ``runs`` does not hold keep their earlier rows (source says so)."""
     rows = []
     for (cond, name), ps in sorted(runs.items()):
         for met, _ in METRICS:
@@ -132,6 +252,8 @@ def heldout_csv(runs, keep_others: bool = False):
         with open(RES / "heldout.csv", newline="") as f:
             old = [dict(r, source=r.get("source") or "earlier run, no per-ship values")
                    for r in csv.DictReader(f) if (r["condition"], r["controller"]) not in runs]
+    have = {(r["condition"], r["controller"]) for r in old} | set(runs)
+    old += [r for k, r in load_earlier(RES / "c_earlier.csv").items() if k[:2] not in have]   # 4c not rerun
     keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99)
     rows = sorted(rows + old, key=lambda r: (r["condition"], r["controller"]))
     with open(RES / "heldout.csv", "w", newline="") as f:
@@ -409,6 +531,27 @@ def compute_csv(b_root, rl_root, eval_root):
         w.writerows(rows)
 
 
+def rl_compute_rows(rl_root: Path, eval_root: Path) -> None:
+    """results/compute.csv with its `acship rl train` rows replaced by ``rl_root``/times.txt and an
+    evaluate.py row for the 4c held-out runs of ``eval_root``/times.csv (the other rows stay)."""
+    path = RES / "compute.csv"
+    keep = [r for r in csv.reader(open(path, newline=""))][1:] if path.exists() else []
+    keep = [r for r in keep if r[0] != "acship rl train" and not r[1].startswith("4c:")]
+    t = rl_root / "times.txt"
+    rows = [("acship rl train", line) for line in (t.read_text().splitlines() if t.exists() else []) if line]
+    t = eval_root / "times.csv"
+    if t.exists():
+        walls = [float(x.split(",")[2]) for x in t.read_text().splitlines() if x and is_rl(x.split(",")[1])]
+        rows.append(("evaluate.py", f"4c: {len(walls)} held-out policy runs of 32 ships x 1500 steps, "
+                                    f"{sum(walls):.0f} s simulate time in all"))
+    ev = [r for r in keep if r[0] == "evaluate.py"]
+    rest = [r for r in keep if r[0] != "evaluate.py"]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["command", "run and wall time"])
+        w.writerows(rest + rows + ev)
+
+
 def compact(runs, rows, bases, title):
     """One line per (condition, controller): pos. RMSE and effort, and the paired difference of each
     against every base in ``bases`` (a base may be a callable of the controller's name)."""
@@ -459,10 +602,20 @@ def main():
                          "--from-per-ship, the only input (no run folders needed)")
     ap.add_argument("--from-per-ship", action="store_true",
                     help="compute every table from --per-ship instead of the run folders")
+    ap.add_argument("--merge-eval", default="",
+                    help="with --from-per-ship: replace the 4c runs of --per-ship by this evaluate.py folder's "
+                         "PPO/SAC runs, write --per-ship back and record their versions (environment_4c.json)")
     a = ap.parse_args()
     RES.mkdir(exist_ok=True)
+    if a.merge_eval and not a.from_per_ship:
+        ap.error("--merge-eval needs --from-per-ship")
     if a.from_per_ship:
         runs = load_per_ship(Path(a.per_ship))
+        if a.merge_eval:
+            runs = merge_eval(runs, Path(a.merge_eval))
+            write_per_ship(runs, Path(a.per_ship))
+            write_environment(Path(a.merge_eval), Path(a.rl) if Path(a.rl).is_dir() else None,
+                              RES / "environment_4c.json")
     else:
         runs = load(Path(a.eval))
         write_per_ship(runs, Path(a.per_ship))
@@ -478,6 +631,8 @@ def main():
     if not (partial or a.from_per_ship):   # the training logs live in the run folders
         fig_training(Path(a.b), Path(a.rl))
         compute_csv(Path(a.b), Path(a.rl), Path(a.eval))
+    elif a.merge_eval and Path(a.rl).is_dir():
+        rl_compute_rows(Path(a.rl), Path(a.merge_eval))
     blocks = {}
     blocks["4a"] = table(runs, CONDS, ["tdc-paper", "tdc-best"], "tdc-paper", "4a: best TDC against the paper's TDC")
     b_names = [n for n in names if n.startswith("actdc") and "tracking" not in n]
@@ -499,6 +654,7 @@ def main():
                                    [("best TDC", "tdc-best"), ("paper TDC", "tdc-paper")],
                                    "4c: PPO and SAC on the shifted cases against the best and the paper TDC")
     blocks["4c-seeds"] = seeds_md(runs, rl_names) or "(one training seed per run)\n"
+    blocks["4c-earlier"] = earlier_md(runs, load_earlier(RES / "c_earlier.csv"))
     blocks["headline"] = headline(runs, names)
     blocks["verdict"] = verdict_md(runs, names)
     md = ["<!-- generated by research/learning/analyse.py; do not edit by hand -->", ""]
@@ -508,7 +664,7 @@ def main():
     md += [blocks["4b"], blocks["4d"]]
     md.append(table(runs, CONDS, ["tdc-best", "tdc-paper", *rl_names], "tdc-best",
                     "4c: PPO and SAC against the best TDC (with yaw RMSE and TV of U)"))
-    md += [blocks["4c"], blocks["4c-shifted"], blocks["4c-seeds"]]
+    md += [blocks["4c"], blocks["4c-shifted"], blocks["4c-seeds"], blocks["4c-earlier"]]
     md += ["#### Who beats the best TDC on both cases at no more effort", "",
            "yes = position RMSE after 5 s resolved lower (95% interval of the paired difference below 0) and effort "
            "not resolved higher (the interval's lower end <= 0), no ship diverged; held-out seed 1000, 32 ships.", "",
@@ -524,7 +680,7 @@ def main():
         blocks.pop("4b")
         partial = True
     if partial:
-        for k in ("4c", "4c-shifted", "4c-seeds", "headline", "verdict"):
+        for k in ("4c", "4c-shifted", "4c-seeds", "4c-earlier", "headline", "verdict"):
             blocks.pop(k, None)
         print("analyse.py: not every part's held-out runs are here: the blocks of the missing parts, the 4c, "
               "seed, verdict and headline blocks, tables.md and verdict.md are left as they are", file=sys.stderr)
