@@ -132,3 +132,26 @@ def test_learning_grid_cell_from_per_ship_csv():
         assert f"{mean:.5g}" == chosen[m], m
     mean = np.mean([float(r["effort_all"]) for r in ships])
     assert f"{mean:.6g}" == chosen["effort_all"]
+
+
+def test_learning_4c_cell_from_per_ship_csv():
+    # 4c: one policy's nominal row (case 1): its position RMSE, and its paired difference to the best TDC
+    # with the percentage of the best TDC's mean, from its 32 held-out ships and the best TDC's
+    folder = RESEARCH / "learning"
+    name = "sac_best_case2_s0"
+    vals: dict = {}
+    for r in csv.DictReader((folder / "results" / "per_ship.csv").open()):
+        if r["condition"] == "case1" and r["metric"] == "rmse_pos_after" and r["ship"] != "":
+            vals.setdefault(r["controller"], {})[int(r["ship"])] = float(r["value"])
+    pol = np.array([vals[name][b] for b in sorted(vals[name])])
+    best = np.array([vals["tdc-best"][b] for b in sorted(vals["tdc-best"])])
+    assert pol.size == best.size == 32
+    row = next(r for r in block(folder / "README.md", "4c") if (r["condition"], r["controller"]) == ("case1", name))
+    m, lo, hi = t_interval(pol)
+    assert row["pos. RMSE t>=5 s (m)"] == f"{m:.4g} [{lo:.3g}, {hi:.3g}]"
+    m, lo, hi = t_interval(pol - best)
+    cell = row["pos. RMSE - best TDC (m)"]
+    assert cell.startswith(f"{m:.4g} [{lo:.3g}, {hi:.3g}] ("), cell
+    pct = printed(cell.split("(", 1)[1])[0]
+    assert abs(pct[0] - 100 * m / best.mean()) <= pct[1]
+    assert cell.endswith("lower)" if hi < 0 else "higher)" if lo > 0 else "unresolved)")

@@ -104,8 +104,8 @@ def is_rl(name: str) -> bool:
 
 def merge_eval(runs: dict, eval_root: Path) -> dict:
     """``runs`` with its 4c runs replaced by the PPO/SAC held-out runs under ``eval_root``; every other
-    run of ``eval_root`` (the TDC baselines) must equal the one in ``runs`` ship by ship (the same
-    held-out ships and noise, D8), else the merge is refused (SystemExit, status 2)."""
+    run of ``eval_root`` (the TDC baselines) must equal the one in ``runs`` ship by ship, bit for bit (the
+    same held-out ships and noise, D8, on the same code), else the merge is refused (SystemExit, status 2)."""
     new = load(eval_root)
     out = {k: v for k, v in runs.items() if not is_rl(k[1])}
     for key, ps in new.items():
@@ -117,8 +117,7 @@ def merge_eval(runs: dict, eval_root: Path) -> dict:
             continue
         for met in PER_SHIP:
             a, b = np.asarray(ps[met]), np.asarray(old[met])
-            if a.shape != b.shape or not np.array_equal(np.isnan(a), np.isnan(b)) or \
-                    np.nanmax(np.abs(a - b) / np.maximum(np.abs(b), 1e-300)) > 1e-12:
+            if not np.array_equal(a, b, equal_nan=True):
                 print(f"analyse.py: --merge-eval {eval_root}: {key[0]}/{key[1]} {met} differs from "
                       f"per_ship.csv (not the same baseline)", file=sys.stderr)
                 raise SystemExit(2)
@@ -531,14 +530,20 @@ def compute_csv(b_root, rl_root, eval_root):
         w.writerows(rows)
 
 
-def rl_compute_rows(rl_root: Path, eval_root: Path) -> None:
-    """results/compute.csv with its `acship rl train` rows replaced by ``rl_root``/times.txt and an
-    evaluate.py row for the 4c held-out runs of ``eval_root``/times.csv (the other rows stay)."""
+def rl_compute_rows(rl_root: Path, eval_root: Path, b_root: Path | None = None) -> None:
+    """results/compute.csv with its `acship rl train` rows replaced by ``rl_root``/times.txt (and its
+    `acship train` rows by ``b_root``/times.txt when given) and an evaluate.py row for the 4c held-out
+    runs of ``eval_root``/times.csv (the other rows stay)."""
     path = RES / "compute.csv"
     keep = [r for r in csv.reader(open(path, newline=""))][1:] if path.exists() else []
-    keep = [r for r in keep if r[0] != "acship rl train" and not r[1].startswith("4c:")]
-    t = rl_root / "times.txt"
-    rows = [("acship rl train", line) for line in (t.read_text().splitlines() if t.exists() else []) if line]
+    b_times = b_root / "times.txt" if b_root is not None else None
+    drop = {"acship rl train"} | ({"acship train"} if b_times is not None and b_times.exists() else set())
+    keep = [r for r in keep if r[0] not in drop and not r[1].startswith("4c:")]
+    rows = []
+    for root, kind in ((b_root, "acship train"), (rl_root, "acship rl train")):
+        t = root / "times.txt" if root is not None else None
+        if t is not None and t.exists():
+            rows += [(kind, line) for line in t.read_text().splitlines() if line]
     t = eval_root / "times.csv"
     if t.exists():
         walls = [float(x.split(",")[2]) for x in t.read_text().splitlines() if x and is_rl(x.split(",")[1])]
@@ -631,8 +636,10 @@ def main():
     if not (partial or a.from_per_ship):   # the training logs live in the run folders
         fig_training(Path(a.b), Path(a.rl))
         compute_csv(Path(a.b), Path(a.rl), Path(a.eval))
-    elif a.merge_eval and Path(a.rl).is_dir():
-        rl_compute_rows(Path(a.rl), Path(a.merge_eval))
+    elif a.merge_eval and Path(a.rl).is_dir():   # the 4c training logs are here; 4b's where --b has them
+        rl_compute_rows(Path(a.rl), Path(a.merge_eval), Path(a.b) if Path(a.b).is_dir() else None)
+        if Path(a.b).is_dir():
+            fig_training(Path(a.b), Path(a.rl))
     blocks = {}
     blocks["4a"] = table(runs, CONDS, ["tdc-paper", "tdc-best"], "tdc-paper", "4a: best TDC against the paper's TDC")
     b_names = [n for n in names if n.startswith("actdc") and "tracking" not in n]
