@@ -5,7 +5,8 @@
 # trained on case 1, case 2, or both mixed (rl_mixed.toml, rl_mixed_best.toml: half the ships on
 # each case, one policy).  Run names: <algo>_<paper|best|direct>_<case1|case2|mixed>_s<seed>.
 # COMMITTED SIZE: the full matrix {ppo, sac} x {paper, best, direct} x {1, 2, mixed}, training seed 0;
-# PPO 1e5 env steps on 4 ships (~1.5-4 min a run here), SAC 4e4 on 8 ships (~3-5 min a run).
+# PPO 1e5 env steps on 4 ships (65-101 s of CPU a run here), SAC 4e4 on 8 ships (84-126 s of CPU;
+# research/learning/README.md, "Per-ship results and versions", has the wall times on the shared CPU).
 # Extra seeds for the closest contenders: SEEDS="1 2" RUNS="...".  Bigger machine / Ray:
 # SEEDS="0 1 2 3 4", PPO_STEPS=1000000, SAC_STEPS=400000; each run is one process on one core, so
 # they spread over cores (xargs -P over RUNS x SEEDS) or Ray tasks independently.
