@@ -3,6 +3,7 @@
     python scripts/learning_at_sea.py --quick --out /tmp/las-quick   every path once at toy budgets; no verdict
     python scripts/learning_at_sea.py --full --out /tmp/las          the study at research/learning_at_sea/study.toml's
                                                                      budgets (rerun-safe: finished runs are kept)
+    python scripts/learning_at_sea.py --plan core --out /tmp/las     the core plan ([mode.core]): what the compute allows
 """
 
 from __future__ import annotations
@@ -23,21 +24,28 @@ def main(argv=None) -> int:
     size = ap.add_mutually_exclusive_group(required=True)
     size.add_argument("--quick", action="store_true", help="toy budgets, every path once (CI); no verdict")
     size.add_argument("--full", action="store_true", help="the study's budgets (study.toml [mode.full])")
+    size.add_argument("--plan", metavar="NAME",
+                      help="a named plan of study.toml ([mode.NAME], e.g. 'core': the learners and budgets that fit "
+                           "the compute measured, research/learning_at_sea/README.md)")
     ap.add_argument("--out", required=True, help="output folder (runs, tables.md, summary.json)")
     ap.add_argument("--baseline-only", action="store_true",
                     help="run step 1 alone (the classical controllers on every scenario); no verdict")
     ap.add_argument("--learners", nargs="+", help="train only these learners (a partial run; no verdict)")
     ap.add_argument("--scenarios", nargs="+", help="train only on these scenarios (a partial run; no verdict)")
     ap.add_argument("--seeds", nargs="+", type=int, help="only these training seeds (a partial run; no verdict)")
+    ap.add_argument("--train-only", action="store_true",
+                    help="train the planned runs and evaluate nothing (a partial run; no verdict)")
     args = ap.parse_args(argv)
     import study
 
-    summary = study.run("quick" if args.quick else "full", Path(args.out), baseline_only=args.baseline_only,
-                        learners=args.learners, train_scenarios=args.scenarios, seeds=args.seeds)
-    print(f"learning at sea ({summary['mode']}): {len(summary['trained'])} training runs, "
-          f"{summary['wall_s']:.1f} s; tables: {summary['tables']}")
+    name = "quick" if args.quick else "full" if args.full else args.plan
+    summary = study.run(name, Path(args.out), baseline_only=args.baseline_only, learners=args.learners,
+                        train_scenarios=args.scenarios, seeds=args.seeds, train_only=args.train_only)
+    print(f"learning at sea ({summary['mode']}): {len(summary['training_runs'])} training runs for "
+          f"{len(summary['trained'])} planned, {summary['wall_s']:.1f} s; tables: {summary.get('tables', 'none')}")
     if "verdict" in summary:
         print(json.dumps(summary["verdict"], indent=1))
+        print(summary["verdict_text"])
     else:
         print("no verdict: " + ("quick mode (toy budgets exercise the paths; they answer nothing)" if args.quick
                                 else "a partial run"))

@@ -133,12 +133,15 @@ def test_quick_run_trains_every_learner_and_reaches_no_verdict(tmp_path, capsys)
     assert set(summary["trained"]) == want and len(want) == 14
     for run in want:
         s, name = run.split("/")
-        vals = json.loads((tmp_path / "eval" / s / name / "values.json").read_text())["values"]
+        (folder,) = (tmp_path / "eval" / s).glob(f"{name}-*")          # <run>-<training world's key>
+        vals = json.loads((folder / "values.json").read_text())["values"]
         assert len(vals["rmse_pos_after"]) == mode.ships and all(map(math.isfinite, vals["rmse_pos_after"]))
+    assert len(summary["training_runs"]) == 14                             # every world of the plan is its own
     import tomllib
 
     for name in ("ppo-residual-dr-s0", "apg-direct-nodr-s0", "actdc-dr-s0"):   # evaluated on the scenario's ship
-        cfg = tomllib.loads((tmp_path / "eval" / "shifted-model" / name / "config.toml").read_text())
+        (folder,) = (tmp_path / "eval" / "shifted-model").glob(f"{name}-*")
+        cfg = tomllib.loads((folder / "config.toml").read_text())
         assert cfg["randomise"]["params"]["mass"] == [1.2, 1.2] and cfg["batch"] == mode.ships
         assert cfg["controller"]["kind"] == {"ppo": "policy", "apg": "apg", "actdc": "actdc"}[name.split("-")[0]]
     text = (tmp_path / "tables.md").read_text()
@@ -156,3 +159,86 @@ def test_a_partial_full_run_reaches_no_verdict(tmp_path, monkeypatch):
     assert "no verdict is drawn" in (tmp_path / "tables.md").read_text()
     with pytest.raises(SystemExit, match="--seeds: 7 is not a seed"):
         study.run("full", tmp_path, log=lambda s: None, seeds=[7])
+
+
+def test_scenarios_that_train_alike_share_one_training_run(tmp_path):
+    """The training world is the resolved config the trainer reads (less name and description): PPO/SAC train on
+    nominal case 1 for sensors-ekf (sensors and EKF removed) and shifted-model (shift removed) alike, APG on nominal
+    case 1 for cs2-actuators (ideal actuators) and shifted-model; AC-TDC models all four worlds, so four keys."""
+    mode = study.load_mode("full")
+    mode.seeds, mode.dr = [0], [False]
+    mode.learners = ["actdc", "ppo-residual", "sac-direct", "apg-residual"]
+    keys = {(r["learner"], r["scenario"]): r["key"] for r in study.plan(mode, tmp_path)}
+    for learner in ("ppo-residual", "sac-direct"):
+        assert keys[learner, "sensors-ekf"] == keys[learner, "shifted-model"]
+        assert len({keys[learner, s] for s in mode.train_scenarios}) == 3
+    assert keys["apg-residual", "cs2-actuators"] == keys["apg-residual", "shifted-model"]
+    assert len({keys["apg-residual", s] for s in mode.train_scenarios}) == 3
+    assert len({keys["actdc", s] for s in mode.train_scenarios}) == 4
+    assert keys["ppo-residual", "shifted-model"] != keys["sac-direct", "shifted-model"]
+    # the key changes with what the trainer is given: the seed, the randomisation, the budget
+    sc = study.scenario("shifted-model")
+    w = study.training_world(mode, "ppo-residual", sc, False, 0, tmp_path)
+    assert study.training_key(w) == keys["ppo-residual", "shifted-model"]
+    assert study.training_key(study.training_world(mode, "ppo-residual", sc, False, 1, tmp_path)) != study.training_key(w)
+    assert study.training_key(study.training_world(mode, "ppo-residual", sc, True, 0, tmp_path)) != study.training_key(w)
+    mode.rl_steps = {**mode.rl_steps, "ppo": 5}
+    assert study.training_key(study.training_world(mode, "ppo-residual", sc, False, 0, tmp_path)) != study.training_key(w)
+
+
+def test_a_shared_training_run_trains_once_and_is_evaluated_on_each_of_its_scenarios(tmp_path, monkeypatch):
+    """run(): two scenarios mapping to one training world call the trainer once; the run is evaluated on both."""
+    calls, evals = [], []
+    monkeypatch.setattr(study, "baseline", lambda mode, out, log: {s: {"tdc": _vals([1, 2], [1, 1], [1, 1])}
+                                                                    for s in mode.scenarios})
+
+    def fake_train(mode, learner, sc, dr, seed, folder, log):
+        calls.append((learner, sc.name, folder.name))
+        return {"wall_s": 1.0, "cpu_s": 1.0, "ship_steps": 10, "policy": "p", "trained_on": sc.name}
+
+    def fake_eval(mode, learner, sc, info, folder, log):
+        evals.append((learner, sc.name, info["trained_on"], folder.name))
+        return _vals([0.5, 0.6], [1, 1], [1, 1])
+
+    monkeypatch.setattr(study, "train", fake_train)
+    monkeypatch.setattr(study, "evaluate_learner", fake_eval)
+    summary = study.run("full", tmp_path, log=lambda s: None, learners=["ppo-residual"], seeds=[0],
+                        train_scenarios=["sensors-ekf", "shifted-model"])
+    nodr = [c for c in calls if "-nodr-" in c[2]]
+    assert len(nodr) == 1 and nodr[0][1] == "sensors-ekf"       # trained once, by the first scenario
+    got = {(sc, trained_on) for learner, sc, trained_on, f in evals if "-nodr-" in f}
+    assert got == {("sensors-ekf", "sensors-ekf"), ("shifted-model", "sensors-ekf")}
+    assert len(calls) == 2 and len(summary["training_runs"]) == 2 and len(summary["trained"]) == 4
+    assert summary["partial"] and "verdict" not in summary
+
+
+def test_the_core_plan_trains_once_evaluates_everywhere_and_words_its_verdict(tmp_path, monkeypatch):
+    """The core plan: one training world per learner and seed (nominal case 1), each run evaluated on all four
+    scenarios; its verdict (every planned run exists) is worded as the core plan's."""
+    mode = study.load_mode("core")
+    assert mode.transfer and mode.dr == [False] and mode.verdict and mode.train_scenarios == ["shifted-model"]
+    assert mode.rl_steps["ppo"] == 10_000_000 and mode.seeds == [0, 1, 2] and mode.ships >= 32
+    monkeypatch.setattr(study, "baseline", lambda mode, out, log: {s: {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1],
+                                                                                    [1, 1, 1])}
+                                                                    for s in mode.scenarios})
+    trained = []
+    monkeypatch.setattr(study, "train", lambda mode, learner, sc, dr, seed, folder, log: trained.append(folder.name)
+                        or {"wall_s": 1.0, "cpu_s": 1.0, "ship_steps": 10, "policy": "p", "trained_on": sc.name})
+
+    def fake_eval(mode, learner, sc, info, folder, log):     # ppo wins everywhere; sac loses on sea-state
+        if learner == "ppo-residual":
+            return _vals([0.5, 0.6, 0.4], [1, 1, 1], [1, 1, 1])
+        if learner == "sac-residual" and sc.name == "sea-state":
+            return _vals([2.0, 2.1, 1.9], [1, 1, 1], [1, 1, 1])
+        return _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])
+
+    monkeypatch.setattr(study, "evaluate_learner", fake_eval)
+    summary = study.run("core", tmp_path, log=lambda s: None)
+    assert len(trained) == len(mode.learners) * 3 == len(summary["training_runs"])
+    assert summary["verdict"] == {f"{lr}-nodr-s{s}": lr == "ppo-residual" for lr in mode.learners for s in (0, 1, 2)}
+    text = summary["verdict_text"]
+    assert text.startswith("among the learners run in the core plan")
+    assert "ppo-residual-nodr-s0, ppo-residual-nodr-s1, ppo-residual-nodr-s2 beat the best" in text
+    assert "sac-residual is resolved behind in position on sea-state (3 of 3 runs), so it cannot beat" in text
+    # a restricted core run is partial: no verdict
+    assert "verdict" not in study.run("core", tmp_path, log=lambda s: None, seeds=[0])

@@ -72,14 +72,28 @@ class Mode:
     apg_iterations: int = 1
     apg_set: list = field(default_factory=list)
     verdict: bool = False
+    #: the randomisation settings trained: False (none), True (the default ranges)
+    dr: list = field(default_factory=lambda: [False, True])
+    #: evaluate every training run on every scenario of ``scenarios`` (True), or only on the scenarios whose
+    #: training world it is (False)
+    transfer: bool = False
+    #: the plan's name in the verdict's wording (``full``: the whole study)
+    plan: str = ""
 
 
 def load_mode(name: str, path: Path = HERE / "study.toml") -> Mode:
     """The ``[mode.NAME]`` table of ``study.toml`` as a :class:`Mode`."""
     data = tomllib.loads(path.read_text())["mode"]
     if name not in data:
-        raise SystemExit(f"--mode: {name!r} is not a mode of {path}; allowed: {', '.join(data)}")
-    return Mode(name=name, **data[name])
+        raise SystemExit(f"--plan: {name!r} is not a mode of {path}; allowed: {', '.join(data)}")
+    try:
+        mode = Mode(name=name, **data[name])
+    except TypeError as exc:
+        raise SystemExit(f"{path}: [mode.{name}]: {exc}") from None
+    if mode.transfer and len(mode.train_scenarios) != 1:
+        raise SystemExit(f"{path}: [mode.{name}] transfer = true evaluates every run on every scenario: it needs "
+                         f"exactly one train scenario (got {len(mode.train_scenarios)})")
+    return mode
 
 
 # --------------------------------------------------------------------------- configs
@@ -100,8 +114,8 @@ def window(mode: Mode) -> list:
 #: (acship.apg.rollout) steps ideal actuators in the paper's sea; AC-TDC trains on the runner, which models all
 UNMODELLED = {
     "actdc": [],
-    "ppo": ["sensors.enabled=false", 'estimator.kind="none"'],
-    "sac": ["sensors.enabled=false", 'estimator.kind="none"'],
+    "ppo": ["sensors={}", "estimator={}"],
+    "sac": ["sensors={}", "estimator={}"],
     "apg": ['actuators.kind="ideal"', "actuators.params={}", 'sea.kind="paper"', "sea.params={}"],
 }
 #: the true ship's shift is never trained on: a learner is given the nominal model, and meets the shift
@@ -128,6 +142,48 @@ def learning_config(sc, learner: str, folder: Path) -> Path:
     path = folder / f"{sc.name}-{table}.toml"
     path.write_text(tomli_w.dumps(data))
     return path
+
+
+def training_world(mode: Mode, learner: str, sc, dr: bool, seed: int, folder: Path) -> dict:
+    """The resolved training config of one run, as the trainer reads it: the run config (every key, less
+    ``name`` and ``description``, which differ between scenarios that train alike), the learner, the seed, the
+    randomisation and the budget.  Two scenarios whose runs have equal worlds share one training run."""
+    from acship.config.load import config_to_dict
+
+    sets = [*training_set(sc, learner, dr), *window(mode)]
+    if learner == "actdc":
+        import acship
+
+        cfg = acship.load_config(sc.base, [*ACTDC, *sets, f"batch={mode.actdc_ships}", f"seed={seed}"])
+        table = {"episodes": mode.actdc_episodes, "ships": mode.actdc_ships}
+    elif learner.startswith(("ppo", "sac")):
+        from acship.rl.configs import load_learning_config
+
+        algo = learner.split("-")[0]
+        cfg, rl = load_learning_config(learning_config(sc, learner, folder), [*sets, *mode.rl_set], seed=seed)
+        table = {"rl": rl, "steps": mode.rl_steps[algo], "envs": mode.rl_envs[algo]}
+    elif learner.startswith("apg"):
+        from acship.apg.train import load_training_config
+
+        kind = learner.split("-")[1]
+        cfg, st = load_training_config(learning_config(sc, learner, folder),
+                                       [*sets, f'apg.env.mode="{kind}"', *mode.apg_set], seed=seed,
+                                       iterations=mode.apg_iterations)
+        table = {"apg": st.to_dict(), "iterations": mode.apg_iterations}
+    else:
+        raise SystemExit(f"study.toml: learner {learner!r} is not one of actdc, ppo-*, sac-*, apg-*")
+    run = config_to_dict(cfg)
+    for k in ("name", "description"):
+        run.pop(k, None)
+    return {"learner": learner, "seed": seed, "dr": bool(dr), "trainer": table, "run": run}
+
+
+def training_key(world: dict) -> str:
+    """The hash of a training world (:func:`training_world`): sha256 of its canonical JSON, 12 hex digits."""
+    import hashlib
+
+    text = json.dumps(world, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def run_name(learner: str, dr: bool, seed: int) -> str:
@@ -191,7 +247,7 @@ def train(mode: Mode, learner: str, sc, dr: bool, seed: int, folder: Path, log) 
     if done.exists():
         return json.loads(done.read_text())
     sets = [*training_set(sc, learner, dr), *window(mode)]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if learner == "actdc":
         from acship.cli import main
 
@@ -226,7 +282,8 @@ def train(mode: Mode, learner: str, sc, dr: bool, seed: int, folder: Path, log) 
         policy = str(folder / "policy.toml")
     else:
         raise SystemExit(f"study.toml: learner {learner!r} is not one of actdc, ppo-*, sac-*, apg-*")
-    info = {"wall_s": time.perf_counter() - t0, "ship_steps": int(steps), "policy": policy}
+    info = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "ship_steps": int(steps),
+            "policy": policy, "trained_on": sc.name}
     done.write_text(json.dumps(info))
     log(f"trained {folder.name} on {sc.name}: {info['wall_s']:.1f} s, {steps} ship-steps")
     return info
@@ -319,10 +376,40 @@ def tables(mode: Mode, base: dict, learned: dict, compute: dict) -> str:
                 cells.append(f"{_fmt(p['mean'])} [{_fmt(p['lo'])}, {_fmt(p['hi'])}]")
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
         lines.append("")
-    lines += ["## Compute", "", "| scenario | run | training ship-steps | training wall (s) |", "|---|---|---|---|"]
-    for (sc_name, name), c in sorted(compute.items()):
-        lines.append(f"| {sc_name} | {name} | {c['ship_steps']} | {c['wall_s']:.1f} |")
+    lines += ["## Compute", "", "One row per training run (its training world's key); the scenarios that map to it "
+              "share it.", "",
+              "| run | key | training world of | training ship-steps | training wall (s) | training CPU (s) |",
+              "|---|---|---|---|---|---|"]
+    for (name, key), c in sorted(compute.items()):
+        cpu = c.get("cpu_s")
+        lines.append(f"| {name} | {key} | {', '.join(c.get('scenarios', []))} | {c['ship_steps']} | "
+                     f"{c['wall_s']:.1f} | {'' if cpu is None else f'{cpu:.1f}'} |")
     return "\n".join(lines) + "\n"
+
+
+def verdict_text(mode: Mode, runs: dict, base: dict, learned: dict) -> str:
+    """The verdict in words, worded as the plan's: which learner runs beat the best classical controller on every
+    scenario, and for each learner the scenarios where it is resolved behind in position RMSE."""
+    scope = ("among the learners of the whole study" if mode.name == "full" else
+             f"among the learners run in the {mode.name} plan ({', '.join(mode.learners)}; "
+             f"{'with and without' if len(mode.dr) > 1 else 'with' if mode.dr[0] else 'without'} randomisation, "
+             f"seeds {', '.join(map(str, mode.seeds))})")
+    winners = sorted(n for n, ok in runs.items() if ok)
+    head = (f"{scope}, {', '.join(winners)} beat{'s' if len(winners) == 1 else ''} the best classical controller on "
+            "every scenario" if winners else f"{scope}, no learner beats the best classical controller on every "
+            "scenario")
+    behind = []
+    for learner in mode.learners:
+        lost = []
+        for s in mode.scenarios:
+            best = best_classical(base[s])
+            n = sum(paired(v["rmse_pos_after"], base[s][best]["rmse_pos_after"])["lo"] > 0
+                    for name, v in learned.get(s, {}).items() if name.startswith(learner + "-"))
+            if n:
+                lost.append(f"{s} ({n} of {len(mode.seeds) * len(mode.dr)} runs)")
+        if lost:
+            behind.append(f"{learner} is resolved behind in position on {', '.join(lost)}, so it cannot beat")
+    return head + (": " + "; ".join(behind) if behind else "") + "."
 
 
 def verdict(mode: Mode, base: dict, learned: dict) -> dict:
@@ -345,14 +432,35 @@ def verdict(mode: Mode, base: dict, learned: dict) -> dict:
 
 
 # --------------------------------------------------------------------------- the study
+def plan(mode: Mode, out: Path) -> list:
+    """Step 2's plan: one entry per (train scenario, learner, randomisation, seed), each with its training
+    world's key (:func:`training_key`), the run folder it shares with every entry of that key
+    (``OUT/train/<run>-<key>``) and the scenarios it is evaluated on (its own, or with ``transfer`` all)."""
+    rows = []
+    for sc_name in mode.train_scenarios:
+        sc = scenario(sc_name)
+        for learner in mode.learners:
+            for dr in mode.dr:
+                for seed in mode.seeds:
+                    name = run_name(learner, dr, seed)
+                    key = training_key(training_world(mode, learner, sc, dr, seed, out / "train" / "configs"))
+                    rows.append({"scenario": sc_name, "learner": learner, "dr": dr, "seed": seed, "name": name,
+                                 "key": key, "folder": out / "train" / f"{name}-{key}",
+                                 "evaluate_on": list(mode.scenarios) if mode.transfer else [sc_name]})
+    return rows
+
+
 def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learners=None, train_scenarios=None,
-        seeds=None) -> dict:
-    """The study at ``mode_name``'s budgets into ``out``; returns what ran, and the verdict in full mode when the
-    whole plan ran.  ``baseline_only`` runs step 1 alone; ``learners`` / ``train_scenarios`` restrict step 2 to
-    those, ``seeds`` the training seeds (a partial run: its tables, never a verdict)."""
+        seeds=None, train_only: bool = False) -> dict:
+    """The study at ``mode_name``'s budgets into ``out``; returns what ran, and the verdict when the mode has one
+    and its whole plan ran.  ``baseline_only`` runs step 1 alone; ``learners`` / ``train_scenarios`` restrict step 2
+    to those, ``seeds`` the training seeds; ``train_only`` trains and evaluates nothing (a partial run: its tables,
+    never a verdict).  A training run is keyed by its training world (:func:`training_key`) and runs once, however
+    many scenarios map to it; it is evaluated on each of them."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     mode = load_mode(mode_name)
-    partial = baseline_only or learners is not None or train_scenarios is not None or seeds is not None
+    partial = (baseline_only or train_only or learners is not None or train_scenarios is not None
+               or seeds is not None)
     for given, allowed, what in ((learners, mode.learners, "learner"), (train_scenarios, mode.train_scenarios,
                                                                          "scenario"), (seeds, mode.seeds, "seed")):
         bad = [x for x in (given or []) if x not in allowed]
@@ -364,29 +472,38 @@ def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learne
     mode.seeds = list(seeds) if seeds is not None else mode.seeds
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    base = baseline(mode, out, log)
-    learned, compute = {}, {}
-    for sc_name in ([] if baseline_only else mode.train_scenarios):
-        sc = scenario(sc_name)
-        for learner in mode.learners:
-            for dr in (False, True):
-                for seed in mode.seeds:
-                    name = run_name(learner, dr, seed)
-                    info = train(mode, learner, sc, dr, seed, out / "train" / sc_name / name, log)
-                    compute[(sc_name, name)] = info
-                    vals = evaluate_learner(mode, learner, sc, info, out / "eval" / sc_name / name, log)
-                    learned.setdefault(sc_name, {})[name] = vals
-    text = tables(mode, base, learned, compute)
-    if partial and mode.verdict:
-        text = text.replace("\n\n", "\n\n**A partial run (" + ("the baseline alone" if baseline_only else
-                            f"learners {', '.join(mode.learners)} on {', '.join(mode.train_scenarios)}, training seeds "
-                            f"{', '.join(map(str, mode.seeds))}")
-                            + "): no verdict is drawn from it.**\n\n", 1)
-    (out / "tables.md").write_text(text)
+    rows = [] if baseline_only else plan(mode, out)
+    base = {} if train_only else baseline(mode, out, log)
+    learned, compute, trained = {}, {}, {}
+    for r in rows:
+        if r["key"] not in trained:      # the first scenario of a training world trains it; the others reuse it
+            trained[r["key"]] = train(mode, r["learner"], scenario(r["scenario"]), r["dr"], r["seed"], r["folder"],
+                                      log)
+        info = trained[r["key"]]
+        compute[r["name"], r["key"]] = {**info, "scenarios": sorted({*compute.get((r["name"], r["key"]), {})
+                                                                     .get("scenarios", []), r["scenario"]})}
+        if train_only:
+            continue
+        for s in r["evaluate_on"]:
+            if r["name"] in learned.get(s, {}):
+                continue
+            folder = out / "eval" / s / f"{r['name']}-{r['key']}"
+            learned.setdefault(s, {})[r["name"]] = evaluate_learner(mode, r["learner"], scenario(s), info, folder,
+                                                                    log)
     summary = {"mode": mode.name, "wall_s": time.perf_counter() - t0, "scenarios": mode.scenarios,
-               "trained": sorted(f"{s}/{n}" for s, n in compute), "tables": str(out / "tables.md")}
-    summary["partial"] = partial
-    if mode.verdict and not partial:
-        summary["verdict"] = verdict(mode, base, learned)
+               "trained": sorted(f"{r['scenario']}/{r['name']}" for r in rows),
+               "training_runs": sorted(f"{n}-{k}" for n, k in compute), "partial": partial}
+    if not train_only:
+        text = tables(mode, base, learned, compute)
+        if partial and mode.verdict:
+            what = ("the baseline alone" if baseline_only else
+                    f"learners {', '.join(mode.learners)} on {', '.join(mode.train_scenarios)}, training seeds "
+                    f"{', '.join(map(str, mode.seeds))}")
+            text = text.replace("\n\n", f"\n\n**A partial run ({what}): no verdict is drawn from it.**\n\n", 1)
+        (out / "tables.md").write_text(text)
+        summary["tables"] = str(out / "tables.md")
+        if mode.verdict and not partial:
+            summary["verdict"] = verdict(mode, base, learned)
+            summary["verdict_text"] = verdict_text(mode, summary["verdict"], base, learned)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
