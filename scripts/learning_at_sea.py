@@ -3,7 +3,7 @@
     python scripts/learning_at_sea.py --quick --out /tmp/las-quick   every path once at toy budgets; no verdict
     python scripts/learning_at_sea.py --full --out /tmp/las          the study at research/learning_at_sea/study.toml's
                                                                      budgets (rerun-safe: finished runs are kept)
-    python scripts/learning_at_sea.py --plan core --out /tmp/las     the core plan ([mode.core]): what the compute allows
+    python scripts/learning_at_sea.py --plan core --out /tmp/las     the core plan ([mode.core]): what compute allows
 """
 
 from __future__ import annotations
@@ -33,16 +33,28 @@ def main(argv=None) -> int:
     ap.add_argument("--learners", nargs="+", help="train only these learners (a partial run; no verdict)")
     ap.add_argument("--scenarios", nargs="+", help="train only on these scenarios (a partial run; no verdict)")
     ap.add_argument("--seeds", nargs="+", type=int, help="only these training seeds (a partial run; no verdict)")
+    ap.add_argument("--publish", action="store_true",
+                    help="copy the run's tables, per-ship values, compute and environment into "
+                         "research/learning_at_sea/results/")
     ap.add_argument("--train-only", action="store_true",
                     help="train the planned runs and evaluate nothing (a partial run; no verdict)")
     args = ap.parse_args(argv)
     import study
 
     name = "quick" if args.quick else "full" if args.full else args.plan
-    summary = study.run(name, Path(args.out), baseline_only=args.baseline_only, learners=args.learners,
-                        train_scenarios=args.scenarios, seeds=args.seeds, train_only=args.train_only)
+    try:
+        summary = study.run(name, Path(args.out), baseline_only=args.baseline_only, learners=args.learners,
+                            train_scenarios=args.scenarios, seeds=args.seeds, train_only=args.train_only)
+    except SystemExit as exc:        # a bad plan, learner, scenario or seed: its one line, exit 2
+        if not isinstance(exc.code, str):
+            raise
+        print(f"learning_at_sea: {exc.code}", file=sys.stderr)
+        return 2
     print(f"learning at sea ({summary['mode']}): {len(summary['training_runs'])} training runs for "
           f"{len(summary['trained'])} planned, {summary['wall_s']:.1f} s; tables: {summary.get('tables', 'none')}")
+    if args.publish:
+        for f in study.publish(Path(args.out)):
+            print(f"published {f.relative_to(ROOT)}")
     if "verdict" in summary:
         print(json.dumps(summary["verdict"], indent=1))
         print(summary["verdict_text"])

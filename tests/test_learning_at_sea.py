@@ -178,12 +178,13 @@ def test_scenarios_that_train_alike_share_one_training_run(tmp_path):
     assert keys["ppo-residual", "shifted-model"] != keys["sac-direct", "shifted-model"]
     # the key changes with what the trainer is given: the seed, the randomisation, the budget
     sc = study.scenario("shifted-model")
-    w = study.training_world(mode, "ppo-residual", sc, False, 0, tmp_path)
-    assert study.training_key(w) == keys["ppo-residual", "shifted-model"]
-    assert study.training_key(study.training_world(mode, "ppo-residual", sc, False, 1, tmp_path)) != study.training_key(w)
-    assert study.training_key(study.training_world(mode, "ppo-residual", sc, True, 0, tmp_path)) != study.training_key(w)
+    def key(dr=False, seed=0):
+        return study.training_key(study.training_world(mode, "ppo-residual", sc, dr, seed, tmp_path))
+
+    assert key() == keys["ppo-residual", "shifted-model"]
+    assert len({key(), key(seed=1), key(dr=True)}) == 3
     mode.rl_steps = {**mode.rl_steps, "ppo": 5}
-    assert study.training_key(study.training_world(mode, "ppo-residual", sc, False, 0, tmp_path)) != study.training_key(w)
+    assert key() != keys["ppo-residual", "shifted-model"]
 
 
 def test_a_shared_training_run_trains_once_and_is_evaluated_on_each_of_its_scenarios(tmp_path, monkeypatch):
@@ -242,3 +243,38 @@ def test_the_core_plan_trains_once_evaluates_everywhere_and_words_its_verdict(tm
     assert "sac-residual is resolved behind in position on sea-state (3 of 3 runs), so it cannot beat" in text
     # a restricted core run is partial: no verdict
     assert "verdict" not in study.run("core", tmp_path, log=lambda s: None, seeds=[0])
+
+
+@pytest.mark.slow
+def test_the_core_plan_end_to_end_at_toy_budgets(tmp_path, monkeypatch):
+    """The core plan's paths at the quick mode's toy budgets: each learner trained once on nominal case 1 and its
+    policy evaluated in every scenario's whole world (actuators, sea, sensors and EKF, the shifted ship)."""
+    import tomllib
+
+    quick, core = study.load_mode("quick"), study.load_mode("core")
+    toy = study.Mode(**{**vars(quick), "name": "core", "learners": core.learners, "seeds": [0], "dr": [False],
+                        "train_scenarios": core.train_scenarios, "transfer": True, "verdict": True, "plan": "core",
+                        "rl_set": quick.rl_set})
+    monkeypatch.setattr(study, "load_mode", lambda name, path=None: study.Mode(**vars(toy)))
+    summary = study.run("core", tmp_path, log=lambda s: None)
+    assert len(summary["training_runs"]) == len(core.learners)
+    assert summary["verdict_text"].startswith("among the learners run in the core plan")
+    for s in toy.scenarios:
+        for learner in core.learners:
+            (folder,) = (tmp_path / "eval" / s).glob(f"{learner}-nodr-s0-*")
+            cfg = tomllib.loads((folder / "config.toml").read_text())
+            world = tomllib.loads((tmp_path / "eval" / s / "tdc-paper" / "config.toml").read_text())
+            for table in ("actuators", "sea", "sensors", "estimator", "randomise", "path"):
+                assert cfg[table] == world[table], (s, learner, table)   # the scenario's whole world
+            vals = json.loads((folder / "values.json").read_text())["values"]
+            assert len(vals["rmse_pos_after"]) == toy.ships
+
+
+def test_bad_plan_or_seed_is_one_line_and_exit_2(tmp_path, capsys):
+    script = _load("learning_at_sea_script", ROOT / "scripts" / "learning_at_sea.py")
+    assert script.main(["--plan", "nope", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("learning_at_sea: --plan: 'nope' is not a mode") and "core" in err and "\n" not in err
+    assert script.main(["--plan", "core", "--seeds", "7", "--out", str(tmp_path / "b")]) == 2
+    assert "--seeds: 7 is not a seed of mode 'core'" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

@@ -502,8 +502,83 @@ def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learne
             text = text.replace("\n\n", f"\n\n**A partial run ({what}): no verdict is drawn from it.**\n\n", 1)
         (out / "tables.md").write_text(text)
         summary["tables"] = str(out / "tables.md")
+        write_per_ship(out / "per_ship.csv", base, learned)
+        write_compute(out / "compute.csv", compute)
         if mode.verdict and not partial:
             summary["verdict"] = verdict(mode, base, learned)
             summary["verdict_text"] = verdict_text(mode, summary["verdict"], base, learned)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out / "environment.json").write_text(json.dumps(environment(mode), indent=1) + "\n")
     return summary
+
+
+# --------------------------------------------------------------------------- results
+#: the per-ship metrics kept in per_ship.csv: the verdict's three and the leaderboard cost that picks the best
+PER_SHIP_METRICS = ("cost", *(k for k, _ in VERDICT_METRICS))
+
+
+def write_per_ship(path: Path, base: dict, learned: dict) -> None:
+    """``per_ship.csv``: scenario, controller, role (classical / learner), ship, metric, value; one row per
+    held-out ship and metric of every evaluation (the tables are recomputed from it)."""
+    import csv
+
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["scenario", "controller", "role", "ship", "metric", "value"])
+        for role, res in (("classical", base), ("learner", learned)):
+            for sc_name in sorted(res):
+                for name in sorted(res[sc_name]):
+                    for metric in PER_SHIP_METRICS:
+                        for i, v in enumerate(np.asarray(res[sc_name][name][metric], float)):
+                            w.writerow([sc_name, name, role, i, metric, repr(float(v))])
+
+
+def read_per_ship(path: Path) -> tuple[dict, dict]:
+    """(classical, learner) values of a ``per_ship.csv``: {scenario: {controller: {metric: (ships,)}}}."""
+    import csv
+
+    out = {"classical": {}, "learner": {}}
+    for r in csv.DictReader(path.open()):
+        d = out[r["role"]].setdefault(r["scenario"], {}).setdefault(r["controller"], {}).setdefault(r["metric"], {})
+        d[int(r["ship"])] = float(r["value"])
+    for res in out.values():
+        for sc in res.values():
+            for name, metrics in sc.items():
+                sc[name] = {m: np.array([v[i] for i in sorted(v)]) for m, v in metrics.items()}
+    return out["classical"], out["learner"]
+
+
+def write_compute(path: Path, compute: dict) -> None:
+    """``compute.csv``: one row per training run (its training world's key), its ship-steps, wall and CPU s."""
+    import csv
+
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["run", "key", "training_world_of", "ship_steps", "wall_s", "cpu_s"])
+        for (name, key), c in sorted(compute.items()):
+            w.writerow([name, key, " ".join(c.get("scenarios", [])), c["ship_steps"], f"{c['wall_s']:.1f}",
+                        "" if c.get("cpu_s") is None else f"{c['cpu_s']:.1f}"])
+
+
+def environment(mode: Mode) -> dict:
+    """What produced the results: versions, CPU, torch threads, the plan."""
+    import torch
+
+    from acship._version import environment as versions
+
+    return {"environment": versions(), "torch_threads": torch.get_num_threads(), "plan": mode.name,
+            "command": f"python scripts/learning_at_sea.py --plan {mode.name} --out OUT"}
+
+
+def publish(out: Path, dest: Path = HERE / "results") -> list:
+    """Copy a run's tables.md, per_ship.csv, compute.csv, summary.json and environment.json into ``dest`` (the
+    committed results); returns the files written."""
+    import shutil
+
+    dest.mkdir(parents=True, exist_ok=True)
+    done = []
+    for name in ("tables.md", "per_ship.csv", "compute.csv", "summary.json", "environment.json"):
+        if (out / name).exists():
+            shutil.copyfile(out / name, dest / name)
+            done.append(dest / name)
+    return done
