@@ -132,3 +132,29 @@ def test_learning_grid_cell_from_per_ship_csv():
         assert f"{mean:.5g}" == chosen[m], m
     mean = np.mean([float(r["effort_all"]) for r in ships])
     assert f"{mean:.6g}" == chosen["effort_all"]
+
+
+def test_learning_at_sea_cell_from_per_ship_csv():
+    """The core plan's table: ppo-residual-nodr-s0 against the best classical controller on shifted-model, the
+    best re-chosen from the CSV (lowest mean leaderboard cost) and the paired interval recomputed with scipy."""
+    folder = RESEARCH / "learning_at_sea"
+    vals: dict = {}
+    classical = set()
+    for r in csv.DictReader((folder / "results" / "per_ship.csv").open()):
+        if r["scenario"] == "shifted-model":
+            vals.setdefault((r["controller"], r["metric"]), {})[int(r["ship"])] = float(r["value"])
+            if r["role"] == "classical":
+                classical.add(r["controller"])
+    best = min(classical, key=lambda c: np.mean(list(vals[c, "cost"].values())))
+    ships = sorted(vals[best, "rmse_pos_after"])
+    assert len(ships) == 32
+    diff = np.array([vals["ppo-residual-nodr-s0", "rmse_pos_after"][i] - vals[best, "rmse_pos_after"][i]
+                     for i in ships])
+    text = (folder / "README.md").read_text()
+    body = text.split("<!-- begin: core-tables -->", 1)[1].split("<!-- end: core-tables -->", 1)[0]
+    section = body.split("### shifted-model", 1)[1].split("\n### ", 1)[0]
+    assert f"**{best}**" in section
+    table = [ln for ln in section.split("| learner |", 1)[1].splitlines() if ln.startswith("|")]
+    row = next(ln for ln in table if ln.startswith("| ppo-residual-nodr-s0 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert_printed(cells[1], t_interval(diff))

@@ -384,6 +384,45 @@ def tables(mode: Mode, base: dict, learned: dict, compute: dict) -> str:
         cpu = c.get("cpu_s")
         lines.append(f"| {name} | {key} | {', '.join(c.get('scenarios', []))} | {c['ship_steps']} | "
                      f"{c['wall_s']:.1f} | {'' if cpu is None else f'{cpu:.1f}'} |")
+    learners = sorted({name.rsplit("-", 2)[0] for name, _ in compute})
+    if learners:
+        lines += ["", "Per learner (its training runs together):", "",
+                  "| learner | training runs | ship-steps a run | wall a run (s) | CPU a run (s) | "
+                  "ship-steps per CPU second |", "|---|---|---|---|---|---|"]
+        for learner in learners:
+            cs = [c for (name, _), c in compute.items() if name.rsplit("-", 2)[0] == learner]
+            steps = float(np.mean([c["ship_steps"] for c in cs]))
+            wall = float(np.mean([c["wall_s"] for c in cs]))
+            cpus = [c["cpu_s"] for c in cs if c.get("cpu_s") is not None]
+            cpu = float(np.mean(cpus)) if cpus else math.nan
+            lines.append(f"| {learner} | {len(cs)} | {steps:.4g} | {wall:.1f} | {_fmt(cpu)} | "
+                         f"{_fmt(steps / cpu) if cpus else 'nan'} |")
+    return "\n".join(lines) + "\n"
+
+
+def evaluation_compute(out: Path, mode: Mode, base: dict, learned: dict) -> str:
+    """The wall seconds of the evaluations this run's tables use (each ``values.json``), per learner and for
+    the classical entries together, as a Markdown table."""
+    walls: dict = {}
+    for role, res in (("classical", base), ("learner", learned)):
+        for sc_name, runs in res.items():
+            for name in runs:
+                hits = ([out / "eval" / sc_name / name] if role == "classical"
+                        else list((out / "eval" / sc_name).glob(f"{name}-*")))
+                for f in hits:
+                    if (f / "values.json").exists():
+                        who = "classical entries" if role == "classical" else name.rsplit("-", 2)[0]
+                        w = walls.setdefault((who, sc_name), [0, 0.0])
+                        w[0] += 1
+                        w[1] += json.loads((f / "values.json").read_text())["wall_s"]
+    if not walls:
+        return ""
+    lines = ["", f"Evaluations ({mode.ships} ships x {_steps(mode)} steps each): wall seconds, all runs together.",
+             "", "| who | " + " | ".join(mode.scenarios) + " | total |", "|---|" + "---|" * (len(mode.scenarios) + 1)]
+    for who in sorted({w for w, _ in walls}):
+        cells = [walls.get((who, s), [0, 0.0]) for s in mode.scenarios]
+        lines.append(f"| {who} | " + " | ".join(f"{c[1]:.0f} ({c[0]})" for c in cells)
+                     + f" | {sum(c[1] for c in cells):.0f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -494,7 +533,7 @@ def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learne
                "trained": sorted(f"{r['scenario']}/{r['name']}" for r in rows),
                "training_runs": sorted(f"{n}-{k}" for n, k in compute), "partial": partial}
     if not train_only:
-        text = tables(mode, base, learned, compute)
+        text = tables(mode, base, learned, compute) + evaluation_compute(out, mode, base, learned)
         if partial and mode.verdict:
             what = ("the baseline alone" if baseline_only else
                     f"learners {', '.join(mode.learners)} on {', '.join(mode.train_scenarios)}, training seeds "
@@ -570,9 +609,10 @@ def environment(mode: Mode) -> dict:
             "command": f"python scripts/learning_at_sea.py --plan {mode.name} --out OUT"}
 
 
-def publish(out: Path, dest: Path = HERE / "results") -> list:
+def publish(out: Path, dest: Path = HERE / "results", readme: Path = HERE / "README.md") -> list:
     """Copy a run's tables.md, per_ship.csv, compute.csv, summary.json and environment.json into ``dest`` (the
-    committed results); returns the files written."""
+    committed results) and fill the README's generated blocks from them (:func:`fill_readme`); returns the
+    files written."""
     import shutil
 
     dest.mkdir(parents=True, exist_ok=True)
@@ -581,4 +621,28 @@ def publish(out: Path, dest: Path = HERE / "results") -> list:
         if (out / name).exists():
             shutil.copyfile(out / name, dest / name)
             done.append(dest / name)
+    summary = json.loads((out / "summary.json").read_text())
+    if "verdict_text" in summary and (out / "tables.md").exists():
+        body = (out / "tables.md").read_text().split("\n", 1)[1].replace("\n## ", "\n### ")
+        env = json.loads((out / "environment.json").read_text())["environment"]
+        fill_readme(readme, {
+            f"{summary['mode']}-verdict": f"**Verdict of the {summary['mode']} plan: {summary['verdict_text']}**",
+            f"{summary['mode']}-tables": body.strip(),
+            f"{summary['mode']}-environment": (f"acship {env.get('acship')} at {env.get('acship_commit', '')[:12]}, "
+                                               + ", ".join(f"{k} {v}" for k, v in env.get("packages", {}).items())
+                                               + f"; {env.get('cpu')}, {env.get('cpus')} CPUs; "
+                                               f"{summary['wall_s']:.0f} s of wall time for the last invocation")})
+        done.append(readme)
     return done
+
+
+def fill_readme(readme: Path, blocks: dict) -> None:
+    """Replace the text between ``<!-- begin: KEY -->`` and ``<!-- end: KEY -->`` of ``readme`` for each KEY of
+    ``blocks`` (a key without its markers is left out)."""
+    text = readme.read_text()
+    for key, body in blocks.items():
+        a, b = f"<!-- begin: {key} -->", f"<!-- end: {key} -->"
+        if a in text and b in text:
+            head, rest = text.split(a, 1)
+            text = head + a + "\n" + body + "\n" + b + rest.split(b, 1)[1]
+    readme.write_text(text)
