@@ -63,6 +63,9 @@ def test_beats_rule():
                "s2": {"a": better, "b": unresolved, "c": better, "d": better}}
     assert study.best_classical(base["s1"]) == "best"
     assert study.verdict(mode, base, learned) == {"a": True, "b": False, "c": False, "d": False}
+    # a run resolved behind in position on one scenario is False even where it was not evaluated on the others
+    learned["s1"]["f"] = _vals([1.5, 1.6, 1.4, 1.5], [10, 11, 9, 10], [5, 5, 5, 5])
+    assert study.verdict(mode, base, learned)["f"] is False and "e" not in study.verdict(mode, base, learned)
 
 
 def test_quick_mode_refuses_a_verdict():
@@ -219,9 +222,8 @@ def test_the_core_plan_trains_once_evaluates_everywhere_and_words_its_verdict(tm
     mode = study.load_mode("core")
     assert mode.transfer and mode.dr == [False] and mode.verdict and mode.train_scenarios == ["shifted-model"]
     assert mode.rl_steps["ppo"] == 10_000_000 and mode.seeds == [0, 1, 2] and mode.ships >= 32
-    monkeypatch.setattr(study, "baseline", lambda mode, out, log: {s: {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1],
-                                                                                    [1, 1, 1])}
-                                                                    for s in mode.scenarios})
+    monkeypatch.setattr(study, "baseline", lambda mode, out, log, only=None: {
+        s: {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])} for s in (only or mode.scenarios)})
     trained = []
     monkeypatch.setattr(study, "train", lambda mode, learner, sc, dr, seed, folder, log: trained.append(folder.name)
                         or {"wall_s": 1.0, "cpu_s": 1.0, "ship_steps": 10, "policy": "p", "trained_on": sc.name})
@@ -241,6 +243,11 @@ def test_the_core_plan_trains_once_evaluates_everywhere_and_words_its_verdict(tm
     assert text.startswith("among the learners run in the core plan")
     assert "ppo-residual-nodr-s0, ppo-residual-nodr-s1, ppo-residual-nodr-s2 beat the best" in text
     assert "sac-residual is resolved behind in position on sea-state (3 of 3 runs), so it cannot beat" in text
+    # decide_early: a run behind on sea-state is not evaluated on the scenario after it
+    assert mode.decide_early and mode.scenarios.index("sea-state") < mode.scenarios.index("sensors-ekf")
+    assert summary["not_evaluated"] == [f"sensors-ekf/sac-residual-nodr-s{s}" for s in (0, 1, 2)]
+    assert not any(name.startswith("sac-") for name in study.read_per_ship(tmp_path / "per_ship.csv")[1]
+                   ["sensors-ekf"])
     # a restricted core run is partial: no verdict
     assert "verdict" not in study.run("core", tmp_path, log=lambda s: None, seeds=[0])
 

@@ -79,6 +79,10 @@ class Mode:
     transfer: bool = False
     #: the plan's name in the verdict's wording (``full``: the whole study)
     plan: str = ""
+    #: evaluate each run on its scenarios in the order of ``scenarios`` and stop at the first where it is
+    #: resolved behind that scenario's best classical controller in position RMSE: it cannot beat, so the
+    #: verdict is the one the whole evaluation gives; the tables lack the evaluations it did not need
+    decide_early: bool = False
 
 
 def load_mode(name: str, path: Path = HERE / "study.toml") -> Mode:
@@ -192,8 +196,9 @@ def run_name(learner: str, dr: bool, seed: int) -> str:
 
 
 # --------------------------------------------------------------------------- steps
-def baseline(mode: Mode, out: Path, log) -> dict:
-    """Step 1: the classical entries on every scenario; {scenario: {entry: per-ship values}}."""
+def baseline(mode: Mode, out: Path, log, only=None) -> dict:
+    """Step 1: the classical entries on every scenario (``only``: on these); {scenario: {entry: per-ship
+    values}}."""
     from acship.control.base import CONTROLLERS
     from acship.leaderboard.board import build_config
     from acship.leaderboard.spec import load_entries
@@ -201,7 +206,7 @@ def baseline(mode: Mode, out: Path, log) -> dict:
     entries = [e for e in load_entries(ROOT / "research" / "leaderboard" / "entries.toml")
                if not mode.baseline_entries or e.name in mode.baseline_entries]
     res = {}
-    for sc_name in mode.scenarios:
+    for sc_name in (mode.scenarios if only is None else only):
         sc = scenario(sc_name)
         sc.set = [*sc.set, *window(mode)]
         res[sc_name] = {}
@@ -451,14 +456,29 @@ def verdict_text(mode: Mode, runs: dict, base: dict, learned: dict) -> str:
     return head + (": " + "; ".join(behind) if behind else "") + "."
 
 
+def behind(base: dict, learned: dict, s: str, name: str) -> bool:
+    """Whether run ``name`` is resolved behind scenario ``s``'s best classical controller in position RMSE
+    (the lower end of the paired 95% interval of learner - best above 0): it cannot beat."""
+    best = best_classical(base[s])
+    return paired(learned[s][name]["rmse_pos_after"], base[s][best]["rmse_pos_after"])["lo"] > 0
+
+
 def verdict(mode: Mode, base: dict, learned: dict) -> dict:
     """{learner run: True/False}: resolved lower position RMSE on every scenario at no resolved higher effort
-    and total variation, against each scenario's best classical controller.  Full mode only."""
+    and total variation, against each scenario's best classical controller.  A run resolved behind in position
+    on a scenario is False whatever the others (with ``decide_early`` it was not evaluated further); a run
+    evaluated on some scenarios only and behind on none is left out.  Modes with a verdict only."""
     if not mode.verdict:
         raise RuntimeError("a quick run reaches no verdict")
-    names = set.intersection(*(set(learned.get(s, {})) for s in mode.scenarios)) if mode.scenarios else set()
+    names = set().union(*(set(learned.get(s, {})) for s in mode.scenarios)) if mode.scenarios else set()
     out = {}
     for name in sorted(names):
+        seen = [s for s in mode.scenarios if name in learned.get(s, {})]
+        if any(behind(base, learned, s, name) for s in seen):
+            out[name] = False
+            continue
+        if len(seen) < len(mode.scenarios):
+            continue
         ok = True
         for s in mode.scenarios:
             best = best_classical(base[s])
@@ -512,8 +532,9 @@ def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learne
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows = [] if baseline_only else plan(mode, out)
-    base = {} if train_only else baseline(mode, out, log)
-    learned, compute, trained = {}, {}, {}
+    lazy = mode.decide_early and not baseline_only
+    base = {} if train_only or lazy else baseline(mode, out, log)
+    learned, compute, trained, skipped = {}, {}, {}, []
     for r in rows:
         if r["key"] not in trained:      # the first scenario of a training world trains it; the others reuse it
             trained[r["key"]] = train(mode, r["learner"], scenario(r["scenario"]), r["dr"], r["seed"], r["folder"],
@@ -523,17 +544,28 @@ def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learne
                                                                      .get("scenarios", []), r["scenario"]})}
         if train_only:
             continue
-        for s in r["evaluate_on"]:
+        for i, s in enumerate(r["evaluate_on"]):
             if r["name"] in learned.get(s, {}):
                 continue
+            if s not in base:                    # decide_early: a scenario's baseline when a run first needs it
+                base.update(baseline(mode, out, log, only=[s]))
             folder = out / "eval" / s / f"{r['name']}-{r['key']}"
             learned.setdefault(s, {})[r["name"]] = evaluate_learner(mode, r["learner"], scenario(s), info, folder,
                                                                     log)
+            if mode.decide_early and behind(base, learned, s, r["name"]):
+                skipped += [f"{x}/{r['name']}" for x in r["evaluate_on"][i + 1:]]
+                log(f"{r['name']} is resolved behind on {s}: it cannot beat; not evaluated on "
+                    f"{', '.join(r['evaluate_on'][i + 1:]) or 'anything else'}")
+                break
     summary = {"mode": mode.name, "wall_s": time.perf_counter() - t0, "scenarios": mode.scenarios,
                "trained": sorted(f"{r['scenario']}/{r['name']}" for r in rows),
-               "training_runs": sorted(f"{n}-{k}" for n, k in compute), "partial": partial}
+               "training_runs": sorted(f"{n}-{k}" for n, k in compute), "partial": partial,
+               "not_evaluated": sorted(skipped)}
     if not train_only:
         text = tables(mode, base, learned, compute) + evaluation_compute(out, mode, base, learned)
+        if skipped:
+            text += ("\nNot evaluated, because already resolved behind the best classical controller in position on "
+                     "an earlier scenario (it cannot beat; `decide_early`): " + ", ".join(sorted(skipped)) + ".\n")
         if partial and mode.verdict:
             what = ("the baseline alone" if baseline_only else
                     f"learners {', '.join(mode.learners)} on {', '.join(mode.train_scenarios)}, training seeds "
