@@ -285,3 +285,24 @@ def test_bad_plan_or_seed_is_one_line_and_exit_2(tmp_path, capsys):
     assert script.main(["--plan", "core", "--seeds", "7", "--out", str(tmp_path / "b")]) == 2
     assert "--seeds: 7 is not a seed of mode 'core'" in capsys.readouterr().err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_an_evaluation_is_reused_only_for_the_same_config(tmp_path, monkeypatch):
+    """The evaluation cache is keyed by the resolved config: the same config reuses values.json; another (an
+    entry whose gains or kind changed) is evaluated again; a plugin file in another checkout is the same."""
+    import acship
+    import acship.engine.runner as runner
+    import acship.leaderboard.board as board
+
+    calls = []
+    monkeypatch.setattr(runner, "simulate", lambda cfg, controller=None, episode=0: calls.append(cfg) or cfg)
+    monkeypatch.setattr(board, "per_ship", lambda res: {"cost": np.full(res.batch, res.controller.kp[0])})
+    cfg = acship.load_config("case1_tdc", ["controller.kp=[1.0, 1.0, 1.0]"], batch=2)
+    got = study.evaluate(cfg, tmp_path / "e", lambda s: None)
+    assert len(calls) == 1 and got["cost"].tolist() == [1.0, 1.0]
+    assert study.evaluate(cfg, tmp_path / "e", lambda s: None)["cost"].tolist() == [1.0, 1.0] and len(calls) == 1
+    other = acship.load_config("case1_tdc", ["controller.kp=[2.0, 2.0, 2.0]"], batch=2)
+    assert study.evaluate(other, tmp_path / "e", lambda s: None)["cost"].tolist() == [2.0, 2.0] and len(calls) == 2
+    a = study._comparable({"plugins": ["/a/x/examples/p.py"], "name": "n1", "t": {}, "k": 1})
+    assert a == study._comparable({"plugins": ["/b/examples/p.py"], "name": "n2", "k": 1}) == {"plugins": ["p.py"],
+                                                                                                 "k": 1}

@@ -226,24 +226,37 @@ def baseline(mode: Mode, out: Path, log, only=None) -> dict:
 
 def evaluate(cfg, folder: Path, log, controller=None) -> dict:
     """One held-out run (seed 1000, episode 10000); its per-ship values, cached in ``folder/values.json``."""
+    from acship.config.load import config_to_toml
     from acship.engine.runner import simulate
     from acship.leaderboard.board import per_ship
 
     f = folder / "values.json"
-    if f.exists():
+    if f.exists() and (folder / "config.toml").exists() and _comparable(tomllib.loads(
+            (folder / "config.toml").read_text())) == _comparable(tomllib.loads(config_to_toml(cfg))):
         return {k: np.asarray(v, dtype=float) for k, v in json.loads(f.read_text())["values"].items()}
+    if f.exists():
+        log(f"re-evaluating {folder}: its config.toml is not this run's config (an entry or its gains changed)")
     t0 = time.perf_counter()
     res = simulate(cfg, controller=controller, episode=EVAL_EPISODE)
     wall = time.perf_counter() - t0
     vals = per_ship(res)
     folder.mkdir(parents=True, exist_ok=True)
-    from acship.config.load import config_to_toml
-
     (folder / "config.toml").write_text(config_to_toml(cfg))
     f.write_text(json.dumps({"wall_s": wall, "ship_steps": cfg.batch * cfg.steps,
                              "values": {k: np.asarray(v, dtype=float).tolist() for k, v in vals.items()}}))
     log(f"evaluated {folder.relative_to(folder.parents[2])}: {wall:.1f} s")
     return vals
+
+
+def _comparable(d):
+    """A resolved config as compared for the evaluation cache: empty tables dropped, ``name`` dropped, plugin
+    files by their file name (the same plugin in another checkout)."""
+    if isinstance(d, dict):
+        out = {k: _comparable(v) for k, v in d.items() if k not in ("name", "meta")}
+        if isinstance(out.get("plugins"), list):
+            out["plugins"] = [Path(str(x)).name for x in out["plugins"]]
+        return {k: v for k, v in out.items() if v != {}}
+    return d
 
 
 def train(mode: Mode, learner: str, sc, dr: bool, seed: int, folder: Path, log) -> dict:
