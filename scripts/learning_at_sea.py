@@ -36,6 +36,9 @@ def main(argv=None) -> int:
     ap.add_argument("--publish", action="store_true",
                     help="copy the run's tables, per-ship values, compute and environment into "
                          "research/learning_at_sea/results/")
+    ap.add_argument("--evaluate-all", action="store_true",
+                    help="evaluate every run on every scenario, also after it is resolved behind on one "
+                         "(decide_early stops there); the same verdict, whole tables")
     ap.add_argument("--train-only", action="store_true",
                     help="train the planned runs and evaluate nothing (a partial run; no verdict)")
     args = ap.parse_args(argv)
@@ -44,7 +47,8 @@ def main(argv=None) -> int:
     name = "quick" if args.quick else "full" if args.full else args.plan
     try:
         summary = study.run(name, Path(args.out), baseline_only=args.baseline_only, learners=args.learners,
-                            train_scenarios=args.scenarios, seeds=args.seeds, train_only=args.train_only)
+                            train_scenarios=args.scenarios, seeds=args.seeds, train_only=args.train_only,
+                            evaluate_all=args.evaluate_all)
     except SystemExit as exc:        # a bad plan, learner, scenario or seed: its one line, exit 2
         if not isinstance(exc.code, str):
             raise

@@ -250,6 +250,9 @@ def test_the_core_plan_trains_once_evaluates_everywhere_and_words_its_verdict(tm
                    ["sensors-ekf"])
     # a restricted core run is partial: no verdict
     assert "verdict" not in study.run("core", tmp_path, log=lambda s: None, seeds=[0])
+    # --evaluate-all: every scenario evaluated, the same verdict
+    whole = study.run("core", tmp_path, log=lambda s: None, evaluate_all=True)
+    assert whole["not_evaluated"] == [] and whole["verdict"] == summary["verdict"]
 
 
 @pytest.mark.slow

@@ -523,14 +523,16 @@ def plan(mode: Mode, out: Path) -> list:
 
 
 def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learners=None, train_scenarios=None,
-        seeds=None, train_only: bool = False) -> dict:
+        seeds=None, train_only: bool = False, evaluate_all: bool = False) -> dict:
     """The study at ``mode_name``'s budgets into ``out``; returns what ran, and the verdict when the mode has one
     and its whole plan ran.  ``baseline_only`` runs step 1 alone; ``learners`` / ``train_scenarios`` restrict step 2
     to those, ``seeds`` the training seeds; ``train_only`` trains and evaluates nothing (a partial run: its tables,
-    never a verdict).  A training run is keyed by its training world (:func:`training_key`) and runs once, however
-    many scenarios map to it; it is evaluated on each of them."""
+    never a verdict); ``evaluate_all`` evaluates every run on every scenario even where ``decide_early`` would
+    stop (the same verdict, whole tables).  A training run is keyed by its training world (:func:`training_key`)
+    and runs once, however many scenarios map to it; it is evaluated on each of them."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     mode = load_mode(mode_name)
+    mode.decide_early = mode.decide_early and not evaluate_all     # every evaluation: the same verdict, full tables
     partial = (baseline_only or train_only or learners is not None or train_scenarios is not None
                or seeds is not None)
     for given, allowed, what in ((learners, mode.learners, "learner"), (train_scenarios, mode.train_scenarios,
