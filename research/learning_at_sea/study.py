@@ -46,6 +46,8 @@ APG_CONFIG = ROOT / "research" / "apg" / "apg_case1.toml"
 #: AC-TDC on a scenario: its config with the paper's learner (Table 2; D16 own, D17 inverse, the first study's
 #: best AC-TDC configs, research/learning/README.md 4b)
 ACTDC = ['controller.kind="actdc"']
+#: the classical entry the residual learners and AC-TDC start from (the paper's TDC, D12 gains)
+BASE_LAW = "tdc-paper"
 #: the metrics of the verdict: (key of acship.leaderboard.board.per_ship, label)
 VERDICT_METRICS = (("rmse_pos_after", "position RMSE after t_a (m)"), ("effort_all", "effort"),
                    ("tv_all", "input total variation"))
@@ -394,6 +396,16 @@ def tables(mode: Mode, base: dict, learned: dict, compute: dict) -> str:
                 cells.append(f"{_fmt(p['mean'])} [{_fmt(p['lo'])}, {_fmt(p['hi'])}]")
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
         lines.append("")
+        if BASE_LAW in base[sc_name] and best != BASE_LAW:
+            ref = base[sc_name][BASE_LAW]
+            lines += [f"Against **{BASE_LAW}**, the law the residuals and AC-TDC start from (D12 gains): position "
+                      f"RMSE after t_a, mean of (learner - {BASE_LAW}) per ship [95% interval], and in % of "
+                      f"{BASE_LAW}'s mean.", "", "| learner | position RMSE after t_a (m) | % |", "|---|---|---|"]
+            for name, vals in sorted(learned.get(sc_name, {}).items()):
+                p = paired(vals["rmse_pos_after"], ref["rmse_pos_after"])
+                rel = 100 * p["mean"] / float(np.nanmean(ref["rmse_pos_after"]))
+                lines.append(f"| {name} | {_fmt(p['mean'])} [{_fmt(p['lo'])}, {_fmt(p['hi'])}] | {rel:+.2f} |")
+            lines.append("")
     lines += ["## Compute", "", "One row per training run (its training world's key); the scenarios that map to it "
               "share it.", "",
               "| run | key | training world of | training ship-steps | training wall (s) | training CPU (s) |",
