@@ -309,3 +309,17 @@ def test_an_evaluation_is_reused_only_for_the_same_config(tmp_path, monkeypatch)
     a = study._comparable({"plugins": ["/a/x/examples/p.py"], "name": "n1", "t": {}, "k": 1})
     assert a == study._comparable({"plugins": ["/b/examples/p.py"], "name": "n2", "k": 1}) == {"plugins": ["p.py"],
                                                                                                  "k": 1}
+
+
+def test_verdict_words_when_every_run_lost_on_the_first_scenario():
+    """decide_early: every run behind on the first scenario, so no run reached the others (no baseline there)."""
+    mode = study.load_mode("core")
+    mode.learners, mode.seeds = ["ppo-residual"], [0]
+    base = {"shifted-model": {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])}}
+    learned = {"shifted-model": {"ppo-residual-nodr-s0": _vals([2, 2.1, 1.9], [1, 1, 1], [1, 1, 1])}}
+    runs = study.verdict(mode, base, learned)
+    assert runs == {"ppo-residual-nodr-s0": False}
+    assert study.verdict_text(mode, runs, base, learned) == (
+        "among the learners run in the core plan (ppo-residual; without randomisation, seeds 0), no learner beats "
+        "the best classical controller on every scenario: ppo-residual is resolved behind in position on "
+        "shifted-model (1 of 1 runs), so it cannot beat.")

@@ -471,6 +471,8 @@ def verdict_text(mode: Mode, runs: dict, base: dict, learned: dict) -> str:
     for learner in mode.learners:
         lost = []
         for s in mode.scenarios:
+            if s not in base:          # decide_early: no run reached this scenario
+                continue
             best = best_classical(base[s])
             n = sum(paired(v["rmse_pos_after"], base[s][best]["rmse_pos_after"])["lo"] > 0
                     for name, v in learned.get(s, {}).items() if name.startswith(learner + "-"))
