@@ -63,6 +63,9 @@ def test_beats_rule():
                "s2": {"a": better, "b": unresolved, "c": better, "d": better}}
     assert study.best_classical(base["s1"]) == "best"
     assert study.verdict(mode, base, learned) == {"a": True, "b": False, "c": False, "d": False}
+    # a run resolved behind in position on one scenario is False even where it was not evaluated on the others
+    learned["s1"]["f"] = _vals([1.5, 1.6, 1.4, 1.5], [10, 11, 9, 10], [5, 5, 5, 5])
+    assert study.verdict(mode, base, learned)["f"] is False and "e" not in study.verdict(mode, base, learned)
 
 
 def test_quick_mode_refuses_a_verdict():
@@ -133,12 +136,15 @@ def test_quick_run_trains_every_learner_and_reaches_no_verdict(tmp_path, capsys)
     assert set(summary["trained"]) == want and len(want) == 14
     for run in want:
         s, name = run.split("/")
-        vals = json.loads((tmp_path / "eval" / s / name / "values.json").read_text())["values"]
+        (folder,) = (tmp_path / "eval" / s).glob(f"{name}-*")          # <run>-<training world's key>
+        vals = json.loads((folder / "values.json").read_text())["values"]
         assert len(vals["rmse_pos_after"]) == mode.ships and all(map(math.isfinite, vals["rmse_pos_after"]))
+    assert len(summary["training_runs"]) == 14                             # every world of the plan is its own
     import tomllib
 
     for name in ("ppo-residual-dr-s0", "apg-direct-nodr-s0", "actdc-dr-s0"):   # evaluated on the scenario's ship
-        cfg = tomllib.loads((tmp_path / "eval" / "shifted-model" / name / "config.toml").read_text())
+        (folder,) = (tmp_path / "eval" / "shifted-model").glob(f"{name}-*")
+        cfg = tomllib.loads((folder / "config.toml").read_text())
         assert cfg["randomise"]["params"]["mass"] == [1.2, 1.2] and cfg["batch"] == mode.ships
         assert cfg["controller"]["kind"] == {"ppo": "policy", "apg": "apg", "actdc": "actdc"}[name.split("-")[0]]
     text = (tmp_path / "tables.md").read_text()
@@ -156,3 +162,164 @@ def test_a_partial_full_run_reaches_no_verdict(tmp_path, monkeypatch):
     assert "no verdict is drawn" in (tmp_path / "tables.md").read_text()
     with pytest.raises(SystemExit, match="--seeds: 7 is not a seed"):
         study.run("full", tmp_path, log=lambda s: None, seeds=[7])
+
+
+def test_scenarios_that_train_alike_share_one_training_run(tmp_path):
+    """The training world is the resolved config the trainer reads (less name and description): PPO/SAC train on
+    nominal case 1 for sensors-ekf (sensors and EKF removed) and shifted-model (shift removed) alike, APG on nominal
+    case 1 for cs2-actuators (ideal actuators) and shifted-model; AC-TDC models all four worlds, so four keys."""
+    mode = study.load_mode("full")
+    mode.seeds, mode.dr = [0], [False]
+    mode.learners = ["actdc", "ppo-residual", "sac-direct", "apg-residual"]
+    keys = {(r["learner"], r["scenario"]): r["key"] for r in study.plan(mode, tmp_path)}
+    for learner in ("ppo-residual", "sac-direct"):
+        assert keys[learner, "sensors-ekf"] == keys[learner, "shifted-model"]
+        assert len({keys[learner, s] for s in mode.train_scenarios}) == 3
+    assert keys["apg-residual", "cs2-actuators"] == keys["apg-residual", "shifted-model"]
+    assert len({keys["apg-residual", s] for s in mode.train_scenarios}) == 3
+    assert len({keys["actdc", s] for s in mode.train_scenarios}) == 4
+    assert keys["ppo-residual", "shifted-model"] != keys["sac-direct", "shifted-model"]
+    # the key changes with what the trainer is given: the seed, the randomisation, the budget
+    sc = study.scenario("shifted-model")
+    def key(dr=False, seed=0):
+        return study.training_key(study.training_world(mode, "ppo-residual", sc, dr, seed, tmp_path))
+
+    assert key() == keys["ppo-residual", "shifted-model"]
+    assert len({key(), key(seed=1), key(dr=True)}) == 3
+    mode.rl_steps = {**mode.rl_steps, "ppo": 5}
+    assert key() != keys["ppo-residual", "shifted-model"]
+
+
+def test_a_shared_training_run_trains_once_and_is_evaluated_on_each_of_its_scenarios(tmp_path, monkeypatch):
+    """run(): two scenarios mapping to one training world call the trainer once; the run is evaluated on both."""
+    calls, evals = [], []
+    monkeypatch.setattr(study, "baseline", lambda mode, out, log: {s: {"tdc": _vals([1, 2], [1, 1], [1, 1])}
+                                                                    for s in mode.scenarios})
+
+    def fake_train(mode, learner, sc, dr, seed, folder, log):
+        calls.append((learner, sc.name, folder.name))
+        return {"wall_s": 1.0, "cpu_s": 1.0, "ship_steps": 10, "policy": "p", "trained_on": sc.name}
+
+    def fake_eval(mode, learner, sc, info, folder, log):
+        evals.append((learner, sc.name, info["trained_on"], folder.name))
+        return _vals([0.5, 0.6], [1, 1], [1, 1])
+
+    monkeypatch.setattr(study, "train", fake_train)
+    monkeypatch.setattr(study, "evaluate_learner", fake_eval)
+    summary = study.run("full", tmp_path, log=lambda s: None, learners=["ppo-residual"], seeds=[0],
+                        train_scenarios=["sensors-ekf", "shifted-model"])
+    nodr = [c for c in calls if "-nodr-" in c[2]]
+    assert len(nodr) == 1 and nodr[0][1] == "sensors-ekf"       # trained once, by the first scenario
+    got = {(sc, trained_on) for learner, sc, trained_on, f in evals if "-nodr-" in f}
+    assert got == {("sensors-ekf", "sensors-ekf"), ("shifted-model", "sensors-ekf")}
+    assert len(calls) == 2 and len(summary["training_runs"]) == 2 and len(summary["trained"]) == 4
+    assert summary["partial"] and "verdict" not in summary
+
+
+def test_the_core_plan_trains_once_evaluates_everywhere_and_words_its_verdict(tmp_path, monkeypatch):
+    """The core plan: one training world per learner and seed (nominal case 1), each run evaluated on all four
+    scenarios; its verdict (every planned run exists) is worded as the core plan's."""
+    mode = study.load_mode("core")
+    assert mode.transfer and mode.dr == [False] and mode.verdict and mode.train_scenarios == ["shifted-model"]
+    assert mode.rl_steps["ppo"] == 10_000_000 and mode.seeds == [0, 1, 2] and mode.ships >= 32
+    monkeypatch.setattr(study, "baseline", lambda mode, out, log, only=None: {
+        s: {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])} for s in (only or mode.scenarios)})
+    trained = []
+    monkeypatch.setattr(study, "train", lambda mode, learner, sc, dr, seed, folder, log: trained.append(folder.name)
+                        or {"wall_s": 1.0, "cpu_s": 1.0, "ship_steps": 10, "policy": "p", "trained_on": sc.name})
+
+    def fake_eval(mode, learner, sc, info, folder, log):     # ppo wins everywhere; sac loses on sea-state
+        if learner == "ppo-residual":
+            return _vals([0.5, 0.6, 0.4], [1, 1, 1], [1, 1, 1])
+        if learner == "sac-residual" and sc.name == "sea-state":
+            return _vals([2.0, 2.1, 1.9], [1, 1, 1], [1, 1, 1])
+        return _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])
+
+    monkeypatch.setattr(study, "evaluate_learner", fake_eval)
+    summary = study.run("core", tmp_path, log=lambda s: None)
+    assert len(trained) == len(mode.learners) * 3 == len(summary["training_runs"])
+    assert summary["verdict"] == {f"{lr}-nodr-s{s}": lr == "ppo-residual" for lr in mode.learners for s in (0, 1, 2)}
+    text = summary["verdict_text"]
+    assert text.startswith("among the learners run in the core plan")
+    assert "ppo-residual-nodr-s0, ppo-residual-nodr-s1, ppo-residual-nodr-s2 beat the best" in text
+    assert "sac-residual is resolved behind in position on sea-state (3 of 3 runs), so it cannot beat" in text
+    # decide_early: a run behind on sea-state is not evaluated on the scenario after it
+    assert mode.decide_early and mode.scenarios.index("sea-state") < mode.scenarios.index("sensors-ekf")
+    assert summary["not_evaluated"] == [f"sensors-ekf/sac-residual-nodr-s{s}" for s in (0, 1, 2)]
+    assert not any(name.startswith("sac-") for name in study.read_per_ship(tmp_path / "per_ship.csv")[1]
+                   ["sensors-ekf"])
+    # a restricted core run is partial: no verdict
+    assert "verdict" not in study.run("core", tmp_path, log=lambda s: None, seeds=[0])
+    # --evaluate-all: every scenario evaluated, the same verdict
+    whole = study.run("core", tmp_path, log=lambda s: None, evaluate_all=True)
+    assert whole["not_evaluated"] == [] and whole["verdict"] == summary["verdict"]
+
+
+@pytest.mark.slow
+def test_the_core_plan_end_to_end_at_toy_budgets(tmp_path, monkeypatch):
+    """The core plan's paths at the quick mode's toy budgets: each learner trained once on nominal case 1 and its
+    policy evaluated in every scenario's whole world (actuators, sea, sensors and EKF, the shifted ship)."""
+    import tomllib
+
+    quick, core = study.load_mode("quick"), study.load_mode("core")
+    toy = study.Mode(**{**vars(quick), "name": "core", "learners": core.learners, "seeds": [0], "dr": [False],
+                        "train_scenarios": core.train_scenarios, "transfer": True, "verdict": True, "plan": "core",
+                        "rl_set": quick.rl_set})
+    monkeypatch.setattr(study, "load_mode", lambda name, path=None: study.Mode(**vars(toy)))
+    summary = study.run("core", tmp_path, log=lambda s: None)
+    assert len(summary["training_runs"]) == len(core.learners)
+    assert summary["verdict_text"].startswith("among the learners run in the core plan")
+    for s in toy.scenarios:
+        for learner in core.learners:
+            (folder,) = (tmp_path / "eval" / s).glob(f"{learner}-nodr-s0-*")
+            cfg = tomllib.loads((folder / "config.toml").read_text())
+            world = tomllib.loads((tmp_path / "eval" / s / "tdc-paper" / "config.toml").read_text())
+            for table in ("actuators", "sea", "sensors", "estimator", "randomise", "path"):
+                assert cfg[table] == world[table], (s, learner, table)   # the scenario's whole world
+            vals = json.loads((folder / "values.json").read_text())["values"]
+            assert len(vals["rmse_pos_after"]) == toy.ships
+
+
+def test_bad_plan_or_seed_is_one_line_and_exit_2(tmp_path, capsys):
+    script = _load("learning_at_sea_script", ROOT / "scripts" / "learning_at_sea.py")
+    assert script.main(["--plan", "nope", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("learning_at_sea: --plan: 'nope' is not a mode") and "core" in err and "\n" not in err
+    assert script.main(["--plan", "core", "--seeds", "7", "--out", str(tmp_path / "b")]) == 2
+    assert "--seeds: 7 is not a seed of mode 'core'" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_an_evaluation_is_reused_only_for_the_same_config(tmp_path, monkeypatch):
+    """The evaluation cache is keyed by the resolved config: the same config reuses values.json; another (an
+    entry whose gains or kind changed) is evaluated again; a plugin file in another checkout is the same."""
+    import acship
+    import acship.engine.runner as runner
+    import acship.leaderboard.board as board
+
+    calls = []
+    monkeypatch.setattr(runner, "simulate", lambda cfg, controller=None, episode=0: calls.append(cfg) or cfg)
+    monkeypatch.setattr(board, "per_ship", lambda res: {"cost": np.full(res.batch, res.controller.kp[0])})
+    cfg = acship.load_config("case1_tdc", ["controller.kp=[1.0, 1.0, 1.0]"], batch=2)
+    got = study.evaluate(cfg, tmp_path / "e", lambda s: None)
+    assert len(calls) == 1 and got["cost"].tolist() == [1.0, 1.0]
+    assert study.evaluate(cfg, tmp_path / "e", lambda s: None)["cost"].tolist() == [1.0, 1.0] and len(calls) == 1
+    other = acship.load_config("case1_tdc", ["controller.kp=[2.0, 2.0, 2.0]"], batch=2)
+    assert study.evaluate(other, tmp_path / "e", lambda s: None)["cost"].tolist() == [2.0, 2.0] and len(calls) == 2
+    a = study._comparable({"plugins": ["/a/x/examples/p.py"], "name": "n1", "t": {}, "k": 1})
+    assert a == study._comparable({"plugins": ["/b/examples/p.py"], "name": "n2", "k": 1}) == {"plugins": ["p.py"],
+                                                                                                 "k": 1}
+
+
+def test_verdict_words_when_every_run_lost_on_the_first_scenario():
+    """decide_early: every run behind on the first scenario, so no run reached the others (no baseline there)."""
+    mode = study.load_mode("core")
+    mode.learners, mode.seeds = ["ppo-residual"], [0]
+    base = {"shifted-model": {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])}}
+    learned = {"shifted-model": {"ppo-residual-nodr-s0": _vals([2, 2.1, 1.9], [1, 1, 1], [1, 1, 1])}}
+    runs = study.verdict(mode, base, learned)
+    assert runs == {"ppo-residual-nodr-s0": False}
+    assert study.verdict_text(mode, runs, base, learned) == (
+        "among the learners run in the core plan (ppo-residual; without randomisation, seeds 0), no learner beats "
+        "the best classical controller on every scenario: ppo-residual is resolved behind in position on "
+        "shifted-model (1 of 1 runs), so it cannot beat.")
