@@ -42,7 +42,8 @@ def _say(line: str) -> None:
 
 
 def _boards(scenarios, entries, ships: int, jobs: int, say):
-    """Yield (scenario, board, wall time) in the scenarios' order.  ``jobs`` = 1: one run after another;
+    """Yield (scenario, board, wall time) in the scenarios' order, each board over the entries that run on
+    its scenario (:meth:`acship.leaderboard.spec.Entry.runs_on`).  ``jobs`` = 1: one run after another;
     else every (scenario, entry) run is a task for ``jobs`` worker processes (spawned: each imports acship
     and the entries' plugins afresh), ranked per scenario once its runs are in; the wall time of a
     scenario is then the sum of its runs' wall times."""
@@ -51,18 +52,18 @@ def _boards(scenarios, entries, ships: int, jobs: int, say):
     if jobs == 1:
         for s in scenarios:
             t0 = time.perf_counter()
-            board = rank({e.name: score_entry(s, e, ships, say) for e in entries})
+            board = rank({e.name: score_entry(s, e, ships, say) for e in entries if e.runs_on(s)})
             yield s, board, time.perf_counter() - t0
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    n = min(jobs, len(scenarios) * len(entries))
+    n = min(jobs, sum(e.runs_on(s) for s in scenarios for e in entries))
     with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {(s.name, e.name): pool.submit(score_entry, s, e, ships, _say if say else None)
-                   for s in scenarios for e in entries}
+                   for s in scenarios for e in entries if e.runs_on(s)}
         for s in scenarios:
-            runs = {e.name: futures[(s.name, e.name)].result() for e in entries}
+            runs = {e.name: futures[(s.name, e.name)].result() for e in entries if e.runs_on(s)}
             yield s, rank(runs), sum(r["wall_s"] for r in runs.values())
 
 
@@ -85,8 +86,11 @@ def cmd_leaderboard(args) -> int:
                 raise ConfigError(f"--only: no entry {w!r} in {args.entries}; entries: {', '.join(names)}")
         entries = [e for e in entries if e.name in want]
     for s in scenarios:       # every config is built (and checked) before anything runs or is written
+        if not any(e.runs_on(s) for e in entries):
+            raise ConfigError(f"scenario {s.name!r}: no entry of {args.entries} runs on it (their scenarios lists)")
         for e in entries:
-            build_config(s, e, args.ships)
+            if e.runs_on(s):
+                build_config(s, e, args.ships)
     out = Path(args.out)
     if out.exists() and (out / "leaderboard.json").exists() and not args.force:
         raise ConfigError(f"--out {str(out)!r} holds a leaderboard; pass --force to replace it")
@@ -99,12 +103,13 @@ def cmd_leaderboard(args) -> int:
     for s, board, ws in _boards(scenarios, entries, args.ships, args.jobs, say):
         d = tmp / s.name
         d.mkdir()
-        table = markdown(s, board, args.ships)
+        not_run = [e.name for e in entries if not e.runs_on(s)]
+        table = markdown(s, board, args.ships, not_run)
         (d / "table.md").write_text(table)
         (d / "per_ship.csv").write_text(per_ship_csv(board))
         figure(s, board, d / "figure.png")
         md.append(table + f"\n![{s.name}]({s.name}/figure.png)\n")
-        summary[s.name] = {"best": board["best"], "wall_s": ws,
+        summary[s.name] = {"best": board["best"], "wall_s": ws, "not_run": not_run,
                            "rows": [{k: r[k] for k in ROW_KEYS} for r in board["rows"]]}
     wall = time.perf_counter() - t0
     cmd = "acship leaderboard " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["leaderboard"] else ""

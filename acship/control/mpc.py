@@ -9,7 +9,10 @@ method of its numerical-optimal-control chapter)
       + sum_(j=0..N-1) U_j^T R U_j + (U_j - U_(j-1))^T S (U_j - U_(j-1))     (U_(-1): the input applied last)
     s.t. X_0 = [eta, nu] (measured),  X_(j+1) = RK4(X_j, U_j; dt_mpc),  |U_j| <= u_max (per axis)
 
-is solved with IPOPT through CasADi, and U_0 is applied (held over the control step, D6).  X is
+is solved with IPOPT through CasADi, and U_0 is applied (held over the control step, D6).  With
+``hold`` = n > 1 the NLP is solved at every n-th control step only (steps 0, n, 2n, ... of the episode)
+and its U_0 is held over the n steps between: a zero-order hold at the MPC update rate 1 / (n h);
+``hold`` = dt_mpc / h holds U_0 over one prediction step, the input the NLP's own model assumes.  X is
 [eta, nu]; the model is eq. 1 with D2, D3 and D4 (tau = R(psi)^T U) on the nominal M and D(nu)
 (the plant's own, D1, D3, times ``inertia_scale``, ``damping_scale``) without disturbance, its
 |u|, |v|, |r| of D3 smoothed to sqrt(y^2 + 1e-6) (IPOPT needs a twice-differentiable NLP: with
@@ -170,6 +173,8 @@ class MPCController(Controller):
         max_iter: int = 100
         #: IPOPT's convergence tolerance
         tol: float = 1e-6
+        #: solve at every hold-th control step and hold U_0 over the steps between (module docstring)
+        hold: int = 1
         #: 0: solve the ships one after another in this process; n: in n worker processes
         workers: int = 0
         #: the model's M is the plant's (D1) times this
@@ -185,9 +190,9 @@ class MPCController(Controller):
         """``[controller.params]`` as ``Params``; positive horizon, weights and limits, whole-number counts."""
         p = super().parse_params(params)
         check_gains(p, 0.0, strict=True, names=("horizon", "dt_mpc", "q", "u_max", "max_iter", "tol",
-                                                 "inertia_scale"))
+                                                 "inertia_scale", "hold"))
         check_gains(p, 0.0, strict=False, names=("r", "r_rate", "workers", "damping_scale"))
-        for key in ("horizon", "max_iter", "workers"):
+        for key in ("horizon", "max_iter", "workers", "hold"):
             if not isinstance(getattr(p, key), int):
                 raise ConfigError(f"controller.params.{key}: expected a whole number, got {getattr(p, key)!r}")
         return p
@@ -218,6 +223,8 @@ class MPCController(Controller):
         self.vel.reset()
         self.warm = [None] * batch
         self.u_last = np.zeros((batch, 3))
+        self.u_held = np.full((batch, 3), np.nan)
+        self.steps = 0
         self._alive = None
         self.failures: list[dict] = []
         self.time_sum = np.zeros(batch)
@@ -248,11 +255,18 @@ class MPCController(Controller):
         return out
 
     def act(self, k, obs, ref):
-        """(U_k: (B, 3), solver outputs): one NLP solve per live ship."""
+        """(U_k: (B, 3), solver outputs): one NLP solve per live ship, or, on a step between two solves
+        (``hold`` > 1), the input of the last solve held (solve_time and solver_iterations NaN: no solve)."""
         eta = obs.eta
-        eta_dot = self.vel(obs)
-        nu = inertial_to_body(eta[:, 2], eta_dot)
+        eta_dot = self.vel(obs)       # every step: the difference velocity (D13) needs each step's pose
         B = eta.shape[0]
+        as_t = lambda a: torch.as_tensor(a, dtype=self.dtype).to(self.device)   # noqa: E731
+        step, self.steps = self.steps, self.steps + 1
+        if step % self.p.hold:
+            nan = np.full(B, np.nan)
+            return as_t(self.u_held), {"solve_time": as_t(nan), "solver_failed": as_t(np.zeros(B)),
+                                       "solver_iterations": as_t(nan)}
+        nu = inertial_to_body(eta[:, 2], eta_dot)
         eta_d = ref.eta_d.expand(B, 3)
         # heading of the reference within pi of the ship's (D15): psi + ssa(psi_d - psi)
         psi_r = eta[:, 2:3] + wrap_angle(eta_d[:, 2:3] - eta[:, 2:3])
@@ -275,7 +289,7 @@ class MPCController(Controller):
                 self.failures.append({"ship": b, "step": k, "t": round(k * self.h, 9), "status": status})
                 LOG.warning(f"acship: mpc: ship {b}, step {k} (t = {k * self.h:.12g} s): IPOPT returned "
                             f"{status!r}; the ship is stopped (NaN input) and marked diverged")
-        as_t = lambda a: torch.as_tensor(a, dtype=self.dtype).to(self.device)   # noqa: E731
+        self.u_held = U
         return as_t(U), {"solve_time": as_t(seconds), "solver_failed": as_t(failed),
                          "solver_iterations": as_t(iters)}
 

@@ -198,9 +198,11 @@ def cost_text(weights: dict | None = None) -> str:
 STATUS_LABEL = {"tuned": "", "trained": " (trained)", "untuned": " (untuned)"}
 
 
-def markdown(scenario, board: dict, ships: int) -> str:
+def markdown(scenario, board: dict, ships: int, not_run=()) -> str:
     """The scenario's table: one row an entry, each metric mean [95 % interval], the paired
-    difference to the best on the rank metric, the resolved-only ranks in cost and in position RMSE."""
+    difference to the best on the rank metric, the resolved-only ranks in cost and in position RMSE;
+    then one "not run" row for each name in ``not_run`` (entries that do not run on the scenario,
+    outside the rank)."""
     head = ["rank", "controller", *(f"{lab} ({u})" for _, lab, u in METRICS),
             "diff. to best: cost", "diff. to best: position RMSE (m)", "rank in position RMSE", "diverged"]
     lines = [f"### {scenario.name}", "", scenario.description, "",
@@ -217,6 +219,8 @@ def markdown(scenario, board: dict, ships: int) -> str:
         cells = [str(r["rank"]), name, *(_ci(r["summary"][m]) for m, _, _ in METRICS), *dtxt,
                  str(r["rank_pos"]), f"{r['diverged']}/{ships}"]
         lines.append("| " + " | ".join(cells) + " |")
+    for name in not_run:
+        lines.append("| " + " | ".join(["-", f"{name} (not run)", *(["not run"] * (len(head) - 2))]) + " |")
     return "\n".join(lines) + "\n"
 
 

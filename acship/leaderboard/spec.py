@@ -28,6 +28,13 @@ folder::
 
 An entry is flagged in the table by what it holds for a scenario's ``tuned_on``: *tuned* (a tuned
 folder), *trained* (weights or per-case overrides, and no tuned folder), else *untuned* (its defaults).
+
+An entry too costly to run everywhere names the scenarios it runs on (file names of
+research/leaderboard/scenarios/; default: every scenario)::
+
+    scenarios = ["case1", "case2"]
+
+On any other scenario its row reads "not run" and the rank counts only the entries run there.
 """
 
 from __future__ import annotations
@@ -43,7 +50,7 @@ from ..tuning.space import EVAL_SEED  # noqa: F401  (re-exported: the held-out s
 
 SCENARIO_DIR = Path("research/leaderboard/scenarios")
 #: the keys of an [[entry]] table (module docstring)
-ENTRY_KEYS = ("name", "kind", "set", "plugins", "tuned", "weights", "case_set")
+ENTRY_KEYS = ("name", "kind", "set", "plugins", "tuned", "weights", "case_set", "scenarios")
 
 
 @dataclass
@@ -69,6 +76,12 @@ class Entry:
     tuned: dict = field(default_factory=dict)
     weights: dict = field(default_factory=dict)
     case_set: dict = field(default_factory=dict)
+    #: the scenario names the entry runs on; None: every scenario
+    scenarios: list | None = None
+
+    def runs_on(self, scenario) -> bool:
+        """Whether the entry runs on ``scenario`` (a :class:`Scenario`): listed in ``scenarios``, or no list."""
+        return self.scenarios is None or scenario.name in self.scenarios
 
     def tuned_overrides(self, case: str) -> tuple[list, bool]:
         """(the overrides of the tuned folder for ``case``, whether it was tuned)."""
@@ -181,6 +194,18 @@ def load_entries(path: str | Path) -> list[Entry]:
         if not isinstance(case_set, dict):
             raise ConfigError(f"{where}: case_set: expected a table of case = list of overrides")
         case_set = {c: _strings(f"{where}.case_set.{c}", v) for c, v in case_set.items()}
+        scenarios = r.get("scenarios")
+        if scenarios is not None:
+            scenarios = _strings(f"{where}.scenarios", scenarios)
+            if not scenarios:
+                raise ConfigError(f"{where}.scenarios: expected one or more scenario names (leave the key out "
+                                  "to run the entry on every scenario)")
+            for name in scenarios:
+                try:
+                    scenario_path(name)
+                except ConfigError as exc:
+                    raise ConfigError(f"{where}.scenarios: {exc}") from None
         out.append(Entry(r["name"], r["kind"], _strings(f"{where}.set", r.get("set", [])),
-                         _strings(f"{where}.plugins", r.get("plugins", [])), dict(tuned), dict(weights), case_set))
+                         _strings(f"{where}.plugins", r.get("plugins", [])), dict(tuned), dict(weights), case_set,
+                         scenarios))
     return out
