@@ -94,3 +94,18 @@ def test_the_committed_entries_build_on_every_scenario_they_run_on():
         cfg, status = build_config(load_scenario("case1"), entries[name], ships=2)
         assert cfg.controller.kind == "policy" and status == "trained"
         assert (ROOT / cfg.controller.params["checkpoint"]).is_file()
+
+
+def test_a_subset_entry_under_jobs_2_gives_the_tables_of_jobs_1(tmp_path):
+    entries = _entries(tmp_path, 'scenarios = ["case2"]')
+    outs = {}
+    for j in (1, 2):
+        outs[j] = tmp_path / f"lb{j}"
+        assert main(["leaderboard", "case1", "case2", "--entries", entries, "--ships", "2", "--jobs", str(j),
+                     "--out", str(outs[j]), "-q"]) == 0
+    for scen in ("case1", "case2"):           # every column but the measured solve time
+        a, b = ([{k: v for k, v in r.items() if k != "solve_ms"}
+                 for r in csv.DictReader(open(o / scen / "per_ship.csv"))] for o in (outs[1], outs[2]))
+        assert a == b and len(a) == (2 if scen == "case1" else 4)
+    t = (outs[2] / "case1" / "table.md").read_text()
+    assert "| - | tdc-kp3 (not run) |" in t
