@@ -27,7 +27,8 @@ generation toolchain.  CasADi does not batch NLPs, so each ship is its own solve
 built once: in this process one ship after another (``workers = 0``), or in ``workers`` processes
 each holding its own copy (chunks of ships per step; the same results, IPOPT being deterministic).
 Each solve is warm-started from that ship's previous solution (primal and dual; unshifted, the
-control step being a fraction of ``dt_mpc``); its wall time is recorded per ship and step
+control step being a fraction of ``dt_mpc``; with ``hold`` = dt_mpc / h it is one prediction step
+old, still unshifted, and IPOPT starts from it as from any other guess); its wall time is recorded per ship and step
 (``solve_time``).  A solve that IPOPT does not report successful is recorded per ship and step
 (``solver_failed``, a log line naming ship, step and IPOPT's status) and that ship's input is NaN,
 so the runner marks it diverged at the next step and freezes it; the other ships run on.
