@@ -96,30 +96,18 @@ def test_supply_engine_run_matches_pvs(tmp_path):
     assert rel_err(a["nu"][:, 0], data[:, [6, 7, 11]]) < TOL
 
 
-OTTER_AUTOPILOT = """
-name = "otter-pvs"
-[vessel]
-kind = "otter"
-[sim]
-dt = 0.02
-duration = 20.0
-[path]
-kind = "line"
-params = { speed = 0.0, psi_rate = 0.0 }
-[controller]
-kind = "guidance"
-velocity = "measured"
-[controller.params]
-guidance = "fixed-heading"
-guidance_params = { heading_deg = 100.0 }
-autopilot_params = { wrap = false }
-speed_params = { u_d = 0.0, X_0 = 200.0, d_u = 0.0, kp = 0.0, ki = 0.0 }
-[actuators]
-kind = "vessel"
-[sea]
-kind = "current"
-params = { speed = 0.3, direction_deg = -30.0 }
-"""
+def otter_config(head: str, sim: str, params: str, tail: str = "") -> str:
+    """An Otter run of the guidance controller (its vessel actuators): the run's own lines around the common ones."""
+    return (f"{head}\n[vessel]\nkind = \"otter\"\n[sim]\n{sim}\n[path]\nkind = \"line\"\n"
+            "params = { speed = 0.0, psi_rate = 0.0 }\n[controller]\nkind = \"guidance\"\nvelocity = \"measured\"\n"
+            f"[controller.params]\n{params}\n[actuators]\nkind = \"vessel\"\n{tail}")
+
+
+OTTER_AUTOPILOT = otter_config(
+    'name = "otter-pvs"', "dt = 0.02\nduration = 20.0",
+    'guidance = "fixed-heading"\nguidance_params = { heading_deg = 100.0 }\nautopilot_params = { wrap = false }\n'
+    'speed_params = { u_d = 0.0, X_0 = 200.0, d_u = 0.0, kp = 0.0, ki = 0.0 }',
+    '[sea]\nkind = "current"\nparams = { speed = 0.3, direction_deg = -30.0 }\n')
 
 
 def test_otter_engine_closed_loop_matches_pvs_autopilot(tmp_path):
@@ -138,28 +126,10 @@ def test_otter_engine_closed_loop_matches_pvs_autopilot(tmp_path):
     assert abs(data[-1, 5] - math.radians(100.0)) < 0.05
 
 
-OTTER_LOS = """
-name = "otter-los"
-batch = 3
-[vessel]
-kind = "otter"
-[sim]
-dt = 0.05
-duration = 40.0
-[path]
-kind = "line"
-params = { speed = 0.0, psi_rate = 0.0 }
-[controller]
-kind = "guidance"
-velocity = "measured"
-[controller.params]
-guidance = "los"
-guidance_params = { lookahead = 8.0 }
-waypoints = [[0.0, 0.0], [40.0, 0.0], [40.0, 40.0]]
-radius = 5.0
-[actuators]
-kind = "vessel"
-"""
+OTTER_LOS = otter_config(
+    'name = "otter-los"\nbatch = 3', "dt = 0.05\nduration = 40.0",
+    'guidance = "los"\nguidance_params = { lookahead = 8.0 }\nwaypoints = [[0.0, 0.0], [40.0, 0.0], [40.0, 40.0]]\n'
+    'radius = 5.0')
 
 STARTS = torch.tensor([[0.0, -6.0, 0.0], [-3.0, 4.0, 0.5], [2.0, 1.0, -0.3]], dtype=torch.float64)
 
