@@ -48,23 +48,6 @@ def _ci(r, name, fmt):
     return f"{fmt.format(m)} [{fmt.format(lo)}, {fmt.format(hi)}]"
 
 
-def markdown_table(rows) -> str:
-    """The study's rows as a markdown table."""
-    ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
-    cols = ["case", "controller", "observer", "sigma_p (m)", "sigma_psi (deg)", "diverged",
-            f"position RMSE, t >= {ta} s (m) [95% CI]", "paired change vs first level (m) [95% CI]",
-            f"heading RMSE, t >= {ta} s (deg) [95% CI]", "paired change (deg) [95% CI]",
-            "position error seen (m)", "TV of U (N)"]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(["---"] * len(cols)) + "|"]
-    for r in rows:
-        cells = [r["case"], r["controller"], r["observer"], f"{r['sigma_p_m']:g}", f"{r['sigma_psi_deg']:g}",
-                 f"{r['diverged']}/{r['ships']}", _ci(r, "pos_rmse_after_m", "{:.4f}"),
-                 _ci(r, "d_pos_rmse_after_m", "{:+.4f}"), _ci(r, "psi_rmse_after_deg", "{:.3f}"),
-                 _ci(r, "d_psi_rmse_after_deg", "{:+.3f}"), f"{r['seen_pos_err_m']:.4f}", f"{r['tv']:.3g}"]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
 def _num(v: float, fmt: str) -> str:
     """``fmt`` of v, or "0" for an exact zero (the first level's paired change, a noise-free input)."""
     return "0" if v == 0 else fmt.format(v)
@@ -74,22 +57,37 @@ def _ci0(r, name, fmt):
     return "0" if r[name] == 0 and r[f"{name}_lo"] == 0 and r[f"{name}_hi"] == 0 else _ci(r, name, fmt)
 
 
-def readme_table(rows) -> str:
-    """The README's results table: :func:`markdown_table` without the diverged column (the README
-    states the count), an exact zero printed as 0."""
+def _results_table(rows, readme: bool) -> str:
+    """The study's rows as a markdown table; ``readme``: without the diverged column (the README states
+    the count), an exact zero printed as 0, TV in e-notation."""
     ta = f"{rows[0]['t_after_s']:g}" if rows else "5"
+    change = _ci0 if readme else _ci
     cols = ["case", "controller", "observer", "sigma_p (m)", "sigma_psi (deg)",
-            f"position RMSE, t >= {ta} s (m) [95% CI]", "paired change (m) [95% CI]",
+            *([] if readme else ["diverged"]), f"position RMSE, t >= {ta} s (m) [95% CI]",
+            "paired change (m) [95% CI]" if readme else "paired change vs first level (m) [95% CI]",
             f"heading RMSE, t >= {ta} s (deg) [95% CI]", "paired change (deg) [95% CI]",
             "position error seen (m)", "TV of U (N)"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join(["---"] * len(cols)) + "|"]
     for r in rows:
         cells = [r["case"], r["controller"], r["observer"], f"{r['sigma_p_m']:g}", f"{r['sigma_psi_deg']:g}",
-                 _ci(r, "pos_rmse_after_m", "{:.4f}"), _ci0(r, "d_pos_rmse_after_m", "{:+.4f}"),
-                 _ci(r, "psi_rmse_after_deg", "{:.3f}"), _ci0(r, "d_psi_rmse_after_deg", "{:+.3f}"),
-                 _num(r["seen_pos_err_m"], "{:.4f}"), f"{r['tv']:.2e}"]
+                 *([] if readme else [f"{r['diverged']}/{r['ships']}"]),
+                 _ci(r, "pos_rmse_after_m", "{:.4f}"), change(r, "d_pos_rmse_after_m", "{:+.4f}"),
+                 _ci(r, "psi_rmse_after_deg", "{:.3f}"), change(r, "d_psi_rmse_after_deg", "{:+.3f}"),
+                 _num(r["seen_pos_err_m"], "{:.4f}") if readme else f"{r['seen_pos_err_m']:.4f}",
+                 f"{r['tv']:.2e}" if readme else f"{r['tv']:.3g}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def markdown_table(rows) -> str:
+    """The study's rows as a markdown table."""
+    return _results_table(rows, readme=False)
+
+
+def readme_table(rows) -> str:
+    """The README's results table: :func:`markdown_table` without the diverged column (the README
+    states the count), an exact zero printed as 0."""
+    return _results_table(rows, readme=True)
 
 
 def paired_table(rows, sigma_p=(0.05, 0.1)) -> str:
