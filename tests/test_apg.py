@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import csv
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -209,6 +210,27 @@ def test_resume_is_bit_identical(tmp_path):
     assert main(["apg", "train", str(path), "--out", str(b), "--iterations", "4", "--resume",
                  "--set", "apg.lr=0.5", "-q"]) == 2
     assert (b / "policy.pt").read_bytes() == before
+
+
+def test_resume_accepts_a_checkpoint_written_before_a_schema_key_with_its_default(tmp_path):
+    """A checkpoint whose saved config lacks a key the schema has since gained (disturbance.frame_params, at its
+    default) resumes: the saved config is compared as today's schema resolves it."""
+    import tomli_w
+
+    path = tiny_config(tmp_path, duration=0.4, ships=2, horizon=10)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["apg", "train", str(path), "--out", str(a), "--iterations", "2", "-q"]) == 0
+    assert main(["apg", "train", str(path), "--out", str(b), "--iterations", "1", "-q"]) == 0
+    p = b / "checkpoints" / "iter_0000.pt"
+    st = torch.load(p, weights_only=True)
+    data = tomllib.loads(st["config_toml"])
+    data["disturbance"].pop("frame_params")
+    st["config_toml"] = tomli_w.dumps(data)
+    torch.save(st, p)
+    assert main(["apg", "train", str(path), "--out", str(b), "--iterations", "2", "--resume", "-q"]) == 0
+    pa = torch.load(a / "policy.pt", weights_only=True)["weights"]
+    pb = torch.load(b / "policy.pt", weights_only=True)["weights"]
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
 
 
 # ---------------------------------------------------------------------------- bad input

@@ -144,3 +144,41 @@ def test_train_resume_on_the_fused_kernel_equals_the_uninterrupted_run(tmp_path)
     for k in b["weights"]:
         assert torch.equal(a["weights"][k], b["weights"][k]), k
     assert _episodes(tmp_path / "out") == _episodes(tmp_path / "ref")
+
+
+def _rewrite_saved_config(folder, edit):
+    """Apply ``edit`` to the raw config saved in every checkpoint of ``folder`` (as an older schema wrote it)."""
+    import tomllib
+
+    import tomli_w
+
+    for p in sorted((folder / "checkpoints").glob("*.pt")):
+        ck = torch.load(p, weights_only=True)
+        data = tomllib.loads(ck["config_toml"])
+        edit(data)
+        ck["config_toml"] = tomli_w.dumps(data)
+        torch.save(ck, p)
+
+
+def test_resume_accepts_a_checkpoint_written_before_a_schema_key_with_its_default(tmp_path, capsys):
+    """--resume compares the saved config as today's schema resolves it: a checkpoint whose config lacks a key
+    the schema has since gained (here disturbance.frame_params, at its default) resumes and ends where the
+    uninterrupted run ends; the same checkpoint with a changed value is still refused, naming the folder."""
+    run = [CFG, *SHORT]
+    assert main(["train", *run, "--episodes", "2", "--out", str(tmp_path / "ref")]) == 0
+    out = tmp_path / "out"
+    assert main(["train", *run, "--episodes", "1", "--out", str(out)]) == 0
+    _rewrite_saved_config(out, lambda d: d["disturbance"].pop("frame_params"))
+    assert main(["train", *run, "--episodes", "2", "--out", str(out), "--resume"]) == 0
+    a = torch.load(out / "checkpoints" / "final.pt", weights_only=True)
+    b = torch.load(tmp_path / "ref" / "checkpoints" / "final.pt", weights_only=True)
+    for k in b["weights"]:
+        assert torch.equal(a["weights"][k], b["weights"][k]), k
+
+    other = tmp_path / "other"
+    assert main(["train", *run, "--episodes", "1", "--out", str(other)]) == 0
+    _rewrite_saved_config(other, lambda d: d["controller"].update(kp=[9.0, 9.0, 9.0]))
+    capsys.readouterr()
+    assert main(["train", *run, "--episodes", "2", "--out", str(other), "--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "trained with another config" in err[0] and str(other) in err[0]

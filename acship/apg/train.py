@@ -187,8 +187,7 @@ def _resume_point(out: Path, trainer: Trainer, want: dict) -> int:
             continue
         if not isinstance(state, dict) or state.get("format") != TRAIN_FORMAT:
             continue
-        saved = tomllib.loads(state["config_toml"])
-        saved.pop("meta", None)
+        saved = _resolved(state["config_toml"])
         if _without_iterations(saved) != _without_iterations(want):
             raise ConfigError(f"--resume: {str(out)!r} was trained with another config (see checkpoints/{p.name}); "
                               "pass the same config and --set values, or --force to start over")
@@ -198,6 +197,19 @@ def _resume_point(out: Path, trainer: Trainer, want: dict) -> int:
         trainer.load(state)
         return it + 1
     return 0
+
+
+def _resolved(text: str) -> dict:
+    """A checkpoint's saved config as today's schema resolves it (``[meta]`` dropped, every key with its default),
+    so a checkpoint written before the schema gained a key resumes; text that no longer loads is compared as
+    written (and so refused)."""
+    saved = tomllib.loads(text)
+    saved.pop("meta", None)
+    try:
+        raw, table = split_apg_table(copy.deepcopy(saved))
+        return tomllib.loads(tomli_w.dumps(saved_config(config_from_dict(raw), parse_apg(table))))
+    except ConfigError:
+        return saved
 
 
 def _without_iterations(d: dict) -> dict:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config.load import config_to_toml
+from ..config.load import config_to_toml, load_config
 from ..errors import ConfigError
 from .episodes import load_checkpoint
 
@@ -80,9 +80,17 @@ def read_checkpoint(path: str | Path, flag: str = "--weights") -> dict:
 
 
 def _resolved(toml_text: str) -> dict:
+    """A saved config as the current schema resolves it (every key, defaults included; ``[meta]`` dropped).
+
+    A checkpoint written before the schema gained a key (with its default) resolves to the same config as
+    today's run of the same file, so ``--resume`` compares meanings, not texts.  Text that no longer loads
+    (a key the schema dropped, a plugin gone) is compared as written, so it differs and is refused."""
     data = tomllib.loads(toml_text)
     data.pop("meta", None)
-    return data
+    try:
+        return tomllib.loads(config_to_toml(load_config(data)))
+    except ConfigError:
+        return data
 
 
 @dataclass
