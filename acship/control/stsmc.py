@@ -23,6 +23,24 @@ Kd = Lambda is exactly H_hat + Mbar (eta_d_ddot + Lambda e_dot)), so D13 (``cont
 D14 (start-up) and ``controller.mbar`` (D12) mean what they mean for TDC.  The TDE remembers the
 whole u (D16 `own` and `applied` coincide: nothing is added to u).  z (recorded as `z_st`) is integrated by the
 rectangle rule after use (z(0) = 0); sgn(0) = 0.
+
+Adaptive gains (``gains = "adaptive"``, the ``adaptive`` table): the adaptive-gain super-twisting of
+Y. Shtessel, M. Taleb, F. Plestan, "A novel adaptive-gain supertwisting sliding mode controller:
+methodology and application", Automatica 48(5) (2012) 759-769, in the form of Fossen's MSS
+(``mssExamples/exSTA.m``), per axis:
+
+    k1 = alpha,   k2 = beta = beta1 alpha + beta0
+    alpha_dot = rate                 if |s| >= mu
+              = -rate_down           if |s| < mu and alpha > alpha_min
+              = 0                    otherwise,            alpha(0) = alpha_init
+
+Shtessel et al.'s law is rate_down = rate (their omega1 (gamma1 / 2)^(1/2)), beta1 = 2 epsilon,
+beta0 = lambda + 4 epsilon^2, with alpha held at its floor here where they grow it at a small eta;
+MSS's example is rate_down = 0 (alpha only grows, and stops inside the band |s| < mu).  alpha is
+integrated by the rectangle rule after use, like z, and is frozen for a diverged ship
+(:meth:`~acship.control.base.Controller.set_alive`); recorded as ``k1_st`` and ``k2_st``.
+``tests/test_controllers_stsmc_mss.py`` runs :meth:`STSMCController.twist` on MSS's Zeefakkel case
+and matches MSS's own trajectory (``tests/fixtures/mss_sta_exSTA.json``).
 """
 
 from __future__ import annotations
@@ -31,6 +49,8 @@ from dataclasses import dataclass, field
 
 import torch
 
+from ..config.fields import parse_params
+from ..errors import ConfigError
 from .base import Controller, register_controller
 from .common import check_gains
 from .tdc import TDCController
@@ -40,6 +60,13 @@ def super_twisting(s, z, k1, k2):
     """(v, z_dot): v = k1 |s|^(1/2) sgn(s) + z, z_dot = k2 sgn(s); s, z: (B, 3), k1, k2: (3,)."""
     sg = torch.sign(s)
     return k1 * s.abs().sqrt() * sg + z, k2 * sg
+
+
+def adaptation_rate(s, alpha, rate, mu, rate_down, alpha_min):
+    """alpha_dot of Shtessel et al. (2012) as MSS writes it: ``rate`` where |s| >= mu, else ``-rate_down``
+    while alpha > alpha_min, else 0; s, alpha: (B, 3), the rest (3,)."""
+    down = torch.where(alpha > alpha_min, -rate_down, torch.zeros_like(alpha))
+    return torch.where(s.abs() >= mu, rate.expand_as(alpha), down)
 
 
 @register_controller("stsmc")
@@ -56,6 +83,30 @@ class STSMCController(Controller):
         k1: list = field(default_factory=lambda: [1.5, 1.5, 1.5])
         #: k2, the integral super-twisting gain (on int sgn(s); units of an acceleration per s)
         k2: list = field(default_factory=lambda: [0.01, 0.01, 0.01])
+        #: "constant" (k1, k2) or "adaptive" (Shtessel et al. 2012: k1 = alpha, k2 = beta1 alpha + beta0)
+        gains: str = "constant"
+        #: the adaptive gains' parameters (keys of STSMCController.Adaptive), with gains = "adaptive" only
+        adaptive: dict = field(default_factory=dict)
+
+    @dataclass(frozen=True)
+    class Adaptive:
+        """``controller.params.adaptive``: the adaptive-gain law's parameters (per axis); the defaults
+        are MSS exSTA.m's, for its heading autopilot."""
+
+        #: growth rate of alpha while |s| >= mu (MSS's alpha_0)
+        rate: list = field(default_factory=lambda: [0.01, 0.01, 0.01])
+        #: the band |s| < mu in which alpha stops growing (units of s)
+        mu: list = field(default_factory=lambda: [0.001, 0.001, 0.001])
+        #: beta0 of beta = beta1 alpha + beta0 (MSS's beta_0)
+        beta0: list = field(default_factory=lambda: [1e-5, 1e-5, 1e-5])
+        #: beta1 of beta = beta1 alpha + beta0 (MSS's beta_1)
+        beta1: list = field(default_factory=lambda: [1e-4, 1e-4, 1e-4])
+        #: alpha(0)
+        alpha_init: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+        #: decay rate of alpha inside the band (0: MSS, alpha only grows; Shtessel et al.: = rate)
+        rate_down: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+        #: the floor that the decay holds alpha at
+        alpha_min: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
     record_fields = {"s": (3,), "z_st": (3,)}   # z_st: not "z", the sensors' record
     tensorboard_scalars = {"s": "control", "z_st": "control"}
@@ -64,13 +115,46 @@ class STSMCController(Controller):
         self.p = params or self.Params()
         self.h = h
         self.tde = TDCController(h, mbar, [0.0, 0.0, 0.0], self.p.lam, velocity, "own")
+        self.ad = self.adaptive_params(self.p)
+        if self.ad is not None:
+            self.record_fields = {**type(self).record_fields, "k1_st": (3,), "k2_st": (3,)}
+            self.tensorboard_scalars = {**type(self).tensorboard_scalars, "k1_st": "control", "k2_st": "control"}
+        self._alive = None
 
     @classmethod
     def parse_params(cls, params):
-        """``[controller.params]`` as ``Params``; every gain > 0."""
+        """``[controller.params]`` as ``Params``; every gain > 0; the ``adaptive`` table checked
+        (with ``gains = "adaptive"`` only, which leaves k1 and k2 out)."""
         p = super().parse_params(params)
         check_gains(p, 0.0, strict=True, names=("lam", "k1", "k2"))
+        cls.adaptive_params(p)
         return p
+
+    @classmethod
+    def adaptive_params(cls, p):
+        """The checked :class:`Adaptive` of ``p`` (a ``Params``), or None for constant gains; a bad key or
+        value is a one-line :class:`~acship.errors.ConfigError` naming ``controller.params...``."""
+        key = "controller.params"
+        if p.gains not in ("constant", "adaptive"):
+            raise ConfigError(f"{key}.gains: {p.gains!r}; allowed: 'constant', 'adaptive'")
+        if p.gains == "constant":
+            if p.adaptive:
+                raise ConfigError(f"{key}.adaptive: set with gains = 'constant'; set {key}.gains = "
+                                  "'adaptive' or leave the table out")
+            return None
+        default = cls.Params()
+        for name in ("k1", "k2"):
+            if getattr(p, name) != getattr(default, name):
+                raise ConfigError(f"{key}.{name}: not used with gains = 'adaptive' (k1 = alpha, k2 = beta1 alpha "
+                                  f"+ beta0, from {key}.adaptive); leave it out")
+        a = parse_params(cls.Adaptive, p.adaptive, f"{key}.adaptive", "controller 'stsmc'")
+        for name, strict in (("rate", True), ("mu", True), ("beta0", False), ("beta1", False),
+                             ("alpha_init", False), ("rate_down", False), ("alpha_min", False)):
+            v = getattr(a, name)
+            if any((x <= 0.0) if strict else (x < 0.0) for x in v):
+                raise ConfigError(f"{key}.adaptive.{name}: {v!r} is out of range; allowed: every value "
+                                  f"{'>' if strict else '>='} 0")
+        return a
 
     @classmethod
     def from_config(cls, cfg, plant_params=None, seed=0):
@@ -84,14 +168,38 @@ class STSMCController(Controller):
         self.lam, self.k1, self.k2 = (torch.tensor(g, dtype=dtype, device=device)
                                       for g in (self.p.lam, self.p.k1, self.p.k2))
         self.z = torch.zeros(batch, 3, dtype=dtype, device=device)
+        self._alive = None
+        if self.ad is not None:
+            self.ad_t = {n: torch.tensor(getattr(self.ad, n), dtype=dtype, device=device)
+                         for n in ("rate", "mu", "beta0", "beta1", "rate_down", "alpha_min")}
+            self.alpha = torch.tensor(self.ad.alpha_init, dtype=dtype, device=device).expand(batch, 3).clone()
+
+    def set_alive(self, alive) -> None:
+        """The (B,) bool of live ships: a diverged ship's adaptive gain alpha freezes."""
+        self._alive = alive
+
+    def twist(self, s):
+        """(v: (B, 3), outputs): the super-twisting term v = k1 |s|^(1/2) sgn(s) + z at the sliding variable
+        ``s``: (B, 3), then z (and, with adaptive gains, alpha) advanced by one step h; outputs: this
+        step's z (``z_st``) and, adaptive, k1 = alpha and k2 = beta (``k1_st``, ``k2_st``)."""
+        out = {"z_st": self.z}
+        if self.ad is None:
+            v, z_dot = super_twisting(s, self.z, self.k1, self.k2)
+        else:
+            a, alpha = self.ad_t, self.alpha
+            beta = a["beta1"] * alpha + a["beta0"]
+            v, z_dot = super_twisting(s, self.z, alpha, beta)
+            new = alpha + self.h * adaptation_rate(s, alpha, a["rate"], a["mu"], a["rate_down"], a["alpha_min"])
+            self.alpha = new if self._alive is None else torch.where(self._alive[:, None], new, alpha)
+            out.update(k1_st=alpha, k2_st=beta)
+        self.z = self.z + self.h * z_dot
+        return v, out
 
     def act(self, k, obs, ref):
         """(U_k: (B, 3), per-step outputs): the TDE's equivalent control plus Mbar times the super-twisting term."""
         u_eq, e, e_dot = self.tde.tdc(obs, ref)          # H_hat + Mbar (eta_d_ddot + Lambda e_dot)
         s = e_dot + self.lam * e
-        v, z_dot = super_twisting(s, self.z, self.k1, self.k2)
+        v, out = self.twist(s)
         u = u_eq + self.tde.mbar * v
         self.tde.commit(u, u)
-        z = self.z
-        self.z = z + self.h * z_dot
-        return u, {"s": s, "z_st": z}
+        return u, {"s": s, **out}
