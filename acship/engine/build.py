@@ -95,7 +95,7 @@ def build_sea(cfg) -> SeaModel | None:
     if cfg.sea.kind == "paper":
         return None
     cls = SEA_MODELS.get(cfg.sea.kind)
-    return cls(cls.parse(cfg.sea.params, "sea.params"))
+    return cls(cls.parse(cfg.sea.params, "sea.params"), vessel=cfg.vessel.kind)
 
 
 def world_is_default(cfg) -> bool:
@@ -149,7 +149,7 @@ def _vessel_parts(cfg, controller, observer, disturbance, dtype, device) -> Part
 ENGINE_VESSELS = ("cybership2", "otter", "supply")
 #: on a vessel other than CyberShip II: the actuator and sea models the engine runs there
 VESSEL_ACTUATORS = ("ideal", "limits", "vessel")
-VESSEL_SEAS = ("paper", "current")
+VESSEL_SEAS = ("paper", "current", "wind", "waves", "composite")
 
 
 @register_check("actuators-sea-vessel")
@@ -167,7 +167,7 @@ def _check_world(cfg) -> None:
             raise ConfigError(f"unknown key 'sea.params.{next(iter(cfg.sea.params))}' for sea model 'paper', "
                               "which takes its settings from [disturbance]")
     else:
-        SEA_MODELS.get(cfg.sea.kind).parse(cfg.sea.params, "sea.params")
+        _check_sea(cfg)
     cls = VESSELS.get(cfg.vessel.kind)
     from ..control.base import CONTROLLERS
 
@@ -189,6 +189,32 @@ def _check_world(cfg) -> None:
     _check_other_vessel(cfg, cls)
 
 
+def _sea_parts(kind: str, params, key: str):
+    """(key, kind, params) of a sea model and, for a composite, of each of its parts (parsed, keys named)."""
+    if kind != "composite":
+        return [(key, kind, params)]
+    out = []
+    for i, part in enumerate(params.parts):
+        k = f"{key}.parts[{i}].params"
+        out.append((k, part["kind"], SEA_MODELS.get(part["kind"]).parse(part.get("params", {}), k)))
+    return out
+
+
+def _check_sea(cfg) -> None:
+    """``[sea]`` at load (docs/SEA.md): the params parsed by the model's Params; a wind model's geometry resolved
+    for ``vessel.kind`` (the vessel's own where ``sea.params`` leaves it out, acship.plant.sea.wind.VESSEL_WIND);
+    waves on a vessel other than CyberShip II with Hs > 0 need the vessel's wave loads (``gain``, no default)."""
+    vessel = cfg.vessel.kind
+    params = SEA_MODELS.get(cfg.sea.kind).parse(cfg.sea.params, "sea.params")
+    for key, kind, p in _sea_parts(cfg.sea.kind, params, "sea.params"):
+        if kind == "wind":
+            p.for_vessel(vessel, key)
+        elif kind == "waves" and vessel != "cybership2" and p.Hs > 0 and not any(p.gain):
+            raise ConfigError(f"{key}.gain: all zero with Hs = {p.Hs!r} > 0 on vessel.kind = {vessel!r}, so the "
+                              "waves would exert no force; give the vessel's first-order wave load per metre of "
+                              "elevation [N/m, N/m, N m/m] (no default for it: docs/SEA.md), or Hs = 0")
+
+
 def _check_other_vessel(cfg, cls) -> None:
     """A run on a vessel other than CyberShip II: its params, and only the parts the engine runs there."""
     from ..plant.vessels import parse_params
@@ -200,13 +226,14 @@ def _check_other_vessel(cfg, cls) -> None:
         raise ConfigError(f"actuators.kind: {cfg.actuators.kind!r} is CyberShip II's actuator model; allowed for "
                           f"vessel.kind = {kind!r}: " + ", ".join(repr(a) for a in VESSEL_ACTUATORS))
     if cfg.sea.kind not in VESSEL_SEAS:
-        raise ConfigError(f"sea.kind: {cfg.sea.kind!r} has CyberShip II's coefficients; allowed for vessel.kind = "
-                          f"{kind!r}: " + ", ".join(repr(a) for a in VESSEL_SEAS))
+        raise ConfigError(f"sea.kind: {cfg.sea.kind!r} is not modelled on a vessel other than CyberShip II; allowed "
+                          f"for vessel.kind = {kind!r}: " + ", ".join(repr(a) for a in VESSEL_SEAS))
     d = cfg.disturbance
     for key in ("deterministic_windows", "stochastic_windows"):
         if getattr(d, key):
             raise ConfigError(f"disturbance.{key}: the paper's disturbance (eq. 53, D7-D9) is CyberShip II's; for "
-                              f"vessel.kind = {kind!r} leave it empty (allowed: []) and use [sea] kind = 'current'")
+                              f"vessel.kind = {kind!r} leave it empty (allowed: []) and use [sea] (current, wind, "
+                              "waves, composite)")
     if cfg.randomise.kind != "none":
         raise ConfigError(f"randomise.kind: {cfg.randomise.kind!r} draws CyberShip II's parameters; allowed for "
                           f"vessel.kind = {kind!r}: 'none'")

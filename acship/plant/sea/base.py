@@ -48,9 +48,15 @@ class SeaModel(ABC):
     #: name -> per-ship trailing shape of each recorded (T, B, *shape) array
     record_fields: dict[str, tuple] = {}
 
-    def __init__(self, params=None, stream: str | None = None):
+    def __init__(self, params=None, stream: str | None = None, vessel: str = "cybership2"):
         self.params = self.parse(params)
         self.stream = stream or f"sea-{self.kind}"
+        #: the ``vessel.kind`` the model acts on (a model may take per-vessel defaults from it)
+        self.vessel = vessel
+
+    def fresh(self) -> "SeaModel":
+        """A new, not yet reset model with the same parameters, stream and vessel."""
+        return type(self)(self.params, self.stream, vessel=self.vessel)
 
     @classmethod
     def parse(cls, data, key: str = "sea.params"):
@@ -77,10 +83,10 @@ class SeaModel(ABC):
 SEA_MODELS = Registry("sea", "sea.kind", SeaModel)
 
 
-def build_sea(kind: str, params: dict | None = None, key: str = "sea.params") -> SeaModel:
-    """The registered sea model ``kind`` with its ``params``."""
+def build_sea(kind: str, params: dict | None = None, key: str = "sea.params", vessel: str = "cybership2") -> SeaModel:
+    """The registered sea model ``kind`` with its ``params``, acting on ``vessel`` (a ``vessel.kind``)."""
     cls = SEA_MODELS.get(kind)
-    return cls(cls.parse(params, key))
+    return cls(cls.parse(params, key), vessel=vessel)
 
 
 class PerShipSea:
@@ -106,7 +112,7 @@ class PerShipSea:
 
     def reset_ship(self, i: int, seed: int, episode: int) -> None:
         """Ship i's sea for its new episode (once per episode, never per step)."""
-        one = type(self.model)(self.model.params, self.model.stream)
+        one = self.model.fresh()
         one.reset(1, self.T, self.h, seed, episode, self.dtype, self.device)
         for mine, its in zip(self._models(self.model), self._models(one)):
             for n, v in self._arrays(mine).items():

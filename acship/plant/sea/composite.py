@@ -42,15 +42,16 @@ class Composite(SeaModel):
 
     Params = CompositeParams
 
-    def __init__(self, params=None, stream=None):
-        super().__init__(params, stream)
+    def __init__(self, params=None, stream=None, vessel: str = "cybership2"):
+        super().__init__(params, stream, vessel)
         self.models, seen = [], {}
         for i, part in enumerate(self.params.parts):
             cls = SEA_MODELS.get(part["kind"])
             n = seen.get(part["kind"], 0)
             seen[part["kind"]] = n + 1
             name = f"sea-{part['kind']}" + (f"-{i}" if n else "")
-            self.models.append(cls(cls.parse(part.get("params", {}), f"sea.params.parts[{i}].params"), name))
+            self.models.append(cls(cls.parse(part.get("params", {}), f"sea.params.parts[{i}].params"), name,
+                                   vessel=vessel))
         self.record_fields = {k: v for m in self.models for k, v in m.record_fields.items()}
 
     def reset(self, batch, steps, h, seed, episode, dtype, device):

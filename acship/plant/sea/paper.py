@@ -22,8 +22,9 @@ from .base import SEA_MODELS, SeaModel
 class PaperSea(SeaModel):
     """Eq. 53 and the Wiener windows of ``[disturbance]`` (D7-D9), through ``disturbance.frame`` (D5)."""
 
-    def __init__(self, params=None, stream=None, disturbance: DisturbanceConfig | None = None, M=None):
-        super().__init__(params, stream)
+    def __init__(self, params=None, stream=None, disturbance: DisturbanceConfig | None = None, M=None,
+                 vessel: str = "cybership2"):
+        super().__init__(params, stream, vessel)
         self.cfg = disturbance if disturbance is not None else DisturbanceConfig()
         self._frame = build_frame(self.cfg)
         self._M = M

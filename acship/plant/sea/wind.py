@@ -24,19 +24,40 @@ phases phi_i uniform per ship (stream ``sea-wind``); its variance is sum_i S(f_i
 sea-surface drag coefficient and L the turbulence length (1800 m at full scale; a model-scale run
 takes L / lambda and V / sqrt(lambda), :class:`FroudeScale`).
 
-Default areas: CyberShip II above the waterline as a box of L_oa 1.255 m, beam 0.29 m and a 0.10 m
-freeboard-plus-superstructure height (an estimate: the public sources give no projected areas),
-A_Fw = 0.29 * 0.10 = 0.029 m^2 and A_Lw = 1.255 * 0.10 = 0.1255 m^2.
+Coefficient sets (``coefficients``):
+
+- ``"fossen"`` (the default): the approximations above, with c_x, c_y, c_n;
+- ``"blendermann"``: Blendermann (1994), *Parameter identification of wind loads on ships*, J. Wind Eng. Ind.
+  Aerodyn. 51, 339-351, in the form of Fossen 2021 Sec. 10.1.2 (eq. 10.24-10.27; the vessel-type table is
+  his Table 10.2, as MSS ``LIBRARY/environment/blendermann94.m`` tabulates it): with
+  C_Dl = C_Dl,AF(gamma) A_Fw / A_Lw, C_Dl,AF the bow value for |gamma| <= pi/2 and the stern value beyond,
+
+      den = 1 - (delta / 2) (1 - C_Dl / C_Dt) sin^2(2 gamma),
+      C_X = -C_Dl,AF cos(gamma) / den,     C_Y = C_Dt sin(gamma) / den,
+      C_K = kappa (s_H / H_m) C_Y,  H_m = A_Lw / L_oa,     C_N = (s_L / L_oa - 0.18 (|gamma| - pi/2)) C_Y,
+
+  s_H the height of the centroid of A_Lw above the waterline and s_L its distance forward of the main section.
+  The yaw lever arm takes |gamma|: Blendermann's formula is written for 0 <= gamma <= pi, and a ship symmetric
+  port-starboard has C_N(-gamma) = -C_N(gamma) (MSS applies the formula as written, so at negative angles its
+  C_N differs; its C_X, C_Y, C_K are even, odd, odd as here).  The roll coefficient C_K is returned by
+  :func:`blendermann_coefficients`; the sea force is planar (X, Y, N).
+
+Per-vessel geometry (:data:`VESSEL_WIND`): A_Fw, A_Lw, L_oa, s_H, s_L and the Blendermann vessel type that a
+``wind`` model on vessel ``vessel.kind`` takes where ``sea.params`` leaves them out, each with its source.
+CyberShip II above the waterline as a box of L_oa 1.255 m, beam 0.29 m and a 0.10 m freeboard-plus-
+superstructure height (an estimate: the public sources give no projected areas), A_Fw = 0.29 * 0.10 =
+0.029 m^2 and A_Lw = 1.255 * 0.10 = 0.1255 m^2; the supply vessel and the Otter in docs/SEA.md.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
 from ...config.fields import opt
+from ...errors import ConfigError
 from ...seeding import per_ship_uniform
 from .base import SEA_MODELS, SeaModel
 
@@ -51,23 +72,125 @@ def wind_coefficients(gamma_rw: torch.Tensor, cx: float, cy: float, cn: float):
     return -cx * torch.cos(gamma_rw), cy * torch.sin(gamma_rw), cn * torch.sin(2.0 * gamma_rw)
 
 
-def wind_force(nu: torch.Tensor, psi: torch.Tensor, V_w: torch.Tensor, beta_w: torch.Tensor, *, rho_a: float,
-               A_Fw: float, A_Lw: float, L_oa: float, cx: float, cy: float, cn: float) -> torch.Tensor:
-    """tau_wind: (B, 3) for nu: (B, 3), psi, V_w, beta_w: (B,) (module docstring)."""
+#: Blendermann's (1994) coefficients per vessel type, (C_Dt, C_Dl,AF(0), C_Dl,AF(pi), delta, kappa):
+#: Fossen 2021 Table 10.2, in the order and with the values of MSS blendermann94.m (the drilling vessel's
+#: ranges 0.70-1.00 and 0.75-1.10 taken at their middles, as MSS does)
+BLENDERMANN = {
+    "car_carrier": (0.95, 0.55, 0.60, 0.80, 1.2),
+    "cargo_vessel_loaded": (0.85, 0.65, 0.55, 0.40, 1.7),
+    "cargo_vessel_container_on_deck": (0.85, 0.55, 0.50, 0.40, 1.4),
+    "container_ship_loaded": (0.90, 0.55, 0.55, 0.40, 1.4),
+    "destroyer": (0.85, 0.60, 0.65, 0.65, 1.1),
+    "diving_support_vessel": (0.90, 0.60, 0.80, 0.55, 1.7),
+    "drilling_vessel": (1.00, 0.5 * (0.70 + 1.00), 0.5 * (0.75 + 1.10), 0.10, 1.7),
+    "ferry": (0.90, 0.45, 0.50, 0.80, 1.1),
+    "fishing_vessel": (0.95, 0.70, 0.70, 0.40, 1.1),
+    "lng_tanker": (0.70, 0.60, 0.65, 0.50, 1.1),
+    "offshore_supply_vessel": (0.90, 0.55, 0.80, 0.55, 1.2),
+    "passenger_liner": (0.90, 0.40, 0.40, 0.80, 1.2),
+    "research_vessel": (0.85, 0.55, 0.65, 0.60, 1.4),
+    "speed_boat": (0.90, 0.55, 0.60, 0.60, 1.1),
+    "tanker_loaded": (0.70, 0.90, 0.55, 0.40, 3.1),
+    "tanker_in_ballast": (0.70, 0.75, 0.55, 0.40, 2.2),
+    "tender": (0.85, 0.55, 0.55, 0.65, 1.1),
+}
+
+
+def blendermann_coefficients(gamma_rw: torch.Tensor, vessel_type: str, A_Fw: float, A_Lw: float, s_H: float,
+                             s_L: float, L_oa: float):
+    """(C_X, C_Y, C_K, C_N) of Blendermann (1994) (module docstring) at gamma_rw: (B,) in [-pi, pi]."""
+    CDt, bow, stern, delta, kappa = BLENDERMANN[vessel_type]
+    a = gamma_rw.abs()
+    CDlAF = torch.where(a <= 0.5 * math.pi, torch.full_like(a, bow), torch.full_like(a, stern))
+    CDl = CDlAF * A_Fw / A_Lw
+    den = 1.0 - 0.5 * delta * (1.0 - CDl / CDt) * torch.sin(2.0 * gamma_rw) ** 2
+    CX = -CDlAF * torch.cos(gamma_rw) / den
+    CY = CDt * torch.sin(gamma_rw) / den
+    CK = kappa * (s_H / (A_Lw / L_oa)) * CY
+    CN = (s_L / L_oa - 0.18 * (a - 0.5 * math.pi)) * CY
+    return CX, CY, CK, CN
+
+
+def relative_wind(nu: torch.Tensor, psi: torch.Tensor, V_w: torch.Tensor, beta_w: torch.Tensor):
+    """(V_rw^2, gamma_rw): (B,) each, for nu: (B, 3), psi, V_w, beta_w: (B,) (Fossen 2021 Sec. 10.1); gamma_rw
+    is 0 where there is no relative wind (a finite gradient of atan2)."""
     u_rw = nu[:, 0] - V_w * torch.cos(beta_w - psi)
     v_rw = nu[:, 1] - V_w * torch.sin(beta_w - psi)
     V2 = u_rw * u_rw + v_rw * v_rw
-    q = 0.5 * rho_a * V2
-    calm = V2 == 0                       # no relative wind: no force (and a finite gradient of atan2)
+    calm = V2 == 0
     gamma = -torch.atan2(torch.where(calm, torch.zeros_like(v_rw), v_rw),
                          torch.where(calm, torch.ones_like(u_rw), u_rw))
+    return V2, gamma
+
+
+def wind_force(nu: torch.Tensor, psi: torch.Tensor, V_w: torch.Tensor, beta_w: torch.Tensor, *, rho_a: float,
+               A_Fw: float, A_Lw: float, L_oa: float, cx: float, cy: float, cn: float) -> torch.Tensor:
+    """tau_wind: (B, 3) with Fossen's coefficients for nu: (B, 3), psi, V_w, beta_w: (B,) (module docstring)."""
+    V2, gamma = relative_wind(nu, psi, V_w, beta_w)
+    q = 0.5 * rho_a * V2
     CX, CY, CN = wind_coefficients(gamma, cx, cy, cn)
     return torch.stack([q * CX * A_Fw, q * CY * A_Lw, q * CN * A_Lw * L_oa], -1)
 
 
+def blendermann_force(nu: torch.Tensor, psi: torch.Tensor, V_w: torch.Tensor, beta_w: torch.Tensor, *,
+                      rho_a: float, vessel_type: str, A_Fw: float, A_Lw: float, L_oa: float, s_H: float,
+                      s_L: float) -> torch.Tensor:
+    """tau_wind: (B, 3) = q (C_X A_Fw, C_Y A_Lw, C_N A_Lw L_oa) with Blendermann's coefficients (module
+    docstring); nu: (B, 3), psi, V_w, beta_w: (B,)."""
+    V2, gamma = relative_wind(nu, psi, V_w, beta_w)
+    q = 0.5 * rho_a * V2
+    CX, CY, _, CN = blendermann_coefficients(gamma, vessel_type, A_Fw, A_Lw, s_H, s_L, L_oa)
+    return torch.stack([q * CX * A_Fw, q * CY * A_Lw, q * CN * A_Lw * L_oa], -1)
+
+
+@dataclass(frozen=True)
+class WindGeometry:
+    """A vessel's above-water geometry for the wind loads, and where each number comes from."""
+
+    A_Fw: float     #: frontal projected area (m^2)
+    A_Lw: float     #: lateral projected area (m^2)
+    L_oa: float     #: length overall (m)
+    s_H: float      #: height of the centroid of A_Lw above the waterline (m)
+    s_L: float      #: distance of the centroid of A_Lw forward of the main section (m)
+    vessel_type: str  #: Blendermann's vessel type (a key of :data:`BLENDERMANN`)
+    source: str     #: where the numbers come from
+
+
+#: the wind geometry of each vessel the engine steps, used where ``sea.params`` leaves a value out (docs/SEA.md)
+VESSEL_WIND = {
+    "cybership2": WindGeometry(
+        0.029, 0.1255, 1.255, 0.05, 0.0, "offshore_supply_vessel",
+        "an estimate: a box above water of L_oa 1.255 m, beam 0.29 m and height 0.10 m (the public sources give "
+        "no projected areas); CyberShip II is a 1:70 model of a supply ship (Skjetne et al. 2004)"),
+    "supply": WindGeometry(
+        212.4, 342.9, 76.2, 4.33, 15.87, "offshore_supply_vessel",
+        "an estimate: L_oa = L = 76.2 m (PVS supply.py), beam 17.7 m (MSS's ShipX supply vessel's B / L_pp = "
+        "19.2 / 82.8 at 76.2 m), a 2.0 m freeboard along the length and a 10 m high superstructure over the "
+        "forward quarter of the length, full beam wide"),
+    "otter": WindGeometry(
+        0.324, 0.60, 2.0, 0.15, 0.0, "speed_boat",
+        "an estimate: a box above water of L 2.0 m and beam 1.08 m (PVS otter.py) and an effective height of "
+        "0.30 m (pontoon freeboard, deck and equipment); Blendermann's table has no USV: its speed boat"),
+}
+
+
+def vessel_wind(vessel: str, key: str = "sea.params") -> WindGeometry:
+    """The wind geometry :data:`VESSEL_WIND` declares for ``vessel`` (a one-line ConfigError naming ``key``
+    where it declares none)."""
+    try:
+        return VESSEL_WIND[vessel]
+    except KeyError:
+        raise ConfigError(f"{key}: vessel.kind = {vessel!r} declares no wind geometry; give A_Fw, A_Lw, L_oa, s_H, "
+                          f"s_L and vessel_type (vessels with one: {', '.join(repr(v) for v in VESSEL_WIND)})") \
+            from None
+
+
+GEOMETRY_FIELDS = ("A_Fw", "A_Lw", "L_oa", "s_H", "s_L", "vessel_type")
+
+
 @dataclass(frozen=True)
 class WindParams:
-    """Mean wind, gusts, and the vessel's projected areas and coefficients."""
+    """Mean wind, gusts, the coefficient set, and the vessel's projected areas (unset: the vessel's own)."""
 
     speed: float = opt(0.0, "Mean wind speed V_10 (m/s).", lo=0.0)
     direction_deg: float = opt(0.0, "Direction beta_w the air moves towards (deg, NED, 0 = north).")
@@ -77,20 +200,46 @@ class WindParams:
     f_max: float = opt(2.0, "Highest gust frequency realised (Hz).", lo=0.0, lo_open=True)
     n_frequencies: int = opt(200, "Sinusoids in the gust realisation.", lo=1)
     rho_a: float = opt(1.226, "Air density (kg/m^3, 15 C).", lo=0.0, lo_open=True)
-    A_Fw: float = opt(0.029, "Frontal projected area above water (m^2).", lo=0.0)
-    A_Lw: float = opt(0.1255, "Lateral projected area above water (m^2).", lo=0.0)
-    L_oa: float = opt(1.255, "Length overall (m).", lo=0.0, lo_open=True)
+    coefficients: str = opt("fossen", "Wind coefficient set: Fossen 2021 Sec. 10.1.2's approximations (cx, cy, cn) "
+                            "or Blendermann 1994 (vessel_type, s_H, s_L).", choices=("fossen", "blendermann"))
+    vessel_type: str | None = opt(None, "Blendermann vessel type (Fossen 2021 Table 10.2); unset: the vessel's "
+                                  "(docs/SEA.md).", choices=tuple(BLENDERMANN))
+    A_Fw: float | None = opt(None, "Frontal projected area above water (m^2); unset: the vessel's.", lo=0.0)
+    A_Lw: float | None = opt(None, "Lateral projected area above water (m^2; > 0 for Blendermann); unset: the "
+                             "vessel's.", lo=0.0)
+    L_oa: float | None = opt(None, "Length overall (m); unset: the vessel's.", lo=0.0, lo_open=True)
+    s_H: float | None = opt(None, "Height of the centroid of A_Lw above the waterline (m, Blendermann); unset: the "
+                            "vessel's.", lo=0.0)
+    s_L: float | None = opt(None, "Distance of the centroid of A_Lw forward of the main section (m, Blendermann); "
+                            "unset: the vessel's.")
     cx: float = opt(0.70, "c_x of C_X = -c_x cos(gamma_rw) (Fossen: 0.50 to 0.90).", lo=0.0)
     cy: float = opt(0.825, "c_y of C_Y = c_y sin(gamma_rw) (Fossen: 0.70 to 0.95).", lo=0.0)
     cn: float = opt(0.125, "c_n of C_N = c_n sin(2 gamma_rw) (Fossen: 0.05 to 0.20).", lo=0.0)
 
+    def for_vessel(self, vessel: str, key: str = "sea.params") -> "WindParams":
+        """These parameters with each unset geometry field taken from ``vessel``'s :data:`VESSEL_WIND` entry."""
+        unset = [f for f in GEOMETRY_FIELDS if getattr(self, f) is None]
+        out = self
+        if unset:
+            g = vessel_wind(vessel, key)
+            out = replace(self, **{f: getattr(g, f) for f in unset})
+        if out.coefficients == "blendermann" and out.A_Lw == 0:
+            raise ConfigError(f"{key}.A_Lw: 0.0 is out of range for coefficients = 'blendermann' (C_Dl = C_Dl,AF "
+                              "A_Fw / A_Lw); allowed (0.0, inf]")
+        return out
+
 
 @SEA_MODELS.register("wind")
 class Wind(SeaModel):
-    """Mean wind plus gusts per ship, forces from the coefficients (module docstring)."""
+    """Mean wind plus gusts per ship, forces from the coefficients (module docstring); the geometry the
+    parameters leave out is ``vessel``'s (:data:`VESSEL_WIND`)."""
 
     Params = WindParams
     record_fields = {"wind_speed": ()}
+
+    def __init__(self, params=None, stream=None, vessel: str = "cybership2"):
+        super().__init__(params, stream, vessel)
+        self.params = self.params.for_vessel(vessel)
 
     def reset(self, batch, steps, h, seed, episode, dtype, device):
         """Draw the episode's wind speed (with gusts) over the steps."""
@@ -112,7 +261,11 @@ class Wind(SeaModel):
         """tau_wind: (B, 3) at step k for the ships' velocity nu and heading."""
         p = self.params
         V = self.V[k]
-        return wind_force(nu, eta[:, 2], V, torch.full_like(V, self.beta), rho_a=p.rho_a, A_Fw=p.A_Fw,
+        beta = torch.full_like(V, self.beta)
+        if p.coefficients == "blendermann":
+            return blendermann_force(nu, eta[:, 2], V, beta, rho_a=p.rho_a, vessel_type=p.vessel_type,
+                                     A_Fw=p.A_Fw, A_Lw=p.A_Lw, L_oa=p.L_oa, s_H=p.s_H, s_L=p.s_L)
+        return wind_force(nu, eta[:, 2], V, beta, rho_a=p.rho_a, A_Fw=p.A_Fw,
                           A_Lw=p.A_Lw, L_oa=p.L_oa, cx=p.cx, cy=p.cy, cn=p.cn)
 
     def record(self, k):
