@@ -163,7 +163,7 @@ VESSEL_WIND = {
         "an estimate: a box above water of L_oa 1.255 m, beam 0.29 m and height 0.10 m (the public sources give "
         "no projected areas); CyberShip II is a 1:70 model of a supply ship (Skjetne et al. 2004)"),
     "supply": WindGeometry(
-        212.4, 342.9, 76.2, 4.33, 15.87, "offshore_supply_vessel",
+        212.0, 342.9, 76.2, 4.333, 15.875, "offshore_supply_vessel",
         "an estimate: L_oa = L = 76.2 m (PVS supply.py), beam 17.7 m (MSS's ShipX supply vessel's B / L_pp = "
         "19.2 / 82.8 at 76.2 m), a 2.0 m freeboard along the length and a 10 m high superstructure over the "
         "forward quarter of the length, full beam wide"),
