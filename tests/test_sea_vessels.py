@@ -267,7 +267,8 @@ def test_supply_sea_preset_simulates(tmp_path):
 BAD = [
     (['sea.kind="wind"', 'sea.params={coefficients="isherwood"}'],
      r"^sea\.params\.coefficients: 'isherwood' is not allowed; allowed values: 'fossen', 'blendermann'$"),
-    (['sea.kind="wind"', "sea.params={A_Fw=-1.0}"], r"^sea\.params\.A_Fw: -1\.0 is out of range; allowed \[0\.0, inf\]"),
+    (['sea.kind="wind"', "sea.params={A_Fw=-1.0}"],
+     r"^sea\.params\.A_Fw: -1\.0 is out of range; allowed \[0\.0, inf\]"),
     (['sea.kind="wind"', 'sea.params={coefficients="blendermann", vessel_type="yacht"}'],
      r"^sea\.params\.vessel_type: 'yacht' is not allowed; allowed values: 'car_carrier', .*'tender'$"),
     (['sea.kind="composite"', 'sea.params={parts=[{kind="wind", params={A_Lw=-2.0}}]}'],
