@@ -300,3 +300,52 @@ def test_waves_without_gains_stay_allowed_on_cybership2():
     """On CyberShip II a wave model with zero gains is today's (no force, the elevation recorded)."""
     cfg = load_config(preset_path("case1_tdc"), ['sea.kind="waves"', "sea.params={Hs=0.04, Tp=1.0}"])
     assert cfg.sea.kind == "waves"
+
+
+def test_per_ship_sea_keeps_the_vessel_geometry():
+    """PerShipSea (the Gymnasium batch) rebuilds each ship's sea as a one-ship model (``fresh``): on the supply
+    vessel its wind keeps the supply vessel's areas, and ship i's force equals a one-ship model's with ship i's
+    seed and episode."""
+    from acship.plant.sea.base import PerShipSea
+
+    params = {"parts": [{"kind": "wind", "params": {"speed": 12.0, "coefficients": "blendermann"}},
+                        {"kind": "waves", "params": {"Hs": 2.0, "Tp": 8.0, "gain": [1e5, 1e4, 1e5]}}]}
+    batch = PerShipSea(build_sea("composite", params, vessel="supply"), 3, 40, 0.1, D, "cpu")
+    for i in range(3):
+        batch.reset_ship(i, 5 + i, 2)
+    g = torch.Generator().manual_seed(1)
+    eta, nu = torch.randn(3, 3, generator=g, dtype=D), torch.randn(3, 3, generator=g, dtype=D)
+    k = torch.tensor([0, 7, 39])
+    tau = batch.force(k, eta, nu)
+    for i in range(3):
+        one = build_sea("composite", params, vessel="supply")
+        one.reset(1, 40, 0.1, 5 + i, 2, D, "cpu")
+        assert torch.equal(tau[i], one.force(int(k[i]), eta[i:i + 1], nu[i:i + 1])[0])
+    cs2 = build_sea("composite", params)
+    cs2.reset(1, 40, 0.1, 5, 2, D, "cpu")
+    assert not torch.equal(tau[0], cs2.force(0, eta[:1], nu[:1])[0])       # CyberShip II's areas differ
+
+
+def test_gymnasium_batch_on_the_supply_vessel_in_supply_sea_equals_simulate():
+    """Residual mode, a = 0: ship i of a 2-ship vector env on supply_sea (seed 4 + i) follows the runner's TDC
+    run of the same config with seed 4 + i (docs/RL.md's check, here with wind, waves and current)."""
+    gym = pytest.importorskip("gymnasium")
+    from acship.engine.runner import Simulation
+    from acship.rl import ENV_ID
+
+    n = 60
+    sets = [f"sim.duration={n * 0.1}", "batch=1", "metrics.t_after=0.0"]
+    cfg = load_config(preset_path("supply_sea"), sets, seed=4)
+    venv = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", config=cfg, mode="residual",
+                        tde_recursion=cfg.controller.tde_recursion, scale_force=1.0e6, gain="mbar",
+                        action_scale=0.005, action_scale_direct=5.0e5)
+    _, info = venv.reset(seed=4)
+    etas = [info["eta"]]
+    for _ in range(n):
+        *_, info = venv.step(np.zeros((2, 3), np.float32))
+        etas.append(info["eta"])
+    etas = np.array(etas)
+    for i in range(2):
+        want = Simulation(load_config(preset_path("supply_sea"), sets, seed=4 + i)).run().arrays["eta"][:, 0]
+        np.testing.assert_allclose(etas[:, i], want, rtol=0, atol=1e-9)
+    assert np.abs(etas[:, 1] - etas[:, 0]).max() > 1e-6                 # the ships' seas differ
