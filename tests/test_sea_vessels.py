@@ -349,3 +349,14 @@ def test_gymnasium_batch_on_the_supply_vessel_in_supply_sea_equals_simulate():
         want = Simulation(load_config(preset_path("supply_sea"), sets, seed=4 + i)).run().arrays["eta"][:, 0]
         np.testing.assert_allclose(etas[:, i], want, rtol=0, atol=1e-9)
     assert np.abs(etas[:, 1] - etas[:, 0]).max() > 1e-6                 # the ships' seas differ
+
+
+def test_froude_scale_for_a_vessel():
+    """lam = L_full / L_oa: 76.2 / 1.255 = 60.71713147 for CyberShip II; 1 for the supply vessel at its own 76.2 m;
+    2 / 2 for the Otter."""
+    from acship.plant.sea import FroudeScale
+
+    assert FroudeScale.for_vessel(76.2, "cybership2").lam == pytest.approx(60.71713147410359, rel=1e-14)
+    assert FroudeScale.for_vessel(76.2, "supply").lam == 1.0 and FroudeScale.for_vessel(2.0, "otter").lam == 1.0
+    with pytest.raises(ConfigError, match=r"^vessel\.kind: vessel\.kind = 'raft' declares no wind geometry"):
+        FroudeScale.for_vessel(10.0, "raft")
