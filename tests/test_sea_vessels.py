@@ -354,9 +354,9 @@ def test_gymnasium_batch_on_the_supply_vessel_in_supply_sea_equals_simulate():
 def test_froude_scale_for_a_vessel():
     """lam = L_full / L_oa: 76.2 / 1.255 = 60.71713147 for CyberShip II; 1 for the supply vessel at its own 76.2 m;
     2 / 2 for the Otter."""
-    from acship.plant.sea import FroudeScale
+    from acship.plant.sea.wind import froude_scale
 
-    assert FroudeScale.for_vessel(76.2, "cybership2").lam == pytest.approx(60.71713147410359, rel=1e-14)
-    assert FroudeScale.for_vessel(76.2, "supply").lam == 1.0 and FroudeScale.for_vessel(2.0, "otter").lam == 1.0
+    assert froude_scale(76.2, "cybership2").lam == pytest.approx(60.71713147410359, rel=1e-14)
+    assert froude_scale(76.2, "supply").lam == 1.0 and froude_scale(2.0, "otter").lam == 1.0
     with pytest.raises(ConfigError, match=r"^vessel\.kind: vessel\.kind = 'raft' declares no wind geometry"):
-        FroudeScale.for_vessel(10.0, "raft")
+        froude_scale(10.0, "raft")

@@ -182,14 +182,6 @@ class FroudeScale:
             raise ConfigError(f"froude scaling: lengths must be > 0, got L_full = {L_full!r}, L_model = {L_model!r}")
         return cls(L_full / L_model)
 
-    @classmethod
-    def for_vessel(cls, L_full: float, vessel: str) -> "FroudeScale":
-        """lam = L_full / L_oa of ``vessel`` (a ``vessel.kind``; its length overall in
-        :data:`acship.plant.sea.wind.VESSEL_WIND`): a full-scale sea of a ship of length L_full on that vessel."""
-        from .wind import vessel_wind
-
-        return cls.from_lengths(L_full, vessel_wind(vessel, "vessel.kind").L_oa)
-
     def length(self, x: float) -> float:
         """A full-scale length (m, e.g. Hs) at model scale."""
         return x / self.lam

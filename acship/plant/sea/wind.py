@@ -28,7 +28,7 @@ Coefficient sets (``coefficients``):
 
 - ``"fossen"`` (the default): the approximations above, with c_x, c_y, c_n;
 - ``"blendermann"``: Blendermann (1994), *Parameter identification of wind loads on ships*, J. Wind Eng. Ind.
-  Aerodyn. 51, 339-351, in the form of Fossen 2021 Sec. 10.1.2 (eq. 10.24-10.27; the vessel-type table is
+  Aerodyn. 51, 339-351, in the form of Fossen 2021 Sec. 10.1.2 (the vessel-type table is
   his Table 10.2, as MSS ``LIBRARY/environment/blendermann94.m`` tabulates it): with
   C_Dl = C_Dl,AF(gamma) A_Fw / A_Lw, C_Dl,AF the bow value for |gamma| <= pi/2 and the stern value beyond,
 
@@ -59,7 +59,7 @@ import torch
 from ...config.fields import opt
 from ...errors import ConfigError
 from ...seeding import per_ship_uniform
-from .base import SEA_MODELS, SeaModel
+from .base import SEA_MODELS, FroudeScale, SeaModel
 
 
 def harris(f: torch.Tensor, V10: float, L: float = 1800.0, kappa: float = 0.0026) -> torch.Tensor:
@@ -183,6 +183,12 @@ def vessel_wind(vessel: str, key: str = "sea.params") -> WindGeometry:
         raise ConfigError(f"{key}: vessel.kind = {vessel!r} declares no wind geometry; give A_Fw, A_Lw, L_oa, s_H, "
                           f"s_L and vessel_type (vessels with one: {', '.join(repr(v) for v in VESSEL_WIND)})") \
             from None
+
+
+def froude_scale(L_full: float, vessel: str) -> FroudeScale:
+    """lam = L_full / L_oa of ``vessel`` (a ``vessel.kind``; its length overall in :data:`VESSEL_WIND`): the
+    scaling of a full-scale sea of a ship of length L_full onto that vessel (docs/SEA.md)."""
+    return FroudeScale.from_lengths(L_full, vessel_wind(vessel, "vessel.kind").L_oa)
 
 
 GEOMETRY_FIELDS = ("A_Fw", "A_Lw", "L_oa", "s_H", "s_L", "vessel_type")
