@@ -2,8 +2,9 @@
 geometry, wind forces by hand, the sea force through a 6-DOF vessel, a supply-vessel run in a composite sea
 (its recorded sea fields recomputed by hand), batch invariance, the ``supply_sea`` preset and bad input.
 
-The MSS values (tests/fixtures/mss_blendermann94.json) were written by tests/fixtures/make_mss_blendermann94.m,
-running MSS's ``LIBRARY/environment/blendermann94.m`` (commit in the fixture) in GNU Octave."""
+The MSS values (tests/fixtures/mss_blendermann94.json, mss_isherwood72.json) were written by
+tests/fixtures/make_mss_blendermann94.m and make_mss_isherwood72.m, running MSS's
+``LIBRARY/environment/blendermann94.m`` and ``isherwood72.m`` (commit in the fixture) in GNU Octave."""
 
 from __future__ import annotations
 
@@ -26,12 +27,15 @@ from acship.plant.sea.wind import (
     VESSEL_WIND,
     blendermann_coefficients,
     blendermann_force,
+    isherwood_coefficients,
+    isherwood_force,
 )
 from acship.plant.vessels import build_vessel
 from acship.plant.vessels.plant import VesselPlant
 
 D = torch.float64
 MSS = json.loads((Path(__file__).parent / "fixtures" / "mss_blendermann94.json").read_text())
+ISH = json.loads((Path(__file__).parent / "fixtures" / "mss_isherwood72.json").read_text())
 #: MSS's vessel_no (1-17) -> the type names of acship.plant.sea.wind.BLENDERMANN, in MSS's order
 TYPES = list(BLENDERMANN)
 NAMED = {"research_vessel_exWindForce": "research_vessel", "offshore_supply_vessel": "offshore_supply_vessel",
@@ -89,6 +93,25 @@ def test_blendermann_negative_angles_are_the_mirror():
         assert _err(CK, -np.array(run["CK"])) < 1e-14 and _err(CN, -np.array(run["CN"])) < 1e-14
 
 
+@pytest.mark.parametrize("case", ISH["cases"], ids=[c["name"] for c in ISH["cases"]])
+def test_isherwood_matches_mss(case):
+    """C_X, C_Y, C_N and (X, Y, N) at 25 angles on MSS's 7.5 deg grid, 3 angles between Isherwood's 10 deg table
+    points and 23 negative angles, two speeds, against MSS (which returns C_Y, C_N for |gamma| and puts
+    sign(gamma) into Y and N)."""
+    assert ISH["source"].startswith("cybergalactic/MSS") and ISH["commit"].startswith("736a3d1")
+    g = torch.tensor(ISH["gamma_r"], dtype=D)
+    sgn = np.sign(ISH["gamma_r"])
+    geo = dict(A_Fw=case["AFw"], A_Lw=case["ALw"], L_oa=case["Loa"], beam=case["B"], A_SS=case["A_SS"],
+               perimeter=case["S"], centroid_bow=case["C"], masts=case["M"])
+    CX, CY, CN = isherwood_coefficients(g, **geo)
+    for run in case["runs"]:
+        assert _err(CX, run["CX"]) < 1e-14
+        assert _err(CY, np.array(run["CY"]) * sgn) < 1e-14 and _err(CN, np.array(run["CN"]) * sgn) < 1e-14
+        tau = isherwood_force(*_relative(g, run["V_r"]), rho_a=ISH["rho_a"], **geo)
+        for i, name in enumerate("XYN"):
+            assert np.max(np.abs(tau[:, i].numpy() - run[name])) <= 1e-13 * max(1.0, np.max(np.abs(run[name]))), name
+
+
 def test_default_geometry_per_vessel():
     """CyberShip II's areas are today's (0.029, 0.1255, 1.255) with Fossen's coefficients; the supply vessel and
     the Otter take theirs from VESSEL_WIND; a value given in sea.params wins."""
@@ -99,6 +122,8 @@ def test_default_geometry_per_vessel():
         g = VESSEL_WIND[vessel]
         assert (p.A_Fw, p.A_Lw, p.L_oa, p.s_H, p.s_L, p.vessel_type) == (g.A_Fw, g.A_Lw, g.L_oa, g.s_H, g.s_L,
                                                                          g.vessel_type)
+        assert (p.beam, p.A_SS, p.perimeter, p.centroid_bow, p.masts) == (g.beam, g.A_SS, g.perimeter,
+                                                                          g.centroid_bow, g.masts)
     assert VESSEL_WIND["supply"].vessel_type == "offshore_supply_vessel"
     p = build_sea("wind", {"A_Fw": 100.0, "vessel_type": "tender"}, vessel="supply").params
     assert (p.A_Fw, p.A_Lw, p.vessel_type) == (100.0, 342.9, "tender")
@@ -143,7 +168,13 @@ def test_wind_on_the_supply_vessel_by_hand(tmp_path):
     CY = 0.90 * r / den
     blend = {180.0: [-0.55 * q * AF, 0.0, 0.0], 90.0: [0.0, 0.90 * q * AL, sL / L * 0.90 * q * AL * L],
              45.0: [0.80 * r / den * q * AF, CY * q * AL, (sL / L - 0.18 * math.pi / 4) * CY * q * AL * L]}
-    for coef, table in (("fossen", fossen), ("blendermann", blend)):
+    # Isherwood, beam wind (gamma = pi/2, his 90 deg row): B = 17.67 m, S = 100.2 m, C = 22.225 m, M = 1
+    #   C_X = -(0.355 - 0.247 S / L + 0.018 M), C_Y = 0.889 + 0.138 (2 A_Fw / B^2) - 0.66 C / L,
+    #   C_N = 0.2627 - 0.508 C / L
+    B, S, C = 17.67, 100.2, 22.225
+    ish = {90.0: [-(0.355 - 0.247 * S / L + 0.018) * q * AF, (0.889 + 0.138 * 2 * AF / B ** 2 - 0.66 * C / L) * q * AL,
+                  (0.2627 - 0.508 * C / L) * q * AL * L]}
+    for coef, table in (("fossen", fossen), ("blendermann", blend), ("isherwood", ish)):
         for direction, want in table.items():
             got = _force(_wind_cfg("supply_dp", tmp_path, coef, 10.0, direction))
             assert np.max(np.abs(np.array(got) - want)) <= 1e-11 * np.max(np.abs(want)), (coef, direction, got, want)
@@ -265,8 +296,8 @@ def test_supply_sea_preset_simulates(tmp_path):
 
 
 BAD = [
-    (['sea.kind="wind"', 'sea.params={coefficients="isherwood"}'],
-     r"^sea\.params\.coefficients: 'isherwood' is not allowed; allowed values: 'fossen', 'blendermann'$"),
+    (['sea.kind="wind"', 'sea.params={coefficients="ittc"}'],
+     r"^sea\.params\.coefficients: 'ittc' is not allowed; allowed values: 'fossen', 'blendermann', 'isherwood'$"),
     (['sea.kind="wind"', "sea.params={A_Fw=-1.0}"],
      r"^sea\.params\.A_Fw: -1\.0 is out of range; allowed \[0\.0, inf\]"),
     (['sea.kind="wind"', 'sea.params={coefficients="blendermann", vessel_type="yacht"}'],
@@ -275,6 +306,8 @@ BAD = [
      r"^sea\.params\.parts\[0\]\.params\.A_Lw: -2\.0 is out of range"),
     (['sea.kind="wind"', 'sea.params={coefficients="blendermann", A_Lw=0.0}'],
      r"^sea\.params\.A_Lw: 0\.0 is out of range for coefficients = 'blendermann'"),
+    (['sea.kind="wind"', 'sea.params={coefficients="isherwood", beam=0.0}'],
+     r"^sea\.params\.beam: 0\.0 is out of range; allowed \(0\.0, inf\]"),
     (['sea.kind="composite"', 'sea.params={parts=[{kind="waves", params={Hs=2.0, Tp=8.0}}]}'],
      r"^sea\.params\.parts\[0\]\.params\.gain: all zero with Hs = 2\.0 > 0 on vessel\.kind = 'supply'"),
 ]

@@ -42,8 +42,22 @@ Coefficient sets (``coefficients``):
   C_N differs; its C_X, C_Y, C_K are even, odd, odd as here).  The roll coefficient C_K is returned by
   :func:`blendermann_coefficients`; the sea force is planar (X, Y, N).
 
-Per-vessel geometry (:data:`VESSEL_WIND`): A_Fw, A_Lw, L_oa, s_H, s_L and the Blendermann vessel type that a
-``wind`` model on vessel ``vessel.kind`` takes where ``sea.params`` leaves them out, each with its source.
+- ``"isherwood"``: Isherwood (1972), *Wind resistance of merchant ships*, Trans. RINA 115, 327-338 (Fossen 2021
+  Sec. 10.1.2), his regression coefficients at 10 deg steps of |gamma| interpolated linearly (as MSS
+  ``isherwood72.m``):
+
+      C_X = -(A_0 + A_1 2 A_Lw / L_oa^2 + A_2 2 A_Fw / B^2 + A_3 L_oa / B + A_4 S / L_oa + A_5 C / L_oa + A_6 M),
+      C_Y = (B_0 + B_1 2 A_Lw / L_oa^2 + B_2 2 A_Fw / B^2 + B_3 L_oa / B + B_4 S / L_oa + B_5 C / L_oa
+             + B_6 A_SS / A_Lw) sign(gamma),
+      C_N = (C_0 + C_1 2 A_Lw / L_oa^2 + C_2 2 A_Fw / B^2 + C_3 L_oa / B + C_4 S / L_oa + C_5 C / L_oa) sign(gamma),
+
+  B the beam, A_SS the superstructure's lateral area, S the perimeter of the lateral projection (waterline and
+  slender bodies excluded), C the distance of the centroid of A_Lw from the bow, M the number of mast groups.
+  The regression is fitted to merchant ships' wind-tunnel data.
+
+Per-vessel geometry (:data:`VESSEL_WIND`): A_Fw, A_Lw, L_oa, s_H, s_L, the Blendermann vessel type and
+Isherwood's B, A_SS, S, C, M that a ``wind`` model on vessel ``vessel.kind`` takes where ``sea.params`` leaves
+them out, each with its source.
 CyberShip II above the waterline as a box of L_oa 1.255 m, beam 0.29 m and a 0.10 m freeboard-plus-
 superstructure height (an estimate: the public sources give no projected areas), A_Fw = 0.29 * 0.10 =
 0.029 m^2 and A_Lw = 1.255 * 0.10 = 0.1255 m^2; the supply vessel and the Otter in docs/SEA.md.
@@ -111,6 +125,66 @@ def blendermann_coefficients(gamma_rw: torch.Tensor, vessel_type: str, A_Fw: flo
     return CX, CY, CK, CN
 
 
+#: Isherwood's (1972) regression coefficients at gamma = 0, 10, ..., 180 deg (R. M. Isherwood, *Wind resistance
+#: of merchant ships*, Trans. RINA 115, 327-338; the values of MSS isherwood72.m): A_0..A_6 of C_X, B_0..B_6 of C_Y,
+#: C_0..C_5 of C_N (module docstring)
+ISHERWOOD_X = (
+    (2.152, -5.0, 0.243, -0.164, 0.0, 0.0, 0.0), (1.714, -3.33, 0.145, -0.121, 0.0, 0.0, 0.0),
+    (1.818, -3.97, 0.211, -0.143, 0.0, 0.0, 0.033), (1.965, -4.81, 0.243, -0.154, 0.0, 0.0, 0.041),
+    (2.333, -5.99, 0.247, -0.19, 0.0, 0.0, 0.042), (1.726, -6.54, 0.189, -0.173, 0.348, 0.0, 0.048),
+    (0.913, -4.68, 0.0, -0.104, 0.482, 0.0, 0.052), (0.457, -2.88, 0.0, -0.068, 0.346, 0.0, 0.043),
+    (0.341, -0.91, 0.0, -0.031, 0.0, 0.0, 0.032), (0.355, 0.0, 0.0, 0.0, -0.247, 0.0, 0.018),
+    (0.601, 0.0, 0.0, 0.0, -0.372, 0.0, -0.02), (0.651, 1.29, 0.0, 0.0, -0.582, 0.0, -0.031),
+    (0.564, 2.54, 0.0, 0.0, -0.748, 0.0, -0.024), (-0.142, 3.58, 0.0, 0.047, -0.7, 0.0, -0.028),
+    (-0.677, 3.64, 0.0, 0.069, -0.529, 0.0, -0.032), (-0.723, 3.14, 0.0, 0.064, -0.475, 0.0, -0.032),
+    (-2.148, 2.56, 0.0, 0.081, 0.0, 1.27, -0.027), (-2.707, 3.97, -0.175, 0.126, 0.0, 1.81, 0.0),
+    (-2.529, 3.76, -0.174, 0.128, 0.0, 1.55, 0.0))
+ISHERWOOD_Y = (
+    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.096, 0.22, 0.0, 0.0, 0.0, 0.0, 0.0),
+    (0.176, 0.71, 0.0, 0.0, 0.0, 0.0, 0.0), (0.225, 1.38, 0.0, 0.023, 0.0, -0.29, 0.0),
+    (0.329, 1.82, 0.0, 0.043, 0.0, -0.59, 0.0), (1.164, 1.26, 0.121, 0.0, -0.242, -0.95, 0.0),
+    (1.163, 0.96, 0.101, 0.0, -0.177, -0.88, 0.0), (0.916, 0.53, 0.069, 0.0, 0.0, -0.65, 0.0),
+    (0.844, 0.55, 0.082, 0.0, 0.0, -0.54, 0.0), (0.889, 0.0, 0.138, 0.0, 0.0, -0.66, 0.0),
+    (0.799, 0.0, 0.155, 0.0, 0.0, -0.55, 0.0), (0.797, 0.0, 0.151, 0.0, 0.0, -0.55, 0.0),
+    (0.996, 0.0, 0.184, 0.0, -0.212, -0.66, 0.34), (1.014, 0.0, 0.191, 0.0, -0.28, -0.69, 0.44),
+    (0.784, 0.0, 0.166, 0.0, -0.209, -0.53, 0.38), (0.536, 0.0, 0.176, -0.029, -0.163, 0.0, 0.27),
+    (0.251, 0.0, 0.106, -0.022, 0.0, 0.0, 0.0), (0.125, 0.0, 0.046, -0.012, 0.0, 0.0, 0.0),
+    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+ISHERWOOD_N = (
+    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.0596, 0.061, 0.0, 0.0, 0.0, -0.074), (0.1106, 0.204, 0.0, 0.0, 0.0, -0.17),
+    (0.2258, 0.245, 0.0, 0.0, 0.0, -0.38), (0.2017, 0.457, 0.0, 0.0067, 0.0, -0.472),
+    (0.1759, 0.573, 0.0, 0.0118, 0.0, -0.523), (0.1925, 0.48, 0.0, 0.0115, 0.0, -0.546),
+    (0.2133, 0.315, 0.0, 0.0081, 0.0, -0.526), (0.1827, 0.254, 0.0, 0.0053, 0.0, -0.443),
+    (0.2627, 0.0, 0.0, 0.0, 0.0, -0.508), (0.2102, 0.0, -0.0195, 0.0, 0.0335, -0.492),
+    (0.1567, 0.0, -0.0258, 0.0, 0.0497, -0.457), (0.0801, 0.0, -0.0311, 0.0, 0.074, -0.396),
+    (-0.0189, 0.0, -0.0488, 0.0101, 0.1128, -0.42), (0.0256, 0.0, -0.0422, 0.01, 0.0889, -0.463),
+    (0.0552, 0.0, -0.0381, 0.0109, 0.0689, -0.476), (0.0881, 0.0, -0.0306, 0.0091, 0.0366, -0.415),
+    (0.0851, 0.0, -0.0122, 0.0025, 0.0, -0.22), (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+
+def _interp10(table, deg: torch.Tensor) -> torch.Tensor:
+    """The rows of ``table`` (19 rows at 0, 10, ..., 180 deg) linearly interpolated at deg: (B,) -> (B, columns)."""
+    t = torch.tensor(table, dtype=deg.dtype, device=deg.device)
+    i = torch.clamp(torch.floor(deg / 10.0), 0, 17).long()
+    w = ((deg - 10.0 * i) / 10.0)[:, None]
+    return t[i] + w * (t[i + 1] - t[i])
+
+
+def isherwood_coefficients(gamma_rw: torch.Tensor, A_Fw: float, A_Lw: float, L_oa: float, beam: float, A_SS: float,
+                           perimeter: float, centroid_bow: float, masts: float):
+    """(C_X, C_Y, C_N) of Isherwood (1972) (module docstring) at gamma_rw: (B,) in [-pi, pi]; C_Y and C_N carry
+    the sign of gamma_rw."""
+    deg = torch.rad2deg(gamma_rw.abs())
+    deg = torch.where(deg > 180.0, 360.0 - deg, deg)
+    r = [1.0, 2.0 * A_Lw / L_oa ** 2, 2.0 * A_Fw / beam ** 2, L_oa / beam, perimeter / L_oa, centroid_bow / L_oa]
+    a, b, c = (_interp10(tab, deg) for tab in (ISHERWOOD_X, ISHERWOOD_Y, ISHERWOOD_N))
+    sgn = torch.sign(gamma_rw)
+    CX = -sum(a[:, j] * x for j, x in enumerate(r + [masts]))
+    CY = sum(b[:, j] * x for j, x in enumerate(r + [A_SS / A_Lw])) * sgn
+    CN = sum(c[:, j] * x for j, x in enumerate(r)) * sgn
+    return CX, CY, CN
+
+
 def relative_wind(nu: torch.Tensor, psi: torch.Tensor, V_w: torch.Tensor, beta_w: torch.Tensor):
     """(V_rw^2, gamma_rw): (B,) each, for nu: (B, 3), psi, V_w, beta_w: (B,) (Fossen 2021 Sec. 10.1); gamma_rw
     is 0 where there is no relative wind (a finite gradient of atan2)."""
@@ -143,6 +217,17 @@ def blendermann_force(nu: torch.Tensor, psi: torch.Tensor, V_w: torch.Tensor, be
     return torch.stack([q * CX * A_Fw, q * CY * A_Lw, q * CN * A_Lw * L_oa], -1)
 
 
+def isherwood_force(nu: torch.Tensor, psi: torch.Tensor, V_w: torch.Tensor, beta_w: torch.Tensor, *,
+                    rho_a: float, A_Fw: float, A_Lw: float, L_oa: float, beam: float, A_SS: float, perimeter: float,
+                    centroid_bow: float, masts: float) -> torch.Tensor:
+    """tau_wind: (B, 3) = q (C_X A_Fw, C_Y A_Lw, C_N A_Lw L_oa) with Isherwood's coefficients (module docstring);
+    nu: (B, 3), psi, V_w, beta_w: (B,)."""
+    V2, gamma = relative_wind(nu, psi, V_w, beta_w)
+    q = 0.5 * rho_a * V2
+    CX, CY, CN = isherwood_coefficients(gamma, A_Fw, A_Lw, L_oa, beam, A_SS, perimeter, centroid_bow, masts)
+    return torch.stack([q * CX * A_Fw, q * CY * A_Lw, q * CN * A_Lw * L_oa], -1)
+
+
 @dataclass(frozen=True)
 class WindGeometry:
     """A vessel's above-water geometry for the wind loads, and where each number comes from."""
@@ -153,22 +238,27 @@ class WindGeometry:
     s_H: float      #: height of the centroid of A_Lw above the waterline (m)
     s_L: float      #: distance of the centroid of A_Lw forward of the main section (m)
     vessel_type: str  #: Blendermann's vessel type (a key of :data:`BLENDERMANN`)
+    beam: float     #: beam B (m; Isherwood)
+    A_SS: float     #: lateral projected area of the superstructure (m^2; Isherwood)
+    perimeter: float  #: perimeter S of the lateral projection, waterline and slender bodies excluded (m; Isherwood)
+    centroid_bow: float  #: distance C of the centroid of A_Lw from the bow (m; Isherwood)
+    masts: float    #: number M of distinct groups of masts or king posts in the lateral projection (Isherwood)
     source: str     #: where the numbers come from
 
 
 #: the wind geometry of each vessel the engine steps, used where ``sea.params`` leaves a value out (docs/SEA.md)
 VESSEL_WIND = {
     "cybership2": WindGeometry(
-        0.029, 0.1255, 1.255, 0.05, 0.0, "offshore_supply_vessel",
+        0.029, 0.1255, 1.255, 0.05, 0.0, "offshore_supply_vessel", 0.29, 0.0, 1.455, 0.6275, 0.0,
         "an estimate: a box above water of L_oa 1.255 m, beam 0.29 m and height 0.10 m (the public sources give "
         "no projected areas); CyberShip II is a 1:70 model of a supply ship (Skjetne et al. 2004)"),
     "supply": WindGeometry(
-        212.0, 342.9, 76.2, 4.333, 15.875, "offshore_supply_vessel",
+        212.0, 342.9, 76.2, 4.333, 15.875, "offshore_supply_vessel", 17.67, 190.5, 100.2, 22.225, 1.0,
         "an estimate: L_oa = L = 76.2 m (PVS supply.py), beam 17.7 m (MSS's ShipX supply vessel's B / L_pp = "
         "19.2 / 82.8 at 76.2 m), a 2.0 m freeboard along the length and a 10 m high superstructure over the "
-        "forward quarter of the length, full beam wide"),
+        "forward quarter of the length, full beam wide, one mast group on it (docs/SEA.md)"),
     "otter": WindGeometry(
-        0.324, 0.60, 2.0, 0.15, 0.0, "speed_boat",
+        0.324, 0.60, 2.0, 0.15, 0.0, "speed_boat", 1.08, 0.0, 2.6, 1.0, 0.0,
         "an estimate: a box above water of L 2.0 m and beam 1.08 m (PVS otter.py) and an effective height of "
         "0.30 m (pontoon freeboard, deck and equipment); Blendermann's table has no USV: its speed boat"),
 }
@@ -180,9 +270,9 @@ def vessel_wind(vessel: str, key: str = "sea.params") -> WindGeometry:
     try:
         return VESSEL_WIND[vessel]
     except KeyError:
-        raise ConfigError(f"{key}: vessel.kind = {vessel!r} declares no wind geometry; give A_Fw, A_Lw, L_oa, s_H, "
-                          f"s_L and vessel_type (vessels with one: {', '.join(repr(v) for v in VESSEL_WIND)})") \
-            from None
+        raise ConfigError(f"{key}: vessel.kind = {vessel!r} declares no wind geometry; give "
+                          f"{', '.join(GEOMETRY_FIELDS)} (vessels with one: "
+                          f"{', '.join(repr(v) for v in VESSEL_WIND)})") from None
 
 
 def froude_scale(L_full: float, vessel: str) -> FroudeScale:
@@ -191,7 +281,8 @@ def froude_scale(L_full: float, vessel: str) -> FroudeScale:
     return FroudeScale.from_lengths(L_full, vessel_wind(vessel, "vessel.kind").L_oa)
 
 
-GEOMETRY_FIELDS = ("A_Fw", "A_Lw", "L_oa", "s_H", "s_L", "vessel_type")
+GEOMETRY_FIELDS = ("A_Fw", "A_Lw", "L_oa", "s_H", "s_L", "vessel_type", "beam", "A_SS", "perimeter", "centroid_bow",
+                   "masts")
 
 
 @dataclass(frozen=True)
@@ -206,8 +297,9 @@ class WindParams:
     f_max: float = opt(2.0, "Highest gust frequency realised (Hz).", lo=0.0, lo_open=True)
     n_frequencies: int = opt(200, "Sinusoids in the gust realisation.", lo=1)
     rho_a: float = opt(1.226, "Air density (kg/m^3, 15 C).", lo=0.0, lo_open=True)
-    coefficients: str = opt("fossen", "Wind coefficient set: Fossen 2021 Sec. 10.1.2's approximations (cx, cy, cn) "
-                            "or Blendermann 1994 (vessel_type, s_H, s_L).", choices=("fossen", "blendermann"))
+    coefficients: str = opt("fossen", "Wind coefficient set: Fossen 2021 Sec. 10.1.2's approximations (cx, cy, cn), "
+                            "Blendermann 1994 (vessel_type, s_H, s_L) or Isherwood 1972 (beam, A_SS, perimeter, "
+                            "centroid_bow, masts).", choices=("fossen", "blendermann", "isherwood"))
     vessel_type: str | None = opt(None, "Blendermann vessel type (Fossen 2021 Table 10.2); unset: the vessel's "
                                   "(docs/SEA.md).", choices=tuple(BLENDERMANN))
     A_Fw: float | None = opt(None, "Frontal projected area above water (m^2); unset: the vessel's.", lo=0.0)
@@ -218,6 +310,15 @@ class WindParams:
                             "vessel's.", lo=0.0)
     s_L: float | None = opt(None, "Distance of the centroid of A_Lw forward of the main section (m, Blendermann); "
                             "unset: the vessel's.")
+    beam: float | None = opt(None, "Beam B (m, Isherwood); unset: the vessel's.", lo=0.0, lo_open=True)
+    A_SS: float | None = opt(None, "Lateral projected area of the superstructure (m^2, Isherwood); unset: the "
+                             "vessel's.", lo=0.0)
+    perimeter: float | None = opt(None, "Perimeter S of the lateral projection without the waterline and slender "
+                                  "bodies (m, Isherwood); unset: the vessel's.", lo=0.0)
+    centroid_bow: float | None = opt(None, "Distance C of the centroid of A_Lw from the bow (m, Isherwood); unset: "
+                                     "the vessel's.", lo=0.0)
+    masts: float | None = opt(None, "Number M of distinct mast or king-post groups in the lateral projection "
+                              "(Isherwood); unset: the vessel's.", lo=0.0)
     cx: float = opt(0.70, "c_x of C_X = -c_x cos(gamma_rw) (Fossen: 0.50 to 0.90).", lo=0.0)
     cy: float = opt(0.825, "c_y of C_Y = c_y sin(gamma_rw) (Fossen: 0.70 to 0.95).", lo=0.0)
     cn: float = opt(0.125, "c_n of C_N = c_n sin(2 gamma_rw) (Fossen: 0.05 to 0.20).", lo=0.0)
@@ -229,9 +330,9 @@ class WindParams:
         if unset:
             g = vessel_wind(vessel, key)
             out = replace(self, **{f: getattr(g, f) for f in unset})
-        if out.coefficients == "blendermann" and out.A_Lw == 0:
-            raise ConfigError(f"{key}.A_Lw: 0.0 is out of range for coefficients = 'blendermann' (C_Dl = C_Dl,AF "
-                              "A_Fw / A_Lw); allowed (0.0, inf]")
+        if out.coefficients != "fossen" and out.A_Lw == 0:
+            raise ConfigError(f"{key}.A_Lw: 0.0 is out of range for coefficients = {out.coefficients!r} (the "
+                              "coefficients divide by it); allowed (0.0, inf]")
         return out
 
 
@@ -271,6 +372,10 @@ class Wind(SeaModel):
         if p.coefficients == "blendermann":
             return blendermann_force(nu, eta[:, 2], V, beta, rho_a=p.rho_a, vessel_type=p.vessel_type,
                                      A_Fw=p.A_Fw, A_Lw=p.A_Lw, L_oa=p.L_oa, s_H=p.s_H, s_L=p.s_L)
+        if p.coefficients == "isherwood":
+            return isherwood_force(nu, eta[:, 2], V, beta, rho_a=p.rho_a, A_Fw=p.A_Fw, A_Lw=p.A_Lw, L_oa=p.L_oa,
+                                   beam=p.beam, A_SS=p.A_SS, perimeter=p.perimeter, centroid_bow=p.centroid_bow,
+                                   masts=p.masts)
         return wind_force(nu, eta[:, 2], V, beta, rho_a=p.rho_a, A_Fw=p.A_Fw,
                           A_Lw=p.A_Lw, L_oa=p.L_oa, cx=p.cx, cy=p.cy, cn=p.cn)
 
