@@ -66,8 +66,8 @@ def test_a_scenario_no_entry_runs_on_is_refused(tmp_path, capsys):
 
 def test_the_committed_entries_build_on_every_scenario_they_run_on():
     """Every entry of research/leaderboard/entries.toml: its config builds (tuned folder, checkpoint and
-    overrides checked) on each scenario it runs on; MPC runs only on the ideal case 1 and case 2, at a 10 Hz
-    hold (5 control steps of 0.02 s = its dt_mpc), with its default weights."""
+    overrides checked) on each scenario it runs on; MPC runs on every scenario, at a 10 Hz hold (5 control
+    steps of 0.02 s = its dt_mpc), with its default weights (tests/test_leaderboard_mpc_rl.py: its limits)."""
     entries = {e.name: e for e in load_entries(ROOT / "research/leaderboard/entries.toml")}
     scenarios = [load_scenario(s) for s in SCENARIOS]
     for e in entries.values():
@@ -80,7 +80,7 @@ def test_the_committed_entries_build_on_every_scenario_they_run_on():
                 pytest.fail(f"entry {e.name} on {s.name}: {exc}")
             assert cfg.controller.kind == e.kind
     mpc = entries["mpc"]
-    assert mpc.scenarios == ["case1", "case2"]
+    assert mpc.scenarios is None
     cfg, status = build_config(load_scenario("case1"), mpc, ships=2)
     from acship.control.mpc import MPCController
 

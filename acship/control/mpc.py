@@ -8,6 +8,7 @@ method of its numerical-optimal-control chapter)
         sum_(j=1..N) (eta_j - eta_r(t_j))^T Q (eta_j - eta_r(t_j))
       + sum_(j=0..N-1) U_j^T R U_j + (U_j - U_(j-1))^T S (U_j - U_(j-1))     (U_(-1): the input applied last)
     s.t. X_0 = [eta, nu] (measured),  X_(j+1) = RK4(X_j, U_j; dt_mpc),  |U_j| <= u_max (per axis)
+         and, with ``tau_max`` given, |R(psi_j)^T U_j| <= tau_max (per axis; psi_j the heading of X_j)
 
 is solved with IPOPT through CasADi, and U_0 is applied (held over the control step, D6).  With
 ``hold`` = n > 1 the NLP is solved at every n-th control step only (steps 0, n, 2n, ... of the episode)
@@ -17,10 +18,13 @@ and its U_0 is held over the n steps between: a zero-order hold at the MPC updat
 (the plant's own, D1, D3, times ``inertia_scale``, ``damping_scale``) without disturbance, its
 |u|, |v|, |r| of D3 smoothed to sqrt(y^2 + 1e-6) (IPOPT needs a twice-differentiable NLP: with
 the kink at 0 it cycles when a velocity crosses zero); the input limit is on U itself, the input
-the plant takes (D4).  The reference ahead is the second-order Taylor extrapolation of what every
-controller is handed at t_k, eta_r(t_k + tau) = eta_d + tau eta_d_dot + tau^2 / 2 eta_d_ddot (no
-preview of the path beyond it); its heading is shifted by a multiple of 2 pi to within pi of the ship's (D15).  nu is
-R(psi)^T eta_dot with eta_dot by D13 (``controller.velocity``).
+the plant takes (D4).  ``tau_max`` adds a body-frame limit on tau = R(psi_j)^T U_j (D4) at the heading the
+model predicts at the start of prediction step j (X_0's for j = 0): an actuator envelope is a body-frame
+box (docs/ACTUATORS.md, ``max_forces``), which no inertial box on U equals at every heading; empty (the
+default) adds no constraint and leaves the NLP as above.  The reference ahead is the second-order
+Taylor extrapolation of what every controller is handed at t_k, eta_r(t_k + tau) = eta_d + tau eta_d_dot
++ tau^2 / 2 eta_d_ddot (no preview of the path beyond it); its heading is shifted by a multiple of 2 pi to
+within pi of the ship's (D15).  nu is R(psi)^T eta_dot with eta_dot by D13 (``controller.velocity``).
 
 CasADi over acados: CasADi's wheels are pip-installable with IPOPT bundled and need no code
 generation toolchain.  CasADi does not batch NLPs, so each ship is its own solve of one NLP
@@ -106,6 +110,12 @@ class MPCProblem:
             du = Us[j] - uk
             J += ca.mtimes([err.T, Q, err]) + ca.mtimes([Us[j].T, R, Us[j]]) + ca.mtimes([du.T, S, du])
             xk, uk = Xs[j], Us[j]
+        n_dyn = 6 * N
+        if p.tau_max:                   # |R(psi_j)^T U_j| <= tau_max, psi_j the heading of X_j (X_0 = P[0:6])
+            for j in range(N):
+                psi = P[2] if j == 0 else Xs[j - 1][2]
+                c, s = ca.cos(psi), ca.sin(psi)
+                g.append(ca.vertcat(c * Us[j][0] + s * Us[j][1], -s * Us[j][0] + c * Us[j][1], Us[j][2]))
         w = ca.vertcat(*Us, *Xs)
         opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                 "ipopt.max_iter": p.max_iter, "ipopt.tol": p.tol, "ipopt.warm_start_init_point": "yes"}
@@ -113,7 +123,13 @@ class MPCProblem:
         umax = np.tile(np.asarray(p.u_max, dtype=float), N)
         self.lbx = np.concatenate([-umax, np.full(6 * N, -np.inf)])
         self.ubx = np.concatenate([umax, np.full(6 * N, np.inf)])
-        self.n_w, self.n_g = 9 * N, 6 * N
+        self.n_w, self.n_g = 9 * N, n_dyn + (3 * N if p.tau_max else 0)
+        if p.tau_max:                   # dynamics rows = 0, body-frame rows within +-tau_max
+            tmax = np.tile(np.asarray(p.tau_max, dtype=float), N)
+            self.lbg = np.concatenate([np.zeros(n_dyn), -tmax])
+            self.ubg = np.concatenate([np.zeros(n_dyn), tmax])
+        else:
+            self.lbg = self.ubg = 0.0
 
     def cold_start(self, x0: np.ndarray) -> tuple:
         """(w0, lam_x0, lam_g0): zero input, the state held at x0, zero multipliers."""
@@ -127,7 +143,7 @@ class MPCProblem:
             warm = self.cold_start(param[0:6])
         t0 = time.perf_counter()
         sol = self.solver(x0=warm[0], lam_x0=warm[1], lam_g0=warm[2], p=param, lbx=self.lbx, ubx=self.ubx,
-                          lbg=0.0, ubg=0.0)
+                          lbg=self.lbg, ubg=self.ubg)
         seconds = time.perf_counter() - t0
         st = self.solver.stats()
         w = np.asarray(sol["x"]).ravel()
@@ -170,6 +186,8 @@ class MPCController(Controller):
         r_rate: list = field(default_factory=lambda: [1e-2, 1e-2, 1e-2])
         #: |U_i| <= u_max_i (N, N, N m), the input the plant takes (D4)
         u_max: list = field(default_factory=lambda: [50.0, 50.0, 10.0])
+        #: |(R(psi)^T U)_i| <= tau_max_i (N, N, N m), the body-frame input at the predicted heading; [] for none
+        tau_max: list = field(default_factory=list)
         #: IPOPT's iteration limit per solve
         max_iter: int = 100
         #: IPOPT's convergence tolerance
@@ -193,6 +211,10 @@ class MPCController(Controller):
         check_gains(p, 0.0, strict=True, names=("horizon", "dt_mpc", "q", "u_max", "max_iter", "tol",
                                                  "inertia_scale", "hold"))
         check_gains(p, 0.0, strict=False, names=("r", "r_rate", "workers", "damping_scale"))
+        if p.tau_max and (not isinstance(p.tau_max, (list, tuple)) or len(p.tau_max) != 3):
+            raise ConfigError(f"controller.params.tau_max: {p.tau_max!r}; allowed: [] or three values > 0 "
+                              "(surge N, sway N, yaw N m)")
+        check_gains(p, 0.0, strict=True, names=("tau_max",))
         for key in ("horizon", "max_iter", "workers", "hold"):
             if not isinstance(getattr(p, key), int):
                 raise ConfigError(f"controller.params.{key}: expected a whole number, got {getattr(p, key)!r}")

@@ -53,7 +53,8 @@ POS_METRIC = "rmse_pos_after"
 
 def build_config(scenario, entry, ships: int, seed: int = EVAL_SEED):
     """The run config of an entry on a scenario: base, scenario overrides, entry kind and overrides,
-    then its tuned overrides and its per-case overrides for the scenario's case; returns (cfg, status),
+    then its tuned overrides, its per-case overrides for the scenario's case and its per-scenario
+    overrides for the scenario; returns (cfg, status),
     status 'tuned', 'trained' or 'untuned' (:meth:`acship.leaderboard.spec.Entry.status`)."""
     from ..config import load_config
     from ..rl import policy as _policy  # noqa: F401  (registers controller.kind = "policy": an RL residual)
@@ -61,7 +62,7 @@ def build_config(scenario, entry, ships: int, seed: int = EVAL_SEED):
     case = scenario.tuned_on
     tuned_set, _ = entry.tuned_overrides(case)
     over = [*scenario.set, f'controller.kind="{entry.kind}"', *entry.set, *tuned_set,
-            *entry.case_set.get(case, []), "record.trajectories=false"]
+            *entry.case_set.get(case, []), *entry.scenario_set.get(scenario.name, []), "record.trajectories=false"]
     cfg = load_config(scenario.base, over, plugins=entry.plugins or None, batch=ships, seed=seed)
     cfg.name = f"{scenario.name}-{entry.name}"
     entry.start_weights(case)          # a missing checkpoint is refused before anything runs

@@ -26,6 +26,13 @@ folder::
     [entry.case_set]             # tuned_on -> overrides applied after the tuned ones
     case1 = ['controller.params.checkpoint="research/leaderboard/trained/ppo-case1/model_final.zip"']
 
+An entry whose settings depend on the scenario itself, not only on the case it was tuned on (a
+controller told the actuators' envelope on the actuated scenarios), names per-scenario overrides,
+applied after every other::
+
+    [entry.scenario_set]         # scenario name -> overrides
+    case1-cs2act = ['controller.params={hold = 5, tau_max = [8.11, 2.68, 2.22]}']
+
 An entry is flagged in the table by what it holds for a scenario's ``tuned_on``: *tuned* (a tuned
 folder), *trained* (weights or per-case overrides, and no tuned folder), else *untuned* (its defaults).
 
@@ -50,7 +57,7 @@ from ..tuning.space import EVAL_SEED  # noqa: F401  (re-exported: the held-out s
 
 SCENARIO_DIR = Path("research/leaderboard/scenarios")
 #: the keys of an [[entry]] table (module docstring)
-ENTRY_KEYS = ("name", "kind", "set", "plugins", "tuned", "weights", "case_set", "scenarios")
+ENTRY_KEYS = ("name", "kind", "set", "plugins", "tuned", "weights", "case_set", "scenarios", "scenario_set")
 
 
 @dataclass
@@ -78,6 +85,8 @@ class Entry:
     case_set: dict = field(default_factory=dict)
     #: the scenario names the entry runs on; None: every scenario
     scenarios: list | None = None
+    #: scenario name -> overrides applied after every other (module docstring)
+    scenario_set: dict = field(default_factory=dict)
 
     def runs_on(self, scenario) -> bool:
         """Whether the entry runs on ``scenario`` (a :class:`Scenario`): listed in ``scenarios``, or no list."""
@@ -205,7 +214,16 @@ def load_entries(path: str | Path) -> list[Entry]:
                     scenario_path(name)
                 except ConfigError as exc:
                     raise ConfigError(f"{where}.scenarios: {exc}") from None
+        scenario_set = r.get("scenario_set", {})
+        if not isinstance(scenario_set, dict):
+            raise ConfigError(f"{where}: scenario_set: expected a table of scenario name = list of overrides")
+        for name in scenario_set:
+            try:
+                scenario_path(name)
+            except ConfigError as exc:
+                raise ConfigError(f"{where}.scenario_set: {exc}") from None
+        scenario_set = {n: _strings(f"{where}.scenario_set.{n}", v) for n, v in scenario_set.items()}
         out.append(Entry(r["name"], r["kind"], _strings(f"{where}.set", r.get("set", [])),
                          _strings(f"{where}.plugins", r.get("plugins", [])), dict(tuned), dict(weights), case_set,
-                         scenarios))
+                         scenarios, scenario_set))
     return out
