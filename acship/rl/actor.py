@@ -47,10 +47,12 @@ def _layers(modules) -> list:
 
 
 class BatchInvariantActor:
-    """Deterministic action (B, 3) float32 from obs (B, n) float32, one batched forward."""
+    """Deterministic action (B, out_dim) float32 from obs (B, in_dim) float32, one batched forward."""
 
     def __init__(self, layers: list, squash: bool, in_dim: int):
         self.layers, self.squash, self.in_dim = layers, squash, in_dim
+        #: the action's length (the last affine layer's outputs)
+        self.out_dim = next(m for m in reversed(layers) if isinstance(m, nn.Linear)).out_features
 
     @classmethod
     def from_sb3(cls, model) -> "BatchInvariantActor":

@@ -3,16 +3,18 @@
 :class:`ShipBatch` holds B ships, each at its own step of its own episode, and steps them
 together in one batched torch call per control step: the project's plant (eq. 1, RK4, D6),
 disturbance (eq. 3, 4, 53; D5, D7-D9), reference paths (D10) and TDC (eq. 17-18, D12-D16).  On a
-vessel other than CyberShip II (the supply vessel, :mod:`acship.rl.vessels`) the plant is the
-runner's vessel plant (:func:`acship.engine.build.vessel_plant`), stepped on the eager engine.
+vessel other than CyberShip II (the supply vessel, the Otter: :mod:`acship.rl.vessels`) the plant is the
+runner's vessel plant (:func:`acship.engine.build.vessel_plant`), stepped on the eager engine; a ship's
+reset restarts the Otter's whole 6-DOF state (heave, roll, pitch and their rates 0, as ``simulate`` starts it).
 The observation, the input map and the cost are :mod:`acship.rl.obs`'s, shared with the
 trained-policy controller.  Per control step, for every ship (docs/RL.md has the symbols and
 the scales)::
 
     obs_k = [R^T e_xy, e_psi, R^T e_dot_xy, e_psi_dot, sin e_psi, cos e_psi,
-             R^T eta_d_dot, R^T eta_d_ddot, (R^T u_TDC), (a_(k-1))] / scales
+             R^T eta_d_dot, R^T eta_d_ddot, [nu], (R^T u_TDC), (a_(k-1))] / scales
     U_k   = u_TDC,k + G (action_scale a_I)          residual  (eq. 23, D17)
           = action_scale_direct a_I                  direct    (D4)
+          = R(psi) (s_X a_X, 0, s_N a_N)             direct on the Otter, a = (a_X, a_N); nu in the obs
     r_k   = -(w_e (||e_(k+1)||^2 + ||e_dot_(k+1)||^2) + w_u ||a_k||^2)            (D22-style)
 """
 
@@ -33,9 +35,9 @@ from ..plant.disturbance import Disturbance
 from ..plant.paths import build_path
 from ..plant.randomise import randomised, randomised_plant
 from ..plant.sea.base import PerShipSea
-from .obs import input_from_action, observation, residual_gain, stage_cost
+from .obs import input_from_action, obs_size, observation, residual_gain, stage_cost
 from .options import EnvOptions
-from .vessels import check_env_vessel
+from .vessels import action_axes, check_env_vessel, underactuated
 
 __all__ = ["DTYPES", "ShipBatch", "resolve_device"]
 
@@ -61,6 +63,10 @@ class ShipBatch:
             raise ValueError(f"num_envs: must be >= 1, got {batch}")
         check_env_vessel(cfg, opts)
         self.cfg, self.opts, self.B = cfg, opts, batch
+        #: the Otter: action (a_X, a_N), nu in the observation (acship.rl.vessels)
+        self.underactuated = underactuated(cfg.vessel.kind)
+        self.action_dim = len(action_axes(cfg.vessel.kind))
+        self.obs_dim = obs_size(opts, self.underactuated)
         self.dtype, self.device = DTYPES[cfg.dtype], resolve_device(cfg.device)
         self.h, self.T = cfg.sim.dt, cfg.steps
         dt, dev, B = self.dtype, self.device, batch
@@ -93,11 +99,11 @@ class ShipBatch:
         self.loop = ClosedLoop(self.plant, self._input, TruthObserver(), self.dist, self.h,
                                divergence_bounds(cfg.sim.position_bound, cfg.sim.velocity_bound, dt, dev),
                                self.actuator, self.sea)
-        self._all = torch.ones(B, dtype=torch.bool, device=dev)   # the loop's freeze is the env's termination
         self.eta0 = self.eta_d[0] + torch.tensor(cfg.initial.offset, dtype=dt, device=dev)   # D11
         self.nu0 = torch.tensor(cfg.initial.nu0, dtype=dt, device=dev)
         z3 = torch.zeros(B, 3, dtype=dt, device=dev)
-        self.eta, self.nu, self.last_action = z3.clone(), z3.clone(), z3.clone()
+        self.eta, self.nu = z3.clone(), z3.clone()
+        self.last_action = torch.zeros(B, self.action_dim, dtype=dt, device=dev)
         self.k = torch.zeros(B, dtype=torch.long, device=dev)
         self.ships = torch.arange(B, device=dev)
         self.seeds = np.zeros(B, dtype=np.int64)
@@ -132,6 +138,8 @@ class ShipBatch:
         m3 = m[:, None]
         self.eta = torch.where(m3, self.eta0, self.eta)
         self.nu = torch.where(m3, self.nu0, self.nu)
+        if hasattr(self.plant, "reset_ships"):   # a 6-DOF vessel's whole state (acship.plant.vessels.plant)
+            self.plant.reset_ships(m, self.eta, self.nu)
         self.k = torch.where(m, 0, self.k)
         self.last_action = torch.where(m3, 0.0, self.last_action)
         tdc = self.tdc
@@ -156,7 +164,8 @@ class ShipBatch:
         """(B, obs_dim) at the ships' current states; caches u_TDC, e, e_dot for the step."""
         ref = self.reference(self.k)
         self.u_tdc, self.e, self.e_dot = self.tdc.tdc(Observation(eta=self.eta, nu=self.nu), ref)
-        return observation(self.e, self.e_dot, self.eta[:, 2], ref, self.u_tdc, self.last_action, self.opts)
+        return observation(self.e, self.e_dot, self.eta[:, 2], ref, self.u_tdc, self.last_action, self.opts,
+                           self.nu if self.underactuated else None)
 
     def accumulate(self, mask: torch.Tensor | None = None) -> None:
         """Add the current e to the episode's RMSE sums (samples k = 0..T, as D31's `all`)."""
@@ -173,20 +182,21 @@ class ShipBatch:
         return self.dist(self.k, nu)[0]
 
     def step(self, a: torch.Tensor):
-        """One control step of every ship with actions a: (B, 3) in [-1, 1], through the engine's
+        """One control step of every ship with actions a: (B, action_dim) in [-1, 1], through the engine's
         :class:`~acship.engine.step.ClosedLoop`.
 
         Returns (obs, reward (B,) float64, terminated, truncated (B,) bool tensors, U).
         A ship that diverges (the engine's divergence test) stays at its last finite state and is
         terminated; so does a ship whose action is not finite (NaN, inf): its observation and cost
         are those of that last state with a zero action, and the termination penalty is subtracted.
+        Both keep their whole state (the loop's freeze: a 6-DOF vessel's heave, roll and pitch too).
         """
         if self._kernel is not None:
             return self._step_kernel(a)
         wild = ~torch.isfinite(a).all(-1)
         a = torch.where(wild[:, None], torch.zeros_like(a), a)
         self._input.action = a
-        out = self.loop.step(self.k, self.eta, self.nu, None, None, self._all)
+        out = self.loop.step(self.k, self.eta, self.nu, None, None, ~wild)
         U, bad = out.U, out.bad | wild
         self.eta = torch.where(wild[:, None], self.eta, out.eta)
         self.nu = torch.where(wild[:, None], self.nu, out.nu)

@@ -43,9 +43,11 @@ def env_options(rl_table: dict, overrides: dict) -> EnvOptions:
 
 
 class CyberShip2VectorEnv(VectorEnv):
-    """B CyberShip II ships tracking the case's path; see the module docstring and docs/RL.md.
+    """B ships (CyberShip II, or the config's vessel) tracking the case's path; see the module docstring and
+    docs/RL.md.
 
-    Observation: (B, obs_dim) float32; action: (B, 3) float32 in [-1, 1]; reward: (B,) float64.
+    Observation: (B, obs_dim) float32; action: (B, action_dim) float32 in [-1, 1] (action_dim 3, or 2 on the
+    Otter: its body force (X, N), acship.rl.vessels); reward: (B,) float64.
     info: ``eta``, ``nu`` (B, 3) the states behind the observations, ``U`` (B, 3) the applied
     input, and at an episode's end ``tracking`` (rmse_x, rmse_y, rmse_psi, rmse_pos, effort,
     return, length, diverged), each with its ``_key`` mask (gymnasium's vector convention).
@@ -68,8 +70,8 @@ class CyberShip2VectorEnv(VectorEnv):
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.render_mode = None
         self.single_observation_space = gym.spaces.Box(-self.opts.obs_clip, self.opts.obs_clip,
-                                                      (self.opts.obs_dim,), np.float32)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+                                                      (self.core.obs_dim,), np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (self.core.action_dim,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._pending = np.zeros(self.num_envs, dtype=bool)   # episode ended on the last step
@@ -121,11 +123,11 @@ class CyberShip2VectorEnv(VectorEnv):
     # ------------------------------------------------------------ step
     def step(self, actions):
         """(obs: (B, obs_dim), reward: (B,), terminated, truncated: (B,), info) after one control step with actions:
-        (B, 3)."""
-        B = self.num_envs
+        (B, action_dim)."""
+        B, n = self.num_envs, self.core.action_dim
         a = np.asarray(actions, dtype=np.float32)
-        if a.shape != (B, 3):
-            raise ValueError(f"actions: expected shape ({B}, 3), got {a.shape}")
+        if a.shape != (B, n):
+            raise ValueError(f"actions: expected shape ({B}, {n}), got {a.shape}")
         if self.autoreset_mode == AutoresetMode.DISABLED and self._pending.any():
             raise RuntimeError("step() on a ship whose episode has ended; reset it first "
                                "(reset(options={'reset_mask': ...}))")
@@ -214,6 +216,6 @@ class CyberShip2Env(gym.Env):
         return obs[0], _unbatch(info)
 
     def step(self, action):
-        """(obs: (obs_dim,), reward, terminated, truncated, info) after one control step with action: (3,)."""
+        """(obs: (obs_dim,), reward, terminated, truncated, info) after one control step with action: (action_dim,)."""
         obs, r, term, trunc, info = self._vec.step(np.asarray(action, dtype=np.float32)[None])
         return obs[0], float(r[0]), bool(term[0]), bool(trunc[0]), _unbatch(info)

@@ -13,13 +13,25 @@ from ..plant import body_to_inertial, inertial_to_body
 from .options import EnvOptions
 
 
-def observation(e, e_dot, psi, ref, u_tdc, last_action, opts: EnvOptions) -> torch.Tensor:
-    """(B, opts.obs_dim) in the run's dtype.
+def obs_size(opts: EnvOptions, underactuated: bool = False) -> int:
+    """Length of the observation vector: ``opts.obs_dim`` on a fully actuated vessel; on the Otter
+    (``underactuated``) 14 plus 3 for nu and 2 for the last action (a_X, a_N) when included (no u_TDC)."""
+    if not underactuated:
+        return opts.obs_dim
+    return 17 + 3 * opts.include_u_tdc + 2 * opts.include_last_action
+
+
+def observation(e, e_dot, psi, ref, u_tdc, last_action, opts: EnvOptions, nu=None) -> torch.Tensor:
+    """(B, obs_size) in the run's dtype.
 
     e, e_dot: (B, 3) inertial tracking errors as the TDC forms them (eq. 5, 6; e_psi wrapped,
     D15; e_dot from the backward difference, D13); psi: (B,) the heading the controller sees;
     ref: the path at t_k, rows (1, 3) or (B, 3).  Vectors are rotated into the body frame with
     R(psi)^T so that the policy sees a problem that does not change as the ship turns.
+    nu: (B, 3) the body velocity (u, v, r) the observer gives, appended / scale_velocity after
+    the path's terms on an underactuated vessel (None elsewhere): its sway velocity v, which no
+    actuator drives, and the sideslip it gives (the course is psi + atan2(v, u), Fossen 2021
+    Sec. 12.1) are what a policy that steers by heading alone must see.
     """
     B = e.shape[0]
     d_dot, d_ddot = ref.eta_d_dot.expand(B, 3), ref.eta_d_ddot.expand(B, 3)
@@ -28,6 +40,8 @@ def observation(e, e_dot, psi, ref, u_tdc, last_action, opts: EnvOptions) -> tor
              torch.sin(e[:, 2:3]), torch.cos(e[:, 2:3]),
              inertial_to_body(psi, d_dot) / opts.scale_velocity,
              inertial_to_body(psi, d_ddot) / opts.scale_acceleration]
+    if nu is not None:
+        parts.append(nu / opts.scale_velocity)
     if opts.include_u_tdc:
         parts.append(inertial_to_body(psi, u_tdc) / opts.scale_force)
     if opts.include_last_action:
@@ -41,7 +55,14 @@ def residual_gain(mbar: torch.Tensor, opts: EnvOptions) -> torch.Tensor:
 
 
 def input_from_action(a, u_tdc, psi, gain, opts: EnvOptions) -> torch.Tensor:
-    """U: (B, 3), the inertial-frame input of D4, from the action a: (B, 3) in [-1, 1]."""
+    """U: (B, 3), the inertial-frame input of D4, from the action a: (B, 3) in [-1, 1], or, on an
+    underactuated vessel, a: (B, 2) = (a_X, a_N): the body force tau = (action_scale_direct a_X, 0,
+    action_scale_direct_yaw a_N) turned into U = R(psi) tau, as the guidance controller forms its
+    demand (no force in sway; acship.control.guidance)."""
+    if a.shape[-1] == 2:
+        X = opts.action_scale_direct * a[:, 0]
+        tau = torch.stack((X, torch.zeros_like(X), opts.action_scale_direct_yaw * a[:, 1]), -1)
+        return body_to_inertial(psi, tau)
     if opts.action_frame == "body":
         a = body_to_inertial(psi, a)
     if opts.mode == "direct":

@@ -99,6 +99,10 @@ class EnvOptions:
     action_scale: float = opt(1.0, "Residual: u_AC = action_scale a (the AC-TDC default).", "D17", lo=0.0)
     action_scale_direct: float = opt(20.0, "Direct: U = action_scale_direct a_I (N; N m for the "
                                      "yaw axis).", "D4", lo=0.0, lo_open=True)
+    action_scale_direct_yaw: float | None = opt(None, "Direct on an underactuated vessel (the Otter), whose "
+                                                "action is (a_X, a_N): tau = (action_scale_direct a_X, 0, "
+                                                "action_scale_direct_yaw a_N) in BODY (N, N m). Required there, "
+                                                "refused elsewhere.", "D4", lo=0.0, lo_open=True)
     gain: str = opt("inverse", "G on the residual: Mbar^-1 (`inverse`, eq. 23) or Mbar (`mbar`).", "D17",
                     choices=("inverse", "mbar"))
     tde_recursion: str = opt("applied", "Previous input of the TDE recursion (eq. 17): the TDC's own "
@@ -132,7 +136,8 @@ class EnvOptions:
 
     @property
     def obs_dim(self) -> int:
-        """Length of the observation vector: 14, plus 3 for u_TDC and 3 for the last action when included."""
+        """Length of the observation vector on a fully actuated vessel: 14, plus 3 for u_TDC and 3 for the last
+        action when included (:func:`acship.rl.obs.obs_size` for the Otter's)."""
         return 14 + 3 * self.include_u_tdc + 3 * self.include_last_action
 
 

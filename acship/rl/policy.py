@@ -32,8 +32,9 @@ from ..control.base import Controller, register_controller
 from ..control.tdc import TDCController
 from .actor import BatchInvariantActor
 from .configs import saved_rl_table
-from .obs import input_from_action, observation, residual_gain
+from .obs import input_from_action, obs_size, observation, residual_gain
 from .options import ALGOS, ENV_KEYS, EnvOptions, checkpoint_params
+from .vessels import action_axes, check_action, underactuated
 
 PARAM_KEYS = ("checkpoint", "algo", "run_config", *ENV_KEYS)
 _CACHE: dict = {}
@@ -93,17 +94,30 @@ class PolicyController(Controller):
 
     record_fields = {"u_tdc": (3,), "action": (3,)}
     tensorboard_scalars = {"u_tdc": "control", "action": "control"}
+    #: the vessel check is the env options' (acship.rl.vessels.check_action): a direct (X, N) policy runs on the
+    #: underactuated Otter, a residual one (TDC inside) is refused there in one line
+    needs_full_actuation = False
 
     @classmethod
     def check_config(cls, cfg) -> None:
-        """At config load, before any output folder exists: the keys, the checkpoint's existence."""
-        policy_settings(cfg.controller.params)
+        """At config load, before any output folder exists: the keys, the checkpoint's existence, an action the
+        vessel can take."""
+        check_action(cfg.vessel.kind, policy_settings(cfg.controller.params)[2], "controller.params")
 
     def __init__(self, cfg, actor: BatchInvariantActor, opts: EnvOptions, algo: str, checkpoint: Path):
-        if actor.in_dim != opts.obs_dim:
+        kind = cfg.vessel.kind
+        check_action(kind, opts, "controller.params")
+        self.underactuated, self.action_dim = underactuated(kind), len(action_axes(kind))
+        n_obs = obs_size(opts, self.underactuated)
+        if actor.in_dim != n_obs:
             raise ConfigError(f"controller.params: the policy takes {actor.in_dim} inputs, the observation "
-                              f"options give {opts.obs_dim} (include_u_tdc / include_last_action differ "
+                              f"options give {n_obs} (include_u_tdc / include_last_action or the vessel differ "
                               "from training)")
+        if actor.out_dim != self.action_dim:
+            raise ConfigError(f"controller.params.checkpoint: the policy gives {actor.out_dim} actions, vessel.kind "
+                              f"= {kind!r} takes {self.action_dim} ({', '.join(action_axes(kind))}); it was trained "
+                              "on another vessel")
+        self.record_fields = {"u_tdc": (3,), "action": (self.action_dim,)}
         c = cfg.controller
         self.tdc = TDCController(cfg.sim.dt, c.mbar, c.kp, c.kd, c.velocity, opts.tde_recursion)
         self.actor, self.opts, self.algo, self.checkpoint = actor, opts, algo, checkpoint
@@ -118,13 +132,19 @@ class PolicyController(Controller):
         """Start an episode of ``batch`` ships: TDC reset, zero last action."""
         self.tdc.reset(batch, dtype, device)
         self.gain = residual_gain(self.tdc.mbar, self.opts)
-        self.last_action = torch.zeros(batch, 3, dtype=dtype, device=device)
+        self.last_action = torch.zeros(batch, self.action_dim, dtype=dtype, device=device)
 
     def act(self, k, obs, ref):
         """(U_k: (B, 3), per-step outputs): the trained policy's action on the env's observation, as in training."""
         u_tdc, e, e_dot = self.tdc.tdc(obs, ref)
         psi = obs.eta[:, 2]
-        x = observation(e, e_dot, psi, ref, u_tdc, self.last_action, self.opts)
+        nu = None
+        if self.underactuated:
+            if obs.nu is None:
+                raise ValueError("controller.kind = 'policy' on an underactuated vessel observes nu; the observer "
+                                 "gives no velocity (measure it: sensors' velocity, or an estimator)")
+            nu = obs.nu
+        x = observation(e, e_dot, psi, ref, u_tdc, self.last_action, self.opts, nu)
         # the env hands the policy float32 observations and takes float32 actions: the same here
         a = self.actor(x.to(torch.float32)).to(device=x.device, dtype=x.dtype)
         U = input_from_action(a, u_tdc, psi, self.gain, self.opts)

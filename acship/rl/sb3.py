@@ -52,7 +52,7 @@ class ShipsVecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        """Hold actions: (num_envs, 3) for :meth:`step_wait`."""
+        """Hold actions: (num_envs, action_dim) for :meth:`step_wait`."""
         self._actions = actions
 
     def step_wait(self):
@@ -130,7 +130,7 @@ class MixedShipsVecEnv(VecEnv):
         return np.concatenate(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
-        """Hold actions: (num_envs, 3) for :meth:`step_wait`."""
+        """Hold actions: (num_envs, action_dim) for :meth:`step_wait`."""
         self._actions = actions
 
     def step_wait(self):

@@ -15,8 +15,10 @@ interface of :class:`acship.plant.cybership2.CyberShip2`::
   semi-implicit Euler), ``substeps`` times with h / substeps;
 - a 6-DOF vessel (the Otter) keeps its full state (z, phi, theta; w, p, q) here: ``start`` sets it from the
   planar initial state (heave, roll, pitch and their rates 0), ``step`` advances it and returns its planar view
-  (``vessel.horizontal``), and ``keep(alive)`` (called by the engine after its divergence check) freezes the
-  full state of a diverged ship with its planar one.  A 3-DOF vessel's state is the planar state itself.
+  (``vessel.horizontal``), ``keep(alive)`` (called by the engine after its divergence check) freezes the
+  full state of a diverged ship with its planar one, and ``reset_ships(mask, eta, nu)`` restarts some ships of
+  the batch as ``start`` starts all (the Gymnasium batch's per-ship episodes).  A 3-DOF vessel's state is the
+  planar state itself.
 
 Gamma, the paper's disturbance of CyberShip II (eq. 3, 4, 53), is not applied: the config check refuses its
 windows on another vessel, whose sea is ``[sea]``'s current.
@@ -57,6 +59,21 @@ class VesselPlant:
         d = self.vessel.dof
         self.full = (planar_to_full(eta, d), planar_to_full(nu, d)) if d == 6 else None
         self._next = None
+
+    def reset_ships(self, mask: torch.Tensor, eta: torch.Tensor, nu: torch.Tensor) -> None:
+        """Start a new episode for the ships in ``mask`` ((B,) bool) from the planar eta, nu: (B, 3), as
+        :meth:`start` starts a whole batch (heave, roll, pitch and their rates 0); the other ships keep their full
+        state.  One batched ``torch.where``, no loop over ships (the Gymnasium batch's per-ship reset)."""
+        d = self.vessel.dof
+        self._next = None
+        if d == 3:
+            return
+        new = (planar_to_full(eta, d), planar_to_full(nu, d))
+        if self.full is None or self.full[0].shape[0] != eta.shape[0]:
+            self.full = new
+            return
+        m = mask[:, None]
+        self.full = (torch.where(m, new[0], self.full[0]), torch.where(m, new[1], self.full[1]))
 
     def state(self, eta: torch.Tensor, nu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The full (eta, nu): (B, dof) behind the planar eta, nu: (B, 3) (started from them where no episode
