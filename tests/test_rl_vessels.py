@@ -1,6 +1,7 @@
 """The Gymnasium environments on a vessel other than CyberShip II: the supply vessel stepped as the runner steps
 it (residual a = 0 equals ``simulate`` of the same config with TDC), ship i of the batch as ship i alone, per-ship
-resets mid-episode, and the refusals (the underactuated Otter, the kernel, CyberShip II-sized [rl.env] options)."""
+resets mid-episode, and the refusals (a TDC residual on the underactuated Otter, the kernel, CyberShip II-sized
+[rl.env] options, the Otter's yaw scale elsewhere).  The Otter's own direct env: tests/test_rl_otter.py."""
 
 import importlib.util
 import math
@@ -131,13 +132,23 @@ def test_a_ship_reset_mid_run_starts_its_own_episode():
 
 
 # ------------------------------------------------------------------ refusals
-def test_the_otter_is_refused_naming_vessel_kind():
+def test_a_tdc_residual_on_the_otter_is_refused_naming_rl_env_mode():
     cfg = load_config(OTTER, ["sim.duration=1.0"])
     with pytest.raises(ConfigError) as exc:
         gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", config=cfg, **SCALES)
     msg = str(exc.value)
-    assert msg.startswith("vessel.kind: 'otter'") and "underactuated" in msg and "'supply'" in msg, msg
-    assert "\n" not in msg
+    assert msg.startswith("rl.env.mode: 'residual' is not possible here: vessel.kind = 'otter' is underactuated")
+    assert "needs a fully actuated vessel" in msg and "allowed: 'direct'" in msg and "\n" not in msg, msg
+
+
+@pytest.mark.parametrize("preset", [SUPPLY, None])
+def test_the_otters_yaw_scale_is_refused_on_a_fully_actuated_vessel(preset):
+    """action_scale_direct_yaw sizes the Otter's (X, N) action only; on the supply vessel and CyberShip II it is
+    refused in one line (their direct action has one scale for the three axes)."""
+    cfg = supply(SUPPLY, 10, 0) if preset else load_config(ROOT / "research" / "configs" / "case1_tdc.toml",
+                                                            ["sim.duration=1.0"])
+    with pytest.raises(ConfigError, match=r"^rl.env.action_scale_direct_yaw: sizes the yaw moment"):
+        ShipBatch(cfg, EnvOptions.from_dict({**SCALES, "mode": "direct", "action_scale_direct_yaw": 10.0}), 1)
 
 
 def test_the_kernel_is_refused_for_the_supply_vessel_and_auto_picks_eager():
@@ -197,7 +208,7 @@ def test_rl_train_ppo_on_the_supply_vessel_writes_its_folder(tmp_path, capsys):
 
 @pytest.mark.skipif(not HAS_SB3, reason="needs the rl extra (stable-baselines3)")
 @pytest.mark.parametrize("base, env, field", [
-    (OTTER, SCALES, "vessel.kind: 'otter' is not stepped by the Gymnasium envs"),
+    (OTTER, SCALES, "rl.env.mode: 'residual' is not possible here: vessel.kind = 'otter' is underactuated"),
     (SUPPLY, {**SCALES, "scale_force": 50.0}, "rl.env.scale_force: 50.0 is CyberShip II's default"),
 ])
 def test_rl_train_refusals_are_one_line_exit_2_nothing_written(tmp_path, capsys, base, env, field):

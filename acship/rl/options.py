@@ -131,8 +131,9 @@ class EnvOptions:
         return build_section(cls, dict(data or {}), path)
 
     def to_dict(self) -> dict:
-        """Every option by name (what a run folder's config.toml holds)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """Every option by name (what a run folder's config.toml holds), but an unset one (None: TOML has no
+        null; :meth:`from_dict` gives it back as the default)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
 
     @property
     def obs_dim(self) -> int:
