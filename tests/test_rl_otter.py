@@ -312,6 +312,26 @@ def test_the_trained_policy_runs_through_simulate_and_follows_the_env(trained, t
     assert np.array_equal(np.array(acts, dtype=np.float64), res.arrays["action"][:, 0])
 
 
+@pytest.mark.parametrize("config, extra, head", [
+    ("policy", ["controller.params.mode='residual'"], "controller.params.mode: 'residual' is not possible here"),
+    ("supply", [], "controller.params.action_scale_direct_yaw: sizes the yaw moment"),
+])
+def test_the_otters_policy_refused_where_its_action_does_not_fit(trained, tmp_path, capsys, config, extra, head):
+    """Through simulate, exit 2, one line, nothing written: the Otter's policy as a TDC residual, and on the fully
+    actuated supply vessel (its (X, N) yaw scale has no meaning there)."""
+    ck = (trained / "model_final.zip").as_posix()
+    if config == "policy":
+        args = [str(trained / "policy.toml")]
+    else:
+        args = [str(ROOT / "acship" / "config" / "presets" / "supply_dp.toml"), "--set", "controller.kind='policy'",
+                "--set", f"controller.params={{checkpoint='{ck}'}}"]
+    out = tmp_path / "eval"
+    rc = main(["simulate", *args, *sum((["--set", e] for e in extra), []), "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and head in err and "Traceback" not in err, err
+    assert not out.exists()
+
+
 def _trained_env(run_folder):
     """The [rl.env] of the training run (config.toml)."""
     import tomllib
