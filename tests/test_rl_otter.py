@@ -8,6 +8,7 @@ PPO policy on examples/rl_otter.toml, which runs as ``controller.kind = "policy"
 env's rollout there; and each refusal is one line with exit status 2."""
 
 import importlib.util
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -210,12 +211,15 @@ def test_diverged_and_non_finite_ships_are_frozen_whole_and_reset(open_loop):
 
 
 def test_the_otter_env_passes_gymnasiums_checker(open_loop):
+    """check_env without a warning, with and without the last action; the observation's sizes."""
     cfg = otter(40, 0)
-    env = gym.make(ENV_ID, config=cfg, **OPTS)
-    check_env(env.unwrapped)
-    assert env.observation_space.shape == (17,)                       # 14 + nu
-    env = gym.make(ENV_ID, config=cfg, **OPTS, include_last_action=True)
-    assert env.observation_space.shape == (19,)                       # + (a_X, a_N) of the last step
+    for last, size in ((False, 17), (True, 19)):                     # 14 + nu, + (a_X, a_N) of the last step
+        env = gym.make(ENV_ID, config=cfg, **OPTS, include_last_action=last)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env.unwrapped)
+        assert [str(w.message) for w in caught] == []
+        assert env.observation_space.shape == (size,) and env.action_space.shape == (2,)
     obs, info = env.reset(seed=0)
     np.testing.assert_array_equal(obs[14:17], info["nu"].astype(np.float32))   # nu / scale_velocity (1 m/s)
 

@@ -15,10 +15,11 @@ from .options import EnvOptions
 
 def obs_size(opts: EnvOptions, underactuated: bool = False) -> int:
     """Length of the observation vector: ``opts.obs_dim`` on a fully actuated vessel; on the Otter
-    (``underactuated``) 14 plus 3 for nu and 2 for the last action (a_X, a_N) when included (no u_TDC)."""
+    (``underactuated``, no u_TDC: acship.rl.vessels.check_action) 14 + 3 for nu, + 2 for the last
+    action (a_X, a_N) when included."""
     if not underactuated:
         return opts.obs_dim
-    return 17 + 3 * opts.include_u_tdc + 2 * opts.include_last_action
+    return 17 + 2 * opts.include_last_action
 
 
 def observation(e, e_dot, psi, ref, u_tdc, last_action, opts: EnvOptions, nu=None) -> torch.Tensor:
