@@ -21,7 +21,8 @@ interface of :class:`acship.plant.cybership2.CyberShip2`::
   planar state itself.
 
 Gamma, the paper's disturbance of CyberShip II (eq. 3, 4, 53), is not applied: the config check refuses its
-windows on another vessel, whose sea is ``[sea]``'s current.
+windows on another vessel, whose sea is ``[sea]``'s model: its current enters through the relative velocity
+(``current``), its wind, waves and drift through ``tau_body`` (docs/SEA.md).
 """
 
 from __future__ import annotations
