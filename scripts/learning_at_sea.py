@@ -33,6 +33,8 @@ def main(argv=None) -> int:
     ap.add_argument("--learners", nargs="+", help="train only these learners (a partial run; no verdict)")
     ap.add_argument("--scenarios", nargs="+", help="train only on these scenarios (a partial run; no verdict)")
     ap.add_argument("--seeds", nargs="+", type=int, help="only these training seeds (a partial run; no verdict)")
+    ap.add_argument("--dr", nargs="+", metavar="off|on",
+                    help="only without (off) or with (on) domain randomisation (a partial run; no verdict)")
     ap.add_argument("--publish", action="store_true",
                     help="copy the run's tables, per-ship values, compute and environment into "
                          "research/learning_at_sea/results/")
@@ -45,9 +47,15 @@ def main(argv=None) -> int:
     import study
 
     name = "quick" if args.quick else "full" if args.full else args.plan
+    bad = [x for x in args.dr or [] if x not in ("off", "on")]
+    if bad:
+        print(f"learning_at_sea: --dr: {bad[0]!r} is not off (without domain randomisation) or on (with)",
+              file=sys.stderr)
+        return 2
     try:
         summary = study.run(name, Path(args.out), baseline_only=args.baseline_only, learners=args.learners,
                             train_scenarios=args.scenarios, seeds=args.seeds, train_only=args.train_only,
+                            dr=None if args.dr is None else [x == "on" for x in args.dr],
                             evaluate_all=args.evaluate_all)
     except SystemExit as exc:        # a bad plan, learner, scenario or seed: its one line, exit 2
         if not isinstance(exc.code, str):

@@ -323,3 +323,58 @@ def test_verdict_words_when_every_run_lost_on_the_first_scenario():
         "among the learners run in the core plan (ppo-residual; without randomisation, seeds 0), no learner beats "
         "the best classical controller on every scenario: ppo-residual is resolved behind in position on "
         "shifted-model (1 of 1 runs), so it cannot beat.")
+
+
+def test_the_transfer_plan_is_the_whole_learner_list_at_the_core_budgets_and_reuses_its_runs(tmp_path):
+    """The transfer plan: all seven learners x without and with randomisation x 3 seeds on the core plan's single
+    training world and budgets, so its 42 training runs include the core plan's 12 under the same keys."""
+    core, tr = study.load_mode("core"), study.load_mode("transfer")
+    assert tr.learners == ["actdc", "ppo-residual", "ppo-direct", "sac-residual", "sac-direct", "apg-residual",
+                           "apg-direct"]
+    assert tr.dr == [False, True] and tr.seeds == [0, 1, 2] and tr.transfer and tr.decide_early and tr.verdict
+    for k in ("ships", "duration", "t_after", "scenarios", "train_scenarios", "actdc_episodes", "actdc_ships",
+              "rl_steps", "rl_envs", "rl_set", "apg_iterations", "apg_set"):
+        assert getattr(tr, k) == getattr(core, k), k
+    assert tr.baseline_entries == [] and core.baseline_entries     # every classical entry; core's are pinned
+    rows = {r["name"]: r["key"] for r in study.plan(tr, tmp_path / "t")}
+    assert len(rows) == len(set(rows.values())) == 42
+    assert {r["name"]: r["key"] for r in study.plan(core, tmp_path / "c")}.items() <= rows.items()
+
+
+def test_a_training_key_ignores_empty_tables():
+    """An empty table is the config's default: a world gaining one keeps its key; any value changes it."""
+    world = {"learner": "ppo-residual", "seed": 0, "dr": False, "trainer": {"steps": 5},
+             "run": {"vessel": {"kind": "cs2"}, "sensors": {}}}
+    key = study.training_key(world)
+    grown = json.loads(json.dumps(world))
+    grown["run"]["vessel"]["frame_params"] = {}
+    grown["run"]["estimator"] = {"params": {}}
+    assert study.training_key(grown) == key
+    grown["run"]["vessel"]["frame_params"] = {"a": 1}
+    assert study.training_key(grown) != key
+    assert study._drop_empty({"a": {"b": {}}, "c": [{}], "d": 0}) == {"c": [{}], "d": 0}
+
+
+def test_bad_dr_or_plan_keys_are_one_line_and_exit_2(tmp_path, capsys):
+    """--dr off|on restricted to the plan's settings; a plan's dr and baseline_entries checked when it loads."""
+    script = _load("learning_at_sea_script", ROOT / "scripts" / "learning_at_sea.py")
+    assert script.main(["--plan", "core", "--dr", "on", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("learning_at_sea: --dr: 'on' is not a randomisation setting of mode 'core'; allowed: off")
+    assert script.main(["--plan", "transfer", "--dr", "maybe", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("learning_at_sea: --dr: 'maybe' is not off") and "\n" not in err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    import tomllib
+
+    import tomli_w
+
+    core = tomllib.loads((HERE / "study.toml").read_text())["mode"]["core"]
+    for bad, msg in (({"dr": ["yes"]}, "[mode.x] dr: expected a non-empty list of true/false"),
+                     ({"dr": []}, "[mode.x] dr: expected a non-empty list"),
+                     ({"baseline_entries": ["nope"]}, "[mode.x] baseline_entries: 'nope' is not an entry of")):
+        path = tmp_path / "study.toml"
+        path.write_text(tomli_w.dumps({"mode": {"x": {**core, **bad}}}))
+        with pytest.raises(SystemExit) as exc:
+            study.load_mode("x", path)
+        assert msg in str(exc.value.code) and "\n" not in str(exc.value.code)

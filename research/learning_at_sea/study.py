@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 import tomllib
@@ -43,6 +44,8 @@ EVAL_EPISODE = 10_000
 #: the training configs of each learner family (their [rl] / [apg] tables and base cases)
 RL_CONFIG = ROOT / "research" / "learning" / "rl_case1.toml"
 APG_CONFIG = ROOT / "research" / "apg" / "apg_case1.toml"
+#: the leaderboard's entries: the classical ones are the baseline (:func:`baseline`)
+ENTRIES = ROOT / "research" / "leaderboard" / "entries.toml"
 #: AC-TDC on a scenario: its config with the paper's learner (Table 2; D16 own, D17 inverse, the first study's
 #: best AC-TDC configs, research/learning/README.md 4b)
 ACTDC = ['controller.kind="actdc"']
@@ -96,6 +99,14 @@ def load_mode(name: str, path: Path = HERE / "study.toml") -> Mode:
         mode = Mode(name=name, **data[name])
     except TypeError as exc:
         raise SystemExit(f"{path}: [mode.{name}]: {exc}") from None
+    if not isinstance(mode.dr, list) or not mode.dr or not all(isinstance(x, bool) for x in mode.dr):
+        raise SystemExit(f"{path}: [mode.{name}] dr: expected a non-empty list of true/false (without and with "
+                         f"domain randomisation), got {mode.dr!r}")
+    known = [e["name"] for e in tomllib.loads(ENTRIES.read_text()).get("entry", [])]
+    bad = [e for e in mode.baseline_entries if e not in known]
+    if bad:
+        raise SystemExit(f"{path}: [mode.{name}] baseline_entries: {bad[0]!r} is not an entry of {ENTRIES}; "
+                         f"known: {', '.join(known)}")
     if mode.transfer and len(mode.train_scenarios) != 1:
         raise SystemExit(f"{path}: [mode.{name}] transfer = true evaluates every run on every scenario: it needs "
                          f"exactly one train scenario (got {len(mode.train_scenarios)})")
@@ -146,7 +157,11 @@ def learning_config(sc, learner: str, folder: Path) -> Path:
             table: tomllib.loads(src.read_text())[table]}
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{sc.name}-{table}.toml"
-    path.write_text(tomli_w.dumps(data))
+    text = tomli_w.dumps(data)
+    if not path.exists() or path.read_text() != text:     # two parts of a plan run at once read it: write it whole
+        tmp = path.with_name(f".{path.name}.{os.getpid()}")
+        tmp.write_text(text)
+        os.replace(tmp, path)
     return path
 
 
@@ -185,11 +200,21 @@ def training_world(mode: Mode, learner: str, sc, dr: bool, seed: int, folder: Pa
 
 
 def training_key(world: dict) -> str:
-    """The hash of a training world (:func:`training_world`): sha256 of its canonical JSON, 12 hex digits."""
+    """The hash of a training world (:func:`training_world`): sha256 of its canonical JSON, 12 hex digits.  Empty
+    tables are left out of the hash (:func:`_drop_empty`): an empty table is the config's default, so a world
+    keeps its key when the config gains a new table whose default is empty."""
     import hashlib
 
-    text = json.dumps(world, sort_keys=True, default=str, separators=(",", ":"))
+    text = json.dumps(_drop_empty(world), sort_keys=True, default=str, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _drop_empty(d):
+    """``d`` with its empty tables (``{}``) left out, at every depth; a table emptied that way is left out too."""
+    if isinstance(d, dict):
+        out = {k: _drop_empty(v) for k, v in d.items()}
+        return {k: v for k, v in out.items() if v != {}}
+    return d
 
 
 def run_name(learner: str, dr: bool, seed: int) -> str:
@@ -200,12 +225,16 @@ def run_name(learner: str, dr: bool, seed: int) -> str:
 # --------------------------------------------------------------------------- steps
 def baseline(mode: Mode, out: Path, log, only=None) -> dict:
     """Step 1: the classical entries on every scenario (``only``: on these); {scenario: {entry: per-ship
-    values}}."""
+    values}}.  Every entry of research/leaderboard/entries.toml whose controller does not learn (or, where the
+    mode names them, ``baseline_entries``) runs on every scenario of the study: an entry's ``scenarios = [...]``
+    list names the leaderboard's scenarios (where the board runs it), not the study's, which are its own, so the
+    study does not read it (the board runs MPC on the ideal cases only for its cost, not because it cannot run
+    on the others)."""
     from acship.control.base import CONTROLLERS
     from acship.leaderboard.board import build_config
     from acship.leaderboard.spec import load_entries
 
-    entries = [e for e in load_entries(ROOT / "research" / "leaderboard" / "entries.toml")
+    entries = [e for e in load_entries(ENTRIES)
                if not mode.baseline_entries or e.name in mode.baseline_entries]
     res = {}
     for sc_name in (mode.scenarios if only is None else only):
@@ -537,27 +566,33 @@ def plan(mode: Mode, out: Path) -> list:
 
 
 def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learners=None, train_scenarios=None,
-        seeds=None, train_only: bool = False, evaluate_all: bool = False) -> dict:
+        seeds=None, train_only: bool = False, evaluate_all: bool = False, dr=None) -> dict:
     """The study at ``mode_name``'s budgets into ``out``; returns what ran, and the verdict when the mode has one
     and its whole plan ran.  ``baseline_only`` runs step 1 alone; ``learners`` / ``train_scenarios`` restrict step 2
-    to those, ``seeds`` the training seeds; ``train_only`` trains and evaluates nothing (a partial run: its tables,
-    never a verdict); ``evaluate_all`` evaluates every run on every scenario even where ``decide_early`` would
-    stop (the same verdict, whole tables).  A training run is keyed by its training world (:func:`training_key`)
-    and runs once, however many scenarios map to it; it is evaluated on each of them."""
+    to those, ``seeds`` the training seeds, ``dr`` the randomisation settings (False, True); ``train_only`` trains
+    and evaluates nothing (a partial run: its tables, never a verdict); ``evaluate_all`` evaluates every run on
+    every scenario even where ``decide_early`` would stop (the same verdict, whole tables).  A training run is
+    keyed by its training world (:func:`training_key`) and runs once, however many scenarios map to it; it is
+    evaluated on each of them."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     mode = load_mode(mode_name)
     mode.decide_early = mode.decide_early and not evaluate_all     # every evaluation: the same verdict, full tables
     partial = (baseline_only or train_only or learners is not None or train_scenarios is not None
-               or seeds is not None)
-    for given, allowed, what in ((learners, mode.learners, "learner"), (train_scenarios, mode.train_scenarios,
-                                                                         "scenario"), (seeds, mode.seeds, "seed")):
+               or seeds is not None or dr is not None)
+    onoff = {False: "off", True: "on"}
+    for given, allowed, what, flag, show in (
+            (learners, mode.learners, "learner", "--learners", lambda x: x),
+            (train_scenarios, mode.train_scenarios, "scenario", "--scenarios", lambda x: x),
+            (seeds, mode.seeds, "seed", "--seeds", lambda x: x),
+            (dr, mode.dr, "randomisation setting", "--dr", lambda x: onoff.get(x, str(x)))):
         bad = [x for x in (given or []) if x not in allowed]
         if bad:
-            raise SystemExit(f"--{what}s: {bad[0]!r} is not a {what} of mode {mode.name!r}; allowed: "
-                             f"{', '.join(map(str, allowed))}")
+            raise SystemExit(f"{flag}: {show(bad[0])!r} is not a {what} of mode {mode.name!r}; allowed: "
+                             f"{', '.join(str(show(a)) for a in allowed)}")
     mode.learners = list(learners) if learners is not None else mode.learners
     mode.train_scenarios = list(train_scenarios) if train_scenarios is not None else mode.train_scenarios
     mode.seeds = list(seeds) if seeds is not None else mode.seeds
+    mode.dr = list(dr) if dr is not None else mode.dr
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows = [] if baseline_only else plan(mode, out)
