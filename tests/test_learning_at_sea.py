@@ -378,3 +378,30 @@ def test_bad_dr_or_plan_keys_are_one_line_and_exit_2(tmp_path, capsys):
         with pytest.raises(SystemExit) as exc:
             study.load_mode("x", path)
         assert msg in str(exc.value.code) and "\n" not in str(exc.value.code)
+
+
+def test_runs_left_out_of_a_plan_are_neither_trained_nor_counted(tmp_path, monkeypatch):
+    """leave_out: a learner's randomised runs cut from the plan are not planned, the verdict names the cut and
+    counts the runs each learner has; a leave_out naming no run of the plan is refused on load."""
+    import tomllib
+
+    import tomli_w
+
+    mode = study.load_mode("core")
+    mode.learners, mode.seeds, mode.dr = ["actdc", "ppo-residual"], [0, 1], [False, True]
+    mode.leave_out = ["actdc-dr", "ppo-residual-dr-s1"]
+    monkeypatch.setattr(study, "training_world", lambda mode, learner, sc, dr, seed, folder: [learner, dr, seed])
+    names = [r["name"] for r in study.plan(mode, tmp_path)]
+    assert names == ["actdc-nodr-s0", "actdc-nodr-s1", "ppo-residual-nodr-s0", "ppo-residual-nodr-s1",
+                     "ppo-residual-dr-s0"]
+    base = {"shifted-model": {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])}}
+    learned = {"shifted-model": {n: _vals([2, 2.1, 1.9], [1, 1, 1], [1, 1, 1]) for n in names}}
+    text = study.verdict_text(mode, study.verdict(mode, base, learned), base, learned)
+    assert "seeds 0, 1; left out: actdc-dr, ppo-residual-dr-s1)" in text
+    assert "actdc is resolved behind in position on shifted-model (2 of 2 runs)" in text
+    assert "ppo-residual is resolved behind in position on shifted-model (3 of 3 runs)" in text
+    core = tomllib.loads((HERE / "study.toml").read_text())["mode"]["core"]
+    path = tmp_path / "study.toml"
+    path.write_text(tomli_w.dumps({"mode": {"x": {**core, "leave_out": ["actdc-dr"]}}}))   # core has no dr runs
+    with pytest.raises(SystemExit, match=r"\[mode.x\] leave_out: 'actdc-dr' is not a run"):
+        study.load_mode("x", path)

@@ -88,6 +88,14 @@ class Mode:
     #: resolved behind that scenario's best classical controller in position RMSE: it cannot beat, so the
     #: verdict is the one the whole evaluation gives; the tables lack the evaluations it did not need
     decide_early: bool = False
+    #: runs left out of the plan (cut for compute, and said so in the verdict): ``<learner>-<dr|nodr>`` (every
+    #: seed) or a run name ``<learner>-<dr|nodr>-s<seed>`` (:func:`run_name`)
+    leave_out: list = field(default_factory=list)
+
+    def planned(self, learner: str, dr: bool, seed: int) -> bool:
+        """Whether the run of ``learner``, randomisation ``dr`` and ``seed`` is in the plan (not left out)."""
+        name = run_name(learner, dr, seed)
+        return name not in self.leave_out and name.rsplit("-", 1)[0] not in self.leave_out
 
 
 def load_mode(name: str, path: Path = HERE / "study.toml") -> Mode:
@@ -107,6 +115,11 @@ def load_mode(name: str, path: Path = HERE / "study.toml") -> Mode:
     if bad:
         raise SystemExit(f"{path}: [mode.{name}] baseline_entries: {bad[0]!r} is not an entry of {ENTRIES}; "
                          f"known: {', '.join(known)}")
+    runs = {run_name(lr, d, s) for lr in mode.learners for d in mode.dr for s in mode.seeds}
+    bad = [x for x in mode.leave_out if x not in runs and x not in {r.rsplit("-", 1)[0] for r in runs}]
+    if bad:
+        raise SystemExit(f"{path}: [mode.{name}] leave_out: {bad[0]!r} is not a run (<learner>-<dr|nodr>[-s<seed>]) "
+                         f"of the plan's learners, dr and seeds")
     if mode.transfer and len(mode.train_scenarios) != 1:
         raise SystemExit(f"{path}: [mode.{name}] transfer = true evaluates every run on every scenario: it needs "
                          f"exactly one train scenario (got {len(mode.train_scenarios)})")
@@ -491,7 +504,8 @@ def verdict_text(mode: Mode, runs: dict, base: dict, learned: dict) -> str:
     scope = ("among the learners of the whole study" if mode.name == "full" else
              f"among the learners run in the {mode.name} plan ({', '.join(mode.learners)}; "
              f"{'with and without' if len(mode.dr) > 1 else 'with' if mode.dr[0] else 'without'} randomisation, "
-             f"seeds {', '.join(map(str, mode.seeds))})")
+             f"seeds {', '.join(map(str, mode.seeds))}"
+             f"{'; left out: ' + ', '.join(mode.leave_out) if mode.leave_out else ''})")
     winners = sorted(n for n, ok in runs.items() if ok)
     head = (f"{scope}, {', '.join(winners)} beat{'s' if len(winners) == 1 else ''} the best classical controller on "
             "every scenario" if winners else f"{scope}, no learner beats the best classical controller on every "
@@ -506,7 +520,8 @@ def verdict_text(mode: Mode, runs: dict, base: dict, learned: dict) -> str:
             n = sum(paired(v["rmse_pos_after"], base[s][best]["rmse_pos_after"])["lo"] > 0
                     for name, v in learned.get(s, {}).items() if name.startswith(learner + "-"))
             if n:
-                lost.append(f"{s} ({n} of {len(mode.seeds) * len(mode.dr)} runs)")
+                runs = sum(mode.planned(learner, d, seed) for d in mode.dr for seed in mode.seeds)
+                lost.append(f"{s} ({n} of {runs} runs)")
         if lost:
             behind.append(f"{learner} is resolved behind in position on {', '.join(lost)}, so it cannot beat")
     return head + (": " + "; ".join(behind) if behind else "") + "."
@@ -550,13 +565,16 @@ def verdict(mode: Mode, base: dict, learned: dict) -> dict:
 def plan(mode: Mode, out: Path) -> list:
     """Step 2's plan: one entry per (train scenario, learner, randomisation, seed), each with its training
     world's key (:func:`training_key`), the run folder it shares with every entry of that key
-    (``OUT/train/<run>-<key>``) and the scenarios it is evaluated on (its own, or with ``transfer`` all)."""
+    (``OUT/train/<run>-<key>``) and the scenarios it is evaluated on (its own, or with ``transfer`` all); the
+    runs of ``leave_out`` are not in it."""
     rows = []
     for sc_name in mode.train_scenarios:
         sc = scenario(sc_name)
         for learner in mode.learners:
             for dr in mode.dr:
                 for seed in mode.seeds:
+                    if not mode.planned(learner, dr, seed):
+                        continue
                     name = run_name(learner, dr, seed)
                     key = training_key(training_world(mode, learner, sc, dr, seed, out / "train" / "configs"))
                     rows.append({"scenario": sc_name, "learner": learner, "dr": dr, "seed": seed, "name": name,
