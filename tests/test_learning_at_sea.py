@@ -405,3 +405,68 @@ def test_runs_left_out_of_a_plan_are_neither_trained_nor_counted(tmp_path, monke
     path.write_text(tomli_w.dumps({"mode": {"x": {**core, "leave_out": ["actdc-dr"]}}}))   # core has no dr runs
     with pytest.raises(SystemExit, match=r"\[mode.x\] leave_out: 'actdc-dr' is not a run"):
         study.load_mode("x", path)
+
+
+def test_the_baseline_is_every_classical_entry_of_the_leaderboard(monkeypatch):
+    """classical(): the entries whose controller does not learn and that run no trained policy or checkpoint; the
+    board's RL residuals (kind "policy") and AC-TDC entries are learners, MPC and the D16-applied TDC classical."""
+    from acship.control.base import CONTROLLERS
+    from acship.leaderboard.spec import load_entries
+
+    monkeypatch.chdir(ROOT)        # an entry's board scenarios are checked against research/leaderboard/scenarios
+    entries = {e.name: e for e in load_entries(study.ENTRIES)}
+    import acship.rl.policy  # noqa: F401  (registers controller.kind = "policy")
+    from acship.config.plugins import load_plugins
+
+    load_plugins([str(ROOT / p) for e in entries.values() for p in e.plugins])   # the plugin PID, as baseline()
+
+    got = {n for n, e in entries.items() if study.classical(e, CONTROLLERS)}
+    assert {"tdc-paper", "tdc-tuned", "tdc-applied", "tdc-applied-tuned", "mpc", "adrc-tuned", "stsmc-tuned",
+            "backstepping-tuned", "pid-tuned", "pid-plugin-tuned"} <= got
+    learners = {n for n, e in entries.items() if e.kind in ("policy", "actdc")}
+    assert {"ppo-residual", "sac-residual", "actdc-fresh", "actdc-trained"} <= learners
+    assert not got & learners
+
+
+def test_decide_early_shows_evaluations_already_on_disk(tmp_path, monkeypatch):
+    """A run behind on its first scenario is not evaluated further, but its evaluations of the later scenarios
+    already on disk (an --evaluate-all run) are shown, with those scenarios' baselines; the verdict is unchanged."""
+    mode = study.load_mode("core")
+    monkeypatch.setattr(study, "load_mode", lambda name, path=None: study.Mode(**{
+        **vars(mode), "learners": ["ppo-residual"], "seeds": [0]}))
+    bases = []
+
+    def fake_baseline(mode, out, log, only=None):
+        bases.extend(only or mode.scenarios)
+        return {s: {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])} for s in (only or mode.scenarios)}
+
+    monkeypatch.setattr(study, "baseline", fake_baseline)
+    monkeypatch.setattr(study, "train", lambda *a: {"wall_s": 1.0, "cpu_s": 1.0, "ship_steps": 10, "policy": "p",
+                                                     "trained_on": "shifted-model"})
+    calls = []
+
+    def fake_eval(mode, learner, sc, info, folder, log, cached_only=False):
+        calls.append((sc.name, cached_only))
+        if cached_only and sc.name != "sea-state":
+            return None
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "values.json").write_text('{"wall_s": 1.0}')
+        return _vals([2, 2.1, 1.9], [1, 1, 1], [1, 1, 1])
+
+    monkeypatch.setattr(study, "evaluate_learner", fake_eval)
+    first = study.run("core", tmp_path, log=lambda s: None)
+    assert first["verdict"] == {"ppo-residual-nodr-s0": False} and bases == ["shifted-model"]
+    assert len(first["not_evaluated"]) == 3
+    for s in ("cs2-actuators", "sea-state"):        # on disk, as an --evaluate-all run leaves them
+        (tmp_path / "eval" / s / "ppo-residual-nodr-s0-x").mkdir(parents=True)
+    monkeypatch.setattr(study, "plan", lambda mode, out: [{
+        "scenario": "shifted-model", "learner": "ppo-residual", "dr": False, "seed": 0, "name": "ppo-residual-nodr-s0",
+        "key": "x", "folder": out / "train" / "ppo-residual-nodr-s0-x", "evaluate_on": list(mode.scenarios)}])
+    for s in ("cs2-actuators", "sea-state"):
+        (tmp_path / "eval" / s / "ppo-residual-nodr-s0-x" / "values.json").write_text('{"wall_s": 1.0}')
+    calls.clear()
+    again = study.run("core", tmp_path, log=lambda s: None)
+    assert again["verdict"] == first["verdict"]
+    assert again["not_evaluated"] == ["cs2-actuators/ppo-residual-nodr-s0", "sensors-ekf/ppo-residual-nodr-s0"]
+    assert ("sea-state", True) in calls and ("cs2-actuators", True) in calls and ("sensors-ekf", True) not in calls
+    assert "## sea-state" in (tmp_path / "tables.md").read_text()

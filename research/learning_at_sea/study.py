@@ -238,7 +238,7 @@ def run_name(learner: str, dr: bool, seed: int) -> str:
 # --------------------------------------------------------------------------- steps
 def baseline(mode: Mode, out: Path, log, only=None) -> dict:
     """Step 1: the classical entries on every scenario (``only``: on these); {scenario: {entry: per-ship
-    values}}.  Every entry of research/leaderboard/entries.toml whose controller does not learn (or, where the
+    values}}.  Every classical entry of research/leaderboard/entries.toml (:func:`classical`; or, where the
     mode names them, ``baseline_entries``) runs on every scenario of the study: an entry's ``scenarios = [...]``
     list names the leaderboard's scenarios (where the board runs it), not the study's, which are its own, so the
     study does not read it (the board runs MPC on the ideal cases only for its cost, not because it cannot run
@@ -261,15 +261,25 @@ def baseline(mode: Mode, out: Path, log, only=None) -> dict:
                 from acship.config.plugins import load_plugins
 
                 load_plugins(e.plugins)
-            if CONTROLLERS.get(e.kind).learns:
+            if not classical(e, CONTROLLERS):
                 continue
             cfg, _ = build_config(sc, e, mode.ships, EVAL_SEED)
             res[sc_name][e.name] = evaluate(cfg, out / "eval" / sc_name / e.name, log)
     return res
 
 
-def evaluate(cfg, folder: Path, log, controller=None) -> dict:
-    """One held-out run (seed 1000, episode 10000); its per-ship values, cached in ``folder/values.json``."""
+def classical(entry, controllers) -> bool:
+    """Whether a leaderboard entry is a classical controller: its controller does not learn, and it runs no trained
+    policy or checkpoint (``controller.kind = "policy"``, ``[entry.weights]`` or ``[entry.case_set]``: the RL and
+    AC-TDC learners of the board, which are this study's learners, not its baseline)."""
+    if entry.kind == "policy" or entry.weights or entry.case_set:
+        return False
+    return not controllers.get(entry.kind).learns
+
+
+def evaluate(cfg, folder: Path, log, controller=None, cached_only: bool = False) -> dict | None:
+    """One held-out run (seed 1000, episode 10000); its per-ship values, cached in ``folder/values.json``
+    (``cached_only``: the cached values of this config, or None where there are none)."""
     from acship.config.load import config_to_toml
     from acship.engine.runner import simulate
     from acship.leaderboard.board import per_ship
@@ -278,6 +288,8 @@ def evaluate(cfg, folder: Path, log, controller=None) -> dict:
     if f.exists() and (folder / "config.toml").exists() and _comparable(tomllib.loads(
             (folder / "config.toml").read_text())) == _comparable(tomllib.loads(config_to_toml(cfg))):
         return {k: np.asarray(v, dtype=float) for k, v in json.loads(f.read_text())["values"].items()}
+    if cached_only:
+        return None
     if f.exists():
         log(f"re-evaluating {folder}: its config.toml is not this run's config (an entry or its gains changed)")
     t0 = time.perf_counter()
@@ -355,8 +367,9 @@ def _steps(mode: Mode) -> int:
     return int(round(mode.duration / 0.02))
 
 
-def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log) -> dict:
-    """Step 3: a trained learner on the scenario's held-out ships, in the scenario's whole world."""
+def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log, cached_only: bool = False):
+    """Step 3: a trained learner on the scenario's held-out ships, in the scenario's whole world (``cached_only``:
+    its cached values, or None; :func:`evaluate`)."""
     import acship
     from acship.training.episodes import controller_from_checkpoint, load_checkpoint
 
@@ -364,7 +377,7 @@ def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log
     if learner == "actdc":
         cfg = acship.load_config(sc.base, [*ACTDC, *over], batch=mode.ships, seed=EVAL_SEED)
         ctl = controller_from_checkpoint(cfg, load_checkpoint(info["policy"]), frozen=True)
-        return evaluate(cfg, folder, log, controller=ctl)
+        return evaluate(cfg, folder, log, controller=ctl, cached_only=cached_only)
     # the scenario's own config (its whole world, the shift included) with the trained policy as its controller:
     # never the training config, which has the trainer's resets and the randomisation
     from acship.config.load import load_raw
@@ -372,7 +385,7 @@ def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log
     raw = load_raw(sc.base)
     raw["controller"] = load_raw(info["policy"])["controller"]
     cfg = acship.load_config(raw, over, batch=mode.ships, seed=EVAL_SEED)
-    return evaluate(cfg, folder, log)
+    return evaluate(cfg, folder, log, cached_only=cached_only)
 
 
 # --------------------------------------------------------------------------- analysis
@@ -639,6 +652,22 @@ def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learne
                 log(f"{r['name']} is resolved behind on {s}: it cannot beat; not evaluated on "
                     f"{', '.join(r['evaluate_on'][i + 1:]) or 'anything else'}")
                 break
+    if mode.decide_early and not train_only:
+        # evaluations past the first scenario a run is behind on, already on disk (an --evaluate-all run of these
+        # runs): shown in the tables with that scenario's baseline; they cannot change the verdict (it is behind)
+        for r in rows:
+            for s in r["evaluate_on"]:
+                folder = out / "eval" / s / f"{r['name']}-{r['key']}"
+                if r["name"] in learned.get(s, {}) or not (folder / "values.json").exists():
+                    continue
+                if s not in base:
+                    base.update(baseline(mode, out, log, only=[s]))
+                vals = evaluate_learner(mode, r["learner"], scenario(s), trained[r["key"]], folder, log,
+                                        cached_only=True)
+                if vals is not None:
+                    learned.setdefault(s, {})[r["name"]] = vals
+                    if f"{s}/{r['name']}" in skipped:
+                        skipped.remove(f"{s}/{r['name']}")
     summary = {"mode": mode.name, "wall_s": time.perf_counter() - t0, "scenarios": mode.scenarios,
                "trained": sorted(f"{r['scenario']}/{r['name']}" for r in rows),
                "training_runs": sorted(f"{n}-{k}" for n, k in compute), "partial": partial,
