@@ -13,6 +13,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 from scipy import stats
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -157,9 +158,11 @@ def test_learning_4c_cell_from_per_ship_csv():
     assert cell.endswith("lower)" if hi < 0 else "higher)" if lo > 0 else "unresolved)")
 
 
-def test_learning_at_sea_cell_from_per_ship_csv():
-    """The core plan's table: ppo-residual-nodr-s0 against the best classical controller on shifted-model, the
-    best re-chosen from the CSV (lowest mean leaderboard cost) and the paired interval recomputed with scipy."""
+@pytest.mark.parametrize("run", ["ppo-residual-nodr-s0", "ppo-direct-nodr-s0", "apg-residual-dr-s0"])
+def test_learning_at_sea_cell_from_per_ship_csv(run):
+    """The transfer plan's table: a residual, a direct policy and a randomised run against the best classical
+    controller on shifted-model, the best re-chosen from the CSV (lowest mean leaderboard cost) and the paired
+    interval recomputed with scipy."""
     folder = RESEARCH / "learning_at_sea"
     vals: dict = {}
     classical = set()
@@ -168,16 +171,16 @@ def test_learning_at_sea_cell_from_per_ship_csv():
             vals.setdefault((r["controller"], r["metric"]), {})[int(r["ship"])] = float(r["value"])
             if r["role"] == "classical":
                 classical.add(r["controller"])
+    assert {"mpc", "tdc-applied", "tdc-applied-tuned"} <= classical     # every classical entry of the leaderboard
     best = min(classical, key=lambda c: np.mean(list(vals[c, "cost"].values())))
     ships = sorted(vals[best, "rmse_pos_after"])
     assert len(ships) == 32
-    diff = np.array([vals["ppo-residual-nodr-s0", "rmse_pos_after"][i] - vals[best, "rmse_pos_after"][i]
-                     for i in ships])
+    diff = np.array([vals[run, "rmse_pos_after"][i] - vals[best, "rmse_pos_after"][i] for i in ships])
     text = (folder / "README.md").read_text()
-    body = text.split("<!-- begin: core-tables -->", 1)[1].split("<!-- end: core-tables -->", 1)[0]
+    body = text.split("<!-- begin: transfer-tables -->", 1)[1].split("<!-- end: transfer-tables -->", 1)[0]
     section = body.split("### shifted-model", 1)[1].split("\n### ", 1)[0]
     assert f"**{best}**" in section
     table = [ln for ln in section.split("| learner |", 1)[1].splitlines() if ln.startswith("|")]
-    row = next(ln for ln in table if ln.startswith("| ppo-residual-nodr-s0 |"))
+    row = next(ln for ln in table if ln.startswith(f"| {run} |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert_printed(cells[1], t_interval(diff))

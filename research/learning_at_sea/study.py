@@ -469,13 +469,13 @@ def tables(mode: Mode, base: dict, learned: dict, compute: dict) -> str:
         cpu = c.get("cpu_s")
         lines.append(f"| {name} | {key} | {', '.join(c.get('scenarios', []))} | {c['ship_steps']} | "
                      f"{c['wall_s']:.1f} | {'' if cpu is None else f'{cpu:.1f}'} |")
-    learners = sorted({name.rsplit("-", 2)[0] for name, _ in compute})
+    learners = sorted({name.rsplit("-", 1)[0] for name, _ in compute})      # <learner>-<dr|nodr>
     if learners:
-        lines += ["", "Per learner (its training runs together):", "",
+        lines += ["", "Per learner and randomisation (its training runs together):", "",
                   "| learner | training runs | ship-steps a run | wall a run (s) | CPU a run (s) | "
                   "ship-steps per CPU second |", "|---|---|---|---|---|---|"]
         for learner in learners:
-            cs = [c for (name, _), c in compute.items() if name.rsplit("-", 2)[0] == learner]
+            cs = [c for (name, _), c in compute.items() if name.rsplit("-", 1)[0] == learner]
             steps = float(np.mean([c["ship_steps"] for c in cs]))
             wall = float(np.mean([c["wall_s"] for c in cs]))
             cpus = [c["cpu_s"] for c in cs if c.get("cpu_s") is not None]
