@@ -470,3 +470,19 @@ def test_decide_early_shows_evaluations_already_on_disk(tmp_path, monkeypatch):
     assert again["not_evaluated"] == ["cs2-actuators/ppo-residual-nodr-s0", "sensors-ekf/ppo-residual-nodr-s0"]
     assert ("sea-state", True) in calls and ("cs2-actuators", True) in calls and ("sensors-ekf", True) not in calls
     assert "## sea-state" in (tmp_path / "tables.md").read_text()
+
+
+def test_the_randomisation_table_pairs_each_run_with_its_unrandomised_twin():
+    """tables(): dr - nodr of the same learner and seed per ship; here the differences 0.1, 0.2, 0.3: mean 0.2,
+    95% interval 0.2 -+ t(0.975, 2) 0.1 / sqrt(3) = [-0.04841, 0.4484] (t = 4.302653, by hand)."""
+    mode = study.load_mode("transfer")
+    mode.scenarios = ["shifted-model"]
+    base = {"shifted-model": {"tdc": _vals([1, 1, 1], [1, 1, 1], [1, 1, 1])}}
+    learned = {"shifted-model": {"ppo-residual-nodr-s0": _vals([1.0, 1.0, 1.0], [1, 1, 1], [1, 1, 1]),
+                                 "ppo-residual-dr-s0": _vals([1.1, 1.2, 1.3], [1, 1, 1], [1, 1, 1]),
+                                 "sac-residual-dr-s1": _vals([1.1, 1.2, 1.3], [1, 1, 1], [1, 1, 1])}}
+    text = study.tables(mode, base, learned, {})
+    part = text.split("With against without randomisation", 1)[1]
+    rows = [ln for ln in part.splitlines() if ln.startswith("| ") and "learner, seed" not in ln]
+    assert rows[0].startswith("| ppo-residual-s0 | 0.2 [-0.04841, 0.4484] | 0 [")
+    assert not any("sac-residual" in r for r in rows)          # no unrandomised twin: no row

@@ -461,6 +461,20 @@ def tables(mode: Mode, base: dict, learned: dict, compute: dict) -> str:
                 rel = 100 * p["mean"] / float(np.nanmean(ref["rmse_pos_after"]))
                 lines.append(f"| {name} | {_fmt(p['mean'])} [{_fmt(p['lo'])}, {_fmt(p['hi'])}] | {rel:+.2f} |")
             lines.append("")
+        pairs = [(n, n.replace("-dr-", "-nodr-")) for n in sorted(learned[sc_name])
+                 if "-dr-" in n and n.replace("-dr-", "-nodr-") in learned[sc_name]]
+        if pairs:
+            lines += ["With against without randomisation, the same learner and training seed: mean of (dr - nodr) "
+                      "per ship [95% interval]; negative is lower with randomisation.", "",
+                      "| learner, seed | " + " | ".join(lbl for _, lbl in VERDICT_METRICS) + " |",
+                      "|---|" + "---|" * len(VERDICT_METRICS)]
+            for dr_name, nodr_name in pairs:
+                cells = []
+                for key, _ in VERDICT_METRICS:
+                    p = paired(learned[sc_name][dr_name][key], learned[sc_name][nodr_name][key])
+                    cells.append(f"{_fmt(p['mean'])} [{_fmt(p['lo'])}, {_fmt(p['hi'])}]")
+                lines.append(f"| {dr_name.replace('-dr-', '-')} | " + " | ".join(cells) + " |")
+            lines.append("")
     lines += ["## Compute", "", "One row per training run (its training world's key); the scenarios that map to it "
               "share it.", "",
               "| run | key | training world of | training ship-steps | training wall (s) | training CPU (s) |",
