@@ -323,3 +323,168 @@ def test_verdict_words_when_every_run_lost_on_the_first_scenario():
         "among the learners run in the core plan (ppo-residual; without randomisation, seeds 0), no learner beats "
         "the best classical controller on every scenario: ppo-residual is resolved behind in position on "
         "shifted-model (1 of 1 runs), so it cannot beat.")
+
+
+def test_the_transfer_plan_is_the_whole_learner_list_at_the_core_budgets_and_reuses_its_runs(tmp_path):
+    """The transfer plan: all seven learners x without and with randomisation x 3 seeds on the core plan's single
+    training world and budgets, so its training runs (42 less those cut) include the core plan's 12 under the same
+    keys."""
+    core, tr = study.load_mode("core"), study.load_mode("transfer")
+    assert tr.learners == ["actdc", "ppo-residual", "ppo-direct", "sac-residual", "sac-direct", "apg-residual",
+                           "apg-direct"]
+    assert tr.dr == [False, True] and tr.seeds == [0, 1, 2] and tr.transfer and tr.decide_early and tr.verdict
+    for k in ("ships", "duration", "t_after", "scenarios", "train_scenarios", "actdc_episodes", "actdc_ships",
+              "rl_steps", "rl_envs", "rl_set", "apg_iterations", "apg_set"):
+        assert getattr(tr, k) == getattr(core, k), k
+    assert tr.baseline_entries == [] and core.baseline_entries     # every classical entry; core's are pinned
+    assert tr.leave_out == ["actdc-dr"]                 # cut for compute (the README's "What is cut")
+    rows = {r["name"]: r["key"] for r in study.plan(tr, tmp_path / "t")}
+    assert len(rows) == len(set(rows.values())) == 42 - 3 and not any(n.startswith("actdc-dr") for n in rows)
+    assert {r["name"]: r["key"] for r in study.plan(core, tmp_path / "c")}.items() <= rows.items()
+
+
+def test_a_training_key_ignores_empty_tables():
+    """An empty table is the config's default: a world gaining one keeps its key; any value changes it."""
+    world = {"learner": "ppo-residual", "seed": 0, "dr": False, "trainer": {"steps": 5},
+             "run": {"vessel": {"kind": "cs2"}, "sensors": {}}}
+    key = study.training_key(world)
+    grown = json.loads(json.dumps(world))
+    grown["run"]["vessel"]["frame_params"] = {}
+    grown["run"]["estimator"] = {"params": {}}
+    assert study.training_key(grown) == key
+    grown["run"]["vessel"]["frame_params"] = {"a": 1}
+    assert study.training_key(grown) != key
+    assert study._drop_empty({"a": {"b": {}}, "c": [{}], "d": 0}) == {"c": [{}], "d": 0}
+
+
+def test_bad_dr_or_plan_keys_are_one_line_and_exit_2(tmp_path, capsys):
+    """--dr off|on restricted to the plan's settings; a plan's dr and baseline_entries checked when it loads."""
+    script = _load("learning_at_sea_script", ROOT / "scripts" / "learning_at_sea.py")
+    assert script.main(["--plan", "core", "--dr", "on", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("learning_at_sea: --dr: 'on' is not a randomisation setting of mode 'core'; allowed: off")
+    assert script.main(["--plan", "transfer", "--dr", "maybe", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("learning_at_sea: --dr: 'maybe' is not off") and "\n" not in err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    import tomllib
+
+    import tomli_w
+
+    core = tomllib.loads((HERE / "study.toml").read_text())["mode"]["core"]
+    for bad, msg in (({"dr": ["yes"]}, "[mode.x] dr: expected a non-empty list of true/false"),
+                     ({"dr": []}, "[mode.x] dr: expected a non-empty list"),
+                     ({"baseline_entries": ["nope"]}, "[mode.x] baseline_entries: 'nope' is not an entry of")):
+        path = tmp_path / "study.toml"
+        path.write_text(tomli_w.dumps({"mode": {"x": {**core, **bad}}}))
+        with pytest.raises(SystemExit) as exc:
+            study.load_mode("x", path)
+        assert msg in str(exc.value.code) and "\n" not in str(exc.value.code)
+
+
+def test_runs_left_out_of_a_plan_are_neither_trained_nor_counted(tmp_path, monkeypatch):
+    """leave_out: a learner's randomised runs cut from the plan are not planned, the verdict names the cut and
+    counts the runs each learner has; a leave_out naming no run of the plan is refused on load."""
+    import tomllib
+
+    import tomli_w
+
+    mode = study.load_mode("core")
+    mode.learners, mode.seeds, mode.dr = ["actdc", "ppo-residual"], [0, 1], [False, True]
+    mode.leave_out = ["actdc-dr", "ppo-residual-dr-s1"]
+    monkeypatch.setattr(study, "training_world", lambda mode, learner, sc, dr, seed, folder: [learner, dr, seed])
+    names = [r["name"] for r in study.plan(mode, tmp_path)]
+    assert names == ["actdc-nodr-s0", "actdc-nodr-s1", "ppo-residual-nodr-s0", "ppo-residual-nodr-s1",
+                     "ppo-residual-dr-s0"]
+    base = {"shifted-model": {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])}}
+    learned = {"shifted-model": {n: _vals([2, 2.1, 1.9], [1, 1, 1], [1, 1, 1]) for n in names}}
+    text = study.verdict_text(mode, study.verdict(mode, base, learned), base, learned)
+    assert "seeds 0, 1; left out: actdc-dr, ppo-residual-dr-s1)" in text
+    assert "actdc is resolved behind in position on shifted-model (2 of 2 runs)" in text
+    assert "ppo-residual is resolved behind in position on shifted-model (3 of 3 runs)" in text
+    core = tomllib.loads((HERE / "study.toml").read_text())["mode"]["core"]
+    path = tmp_path / "study.toml"
+    path.write_text(tomli_w.dumps({"mode": {"x": {**core, "leave_out": ["actdc-dr"]}}}))   # core has no dr runs
+    with pytest.raises(SystemExit, match=r"\[mode.x\] leave_out: 'actdc-dr' is not a run"):
+        study.load_mode("x", path)
+
+
+def test_the_baseline_is_every_classical_entry_of_the_leaderboard(monkeypatch):
+    """classical(): the entries whose controller does not learn and that run no trained policy or checkpoint; the
+    board's RL residuals (kind "policy") and AC-TDC entries are learners, MPC and the D16-applied TDC classical."""
+    from acship.control.base import CONTROLLERS
+    from acship.leaderboard.spec import load_entries
+
+    monkeypatch.chdir(ROOT)        # an entry's board scenarios are checked against research/leaderboard/scenarios
+    entries = {e.name: e for e in load_entries(study.ENTRIES)}
+    import acship.rl.policy  # noqa: F401  (registers controller.kind = "policy")
+    from acship.config.plugins import load_plugins
+
+    load_plugins([str(ROOT / p) for e in entries.values() for p in e.plugins])   # the plugin PID, as baseline()
+
+    got = {n for n, e in entries.items() if study.classical(e, CONTROLLERS)}
+    assert {"tdc-paper", "tdc-tuned", "tdc-applied", "tdc-applied-tuned", "mpc", "adrc-tuned", "stsmc-tuned",
+            "backstepping-tuned", "pid-tuned", "pid-plugin-tuned"} <= got
+    learners = {n for n, e in entries.items() if e.kind in ("policy", "actdc")}
+    assert {"ppo-residual", "sac-residual", "actdc-fresh", "actdc-trained"} <= learners
+    assert not got & learners
+
+
+def test_decide_early_shows_evaluations_already_on_disk(tmp_path, monkeypatch):
+    """A run behind on its first scenario is not evaluated further, but its evaluations of the later scenarios
+    already on disk (an --evaluate-all run) are shown, with those scenarios' baselines; the verdict is unchanged."""
+    mode = study.load_mode("core")
+    monkeypatch.setattr(study, "load_mode", lambda name, path=None: study.Mode(**{
+        **vars(mode), "learners": ["ppo-residual"], "seeds": [0]}))
+    bases = []
+
+    def fake_baseline(mode, out, log, only=None):
+        bases.extend(only or mode.scenarios)
+        return {s: {"tdc": _vals([1, 1.1, 0.9], [1, 1, 1], [1, 1, 1])} for s in (only or mode.scenarios)}
+
+    monkeypatch.setattr(study, "baseline", fake_baseline)
+    monkeypatch.setattr(study, "train", lambda *a: {"wall_s": 1.0, "cpu_s": 1.0, "ship_steps": 10, "policy": "p",
+                                                     "trained_on": "shifted-model"})
+    calls = []
+
+    def fake_eval(mode, learner, sc, info, folder, log, cached_only=False):
+        calls.append((sc.name, cached_only))
+        if cached_only and sc.name != "sea-state":
+            return None
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "values.json").write_text('{"wall_s": 1.0}')
+        return _vals([2, 2.1, 1.9], [1, 1, 1], [1, 1, 1])
+
+    monkeypatch.setattr(study, "evaluate_learner", fake_eval)
+    first = study.run("core", tmp_path, log=lambda s: None)
+    assert first["verdict"] == {"ppo-residual-nodr-s0": False} and bases == ["shifted-model"]
+    assert len(first["not_evaluated"]) == 3
+    for s in ("cs2-actuators", "sea-state"):        # on disk, as an --evaluate-all run leaves them
+        (tmp_path / "eval" / s / "ppo-residual-nodr-s0-x").mkdir(parents=True)
+    monkeypatch.setattr(study, "plan", lambda mode, out: [{
+        "scenario": "shifted-model", "learner": "ppo-residual", "dr": False, "seed": 0, "name": "ppo-residual-nodr-s0",
+        "key": "x", "folder": out / "train" / "ppo-residual-nodr-s0-x", "evaluate_on": list(mode.scenarios)}])
+    for s in ("cs2-actuators", "sea-state"):
+        (tmp_path / "eval" / s / "ppo-residual-nodr-s0-x" / "values.json").write_text('{"wall_s": 1.0}')
+    calls.clear()
+    again = study.run("core", tmp_path, log=lambda s: None)
+    assert again["verdict"] == first["verdict"]
+    assert again["not_evaluated"] == ["cs2-actuators/ppo-residual-nodr-s0", "sensors-ekf/ppo-residual-nodr-s0"]
+    assert ("sea-state", True) in calls and ("cs2-actuators", True) in calls and ("sensors-ekf", True) not in calls
+    assert "## sea-state" in (tmp_path / "tables.md").read_text()
+
+
+def test_the_randomisation_table_pairs_each_run_with_its_unrandomised_twin():
+    """tables(): dr - nodr of the same learner and seed per ship; here the differences 0.1, 0.2, 0.3: mean 0.2,
+    95% interval 0.2 -+ t(0.975, 2) 0.1 / sqrt(3) = [-0.04841, 0.4484] (t = 4.302653, by hand)."""
+    mode = study.load_mode("transfer")
+    mode.scenarios = ["shifted-model"]
+    base = {"shifted-model": {"tdc": _vals([1, 1, 1], [1, 1, 1], [1, 1, 1])}}
+    learned = {"shifted-model": {"ppo-residual-nodr-s0": _vals([1.0, 1.0, 1.0], [1, 1, 1], [1, 1, 1]),
+                                 "ppo-residual-dr-s0": _vals([1.1, 1.2, 1.3], [1, 1, 1], [1, 1, 1]),
+                                 "sac-residual-dr-s1": _vals([1.1, 1.2, 1.3], [1, 1, 1], [1, 1, 1])}}
+    text = study.tables(mode, base, learned, {})
+    part = text.split("With against without randomisation", 1)[1]
+    rows = [ln for ln in part.splitlines() if ln.startswith("| ") and "learner, seed" not in ln]
+    assert rows[0].startswith("| ppo-residual-s0 | 0.2 [-0.04841, 0.4484] | 0 [")
+    assert not any("sac-residual" in r for r in rows)          # no unrandomised twin: no row

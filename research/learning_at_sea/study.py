@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 import tomllib
@@ -43,6 +44,8 @@ EVAL_EPISODE = 10_000
 #: the training configs of each learner family (their [rl] / [apg] tables and base cases)
 RL_CONFIG = ROOT / "research" / "learning" / "rl_case1.toml"
 APG_CONFIG = ROOT / "research" / "apg" / "apg_case1.toml"
+#: the leaderboard's entries: the classical ones are the baseline (:func:`baseline`)
+ENTRIES = ROOT / "research" / "leaderboard" / "entries.toml"
 #: AC-TDC on a scenario: its config with the paper's learner (Table 2; D16 own, D17 inverse, the first study's
 #: best AC-TDC configs, research/learning/README.md 4b)
 ACTDC = ['controller.kind="actdc"']
@@ -85,6 +88,14 @@ class Mode:
     #: resolved behind that scenario's best classical controller in position RMSE: it cannot beat, so the
     #: verdict is the one the whole evaluation gives; the tables lack the evaluations it did not need
     decide_early: bool = False
+    #: runs left out of the plan (cut for compute, and said so in the verdict): ``<learner>-<dr|nodr>`` (every
+    #: seed) or a run name ``<learner>-<dr|nodr>-s<seed>`` (:func:`run_name`)
+    leave_out: list = field(default_factory=list)
+
+    def planned(self, learner: str, dr: bool, seed: int) -> bool:
+        """Whether the run of ``learner``, randomisation ``dr`` and ``seed`` is in the plan (not left out)."""
+        name = run_name(learner, dr, seed)
+        return name not in self.leave_out and name.rsplit("-", 1)[0] not in self.leave_out
 
 
 def load_mode(name: str, path: Path = HERE / "study.toml") -> Mode:
@@ -96,6 +107,19 @@ def load_mode(name: str, path: Path = HERE / "study.toml") -> Mode:
         mode = Mode(name=name, **data[name])
     except TypeError as exc:
         raise SystemExit(f"{path}: [mode.{name}]: {exc}") from None
+    if not isinstance(mode.dr, list) or not mode.dr or not all(isinstance(x, bool) for x in mode.dr):
+        raise SystemExit(f"{path}: [mode.{name}] dr: expected a non-empty list of true/false (without and with "
+                         f"domain randomisation), got {mode.dr!r}")
+    known = [e["name"] for e in tomllib.loads(ENTRIES.read_text()).get("entry", [])]
+    bad = [e for e in mode.baseline_entries if e not in known]
+    if bad:
+        raise SystemExit(f"{path}: [mode.{name}] baseline_entries: {bad[0]!r} is not an entry of {ENTRIES}; "
+                         f"known: {', '.join(known)}")
+    runs = {run_name(lr, d, s) for lr in mode.learners for d in mode.dr for s in mode.seeds}
+    bad = [x for x in mode.leave_out if x not in runs and x not in {r.rsplit("-", 1)[0] for r in runs}]
+    if bad:
+        raise SystemExit(f"{path}: [mode.{name}] leave_out: {bad[0]!r} is not a run (<learner>-<dr|nodr>[-s<seed>]) "
+                         f"of the plan's learners, dr and seeds")
     if mode.transfer and len(mode.train_scenarios) != 1:
         raise SystemExit(f"{path}: [mode.{name}] transfer = true evaluates every run on every scenario: it needs "
                          f"exactly one train scenario (got {len(mode.train_scenarios)})")
@@ -146,7 +170,11 @@ def learning_config(sc, learner: str, folder: Path) -> Path:
             table: tomllib.loads(src.read_text())[table]}
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{sc.name}-{table}.toml"
-    path.write_text(tomli_w.dumps(data))
+    text = tomli_w.dumps(data)
+    if not path.exists() or path.read_text() != text:     # two parts of a plan run at once read it: write it whole
+        tmp = path.with_name(f".{path.name}.{os.getpid()}")
+        tmp.write_text(text)
+        os.replace(tmp, path)
     return path
 
 
@@ -185,11 +213,21 @@ def training_world(mode: Mode, learner: str, sc, dr: bool, seed: int, folder: Pa
 
 
 def training_key(world: dict) -> str:
-    """The hash of a training world (:func:`training_world`): sha256 of its canonical JSON, 12 hex digits."""
+    """The hash of a training world (:func:`training_world`): sha256 of its canonical JSON, 12 hex digits.  Empty
+    tables are left out of the hash (:func:`_drop_empty`): an empty table is the config's default, so a world
+    keeps its key when the config gains a new table whose default is empty."""
     import hashlib
 
-    text = json.dumps(world, sort_keys=True, default=str, separators=(",", ":"))
+    text = json.dumps(_drop_empty(world), sort_keys=True, default=str, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _drop_empty(d):
+    """``d`` with its empty tables (``{}``) left out, at every depth; a table emptied that way is left out too."""
+    if isinstance(d, dict):
+        out = {k: _drop_empty(v) for k, v in d.items()}
+        return {k: v for k, v in out.items() if v != {}}
+    return d
 
 
 def run_name(learner: str, dr: bool, seed: int) -> str:
@@ -200,12 +238,16 @@ def run_name(learner: str, dr: bool, seed: int) -> str:
 # --------------------------------------------------------------------------- steps
 def baseline(mode: Mode, out: Path, log, only=None) -> dict:
     """Step 1: the classical entries on every scenario (``only``: on these); {scenario: {entry: per-ship
-    values}}."""
+    values}}.  Every classical entry of research/leaderboard/entries.toml (:func:`classical`; or, where the
+    mode names them, ``baseline_entries``) runs on every scenario of the study: an entry's ``scenarios = [...]``
+    list names the leaderboard's scenarios (where the board runs it), not the study's, which are its own, so the
+    study does not read it (the board runs MPC on the ideal cases only for its cost, not because it cannot run
+    on the others)."""
     from acship.control.base import CONTROLLERS
     from acship.leaderboard.board import build_config
     from acship.leaderboard.spec import load_entries
 
-    entries = [e for e in load_entries(ROOT / "research" / "leaderboard" / "entries.toml")
+    entries = [e for e in load_entries(ENTRIES)
                if not mode.baseline_entries or e.name in mode.baseline_entries]
     res = {}
     for sc_name in (mode.scenarios if only is None else only):
@@ -219,15 +261,25 @@ def baseline(mode: Mode, out: Path, log, only=None) -> dict:
                 from acship.config.plugins import load_plugins
 
                 load_plugins(e.plugins)
-            if CONTROLLERS.get(e.kind).learns:
+            if not classical(e, CONTROLLERS):
                 continue
             cfg, _ = build_config(sc, e, mode.ships, EVAL_SEED)
             res[sc_name][e.name] = evaluate(cfg, out / "eval" / sc_name / e.name, log)
     return res
 
 
-def evaluate(cfg, folder: Path, log, controller=None) -> dict:
-    """One held-out run (seed 1000, episode 10000); its per-ship values, cached in ``folder/values.json``."""
+def classical(entry, controllers) -> bool:
+    """Whether a leaderboard entry is a classical controller: its controller does not learn, and it runs no trained
+    policy or checkpoint (``controller.kind = "policy"``, ``[entry.weights]`` or ``[entry.case_set]``: the RL and
+    AC-TDC learners of the board, which are this study's learners, not its baseline)."""
+    if entry.kind == "policy" or entry.weights or entry.case_set:
+        return False
+    return not controllers.get(entry.kind).learns
+
+
+def evaluate(cfg, folder: Path, log, controller=None, cached_only: bool = False) -> dict | None:
+    """One held-out run (seed 1000, episode 10000); its per-ship values, cached in ``folder/values.json``
+    (``cached_only``: the cached values of this config, or None where there are none)."""
     from acship.config.load import config_to_toml
     from acship.engine.runner import simulate
     from acship.leaderboard.board import per_ship
@@ -236,6 +288,8 @@ def evaluate(cfg, folder: Path, log, controller=None) -> dict:
     if f.exists() and (folder / "config.toml").exists() and _comparable(tomllib.loads(
             (folder / "config.toml").read_text())) == _comparable(tomllib.loads(config_to_toml(cfg))):
         return {k: np.asarray(v, dtype=float) for k, v in json.loads(f.read_text())["values"].items()}
+    if cached_only:
+        return None
     if f.exists():
         log(f"re-evaluating {folder}: its config.toml is not this run's config (an entry or its gains changed)")
     t0 = time.perf_counter()
@@ -313,8 +367,9 @@ def _steps(mode: Mode) -> int:
     return int(round(mode.duration / 0.02))
 
 
-def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log) -> dict:
-    """Step 3: a trained learner on the scenario's held-out ships, in the scenario's whole world."""
+def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log, cached_only: bool = False):
+    """Step 3: a trained learner on the scenario's held-out ships, in the scenario's whole world (``cached_only``:
+    its cached values, or None; :func:`evaluate`)."""
     import acship
     from acship.training.episodes import controller_from_checkpoint, load_checkpoint
 
@@ -322,7 +377,7 @@ def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log
     if learner == "actdc":
         cfg = acship.load_config(sc.base, [*ACTDC, *over], batch=mode.ships, seed=EVAL_SEED)
         ctl = controller_from_checkpoint(cfg, load_checkpoint(info["policy"]), frozen=True)
-        return evaluate(cfg, folder, log, controller=ctl)
+        return evaluate(cfg, folder, log, controller=ctl, cached_only=cached_only)
     # the scenario's own config (its whole world, the shift included) with the trained policy as its controller:
     # never the training config, which has the trainer's resets and the randomisation
     from acship.config.load import load_raw
@@ -330,7 +385,7 @@ def evaluate_learner(mode: Mode, learner: str, sc, info: dict, folder: Path, log
     raw = load_raw(sc.base)
     raw["controller"] = load_raw(info["policy"])["controller"]
     cfg = acship.load_config(raw, over, batch=mode.ships, seed=EVAL_SEED)
-    return evaluate(cfg, folder, log)
+    return evaluate(cfg, folder, log, cached_only=cached_only)
 
 
 # --------------------------------------------------------------------------- analysis
@@ -406,6 +461,20 @@ def tables(mode: Mode, base: dict, learned: dict, compute: dict) -> str:
                 rel = 100 * p["mean"] / float(np.nanmean(ref["rmse_pos_after"]))
                 lines.append(f"| {name} | {_fmt(p['mean'])} [{_fmt(p['lo'])}, {_fmt(p['hi'])}] | {rel:+.2f} |")
             lines.append("")
+        pairs = [(n, n.replace("-dr-", "-nodr-")) for n in sorted(learned[sc_name])
+                 if "-dr-" in n and n.replace("-dr-", "-nodr-") in learned[sc_name]]
+        if pairs:
+            lines += ["With against without randomisation, the same learner and training seed: mean of (dr - nodr) "
+                      "per ship [95% interval]; negative is lower with randomisation.", "",
+                      "| learner, seed | " + " | ".join(lbl for _, lbl in VERDICT_METRICS) + " |",
+                      "|---|" + "---|" * len(VERDICT_METRICS)]
+            for dr_name, nodr_name in pairs:
+                cells = []
+                for key, _ in VERDICT_METRICS:
+                    p = paired(learned[sc_name][dr_name][key], learned[sc_name][nodr_name][key])
+                    cells.append(f"{_fmt(p['mean'])} [{_fmt(p['lo'])}, {_fmt(p['hi'])}]")
+                lines.append(f"| {dr_name.replace('-dr-', '-')} | " + " | ".join(cells) + " |")
+            lines.append("")
     lines += ["## Compute", "", "One row per training run (its training world's key); the scenarios that map to it "
               "share it.", "",
               "| run | key | training world of | training ship-steps | training wall (s) | training CPU (s) |",
@@ -414,13 +483,13 @@ def tables(mode: Mode, base: dict, learned: dict, compute: dict) -> str:
         cpu = c.get("cpu_s")
         lines.append(f"| {name} | {key} | {', '.join(c.get('scenarios', []))} | {c['ship_steps']} | "
                      f"{c['wall_s']:.1f} | {'' if cpu is None else f'{cpu:.1f}'} |")
-    learners = sorted({name.rsplit("-", 2)[0] for name, _ in compute})
+    learners = sorted({name.rsplit("-", 1)[0] for name, _ in compute})      # <learner>-<dr|nodr>
     if learners:
-        lines += ["", "Per learner (its training runs together):", "",
+        lines += ["", "Per learner and randomisation (its training runs together):", "",
                   "| learner | training runs | ship-steps a run | wall a run (s) | CPU a run (s) | "
                   "ship-steps per CPU second |", "|---|---|---|---|---|---|"]
         for learner in learners:
-            cs = [c for (name, _), c in compute.items() if name.rsplit("-", 2)[0] == learner]
+            cs = [c for (name, _), c in compute.items() if name.rsplit("-", 1)[0] == learner]
             steps = float(np.mean([c["ship_steps"] for c in cs]))
             wall = float(np.mean([c["wall_s"] for c in cs]))
             cpus = [c["cpu_s"] for c in cs if c.get("cpu_s") is not None]
@@ -462,7 +531,8 @@ def verdict_text(mode: Mode, runs: dict, base: dict, learned: dict) -> str:
     scope = ("among the learners of the whole study" if mode.name == "full" else
              f"among the learners run in the {mode.name} plan ({', '.join(mode.learners)}; "
              f"{'with and without' if len(mode.dr) > 1 else 'with' if mode.dr[0] else 'without'} randomisation, "
-             f"seeds {', '.join(map(str, mode.seeds))})")
+             f"seeds {', '.join(map(str, mode.seeds))}"
+             f"{'; left out: ' + ', '.join(mode.leave_out) if mode.leave_out else ''})")
     winners = sorted(n for n, ok in runs.items() if ok)
     head = (f"{scope}, {', '.join(winners)} beat{'s' if len(winners) == 1 else ''} the best classical controller on "
             "every scenario" if winners else f"{scope}, no learner beats the best classical controller on every "
@@ -477,7 +547,8 @@ def verdict_text(mode: Mode, runs: dict, base: dict, learned: dict) -> str:
             n = sum(paired(v["rmse_pos_after"], base[s][best]["rmse_pos_after"])["lo"] > 0
                     for name, v in learned.get(s, {}).items() if name.startswith(learner + "-"))
             if n:
-                lost.append(f"{s} ({n} of {len(mode.seeds) * len(mode.dr)} runs)")
+                runs = sum(mode.planned(learner, d, seed) for d in mode.dr for seed in mode.seeds)
+                lost.append(f"{s} ({n} of {runs} runs)")
         if lost:
             behind.append(f"{learner} is resolved behind in position on {', '.join(lost)}, so it cannot beat")
     return head + (": " + "; ".join(behind) if behind else "") + "."
@@ -521,13 +592,16 @@ def verdict(mode: Mode, base: dict, learned: dict) -> dict:
 def plan(mode: Mode, out: Path) -> list:
     """Step 2's plan: one entry per (train scenario, learner, randomisation, seed), each with its training
     world's key (:func:`training_key`), the run folder it shares with every entry of that key
-    (``OUT/train/<run>-<key>``) and the scenarios it is evaluated on (its own, or with ``transfer`` all)."""
+    (``OUT/train/<run>-<key>``) and the scenarios it is evaluated on (its own, or with ``transfer`` all); the
+    runs of ``leave_out`` are not in it."""
     rows = []
     for sc_name in mode.train_scenarios:
         sc = scenario(sc_name)
         for learner in mode.learners:
             for dr in mode.dr:
                 for seed in mode.seeds:
+                    if not mode.planned(learner, dr, seed):
+                        continue
                     name = run_name(learner, dr, seed)
                     key = training_key(training_world(mode, learner, sc, dr, seed, out / "train" / "configs"))
                     rows.append({"scenario": sc_name, "learner": learner, "dr": dr, "seed": seed, "name": name,
@@ -537,27 +611,33 @@ def plan(mode: Mode, out: Path) -> list:
 
 
 def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learners=None, train_scenarios=None,
-        seeds=None, train_only: bool = False, evaluate_all: bool = False) -> dict:
+        seeds=None, train_only: bool = False, evaluate_all: bool = False, dr=None) -> dict:
     """The study at ``mode_name``'s budgets into ``out``; returns what ran, and the verdict when the mode has one
     and its whole plan ran.  ``baseline_only`` runs step 1 alone; ``learners`` / ``train_scenarios`` restrict step 2
-    to those, ``seeds`` the training seeds; ``train_only`` trains and evaluates nothing (a partial run: its tables,
-    never a verdict); ``evaluate_all`` evaluates every run on every scenario even where ``decide_early`` would
-    stop (the same verdict, whole tables).  A training run is keyed by its training world (:func:`training_key`)
-    and runs once, however many scenarios map to it; it is evaluated on each of them."""
+    to those, ``seeds`` the training seeds, ``dr`` the randomisation settings (False, True); ``train_only`` trains
+    and evaluates nothing (a partial run: its tables, never a verdict); ``evaluate_all`` evaluates every run on
+    every scenario even where ``decide_early`` would stop (the same verdict, whole tables).  A training run is
+    keyed by its training world (:func:`training_key`) and runs once, however many scenarios map to it; it is
+    evaluated on each of them."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     mode = load_mode(mode_name)
     mode.decide_early = mode.decide_early and not evaluate_all     # every evaluation: the same verdict, full tables
     partial = (baseline_only or train_only or learners is not None or train_scenarios is not None
-               or seeds is not None)
-    for given, allowed, what in ((learners, mode.learners, "learner"), (train_scenarios, mode.train_scenarios,
-                                                                         "scenario"), (seeds, mode.seeds, "seed")):
+               or seeds is not None or dr is not None)
+    onoff = {False: "off", True: "on"}
+    for given, allowed, what, flag, show in (
+            (learners, mode.learners, "learner", "--learners", lambda x: x),
+            (train_scenarios, mode.train_scenarios, "scenario", "--scenarios", lambda x: x),
+            (seeds, mode.seeds, "seed", "--seeds", lambda x: x),
+            (dr, mode.dr, "randomisation setting", "--dr", lambda x: onoff.get(x, str(x)))):
         bad = [x for x in (given or []) if x not in allowed]
         if bad:
-            raise SystemExit(f"--{what}s: {bad[0]!r} is not a {what} of mode {mode.name!r}; allowed: "
-                             f"{', '.join(map(str, allowed))}")
+            raise SystemExit(f"{flag}: {show(bad[0])!r} is not a {what} of mode {mode.name!r}; allowed: "
+                             f"{', '.join(str(show(a)) for a in allowed)}")
     mode.learners = list(learners) if learners is not None else mode.learners
     mode.train_scenarios = list(train_scenarios) if train_scenarios is not None else mode.train_scenarios
     mode.seeds = list(seeds) if seeds is not None else mode.seeds
+    mode.dr = list(dr) if dr is not None else mode.dr
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows = [] if baseline_only else plan(mode, out)
@@ -586,6 +666,22 @@ def run(mode_name: str, out: Path, log=None, baseline_only: bool = False, learne
                 log(f"{r['name']} is resolved behind on {s}: it cannot beat; not evaluated on "
                     f"{', '.join(r['evaluate_on'][i + 1:]) or 'anything else'}")
                 break
+    if mode.decide_early and not train_only:
+        # evaluations past the first scenario a run is behind on, already on disk (an --evaluate-all run of these
+        # runs): shown in the tables with that scenario's baseline; they cannot change the verdict (it is behind)
+        for r in rows:
+            for s in r["evaluate_on"]:
+                folder = out / "eval" / s / f"{r['name']}-{r['key']}"
+                if r["name"] in learned.get(s, {}) or not (folder / "values.json").exists():
+                    continue
+                if s not in base:
+                    base.update(baseline(mode, out, log, only=[s]))
+                vals = evaluate_learner(mode, r["learner"], scenario(s), trained[r["key"]], folder, log,
+                                        cached_only=True)
+                if vals is not None:
+                    learned.setdefault(s, {})[r["name"]] = vals
+                    if f"{s}/{r['name']}" in skipped:
+                        skipped.remove(f"{s}/{r['name']}")
     summary = {"mode": mode.name, "wall_s": time.perf_counter() - t0, "scenarios": mode.scenarios,
                "trained": sorted(f"{r['scenario']}/{r['name']}" for r in rows),
                "training_runs": sorted(f"{n}-{k}" for n, k in compute), "partial": partial,
