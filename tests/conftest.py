@@ -101,3 +101,34 @@ def lib():
         kernel_unavailable("the fused kernel cannot be built here: "
                            + ("; ".join(str(w.message) for w in caught) or "see the warning"))
     return lib
+
+
+def vector_env_equals_single_envs(cfg, opts: dict, acts, seed: int, atol: float):
+    """Ship i of a vector env (seed ``seed``) against a single env with seed ``seed + i`` fed ship i's actions
+    ``acts``: (steps, ships, action): positions to ``atol``, rewards to 1e-12 relative.  Returns the vector
+    env's eta: (steps + 1, ships, 3)."""
+    import gymnasium as gym
+    import numpy as np
+
+    from acship.rl import ENV_ID
+
+    n, ships = acts.shape[:2]
+    venv = gym.make_vec(ENV_ID, num_envs=ships, vectorization_mode="vector_entry_point", config=cfg, **opts)
+    _, info = venv.reset(seed=seed)
+    etas, rewards = [info["eta"]], []
+    for k in range(n):
+        _, r, *_, info = venv.step(acts[k])
+        etas.append(info["eta"])
+        rewards.append(r)
+    etas, rewards = np.array(etas), np.array(rewards)
+    for i in range(ships):
+        env = gym.make(ENV_ID, config=cfg, **opts)
+        _, inf = env.reset(seed=seed + i)
+        E, R = [inf["eta"]], []
+        for k in range(n):
+            _, r, *_, inf = env.step(acts[k, i])
+            E.append(inf["eta"])
+            R.append(r)
+        np.testing.assert_allclose(np.array(E), etas[:, i], rtol=0, atol=atol)
+        np.testing.assert_allclose(np.array(R), rewards[:, i], rtol=1e-12, atol=0)
+    return etas

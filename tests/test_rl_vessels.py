@@ -13,6 +13,8 @@ import torch
 
 gym = pytest.importorskip("gymnasium")
 
+from conftest import vector_env_equals_single_envs  # noqa: E402
+
 from acship.cli import main  # noqa: E402
 from acship.config import ConfigError, load_config  # noqa: E402
 from acship.engine.backend import choose_env_backend  # noqa: E402
@@ -83,24 +85,7 @@ def test_ship_i_of_the_batch_equals_ship_i_alone_under_random_actions():
     n = 80
     cfg = supply(SUPPLY_LIMITS, n, 7)
     acts = np.random.default_rng(0).uniform(-1, 1, (n, 3, 3)).astype(np.float32)
-    venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", config=cfg, **SCALES)
-    _, info = venv.reset(seed=7)
-    etas, rewards = [info["eta"]], []
-    for k in range(n):
-        _, r, *_, info = venv.step(acts[k])
-        etas.append(info["eta"])
-        rewards.append(r)
-    etas, rewards = np.array(etas), np.array(rewards)
-    for i in range(3):
-        env = gym.make(ENV_ID, config=cfg, **SCALES)
-        _, inf = env.reset(seed=7 + i)
-        E, R = [inf["eta"]], []
-        for k in range(n):
-            _, r, term, trunc, inf = env.step(acts[k, i])
-            E.append(inf["eta"])
-            R.append(r)
-        np.testing.assert_allclose(np.array(E), etas[:, i], rtol=0, atol=1e-10)
-        np.testing.assert_allclose(np.array(R), rewards[:, i], rtol=1e-12, atol=0)
+    vector_env_equals_single_envs(cfg, SCALES, acts, 7, atol=1e-10)
 
 
 def test_a_ship_reset_mid_run_starts_its_own_episode():
