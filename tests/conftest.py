@@ -132,3 +132,26 @@ def vector_env_equals_single_envs(cfg, opts: dict, acts, seed: int, atol: float)
         np.testing.assert_allclose(np.array(E), etas[:, i], rtol=0, atol=atol)
         np.testing.assert_allclose(np.array(R), rewards[:, i], rtol=1e-12, atol=0)
     return etas
+
+
+def assert_simulate_refuses(preset: str, sets, pattern: str, tmp_path, capsys) -> None:
+    """``acship simulate PRESET --set ...`` exits 2 with one line matching ``pattern`` (no traceback), writes
+    nothing, and ``load_config`` raises ConfigError on the same input."""
+    import re
+
+    from acship.cli import main
+    from acship.config import ConfigError, load_config
+    from acship.config.load import preset_path
+
+    out = tmp_path / "out"
+    argv = ["simulate", str(preset_path(preset)), "--out", str(out), "--no-progress"]
+    for s in sets:
+        argv += ["--set", s]
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert re.search(pattern, err.split("error: ", 1)[-1]), err
+    assert not out.exists()
+    with pytest.raises(ConfigError):
+        load_config(preset_path(preset), sets)

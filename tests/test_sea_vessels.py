@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from conftest import assert_simulate_refuses
 
 from acship.cli import main
 from acship.config import ConfigError, load_config, preset_path
@@ -315,18 +315,7 @@ BAD = [
 
 @pytest.mark.parametrize("sets, pattern", BAD, ids=[b[1][:40] for b in BAD])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, sets, pattern):
-    out = tmp_path / "out"
-    argv = ["simulate", str(preset_path("supply_dp")), "--out", str(out), "--no-progress"]
-    for s in sets:
-        argv += ["--set", s]
-    capsys.readouterr()
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    assert re.search(pattern, err.split("error: ", 1)[-1]), err
-    assert not out.exists()
-    with pytest.raises(ConfigError):
-        load_config(preset_path("supply_dp"), sets)
+    assert_simulate_refuses("supply_dp", sets, pattern, tmp_path, capsys)
 
 
 def test_waves_without_gains_stay_allowed_on_cybership2():

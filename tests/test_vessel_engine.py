@@ -22,9 +22,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import assert_simulate_refuses
 
 from acship.cli import main
-from acship.config import ConfigError, load_config, preset_path
+from acship.config import load_config, preset_path
 from acship.control.base import Controller
 from acship.engine.build import build_parts
 from acship.engine.runner import Simulation, simulate
@@ -296,20 +297,7 @@ BAD = [
 
 @pytest.mark.parametrize("preset, sets, pattern", BAD, ids=[b[2][:40] for b in BAD])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, preset, sets, pattern):
-    import re
-
-    out = tmp_path / "out"
-    argv = ["simulate", str(preset_path(preset)), "--out", str(out), "--no-progress"]
-    for s in sets:
-        argv += ["--set", s]
-    capsys.readouterr()
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    assert re.search(pattern, err.split("error: ", 1)[-1]), err
-    assert not out.exists()
-    with pytest.raises(ConfigError):
-        load_config(preset_path(preset), sets)
+    assert_simulate_refuses(preset, sets, pattern, tmp_path, capsys)
 
 
 @pytest.mark.slow
