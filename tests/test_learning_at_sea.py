@@ -337,9 +337,9 @@ def test_the_transfer_plan_is_the_whole_learner_list_at_the_core_budgets_and_reu
               "rl_steps", "rl_envs", "rl_set", "apg_iterations", "apg_set"):
         assert getattr(tr, k) == getattr(core, k), k
     assert tr.baseline_entries == [] and core.baseline_entries     # every classical entry; core's are pinned
-    assert tr.leave_out == ["actdc-dr"]                 # cut for compute (the README's "What is cut")
+    assert tr.leave_out == []                           # every run of the learner list
     rows = {r["name"]: r["key"] for r in study.plan(tr, tmp_path / "t")}
-    assert len(rows) == len(set(rows.values())) == 42 - 3 and not any(n.startswith("actdc-dr") for n in rows)
+    assert len(rows) == len(set(rows.values())) == 7 * 2 * 3 and sum(n.startswith("actdc-dr") for n in rows) == 3
     assert {r["name"]: r["key"] for r in study.plan(core, tmp_path / "c")}.items() <= rows.items()
 
 
