@@ -155,3 +155,17 @@ def assert_simulate_refuses(preset: str, sets, pattern: str, tmp_path, capsys) -
     assert not out.exists()
     with pytest.raises(ConfigError):
         load_config(preset_path(preset), sets)
+
+
+def write_ppo_config(path, base, env: dict, head=(), rl=(), n_timesteps: int = 128):
+    """Write a small PPO learning config at ``path``: ``base`` (a config path), the lines ``head`` before
+    ``[rl]``, the lines ``rl`` inside it, the ``[rl.env]`` options ``env`` and 64-step rollouts on 2 envs."""
+    def value(v):
+        return str(v).lower() if isinstance(v, bool) else repr(v).replace("'", '"')
+
+    lines = [f'base = "{base.as_posix()}"', f'name = "{path.stem}"', *head, "[rl]", 'algo = "ppo"', *rl, "[rl.env]"]
+    lines += [f"{k} = {value(v)}" for k, v in env.items()]
+    lines += ["[rl.ppo]", "n_envs = 2", f"n_timesteps = {n_timesteps}", "n_steps = 64", "batch_size = 64",
+              "n_epochs = 1"]
+    path.write_text("\n".join(lines) + "\n")
+    return path

@@ -18,7 +18,7 @@ import torch
 
 gym = pytest.importorskip("gymnasium")
 
-from conftest import vector_env_equals_single_envs  # noqa: E402
+from conftest import vector_env_equals_single_envs, write_ppo_config  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 from acship.cli import main  # noqa: E402
@@ -225,12 +225,7 @@ def test_bad_env_options_on_the_otter_are_one_line(open_loop, options, head):
 
 def learning_config(tmp_path, env):
     """A learning config on the Otter preset with the [rl.env] table ``env``: PPO, 64-step rollouts."""
-    lines = [f'base = "{OTTER.as_posix()}"', 'name = "rl_otter_bad"', "[rl]", 'algo = "ppo"', "[rl.env]"]
-    lines += [f"{k} = {str(v).lower() if isinstance(v, bool) else repr(v)}".replace("'", '"') for k, v in env.items()]
-    lines += ["[rl.ppo]", "n_envs = 2", "n_timesteps = 128", "n_steps = 64", "batch_size = 64", "n_epochs = 1"]
-    p = tmp_path / "rl_otter_bad.toml"
-    p.write_text("\n".join(lines) + "\n")
-    return p
+    return write_ppo_config(tmp_path / "rl_otter_bad.toml", OTTER, env)
 
 
 @pytest.mark.skipif(not HAS_SB3, reason="needs the rl extra (stable-baselines3)")

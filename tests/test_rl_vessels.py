@@ -13,7 +13,7 @@ import torch
 
 gym = pytest.importorskip("gymnasium")
 
-from conftest import vector_env_equals_single_envs  # noqa: E402
+from conftest import vector_env_equals_single_envs, write_ppo_config  # noqa: E402
 
 from acship.cli import main  # noqa: E402
 from acship.config import ConfigError, load_config  # noqa: E402
@@ -166,13 +166,9 @@ def test_cybership2_sized_options_are_refused_on_the_supply_vessel(options, key)
 # ------------------------------------------------------------------ acship rl train
 def learning_config(tmp_path, base, env=SCALES):
     """A learning config on ``base``: a 5 s episode, PPO with 64-step rollouts."""
-    lines = [f'base = "{base.as_posix()}"', 'name = "rl_supply"', "[sim]", "duration = 5.0", "[metrics]",
-             "t_after = 0.0", "[rl]", 'algo = "ppo"', "checkpoint_every = 1000000", "[rl.env]"]
-    lines += [f"{k} = {v!r}".replace("'", '"') for k, v in env.items()]
-    lines += ["[rl.ppo]", "n_envs = 2", "n_timesteps = 256", "n_steps = 64", "batch_size = 64", "n_epochs = 1"]
-    p = tmp_path / "rl_supply.toml"
-    p.write_text("\n".join(lines) + "\n")
-    return p
+    return write_ppo_config(tmp_path / "rl_supply.toml", base, env,
+                            head=["[sim]", "duration = 5.0", "[metrics]", "t_after = 0.0"],
+                            rl=["checkpoint_every = 1000000"], n_timesteps=256)
 
 
 @pytest.mark.skipif(not HAS_SB3, reason="needs the rl extra (stable-baselines3)")
